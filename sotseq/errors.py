@@ -1,0 +1,88 @@
+"""The library's exceptions: one root, specific subclasses that list the valid choices."""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+
+
+class SotseqError(Exception):
+    """Root of every error raised by sotseq on bad input or an impossible request."""
+
+
+def _choices(valid: Iterable[str], limit: int = 40) -> str:
+    names = sorted(set(valid))
+    shown = ", ".join(names[:limit])
+    if len(names) > limit:
+        shown += f", ... ({len(names) - limit} more)"
+    return shown
+
+
+class NotFoundError(SotseqError):
+    """A name (frame, joint, robot, object, task) that does not exist.
+
+    Attributes:
+        kind: What was looked up ("frame", "joint", ...).
+        name: The name that was asked for.
+        valid: The names that would have been accepted.
+    """
+
+    def __init__(self, kind: str, name: str, valid: Iterable[str]) -> None:
+        self.kind = kind
+        self.name = name
+        self.valid = sorted(set(valid))
+        super().__init__(f"unknown {kind} '{name}'; valid: {_choices(self.valid)}")
+
+
+class FrameNotFound(NotFoundError):
+    """A frame name that the robot model does not have."""
+
+    def __init__(self, name: str, valid: Iterable[str]) -> None:
+        super().__init__("frame", name, valid)
+
+
+class JointNotFound(NotFoundError):
+    """A joint name that the robot model does not have."""
+
+    def __init__(self, name: str, valid: Iterable[str]) -> None:
+        super().__init__("joint", name, valid)
+
+
+class RobotNotFound(NotFoundError):
+    """A robot name that sotseq cannot load."""
+
+    def __init__(self, name: str, valid: Iterable[str]) -> None:
+        super().__init__("robot", name, valid)
+
+
+class ModelDataMissing(SotseqError):
+    """The example-robot-data files (URDFs, meshes) cannot be located."""
+
+
+class InvalidTarget(SotseqError):
+    """A task target of the wrong shape or value."""
+
+
+class InvalidGain(SotseqError):
+    """Gain parameters that violate eq. (5)'s assumptions (positive, λI ≤ λF)."""
+
+
+class StackError(SotseqError):
+    """A stack operation on a task that is absent, duplicated or out of range."""
+
+
+class MissionError(SotseqError):
+    """A mission file that is malformed or inconsistent.
+
+    Attributes:
+        problems: Every problem found, one line each ("where: what; valid: ...").
+    """
+
+    def __init__(self, problems: list[str]) -> None:
+        self.problems = list(problems)
+        head = self.problems[0] if self.problems else "invalid mission"
+        more = f" (and {len(self.problems) - 1} more)" if len(self.problems) > 1 else ""
+        super().__init__(head + more)
+
+
+class ScheduleError(SotseqError):
+    """A schedule that does not match its mission or is malformed."""

@@ -1,0 +1,54 @@
+"""The adaptive gain of eq. (5)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from sotseq.errors import InvalidGain
+
+
+@dataclass(frozen=True)
+class AdaptiveGain:
+    """λ(e) = (λF − λI) exp(−‖e‖ β / (λF − λI)) + λI, eq. (5).
+
+    Attributes:
+        lambda_i: Gain at infinity λI (far from the goal) [1/s].
+        lambda_f: Gain at regulation λF (at ‖e‖ = 0) [1/s].
+        beta: Slope of λ at regulation, −dλ/d‖e‖ at 0 [1/(s·unit of e)].
+
+    A constant gain is the special case λI = λF (``beta`` is then irrelevant).
+
+    Raises:
+        InvalidGain: A non-positive or non-finite value, or λI > λF (eq. (8c)).
+    """
+
+    lambda_i: float
+    lambda_f: float
+    beta: float = 1.0
+
+    def __post_init__(self) -> None:
+        for label, value in (
+            ("lambda_i", self.lambda_i),
+            ("lambda_f", self.lambda_f),
+            ("beta", self.beta),
+        ):
+            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+                raise InvalidGain(f"{label} must be a positive finite number, got {value!r}")
+        if self.lambda_i > self.lambda_f:
+            raise InvalidGain(
+                f"lambda_i ({self.lambda_i}) must not exceed lambda_f ({self.lambda_f}): "
+                "the gain at infinity is the smaller one, eq. (8c)"
+            )
+
+    @classmethod
+    def constant(cls, value: float) -> AdaptiveGain:
+        """A constant gain λ [1/s]."""
+        return cls(value, value, 1.0)
+
+    def __call__(self, error_norm: float) -> float:
+        """Gain λ at error norm ‖e‖."""
+        span = self.lambda_f - self.lambda_i
+        if span <= 0.0:
+            return self.lambda_i
+        return span * math.exp(-error_norm * self.beta / span) + self.lambda_i

@@ -1,0 +1,27 @@
+"""Shared fixtures: robots are loaded once per test session."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sotseq.robot import RobotModel, load_robot
+
+
+@pytest.fixture(scope="session")
+def talos() -> RobotModel:
+    """Talos with its legs locked in the half-sitting pose: the 20-DOF upper body."""
+    full = load_robot("talos")
+    return load_robot("talos", [n for n in full.joint_names if n.startswith("leg")])
+
+
+@pytest.fixture(scope="session")
+def panda() -> RobotModel:
+    """Franka Panda arm with its fingers."""
+    return load_robot("panda")
+
+
+@pytest.fixture()
+def rng() -> np.random.Generator:
+    """A seeded generator: every test is reproducible."""
+    return np.random.default_rng(20261213)

@@ -1,0 +1,38 @@
+"""The adaptive gain of eq. (5) and its validation."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from sotseq.errors import InvalidGain
+from sotseq.gain import AdaptiveGain
+
+
+def test_gain_limits_and_slope():
+    g = AdaptiveGain(lambda_i=0.5, lambda_f=3.0, beta=5.0)
+    assert g(0.0) == pytest.approx(3.0)
+    assert g(1e3) == pytest.approx(0.5)
+    h = 1e-7
+    assert (g(h) - g(0.0)) / h == pytest.approx(-5.0, rel=1e-5)
+    assert g(0.1) == pytest.approx(2.5 * math.exp(-0.1 * 5.0 / 2.5) + 0.5)
+
+
+def test_constant_gain_is_lambda_i_equal_lambda_f():
+    g = AdaptiveGain.constant(2.0)
+    assert g(0.0) == g(0.3) == g(10.0) == 2.0
+
+
+@pytest.mark.parametrize(
+    ("args", "match"),
+    [
+        ((3.0, 1.0, 1.0), "must not exceed"),
+        ((-1.0, 1.0, 1.0), "lambda_i must be a positive"),
+        ((1.0, 2.0, 0.0), "beta must be a positive"),
+        ((1.0, float("nan"), 1.0), "lambda_f"),
+    ],
+)
+def test_invalid_gains_are_rejected_at_construction(args, match):
+    with pytest.raises(InvalidGain, match=match):
+        AdaptiveGain(*args)
