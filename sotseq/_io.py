@@ -31,6 +31,9 @@ def atomic_path(path: str | os.PathLike[str], suffix: str | None = None) -> Iter
         dir=dest.parent,
     )
     os.close(fd)
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp, 0o666 & ~umask)  # mkstemp creates 0600; give the file the usual mode
     tmp_path = Path(tmp)
     try:
         yield tmp_path
