@@ -200,10 +200,7 @@ class RobotModel:
             )
         except ValueError as exc:
             raise ModelDataMissing(f"cannot load the meshes of {self.urdf_path}: {exc}") from exc
-        for obj in geom.geometryObjects:
-            if obj.parentJoint == 0:
-                obj.placement = self.base_placement * obj.placement
-        return geom
+        return geom  # frames on the universe already carry the base placement
 
     def link_geometries(self, link: str) -> list[int]:
         """Collision geometry indices attached to link (frame) ``link``.

@@ -1,0 +1,260 @@
+"""Constraints of problem (7), evaluated from a simulation, as named values g ≤ 0.
+
+Sequencing: relations (6a), (6d), (6e) on times; (6b) and (6c) in their reformulation
+(9)–(10), ‖e_i(tI_j)‖ ≤ ε_i and ‖e_i(tF_j)‖ ≤ ε_i; termination (8b), ‖e_i(tF_i)‖ ≤ ε_i for
+main tasks; time coherence (8a) and tF ≤ tEnd (7e); gain consistency (8c).
+
+Robot, eq. (11): joint limits, velocity limits, collision distances (coal), plus the
+grasp gap and the hinge range of held hinged objects. Each is a semi-infinite constraint
+c(t) ≤ 0, reduced to one value c_V as in the paper's "Technical aspects": the largest
+value of c when it always holds, otherwise the time-weighted sum of its violations. Each
+is reduced over the whole run and, per task, over the time that task is in the stack.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import coal
+import numpy as np
+import pinocchio as pin
+
+from sotseq.mission import Mission
+from sotseq.simulator import SimulationResult
+
+#: A constraint holds when its value is at most this (the solver's feasibility tolerance).
+FEASIBILITY_TOLERANCE = 1e-9
+
+
+def reduce_semi_infinite(c: np.ndarray, weights: np.ndarray) -> float:
+    """c_V of a sampled constraint signal c(t) ≤ 0.
+
+    Args:
+        c: Values at the integration points.
+        weights: Time weights δt of each point (the length of the step it starts).
+
+    Returns:
+        max c if c ≤ 0 everywhere, else Σ δt · max(c, 0).
+    """
+    if c.size == 0:
+        return 0.0
+    if np.all(c <= 0.0):
+        return float(np.max(c))
+    return float(np.sum(weights * np.maximum(c, 0.0)))
+
+
+@dataclass(frozen=True)
+class Constraint:
+    """One named constraint value g ≤ 0.
+
+    Attributes:
+        name: e.g. ``relation:open_left_gripper regulated-begin reach_left``.
+        value: g; it holds when g ≤ 0.
+        kind: ``sequencing`` or ``robot``.
+        unit: Unit of the value.
+        task: Task whose stack time the value is reduced over (per-task sets), if any.
+    """
+
+    name: str
+    value: float
+    kind: str
+    unit: str
+    task: str | None = None
+
+    @property
+    def holds(self) -> bool:
+        """Whether g ≤ 0 (within the feasibility tolerance)."""
+        return self.value <= FEASIBILITY_TOLERANCE
+
+
+class CollisionModel:
+    """Coal distance queries between robot links (convex hulls) and mission objects."""
+
+    def __init__(self, mission: Mission) -> None:
+        robot = mission.robot
+        self.mission = mission
+        self.model = robot.model
+        self.data = robot.create_data()
+        geom = robot.collision_model if mission.constraints.collisions else None
+        self.specs: list[
+            tuple[str, list[tuple[int, pin.SE3, coal.CollisionGeometry, int]], float]
+        ] = []
+        names = [o.name for o in mission.objects]
+        from sotseq.scene import coal_shape
+
+        self.object_shapes = [coal_shape(o) for o in mission.objects]
+        hulls: dict[int, coal.CollisionGeometry] = {}
+        for spec in mission.constraints.collisions:
+            pairs = []
+            for link in spec.links:
+                for gid in robot.link_geometries(link):
+                    if gid not in hulls:
+                        hulls[gid] = _convex(geom.geometryObjects[gid].geometry)  # type: ignore[union-attr]
+                    obj = geom.geometryObjects[gid]  # type: ignore[union-attr]
+                    for o in spec.objects:
+                        pairs.append((obj.parentJoint, obj.placement, hulls[gid], names.index(o)))
+            label = f"collision:{'+'.join(spec.objects)}|{'+'.join(spec.links)}"
+            self.specs.append((label, pairs, spec.margin))
+        self.request = coal.DistanceRequest()
+        self.result = coal.DistanceResult()
+
+    def signals(self, result: SimulationResult) -> dict[str, np.ndarray]:
+        """c(t) = max over pairs of (margin − distance) [m], per collision constraint."""
+        out = {label: np.zeros(result.t.size) for label, _, _ in self.specs}
+        if not self.specs:
+            return out
+        for n in range(result.t.size):
+            pin.forwardKinematics(self.model, self.data, result.q[n])
+            for label, pairs, margin in self.specs:
+                worst = -np.inf
+                for joint, placement, shape, k in pairs:
+                    oMg = self.data.oMi[joint] * placement
+                    T1 = coal.Transform3s(oMg.rotation, oMg.translation)
+                    pose = result.object_poses[n, k]
+                    T2 = coal.Transform3s(pose[:3, :3], pose[:3, 3])
+                    self.result.clear()
+                    d = coal.distance(
+                        shape, T1, self.object_shapes[k], T2, self.request, self.result
+                    )
+                    worst = max(worst, margin - d)
+                out[label][n] = worst
+        return out
+
+
+def _convex(geometry: coal.CollisionGeometry) -> coal.CollisionGeometry:
+    """The convex hull of a mesh (5 µs a query instead of 44 µs); primitives as they are."""
+    if isinstance(geometry, coal.BVHModelBase):
+        geometry.buildConvexHull(True, "Qt")
+        return geometry.convex
+    return geometry
+
+
+def robot_signals(
+    mission: Mission, result: SimulationResult, collisions: CollisionModel | None = None
+) -> dict[str, tuple[np.ndarray, str]]:
+    """Every semi-infinite robot constraint signal c(t) ≤ 0, with its unit."""
+    robot = mission.robot
+    cons = mission.constraints
+    out: dict[str, tuple[np.ndarray, str]] = {}
+    if cons.joint_limits:
+        lo, hi = robot.lower_limits, robot.upper_limits
+        out["joint_limits"] = (np.max(np.maximum(result.q - hi, lo - result.q), axis=1), "rad")
+    if cons.velocity_scale is not None:
+        vmax = cons.velocity_scale * robot.velocity_limits
+        out["velocity_limits"] = (np.max(np.abs(result.qd) / vmax, axis=1) - 1.0, "ratio")
+    for k, name in enumerate(_hinged(mission)):
+        obj = mission.object(name)
+        assert obj.hinge is not None
+        lo_h, hi_h = obj.hinge.range
+        theta = result.hinge_angles[:, k]
+        out[f"hinge_range:{name}"] = (np.maximum(theta - hi_h, lo_h - theta), "rad")
+        if obj.attach is not None:
+            out[f"grasp_gap:{name}"] = (result.grasp_gap[:, k] - cons.grasp_gap, "m")
+    if cons.collisions:
+        model = collisions or CollisionModel(mission)
+        for label, sig in model.signals(result).items():
+            out[label] = (sig, "m")
+    return out
+
+
+def _hinged(mission: Mission) -> list[str]:
+    return [o.name for o in mission.objects if o.hinge is not None]
+
+
+def step_weights(result: SimulationResult) -> np.ndarray:
+    """δt of each integration point: the length of the step it starts (0 for the last)."""
+    return np.append(np.diff(result.t), 0.0)
+
+
+def evaluate_constraints(
+    mission: Mission, result: SimulationResult, collisions: CollisionModel | None = None
+) -> list[Constraint]:
+    """Every constraint of problem (7) for a simulated schedule, as named values g ≤ 0."""
+    sched = result.schedule
+    names = mission.task_names
+    idx = {n: k for k, n in enumerate(names)}
+    out: list[Constraint] = []
+    err = result.errors
+
+    def error_at(task: int, point: int) -> float:
+        return float(err[min(point, err.shape[0] - 1), task])
+
+    # -- sequencing ---------------------------------------------------------------------
+    for r in mission.relations:
+        i, j = idx[r.before], idx[r.after]
+        label = f"relation:{r.before} {r.type} {r.after}"
+        eps = mission.tasks[i].tolerance
+        if r.type == "begin-begin":
+            value, unit = sched.entry[i] - sched.entry[j], "s"  # (6a)
+        elif r.type == "end-begin":
+            value, unit = sched.removal[i] - sched.entry[j], "s"  # (6d)
+        elif r.type == "end-end":
+            value, unit = sched.removal[i] - sched.removal[j], "s"  # (6e)
+        elif r.type == "regulated-begin":
+            value, unit = error_at(i, int(result.entry_index[j])) - eps, "error"  # (9)
+        else:
+            value, unit = error_at(i, int(result.removal_index[j])) - eps, "error"  # (10)
+        out.append(Constraint(label, float(value), "sequencing", unit))
+    for k, spec in enumerate(mission.tasks):
+        if not spec.optional:
+            value = error_at(k, int(result.removal_index[k])) - spec.tolerance  # (8b)
+            out.append(Constraint(f"termination:{spec.name}", value, "sequencing", "error"))
+    for k, spec in enumerate(mission.tasks):
+        out.append(
+            Constraint(f"entry_after_start:{spec.name}", -float(sched.entry[k]), "sequencing", "s")
+        )  # (8a) 0 ≤ tI
+        out.append(
+            Constraint(
+                f"removal_after_entry:{spec.name}",
+                float(sched.entry[k] - sched.removal[k]),
+                "sequencing",
+                "s",
+            )
+        )
+        out.append(
+            Constraint(
+                f"removal_before_end:{spec.name}",
+                float(sched.removal[k] - sched.duration),
+                "sequencing",
+                "s",
+            )
+        )
+        out.append(
+            Constraint(
+                f"gains:{spec.name}",
+                float(sched.lambda_i[k] - sched.lambda_f[k]),
+                "sequencing",
+                "1/s",
+            )
+        )  # (8c)
+
+    # -- robot, whole run and per task ----------------------------------------------------
+    weights = step_weights(result)
+    signals = robot_signals(mission, result, collisions)
+    for label, (c, unit) in signals.items():
+        out.append(Constraint(label, reduce_semi_infinite(c, weights), "robot", unit))
+    for k, spec in enumerate(mission.tasks):
+        mask = result.active[:, k]
+        for label, (c, unit) in signals.items():
+            out.append(
+                Constraint(
+                    f"{label}@{spec.name}",
+                    reduce_semi_infinite(c[mask], weights[mask]),
+                    "robot",
+                    unit,
+                    spec.name,
+                )
+            )
+    return out
+
+
+def scale_constraints(
+    values: Mapping[str, float], reference: Mapping[str, float], floor: float = 1e-3
+) -> dict[str, float]:
+    """Normalize each value by its magnitude at the initial schedule x0 ("Scaling").
+
+    A reference smaller than ``floor`` in magnitude is replaced by ``floor``, so that a
+    constraint that is active at x0 is not blown up.
+    """
+    return {k: v / max(abs(reference.get(k, 1.0)), floor) for k, v in values.items()}

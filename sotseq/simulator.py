@@ -1,0 +1,274 @@
+"""The reference simulator, Algorithm 1 of the paper: plain NumPy + Pinocchio.
+
+Explicit Euler at fixed dt. Each entry and removal instant is added as an integration
+point inside the step that contains it (the paper's "Simulation" section), so the
+trajectory is a continuous function of tI and tF. The run lasts max(tEnd, max tF).
+
+Within a step q moves on a line (q̇ is constant), so the regulation time tR, the first
+instant with ‖e‖ = ε, is found on that line by root finding: interpolated within the
+step, never snapped to the grid.
+
+This simulator is the reference that the fast one is tested against: keep it clear.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import brentq
+
+from sotseq.configuration import Configuration
+from sotseq.errors import SotseqError
+from sotseq.mission import Mission
+from sotseq.scene import Scene, SceneState
+from sotseq.schedule import Schedule
+from sotseq.stack import hierarchical_solve
+from sotseq.tasks.base import Task
+
+#: Event times closer than this to a grid point [s] are merged with it.
+MERGE_TOLERANCE = 1e-10
+#: A task is regulated when ‖e‖ ≤ ε + this (root finding and round-off slack).
+REGULATION_SLACK = 1e-9
+
+
+@dataclass(frozen=True)
+class SimulationResult:
+    """A simulated run.
+
+    Attributes:
+        t: Integration points (the grid plus entry/removal instants) [s], (N,).
+        q: Configuration at each point, (N, nq).
+        qd: Joint velocity applied on [t_n, t_{n+1}] (last row zero), (N, nv).
+        errors: Error norm ‖e_i‖ of every task at every point, (N, n_tasks).
+        active: Whether task i is in the stack on [t_n, t_{n+1}], (N, n_tasks).
+        regulation: tR per task [s], NaN if never regulated while in the stack.
+        entry_index: Index in ``t`` of each task's entry instant.
+        removal_index: Index in ``t`` of each task's removal instant.
+        object_poses: World pose of every object at every point, (N, n_objects, 4, 4).
+        hinge_angles: Angle of every hinged object, (N, n_hinged) [rad].
+        grasp_gap: Distance of each hinged object's grasp point from its hand while held,
+            else 0, (N, n_hinged) [m].
+        schedule: The schedule that was run.
+        dt: Euler step [s].
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    errors: np.ndarray
+    active: np.ndarray
+    regulation: np.ndarray
+    entry_index: np.ndarray
+    removal_index: np.ndarray
+    object_poses: np.ndarray
+    hinge_angles: np.ndarray
+    grasp_gap: np.ndarray
+    schedule: Schedule
+    dt: float
+
+    @property
+    def duration(self) -> float:
+        """Length of the run [s]."""
+        return float(self.t[-1])
+
+
+def integration_points(schedule: Schedule, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The grid k·dt up to the end, with every entry and removal instant inserted.
+
+    Returns:
+        Points t (N,), and the index in t of each task's entry and removal.
+    """
+    end = schedule.duration
+    k_max = int(np.floor(end / dt + 1e-9))
+    grid = dt * np.arange(k_max + 1)
+    events = np.concatenate([schedule.entry, schedule.removal, [end]])
+    pts = np.concatenate([grid, events])
+    pts = np.sort(pts[pts <= end + MERGE_TOLERANCE])
+    keep = np.concatenate([[True], np.diff(pts) > MERGE_TOLERANCE])
+    t = pts[keep]
+    t[-1] = end
+
+    def where(x: np.ndarray) -> np.ndarray:
+        return np.clip(np.searchsorted(t, x - MERGE_TOLERANCE), 0, t.size - 1)
+
+    return t, where(schedule.entry), where(schedule.removal)
+
+
+class Run:
+    """The workspace of one simulation: configuration, scene state and task functions.
+
+    Shared by the reference simulator and the baseline builder; the mission and schedule
+    are never modified.
+    """
+
+    def __init__(self, mission: Mission) -> None:
+        from sotseq.instantiate import build_tasks  # local: instantiate imports scene
+
+        self.mission = mission
+        self.scene = Scene(mission)
+        self.state: SceneState = self.scene.new_state()
+        self.tasks: list[Task] = build_tasks(mission, self.state)
+        self.conf = Configuration(mission.robot, mission.q0)
+        self.probe = Configuration(mission.robot, mission.q0)
+        # attach events: (task index, event) -> [(object, "attach" | "release")]
+        self.object_events: dict[tuple[int, str], list[tuple[str, str]]] = {}
+        for obj in mission.objects:
+            if obj.attach is None:
+                continue
+            k = mission.task_index(obj.attach.start[0])
+            self.object_events.setdefault((k, obj.attach.start[1]), []).append((obj.name, "attach"))
+            if obj.attach.end is not None:
+                k = mission.task_index(obj.attach.end[0])
+                self.object_events.setdefault((k, obj.attach.end[1]), []).append(
+                    (obj.name, "release")
+                )
+
+    def fire(self, task: int, event: str) -> bool:
+        """Apply the object events of ``task``'s ``event`` at the current configuration.
+
+        Returns:
+            Whether any object was grasped or released.
+        """
+        todo = self.object_events.get((task, event), [])
+        for name, what in todo:
+            if what == "attach":
+                self.state.attach(name, self.conf)
+            else:
+                self.state.release(name, self.conf)
+        return bool(todo)
+
+    def error_norm_on_line(self, k: int, q0: np.ndarray, qd: np.ndarray, h: float) -> float:
+        """‖e_k‖ at q0 + h q̇ (a point inside the current step)."""
+        self.probe.update(q0 + h * qd)
+        return float(np.linalg.norm(self.tasks[k].error(self.probe)))
+
+    def regulation_instant(
+        self, k: int, t0: float, q0: np.ndarray, qd: np.ndarray, h: float, n0: float, n1: float
+    ) -> float:
+        """The instant in [t0, t0 + h] where ‖e_k‖ = ε (norms n0 > ε ≥ n1 at both ends)."""
+        eps = self.mission.tasks[k].tolerance
+        if n1 >= eps:  # within REGULATION_SLACK of ε at the end of the step
+            return t0 + h
+
+        def f(s: float) -> float:
+            return self.error_norm_on_line(k, q0, qd, s) - eps
+
+        return t0 + float(brentq(f, 0.0, h, xtol=1e-14, rtol=1e-12))
+
+    def snapshot(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Object poses (n_obj, 4, 4), hinge angles and grasp gaps at the current q."""
+        poses = (
+            np.stack([self.state.object_pose(n, self.conf).homogeneous for n in self.scene.names])
+            if self.scene.names
+            else np.zeros((0, 4, 4))
+        )
+        angles, gaps = [], []
+        for name in self.scene.hinged:
+            theta, _, rho, z = self.state.hinge_geometry(name, self.conf)
+            angles.append(theta)
+            g = self.state.grasp.get(name)
+            gaps.append(0.0 if g is None else float(np.hypot(rho - g.rho0, z - g.z0)))
+        return poses, np.array(angles), np.array(gaps)
+
+
+def simulate(
+    mission: Mission,
+    schedule: Schedule,
+    dt: float | None = None,
+    stop: Callable[[int, np.ndarray], bool] | None = None,
+) -> SimulationResult:
+    """Run a schedule with the Stack of Tasks and explicit Euler, Algorithm 1.
+
+    Args:
+        mission: The mission.
+        schedule: Entry/removal times and gains of every task.
+        dt: Euler step [s] (default: the mission's).
+        stop: Optional early stop, called after each point n with the regulation times
+            so far; used by the sequential baseline.
+    """
+    dt = float(dt if dt is not None else mission.dt)
+    if dt <= 0:
+        raise SotseqError(f"dt must be > 0, got {dt}")
+    n_tasks = len(mission.tasks)
+    gains = [schedule.gain(k) for k in range(n_tasks)]
+    t, entry_idx, removal_idx = integration_points(schedule, dt)
+    N = t.size
+    run = Run(mission)
+    robot = mission.robot
+    q_log = np.zeros((N, robot.nq))
+    qd_log = np.zeros((N, robot.nv))
+    err_log = np.zeros((N, n_tasks))
+    act_log = np.zeros((N, n_tasks), dtype=bool)
+    pose_log = np.zeros((N, len(run.scene.names), 4, 4))
+    hinge_log = np.zeros((N, len(run.scene.hinged)))
+    gap_log = np.zeros((N, len(run.scene.hinged)))
+    regulation = np.full(n_tasks, np.nan)
+    q = mission.q0.copy()
+    last = N
+
+    for n in range(N):
+        run.conf.update(q)
+        results = [task.compute(run.conf) for task in run.tasks]
+        norms = np.array([np.linalg.norm(e) for e, _ in results])
+        changed = False
+        # regulation inside the previous step, found on its line
+        if n > 0:
+            for k in range(n_tasks):
+                tol, slack = mission.tasks[k].tolerance, REGULATION_SLACK
+                if act_log[n - 1, k] and np.isnan(regulation[k]) and norms[k] <= tol + slack:
+                    regulation[k] = run.regulation_instant(
+                        k,
+                        t[n - 1],
+                        q_log[n - 1],
+                        qd_log[n - 1],
+                        t[n] - t[n - 1],
+                        err_log[n - 1, k],
+                        norms[k],
+                    )
+                    changed |= run.fire(k, "regulated")
+        active = (entry_idx <= n) & (n < removal_idx)
+        for k in map(int, np.flatnonzero(entry_idx == n)):
+            changed |= run.fire(k, "entry")
+            if norms[k] <= mission.tasks[k].tolerance + REGULATION_SLACK and np.isnan(
+                regulation[k]
+            ):
+                regulation[k] = t[n]
+                changed |= run.fire(k, "regulated")
+        for k in map(int, np.flatnonzero(removal_idx == n)):
+            changed |= run.fire(k, "removal")
+        if changed:  # a grasp changes what the tasks see
+            results = [task.compute(run.conf) for task in run.tasks]
+            norms = np.array([np.linalg.norm(e) for e, _ in results])
+        ids = np.flatnonzero(active)
+        qd = np.zeros(robot.nv)
+        if ids.size:
+            jac = [results[k][1] for k in ids]
+            refs = [-gains[k](norms[k]) * results[k][0] for k in ids]
+            qd = hierarchical_solve(jac, refs)
+        q_log[n], qd_log[n], err_log[n], act_log[n] = q, qd, norms, active
+        pose_log[n], hinge_log[n], gap_log[n] = run.snapshot()
+        if stop is not None and stop(n, regulation):
+            last = n + 1
+            break
+        if n < N - 1:
+            q = q + (t[n + 1] - t[n]) * qd
+
+    act_log[last - 1] = False
+    qd_log[last - 1] = 0.0  # nothing is applied after the last point
+    return SimulationResult(
+        t=t[:last],
+        q=q_log[:last],
+        qd=qd_log[:last],
+        errors=err_log[:last],
+        active=act_log[:last],
+        regulation=regulation,
+        entry_index=entry_idx,
+        removal_index=removal_idx,
+        object_poses=pose_log[:last],
+        hinge_angles=hinge_log[:last],
+        grasp_gap=gap_log[:last],
+        schedule=schedule,
+        dt=dt,
+    )
