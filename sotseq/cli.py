@@ -58,7 +58,72 @@ def get_argument_parser() -> argparse.ArgumentParser:
     p.add_argument("mission", type=Path, help="mission YAML file")
     p.add_argument("--dt", type=float, help="Euler step [s] (default: the mission's)")
     p.add_argument("--out", type=Path, required=True, help="output folder")
+
+    p = sub.add_parser(
+        "optimize",
+        help="compute the time-optimal schedule (problem 7)",
+        description="Start from the sequential baseline (or --from), solve problem (7) with "
+        "SLSQP, verify the result with the reference simulator at dt/5, and write "
+        "the files of simulate plus optimization.json. Exit status: 0 optimized "
+        "and verified, 3 no verified feasible schedule (the best one is still "
+        "written, with its violations named), 2 bad input. Ctrl-C or SIGTERM "
+        "stops cleanly and writes the best feasible schedule found so far.",
+    )
+    _optimization_options(p)
     return parser
+
+
+def _optimization_options(p: argparse.ArgumentParser, demo: bool = False) -> None:
+    if not demo:
+        p.add_argument("mission", type=Path, help="mission YAML file")
+        p.add_argument("--out", type=Path, required=True, help="output folder")
+        p.add_argument(
+            "--from",
+            dest="start",
+            type=Path,
+            help="schedule.json to start from (resumes an earlier run)",
+        )
+    p.add_argument(
+        "--gradient",
+        choices=("fd", "exact"),
+        default="fd",
+        help="constraint Jacobian: finite differences in parallel processes "
+        "(the paper's method) or exact sensitivities (default: fd)",
+    )
+    p.add_argument(
+        "--fd-scheme",
+        choices=("forward", "central"),
+        default="forward",
+        help="finite-difference scheme (default: forward)",
+    )
+    p.add_argument("--max-iter", type=int, default=60, help="SQP iterations per start")
+    p.add_argument(
+        "--starts",
+        type=int,
+        default=1,
+        help="number of starts: the baseline, then perturbed schedules",
+    )
+    p.add_argument(
+        "--margin",
+        type=float,
+        default=0.02,
+        help="safety margin on every scaled constraint (default 0.02)",
+    )
+    p.add_argument(
+        "--timing",
+        choices=("relative", "absolute"),
+        default="relative",
+        help="delays of eqs. (12)-(13) (default) or absolute times",
+    )
+    p.add_argument(
+        "--simulator",
+        choices=("fast", "reference"),
+        default="fast",
+        help="simulator used inside the optimization (default: fast)",
+    )
+    p.add_argument(
+        "--workers", type=int, help="processes for finite differences (default: every core)"
+    )
 
 
 def _summary(mission: Mission) -> str:
@@ -136,6 +201,9 @@ def _dispatch(args: argparse.Namespace) -> int:
     mission = load_mission(args.mission)
     if getattr(args, "dt", None) is not None and args.dt <= 0:
         raise SotseqError(f"--dt must be > 0, got {args.dt}")
+    out = getattr(args, "out", None)
+    if out is not None and out.exists() and not out.is_dir():
+        raise SotseqError(f"--out {out} exists and is not a folder")
     if args.command == "simulate":
         from sotseq.schedule import load_schedule, mission_schedule
 
@@ -149,6 +217,30 @@ def _dispatch(args: argparse.Namespace) -> int:
         return _run_and_write(
             mission, sequential_baseline(mission, args.dt), args.dt, args.out, "baseline"
         )
+    if args.command == "optimize":
+        from sotseq.schedule import load_schedule
+        from sotseq.workflow import optimize_mission, print_summary
+
+        start = load_schedule(mission, args.start) if args.start else None
+        outcome = optimize_mission(
+            mission,
+            args.out,
+            gradient=args.gradient,
+            fd_scheme=args.fd_scheme,
+            max_iter=args.max_iter,
+            start=start,
+            starts=args.starts,
+            margin=args.margin,
+            timing=args.timing,
+            simulator=args.simulator,
+            workers=args.workers,
+        )
+        print_summary(outcome)
+        print(
+            f"wrote {args.out}/schedule.json, trajectory.npz, report.json, gantt.png, "
+            "errors.png, optimization.json"
+        )
+        return outcome.exit_code
     raise SotseqError(f"unknown command {args.command}")  # argparse prevents this
 
 
@@ -158,13 +250,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return _dispatch(args)
     except MissionError as exc:
-        if args.command == "validate":
-            for line in exc.problems:
-                print(f"sotseq: error: {line}", file=sys.stderr)
-        else:
-            print(f"sotseq: error: {exc}", file=sys.stderr)
+        for line in exc.problems:
+            print(f"sotseq: error: {line}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except SotseqError as exc:
+        print(f"sotseq: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except OSError as exc:  # e.g. --out not writable
         print(f"sotseq: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:

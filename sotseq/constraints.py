@@ -54,6 +54,8 @@ class Constraint:
         kind: ``sequencing`` or ``robot``.
         unit: Unit of the value.
         task: Task whose stack time the value is reduced over (per-task sets), if any.
+        natural_scale: A meaningful magnitude of the value (the tolerance ε for error
+            constraints), used as the floor of the optimizer's scaling.
     """
 
     name: str
@@ -61,6 +63,7 @@ class Constraint:
     kind: str
     unit: str
     task: str | None = None
+    natural_scale: float | None = None
 
     @property
     def holds(self) -> bool:
@@ -163,8 +166,13 @@ def _hinged(mission: Mission) -> list[str]:
 
 
 def step_weights(result: SimulationResult) -> np.ndarray:
-    """δt of each integration point: the length of the step it starts (0 for the last)."""
-    return np.append(np.diff(result.t), 0.0)
+    """Time weight δt of each integration point (trapezoidal rule).
+
+    Each point weighs half of each step beside it, so the weights sum to the duration
+    and the final point, where a run may end past a limit, weighs half its step.
+    """
+    dt = np.diff(result.t)
+    return 0.5 * (np.append(dt, 0.0) + np.insert(dt, 0, 0.0))
 
 
 def evaluate_constraints(
@@ -195,11 +203,27 @@ def evaluate_constraints(
             value, unit = error_at(i, int(result.entry_index[j])) - eps, "error"  # (9)
         else:
             value, unit = error_at(i, int(result.removal_index[j])) - eps, "error"  # (10)
-        out.append(Constraint(label, float(value), "sequencing", unit))
+        out.append(
+            Constraint(
+                label,
+                float(value),
+                "sequencing",
+                unit,
+                natural_scale=eps if unit == "error" else None,
+            )
+        )
     for k, spec in enumerate(mission.tasks):
         if not spec.optional:
             value = error_at(k, int(result.removal_index[k])) - spec.tolerance  # (8b)
-            out.append(Constraint(f"termination:{spec.name}", value, "sequencing", "error"))
+            out.append(
+                Constraint(
+                    f"termination:{spec.name}",
+                    value,
+                    "sequencing",
+                    "error",
+                    natural_scale=spec.tolerance,
+                )
+            )
     for k, spec in enumerate(mission.tasks):
         out.append(
             Constraint(f"entry_after_start:{spec.name}", -float(sched.entry[k]), "sequencing", "s")
@@ -215,7 +239,7 @@ def evaluate_constraints(
         out.append(
             Constraint(
                 f"removal_before_end:{spec.name}",
-                float(sched.removal[k] - sched.duration),
+                float(sched.removal[k] - sched.end),  # (7e) tF ≤ tEnd
                 "sequencing",
                 "s",
             )

@@ -48,7 +48,16 @@ class AdaptiveGain:
 
     def __call__(self, error_norm: float) -> float:
         """Gain λ at error norm ‖e‖."""
-        span = self.lambda_f - self.lambda_i
-        if span <= 0.0:
-            return self.lambda_i
-        return span * math.exp(-error_norm * self.beta / span) + self.lambda_i
+        return gain_value(self.lambda_i, self.lambda_f, self.beta, error_norm)
+
+
+def gain_value(lambda_i: float, lambda_f: float, beta: float, error_norm: float) -> float:
+    """Eq. (5) without validation, for simulations of candidate schedules.
+
+    An optimizer may try λI > λF (eq. (8c) is one of its constraints, not a bound); the
+    gain is then the constant λI, the limit of eq. (5) as λF − λI → 0⁺.
+    """
+    span = lambda_f - lambda_i
+    if span <= 0.0:
+        return lambda_i
+    return span * math.exp(-error_norm * beta / span) + lambda_i

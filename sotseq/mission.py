@@ -384,6 +384,10 @@ def _load_robot(p: _Problems, spec: Any, base_dir: Path) -> RobotModel | None:
     if not isinstance(locked, list | Mapping):
         p.add("robot.locked_joints", "must be a list of joint names or a name -> value map")
         return None
+    if isinstance(locked, Mapping) and any(
+        _number(p, f"robot.locked_joints.{j}", v) is None for j, v in locked.items()
+    ):
+        return None
     base = _pose(p, "robot.base", spec["base"]) if "base" in spec else None
     dirs = spec.get("package_dirs", [])
     if not isinstance(dirs, list):
@@ -410,7 +414,9 @@ def _target_frame_ok(
     if not isinstance(name, str):
         p.add(where, f"must be a frame name, got {name!r}")
     elif name not in frames and not robot.model.existFrame(name):
-        valid = sorted(frames) + robot.frame_names
+        # 'can.grsp': list the frames of object 'can' (the robot's would hide them)
+        own = [f for f in frames if f.partition(".")[0] == name.partition(".")[0]]
+        valid = own or sorted(frames) + robot.frame_names
         p.add(where, str(NotFoundError("frame", name, valid)))
 
 
@@ -577,7 +583,7 @@ def _parse_objects(p: _Problems, raw: Any, robot: RobotModel | None) -> list[Obj
                 if start is not None:
                     attach = Attachment(str(a.get("frame")), start, end)
         color = obj.get("color", (0.7, 0.7, 0.75, 1.0))
-        col = _vector(p, f"{where}.color", list(color), 4)
+        col = _vector(p, f"{where}.color", color, 4)
         if kind in SHAPES and size is not None and pose is not None:
             out.append(
                 ObjectSpec(
@@ -593,9 +599,20 @@ def _parse_objects(p: _Problems, raw: Any, robot: RobotModel | None) -> list[Obj
                 )
             )
     known = {o.name for o in out}
+    parents = {o.name: o.parent for o in out}
     for o in out:
         if o.parent is not None and o.parent not in known:
             p.add(f"object '{o.name}'.parent", str(NotFoundError("object", o.parent, known)))
+        chain, r = [o.name], o.parent
+        while r in parents and r not in chain:
+            chain.append(r)
+            r = parents[r]
+        if r is not None and r in chain:
+            p.add(
+                f"object '{o.name}'.parent",
+                f"parents form a cycle ({' -> '.join([*chain, r])}); a chain must end at an "
+                "object without a parent",
+            )
         if o.parent is not None and (o.hinge is not None or o.attach is not None):
             p.add(
                 f"object '{o.name}'",
@@ -636,7 +653,7 @@ def mission_from_dict(data: Any, base_dir: Path = Path("."), source: Path | None
         raise MissionError(["mission: must be a mapping with name, robot, tasks"])
     p.keys("mission", data, _TOP, {"name", "robot", "tasks"})
     name = data.get("name")
-    if not isinstance(name, str) or not name:
+    if "name" in data and (not isinstance(name, str) or not name):
         p.add("mission.name", "must be a non-empty string")
     robot = _load_robot(p, data.get("robot"), base_dir) if "robot" in data else None
     dt = _number(p, "mission.dt", data.get("dt", 0.005), positive=True) or 0.005
@@ -667,7 +684,8 @@ def mission_from_dict(data: Any, base_dir: Path = Path("."), source: Path | None
     raw_tasks = data.get("tasks")
     tasks: list[TaskSpec] = []
     if not isinstance(raw_tasks, list) or not raw_tasks:
-        p.add("mission.tasks", "must be a non-empty list")
+        if "tasks" in data:
+            p.add("mission.tasks", "must be a non-empty list")
         raw_tasks = []
     seen: set[str] = set()
     for k, raw in enumerate(raw_tasks):
@@ -744,19 +762,23 @@ def mission_from_dict(data: Any, base_dir: Path = Path("."), source: Path | None
         p.add("tasks", f"tasks {', '.join(dup)} share a priority; priorities must be distinct")
     tasks.sort(key=lambda t: t.priority)
     task_names = [t.name for t in tasks]
+    # tasks with a problem of their own still count as names (no misleading second line)
+    known_tasks = task_names + sorted(seen - set(task_names))
 
     # -- attachments refer to tasks ---------------------------------------------------
     for o in objects:
         if o.attach is None:
             continue
         for ev in (o.attach.start, o.attach.end):
-            if ev is not None and ev[0] not in task_names:
-                p.add(f"object '{o.name}'.attach", str(NotFoundError("task", ev[0], task_names)))
+            if ev is not None and ev[0] not in known_tasks:
+                p.add(f"object '{o.name}'.attach", str(NotFoundError("task", ev[0], known_tasks)))
 
-    relations = _parse_relations(p, data.get("relations"), task_names)
+    relations = _parse_relations(p, data.get("relations"), known_tasks)
     if not p.lines:
         _check_orderings(p, tasks, relations)
-    constraints = _parse_constraints(p, data.get("constraints"), robot, object_names)
+    # an object with its own problem is still a known name (no second, misleading line)
+    declared = object_names | set(raw_objects)
+    constraints = _parse_constraints(p, data.get("constraints"), robot, declared)
     if p.lines:
         raise MissionError(p.lines)
     assert robot is not None  # for mypy: any robot problem was reported above
@@ -925,7 +947,11 @@ def _parse_constraints(
         scale = 1.0
     gap = _number(p, "constraints.grasp_gap", raw.get("grasp_gap", 0.01), positive=True)
     collisions = []
-    for k, col in enumerate(raw.get("collisions") or []):
+    raw_collisions = raw.get("collisions") or []
+    if not isinstance(raw_collisions, list):
+        p.add("constraints.collisions", "must be a list of {robot: [links], object, margin}")
+        raw_collisions = []
+    for k, col in enumerate(raw_collisions):
         where = f"constraints.collisions[{k}]"
         if not isinstance(col, Mapping):
             p.add(where, "must be {robot: [links], object: name, margin}")
@@ -939,7 +965,7 @@ def _parse_constraints(
             p.add(where, "robot and object must be names or lists of names")
             continue
         for o in objs:
-            if o not in object_names:
+            if str(o) not in object_names:
                 p.add(f"{where}.object", str(NotFoundError("object", str(o), object_names)))
         if robot is not None:
             for link in links:

@@ -21,6 +21,7 @@ from scipy.optimize import brentq
 
 from sotseq.configuration import Configuration
 from sotseq.errors import SotseqError
+from sotseq.gain import gain_value
 from sotseq.mission import Mission
 from sotseq.scene import Scene, SceneState
 from sotseq.schedule import Schedule
@@ -192,7 +193,13 @@ def simulate(
     if dt <= 0:
         raise SotseqError(f"dt must be > 0, got {dt}")
     n_tasks = len(mission.tasks)
-    gains = [schedule.gain(k) for k in range(n_tasks)]
+    sched_li, sched_lf, sched_beta = schedule.lambda_i, schedule.lambda_f, schedule.beta
+    if (
+        np.any(schedule.lambda_i <= 0)
+        or np.any(schedule.lambda_f <= 0)
+        or np.any(schedule.beta <= 0)
+    ):
+        raise SotseqError("gains must be > 0 (eq. 5)")
     t, entry_idx, removal_idx = integration_points(schedule, dt)
     N = t.size
     run = Run(mission)
@@ -245,7 +252,10 @@ def simulate(
         qd = np.zeros(robot.nv)
         if ids.size:
             jac = [results[k][1] for k in ids]
-            refs = [-gains[k](norms[k]) * results[k][0] for k in ids]
+            refs = [
+                -gain_value(sched_li[k], sched_lf[k], sched_beta[k], norms[k]) * results[k][0]
+                for k in ids
+            ]
             qd = hierarchical_solve(jac, refs)
         q_log[n], qd_log[n], err_log[n], act_log[n] = q, qd, norms, active
         pose_log[n], hinge_log[n], gap_log[n] = run.snapshot()
@@ -272,3 +282,21 @@ def simulate(
         schedule=schedule,
         dt=dt,
     )
+
+
+#: Simulator names accepted by :func:`get_simulator`.
+SIMULATOR_NAMES = ("reference", "fast")
+
+
+def get_simulator(name: str) -> Callable[..., SimulationResult]:
+    """The simulator called ``name``: ``reference`` (this module) or ``fast`` (compiled).
+
+    Both take ``(mission, schedule, dt=None)`` and return a :class:`SimulationResult`.
+    """
+    if name == "reference":
+        return simulate
+    if name == "fast":
+        from sotseq.fast.simulator import simulate_fast
+
+        return simulate_fast
+    raise SotseqError(f"unknown simulator '{name}'; valid: {', '.join(SIMULATOR_NAMES)}")

@@ -1,0 +1,740 @@
+"""The time-optimal schedule: problem (7) of the paper, built then solved.
+
+:func:`build_problem` gives an inspectable :class:`Problem` (variables with bounds and
+names, constraints with names and scales) without solving it; :func:`solve` solves it
+with an SQP method (SciPy's SLSQP, the nearest equivalent of the paper's MATLAB SQP).
+
+Variables per task: timing (relative delays dtI, dtF of eqs. (12)–(13) by default, or
+absolute tI, tF) and gains λI, λF, β; plus tEnd. The objective is tEnd itself, given
+implicitly by the constraints tF_i ≤ tEnd (7e), not as a non-smooth max. Constraints:
+sequencing (6), (8)–(10), robot (11) aggregated and per task; (14)–(15) are bounds.
+Every constraint is scaled by its magnitude at x0 ("Technical aspects").
+
+The optimizer does not know how gradients are obtained: a :class:`GradientMethod`
+returns the constraint Jacobian. Finite differences (forward or central, in parallel
+processes) are the paper's method.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import signal
+import time
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+from scipy.optimize import minimize
+
+from sotseq.baseline import sequential_baseline
+from sotseq.constraints import Constraint, evaluate_constraints
+from sotseq.errors import SotseqError
+from sotseq.mission import GAIN_PARAMETERS, Mission
+from sotseq.schedule import Schedule, from_relative, to_relative
+from sotseq.simulator import SimulationResult, get_simulator
+
+TIMINGS = ("relative", "absolute")
+#: Constraints replaced by bounds (14)–(15) in the relative parameterization.
+_IMPLIED_BY_BOUNDS = ("entry_after_start:", "removal_after_entry:")
+#: Smallest dtF, the strict inequality (15) as a bound [s].
+MIN_DURATION = 1e-2
+#: Bounds of the gains [1/s] and of β.
+GAIN_BOUNDS = (1e-2, 100.0)
+BETA_BOUNDS = (1e-2, 1e4)
+#: Largest λ·dt allowed: beyond it the Euler error, not the controller, sets the timing
+#: (an optimizer would exploit it, and the dt/5 verification would fail).
+MAX_GAIN_STEP = 0.1
+#: Times and delays are bounded by this factor times the start's duration.
+TIME_BOUND_FACTOR = 2.0
+#: Iterates less violated than this are pulled back to feasibility by bisection.
+RESTORE_BELOW = 1.0
+#: Largest scaled violation that counts as feasible.
+FEASIBILITY = 1e-6
+#: Natural magnitude of each constraint unit, the floor of the scaling ("s": in dt).
+_UNIT_FLOORS = {"s": 1.0, "rad": 1e-2, "ratio": 1e-2, "m": 1e-2, "1/s": 1e-1}
+
+
+class Interrupted(Exception):
+    """Raised inside an evaluation when SIGINT or SIGTERM asked the solver to stop."""
+
+
+@dataclass
+class Evaluation:
+    """One simulation of a candidate x.
+
+    Attributes:
+        x: The free variables.
+        schedule: Its absolute schedule.
+        result: The simulation.
+        constraints: Every named constraint value (raw units).
+        g: The scaled constraint vector of the problem, g ≤ 0 (margin included).
+    """
+
+    x: np.ndarray
+    schedule: Schedule
+    result: SimulationResult
+    constraints: list[Constraint]
+    g: np.ndarray
+
+    @property
+    def objective(self) -> float:
+        """The objective, tEnd [s]."""
+        return float(self.schedule.end)
+
+    @property
+    def max_violation(self) -> float:
+        """Largest scaled constraint value (≤ 0 when feasible)."""
+        return float(np.max(self.g)) if self.g.size else 0.0
+
+
+@dataclass
+class Problem:
+    """Problem (7) for one mission, ready to solve or inspect.
+
+    Attributes:
+        mission: The mission.
+        timing: ``relative`` (eqs. 12–13) or ``absolute``.
+        variable_names: Names of the free variables, e.g. ``dtI:reach_left``.
+        lower: Lower bounds of the free variables.
+        upper: Upper bounds.
+        x0: Starting point (the sequential baseline unless given).
+        constraint_names: Names of the constraints g ≤ 0, in vector order.
+        scale: Magnitude of each constraint at x0 (floored), used to normalize.
+        simulator: Simulator name (``fast`` or ``reference``).
+        margin: Safety margin on the scaled constraints that depend on the Euler step
+            (errors at events, velocities, collisions): g/scale ≤ −margin.
+        dt: Euler step [s].
+    """
+
+    mission: Mission
+    timing: str
+    variable_names: list[str]
+    lower: np.ndarray
+    upper: np.ndarray
+    x0: np.ndarray
+    constraint_names: list[str]
+    scale: np.ndarray
+    simulator: str
+    margin: float
+    dt: float
+    margins: np.ndarray = field(repr=False)
+    full0: np.ndarray = field(repr=False)
+    free: np.ndarray = field(repr=False)
+    evaluations: int = 0
+    simulation_time: float = 0.0
+    best: Evaluation | None = field(default=None, repr=False)
+    stop_requested: bool = False
+    _cache: dict[bytes, Evaluation] = field(default_factory=dict, repr=False)
+
+    @property
+    def n_variables(self) -> int:
+        """Number of free variables."""
+        return len(self.variable_names)
+
+    @property
+    def n_constraints(self) -> int:
+        """Number of constraints g ≤ 0 (bounds not counted)."""
+        return len(self.constraint_names)
+
+    @property
+    def end_index(self) -> int:
+        """Index of tEnd in x."""
+        return self.variable_names.index("t_end")
+
+    def full(self, x: np.ndarray) -> np.ndarray:
+        """All 5n + 1 parameters, fixed ones at their x0 values."""
+        full = self.full0.copy()
+        full[self.free] = x
+        return full
+
+    def schedule(self, x: np.ndarray) -> Schedule:
+        """The absolute schedule of x."""
+        p = self.full(np.asarray(x, dtype=float))
+        n = len(self.mission.tasks)
+        cols = p[:-1].reshape(n, 5)
+        if self.timing == "relative":
+            return from_relative(
+                self.mission,
+                cols[:, 0],
+                cols[:, 1],
+                cols[:, 2],
+                cols[:, 3],
+                cols[:, 4],
+                float(p[-1]),
+            )
+        return Schedule(
+            cols[:, 0].copy(),
+            cols[:, 1].copy(),
+            cols[:, 2].copy(),
+            cols[:, 3].copy(),
+            cols[:, 4].copy(),
+            float(p[-1]),
+        )
+
+    def evaluate(self, x: np.ndarray) -> Evaluation:
+        """Simulate x and evaluate every constraint (cached on x)."""
+        x = np.array(x, dtype=float)  # a copy: SLSQP reuses its arrays in place
+        key = x.tobytes()
+        if key in self._cache:
+            return self._cache[key]
+        if self.stop_requested:
+            raise Interrupted
+        ev = _simulate_and_scale(self, x)
+        self.evaluations += 1
+        if len(self._cache) > 256:
+            self._cache.clear()
+        self._cache[key] = ev
+        if ev.max_violation <= FEASIBILITY and (
+            self.best is None or ev.objective < self.best.objective
+        ):
+            self.best = ev
+        return ev
+
+    def set_margins(self, margins: np.ndarray) -> None:
+        """Replace the per-constraint margins; forgets cached evaluations and the best."""
+        self.margins = np.asarray(margins, dtype=float)
+        self._cache.clear()
+        self.best = None
+
+    def scaled(self, constraints: list[Constraint]) -> np.ndarray:
+        """The problem's scaled g (margins included) from named constraint values."""
+        by_name = {c.name: c.value for c in constraints}
+        values = np.array([by_name[n] for n in self.constraint_names])
+        return values / self.scale + self.margins
+
+    def describe(self) -> str:
+        """A readable listing of variables (with bounds) and constraints."""
+        lines = [
+            f"problem for mission '{self.mission.name}' ({self.timing} timing): "
+            f"{self.n_variables} variables, {self.n_constraints} constraints"
+        ]
+        for name, lo, hi, x in zip(
+            self.variable_names, self.lower, self.upper, self.x0, strict=True
+        ):
+            lines.append(f"  var {name:32s} [{lo:g}, {hi:g}]  x0 = {x:.4g}")
+        for name, s in zip(self.constraint_names, self.scale, strict=True):
+            lines.append(f"  con {name:60s} scale {s:.3g}")
+        return "\n".join(lines)
+
+
+def _raw_values(problem: Problem, result: SimulationResult) -> list[Constraint]:
+    cons = evaluate_constraints(problem.mission, result)
+    return [
+        c
+        for c in cons
+        if not (problem.timing == "relative" and c.name.startswith(_IMPLIED_BY_BOUNDS))
+    ]
+
+
+def _step_sensitive(c: Constraint) -> bool:
+    """Whether a constraint's value moves with the Euler step (it gets the margin)."""
+    return c.unit == "error" or c.name.startswith(("velocity_limits", "collision:", "grasp_gap:"))
+
+
+def _simulate_and_scale(problem: Problem, x: np.ndarray) -> Evaluation:
+    sched = problem.schedule(x)
+    t0 = time.perf_counter()
+    result = get_simulator(problem.simulator)(problem.mission, sched, problem.dt)
+    cons = _raw_values(problem, result)
+    problem.simulation_time += time.perf_counter() - t0
+    values = np.array([c.value for c in cons])
+    g = values / problem.scale + problem.margins
+    return Evaluation(x, sched, result, cons, g)
+
+
+def _parameter_names(mission: Mission, timing: str) -> list[str]:
+    a, b = ("dtI", "dtF") if timing == "relative" else ("tI", "tF")
+    names = []
+    for t in mission.tasks:
+        names += [
+            f"{a}:{t.name}",
+            f"{b}:{t.name}",
+            f"lambda_i:{t.name}",
+            f"lambda_f:{t.name}",
+            f"beta:{t.name}",
+        ]
+    return [*names, "t_end"]
+
+
+def build_problem(
+    mission: Mission,
+    *,
+    timing: str = "relative",
+    simulator: str = "fast",
+    start: Schedule | None = None,
+    margin: float = 0.0,
+    dt: float | None = None,
+    scale_floor: float = 1.0,
+    stretch: float = 0.05,
+) -> Problem:
+    """Build problem (7) for ``mission`` without solving it.
+
+    Args:
+        mission: The mission (its ``fixed:`` fields freeze parameters).
+        timing: ``relative`` (default, eqs. 12–15) or ``absolute`` (eq. 8a).
+        simulator: ``fast`` or ``reference``.
+        start: Starting schedule (default: the sequential baseline).
+        margin: Safety margin on the scaled constraints that depend on the Euler step
+            (errors at events (8b), (9), (10); velocities; collisions; grasp gap):
+            g/scale ≤ −margin. Joint limits, times and gains get none (a joint may start
+            at its limit, and linear constraints are exact).
+        dt: Euler step [s] (default: the mission's).
+        stretch: Time factor applied to the start: every entry and removal time times
+            (1 + stretch). The baseline removes each task exactly at its regulation, on
+            the boundary of (8b) and (9); stretching it puts the start strictly inside,
+            as the safety margin needs.
+        scale_floor: Factor on each constraint's natural magnitude (ε for errors, dt for
+            times, 1 cm, 0.01 rad...), the smallest scale.
+
+    Raises:
+        SotseqError: Unknown timing or simulator, or a start the timing cannot represent.
+    """
+    if timing not in TIMINGS:
+        raise SotseqError(f"unknown timing '{timing}'; valid: {', '.join(TIMINGS)}")
+    get_simulator(simulator)
+    if margin < 0:
+        raise SotseqError(f"margin must be >= 0, got {margin}")
+    dt = float(dt if dt is not None else mission.dt)
+    sched = start if start is not None else sequential_baseline(mission, dt)
+    if stretch > 0:
+        sched = sched.with_times(
+            sched.entry * (1 + stretch), sched.removal * (1 + stretch), sched.end * (1 + stretch)
+        )
+    n = len(mission.tasks)
+    if timing == "relative":
+        a, b = to_relative(mission, sched)
+        if np.any(a < -1e-9):
+            bad = [mission.task_names[k] for k in np.flatnonzero(a < -1e-9)]
+            raise SotseqError(
+                f"the start schedule enters {', '.join(bad)} before their "
+                "begin-begin/end-begin predecessors: use --timing absolute"
+            )
+        a = np.maximum(a, 0.0)
+    else:
+        a, b = sched.entry, sched.removal
+    cols = np.stack([a, b, sched.lambda_i, sched.lambda_f, sched.beta], axis=1)
+    full0 = np.append(cols.reshape(-1), sched.end)
+    names = _parameter_names(mission, timing)
+    lo = np.zeros(5 * n + 1)
+    hi = np.full(5 * n + 1, np.inf)
+    horizon = TIME_BOUND_FACTOR * sched.duration
+    hi[:-1:5] = hi[1:-1:5] = hi[-1] = horizon  # times and delays
+    for k in range(n):
+        lo[5 * k + 1] = MIN_DURATION if timing == "relative" else 0.0
+        lo[5 * k + 2 : 5 * k + 4] = GAIN_BOUNDS[0]
+        hi[5 * k + 2 : 5 * k + 4] = min(GAIN_BOUNDS[1], MAX_GAIN_STEP / dt)
+        lo[5 * k + 4], hi[5 * k + 4] = BETA_BOUNDS
+    fixed = set()
+    for k, t in enumerate(mission.tasks):
+        for param in t.fixed:
+            slot = {"entry": 0, "removal": 1, **{g: 2 + i for i, g in enumerate(GAIN_PARAMETERS)}}[
+                param
+            ]
+            fixed.add(5 * k + slot)
+    free = np.array([i for i in range(5 * n + 1) if i not in fixed], dtype=int)
+    full0 = np.clip(full0, lo, hi)
+    problem = Problem(
+        mission=mission,
+        timing=timing,
+        variable_names=[names[i] for i in free],
+        lower=lo[free],
+        upper=hi[free],
+        x0=full0[free].copy(),
+        constraint_names=[],
+        scale=np.ones(0),
+        simulator=simulator,
+        margin=float(margin),
+        margins=np.zeros(0),
+        dt=dt,
+        full0=full0,
+        free=free,
+    )
+    result = get_simulator(simulator)(mission, problem.schedule(problem.x0), dt)
+    cons = _raw_values(problem, result)
+    problem.constraint_names = [c.name for c in cons]
+    problem.margins = np.array([margin if _step_sensitive(c) else 0.0 for c in cons])
+    floors = [
+        c.natural_scale
+        if c.natural_scale is not None
+        else _UNIT_FLOORS.get(c.unit, 1.0) * (dt if c.unit == "s" else 1.0)
+        for c in cons
+    ]
+    problem.scale = np.maximum(np.abs([c.value for c in cons]), scale_floor * np.array(floors))
+    return problem
+
+
+# ---------------------------------------------------------------------------------------
+# Gradients
+# ---------------------------------------------------------------------------------------
+
+
+class GradientMethod(Protocol):
+    """Returns the Jacobian of the scaled constraints g(x), shape (m, n)."""
+
+    def __call__(self, problem: Problem, x: np.ndarray) -> np.ndarray:
+        """∂g/∂x at x."""
+        ...
+
+
+_WORKER_PROBLEM: Problem | None = None
+
+
+def _worker_eval(xs: list[np.ndarray]) -> list[np.ndarray]:
+    assert _WORKER_PROBLEM is not None
+    return [_simulate_and_scale(_WORKER_PROBLEM, x).g for x in xs]
+
+
+def fd_steps(problem: Problem, x: np.ndarray) -> np.ndarray:
+    """Finite-difference step per variable.
+
+    One Euler step for times (below it the constraints are rough), 1e-3 relative for gains.
+    """
+    steps = np.empty(x.size)
+    for k, name in enumerate(problem.variable_names):
+        if name.startswith(("lambda", "beta")):
+            steps[k] = 1e-3 * max(abs(x[k]), 1.0)
+        else:
+            steps[k] = problem.dt
+    return steps
+
+
+class FiniteDifferences:
+    """Forward or central differences, the columns spread over worker processes.
+
+    Args:
+        scheme: ``forward`` (n simulations) or ``central`` (2n).
+        workers: Processes (default: every core). 1 runs in this process.
+    """
+
+    def __init__(self, scheme: str = "forward", workers: int | None = None) -> None:
+        if scheme not in ("forward", "central"):
+            raise SotseqError(f"unknown difference scheme '{scheme}'; valid: forward, central")
+        self.scheme = scheme
+        self.workers = workers or os.cpu_count() or 1
+        self._pool: ProcessPoolExecutor | None = None
+        self._pool_problem: Problem | None = None
+        self.simulations = 0
+
+    def _map(self, problem: Problem, xs: list[np.ndarray]) -> list[np.ndarray]:
+        self.simulations += len(xs)
+        if self.workers <= 1 or len(xs) < 2:
+            return [_simulate_and_scale(problem, x).g for x in xs]
+        global _WORKER_PROBLEM
+        if self._pool is None or self._pool_problem is not problem:
+            self.close()
+            _WORKER_PROBLEM = problem  # inherited by the forked workers
+            self._pool = ProcessPoolExecutor(
+                self.workers,
+                mp_context=multiprocessing.get_context("fork"),
+                initializer=_ignore_sigint,
+            )
+            self._pool_problem = problem
+        chunks = [xs[i :: self.workers] for i in range(self.workers)]
+        parts = list(self._pool.map(_worker_eval, chunks))
+        out: list[np.ndarray] = [np.empty(0)] * len(xs)
+        for i, part in enumerate(parts):
+            for j, g in enumerate(part):
+                out[i + j * self.workers] = g
+        return out
+
+    def close(self) -> None:
+        """Shut the worker processes down."""
+        if self._pool is not None:
+            self._pool.shutdown(cancel_futures=True)
+            self._pool = None
+
+    def __call__(self, problem: Problem, x: np.ndarray) -> np.ndarray:
+        """∂g/∂x by differences; steps flip sign at an upper bound."""
+        x = np.asarray(x, dtype=float)
+        h = fd_steps(problem, x)
+        h = np.where(x + h > problem.upper, -h, h)
+        if self.scheme == "forward":
+            g0 = problem.evaluate(x).g
+            xs = [x + h[k] * _unit(x.size, k) for k in range(x.size)]
+            gs = self._map(problem, xs)
+            return np.stack([(g - g0) / h[k] for k, g in enumerate(gs)], axis=1)
+        xs = [x + s * h[k] * _unit(x.size, k) for k in range(x.size) for s in (1, -1)]
+        gs = self._map(problem, xs)
+        return np.stack([(gs[2 * k] - gs[2 * k + 1]) / (2 * h[k]) for k in range(x.size)], axis=1)
+
+
+def _unit(n: int, k: int) -> np.ndarray:
+    e = np.zeros(n)
+    e[k] = 1.0
+    return e
+
+
+def _ignore_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+# ---------------------------------------------------------------------------------------
+# Solving
+# ---------------------------------------------------------------------------------------
+
+
+@dataclass
+class IterationRecord:
+    """One solver iteration, for ``optimization.json`` and progress lines."""
+
+    iteration: int
+    objective: float
+    max_violation: float
+    step: float
+    elapsed: float
+    simulations: int
+    worst: str = ""
+    best_feasible: float | None = None
+
+
+@dataclass
+class Result:
+    """Outcome of :func:`solve`, in SciPy's ``OptimizeResult`` vocabulary.
+
+    Attributes:
+        x: Best feasible point found (else the least infeasible).
+        success: A feasible point better than or equal to x0 was found and the solver
+            converged.
+        status: ``converged``, ``max_iter``, ``interrupted``, ``infeasible`` or ``failed``.
+        message: The solver's message.
+        nit: Iterations (over all starts).
+        nfev: Simulations run (objective/constraint evaluations and differences).
+        feasible: Whether x satisfies every constraint.
+        schedule: The schedule of x.
+        evaluation: The evaluation of x.
+        history: Per-iteration records.
+        wall_time: Total time [s].
+        simulation_time: Time spent simulating in this process [s].
+        gradient_time: Time spent in the gradient method [s].
+        starts: Final objective of each start (multi-start spread).
+    """
+
+    x: np.ndarray
+    success: bool
+    status: str
+    message: str
+    nit: int
+    nfev: int
+    feasible: bool
+    schedule: Schedule
+    evaluation: Evaluation
+    history: list[IterationRecord]
+    wall_time: float
+    simulation_time: float
+    gradient_time: float
+    starts: list[dict[str, Any]]
+
+
+@contextmanager
+def _stop_on_signals(problem: Problem) -> Iterator[None]:
+    """SIGINT/SIGTERM set a flag; the next evaluation raises :class:`Interrupted`."""
+
+    def handler(_signum: int, _frame: object) -> None:
+        problem.stop_requested = True
+
+    old = {}
+    try:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            old[sig] = signal.signal(sig, handler)
+    except ValueError:  # not in the main thread: no signal handling
+        pass
+    try:
+        yield
+    finally:
+        for sig, h in old.items():
+            signal.signal(sig, h)
+
+
+def solve(
+    problem: Problem,
+    *,
+    gradient: GradientMethod | None = None,
+    max_iter: int = 100,
+    starts: int = 1,
+    seed: int = 0,
+    progress: Callable[[IterationRecord], None] | None = None,
+    ftol: float = 1e-5,
+    x_start: np.ndarray | None = None,
+) -> Result:
+    """Solve problem (7) with SLSQP, from x0 and ``starts − 1`` perturbed points.
+
+    Args:
+        problem: From :func:`build_problem`.
+        gradient: Constraint Jacobian method (default: parallel forward differences).
+        max_iter: SLSQP iterations per start.
+        starts: Number of starts (x0, then random perturbations of its delays and gains).
+        seed: Seed of the perturbations.
+        progress: Called after each iteration.
+        ftol: SLSQP's precision goal on tEnd [s].
+        x_start: First start (default x0); x0 is still evaluated first, so that a
+            feasible point is known for restoration.
+    """
+    owned = gradient is None
+    grad: GradientMethod = gradient if gradient is not None else FiniteDifferences()
+    t_start = time.perf_counter()
+    history: list[IterationRecord] = []
+    grad_time = [0.0]
+    rng = np.random.default_rng(seed)
+    status, message, nit = "failed", "", 0
+    start_records: list[dict[str, Any]] = []
+    e_end = _unit(problem.n_variables, problem.end_index)
+
+    def fun(x: np.ndarray) -> tuple[float, np.ndarray]:
+        return float(x[problem.end_index]), e_end
+
+    def cons(x: np.ndarray) -> np.ndarray:
+        return -problem.evaluate(x).g
+
+    def cons_jac(x: np.ndarray) -> np.ndarray:
+        t0 = time.perf_counter()
+        J = grad(problem, x)
+        grad_time[0] += time.perf_counter() - t0
+        return -J
+
+    bounds = [
+        (float(lo), float(hi) if np.isfinite(hi) else None)
+        for lo, hi in zip(problem.lower, problem.upper, strict=True)
+    ]
+    try:
+        with _stop_on_signals(problem):
+            for s in range(max(1, starts)):
+                if s == 0:
+                    problem.evaluate(problem.x0)
+                    x0 = (problem.x0 if x_start is None else np.asarray(x_start)).copy()
+                else:
+                    x0 = _perturb(problem, rng)
+                last = [x0.copy()]
+
+                def callback(xk: np.ndarray, last: list[np.ndarray] = last) -> None:
+                    ev = problem.evaluate(xk)
+                    best = problem.best
+                    if (
+                        best is not None
+                        and ev.max_violation > FEASIBILITY
+                        and ev.objective < best.objective
+                        and ev.max_violation < RESTORE_BELOW
+                    ):
+                        _restore(problem, best.x, xk)
+                    rec = IterationRecord(
+                        len(history) + 1,
+                        ev.objective,
+                        ev.max_violation,
+                        float(np.linalg.norm(xk - last[0])),
+                        time.perf_counter() - t_start,
+                        problem.evaluations + _fd_count(grad),
+                        problem.constraint_names[int(np.argmax(ev.g))] if ev.g.size else "",
+                        problem.best.objective if problem.best is not None else None,
+                    )
+                    last[0] = xk.copy()
+                    history.append(rec)
+                    if progress is not None:
+                        progress(rec)
+
+                res = minimize(
+                    fun,
+                    x0,
+                    jac=True,
+                    method="SLSQP",
+                    bounds=bounds,
+                    constraints=[{"type": "ineq", "fun": cons, "jac": cons_jac}],
+                    options={"maxiter": max_iter, "ftol": ftol},
+                    callback=callback,
+                )
+                if problem.best is not None:
+                    _restore(problem, problem.best.x, res.x)
+                nit += int(res.nit)
+                message = str(res.message)
+                status = (
+                    "converged" if res.success else ("max_iter" if res.status == 9 else "failed")
+                )
+                ev = problem.evaluate(res.x)
+                start_records.append(
+                    {
+                        "start": s,
+                        "objective": ev.objective,
+                        "max_violation": ev.max_violation,
+                        "status": status,
+                        "message": message,
+                        "iterations": int(res.nit),
+                    }
+                )
+    except Interrupted:
+        status, message = "interrupted", "stopped by a signal"
+    finally:
+        if owned and isinstance(grad, FiniteDifferences):
+            grad.close()
+    best = problem.best
+    if best is None:
+        best = (
+            min(problem._cache.values(), key=lambda e: e.max_violation)
+            if problem._cache
+            else _simulate_and_scale(problem, problem.x0)
+        )
+        feasible = False
+        if status != "interrupted":
+            status = "infeasible"
+    else:
+        feasible = True
+    x0_obj = float(problem.x0[problem.end_index])
+    success = feasible and status in ("converged", "max_iter") and best.objective <= x0_obj + 1e-9
+    return Result(
+        x=best.x,
+        success=success,
+        status=status,
+        message=message,
+        nit=nit,
+        nfev=problem.evaluations + _fd_count(grad),
+        feasible=feasible,
+        schedule=best.schedule,
+        evaluation=best,
+        history=history,
+        wall_time=time.perf_counter() - t_start,
+        simulation_time=problem.simulation_time,
+        gradient_time=grad_time[0],
+        starts=start_records,
+    )
+
+
+def _restore(problem: Problem, feasible: np.ndarray, target: np.ndarray, steps: int = 8) -> None:
+    """Bisect on the segment from a feasible point to the solver's last point.
+
+    SQP iterates on non-smooth, simulated constraints often stop slightly infeasible;
+    the furthest feasible point of the segment keeps most of their gain. Every point
+    tried is recorded as usual, so ``problem.best`` holds the result.
+    """
+    lo, hi = 0.0, 1.0
+    if problem.evaluate(target).max_violation <= FEASIBILITY:
+        return
+    for _ in range(steps):
+        mid = 0.5 * (lo + hi)
+        x = np.clip(feasible + mid * (target - feasible), problem.lower, problem.upper)
+        if problem.evaluate(x).max_violation <= FEASIBILITY:
+            lo = mid
+        else:
+            hi = mid
+
+
+def _fd_count(grad: object) -> int:
+    return int(getattr(grad, "simulations", 0))
+
+
+def _perturb(problem: Problem, rng: np.random.Generator) -> np.ndarray:
+    """x0 with delays and gains scaled by random factors in [0.7, 1.3]."""
+    x = problem.x0 * rng.uniform(0.7, 1.3, size=problem.n_variables)
+    x[problem.end_index] = problem.x0[problem.end_index] * 1.3
+    return np.clip(x, problem.lower, problem.upper)
+
+
+def constraint_table(
+    evaluation: Evaluation, names: Sequence[str] | None = None
+) -> list[tuple[str, float, bool]]:
+    """(name, raw value, holds) of the evaluation's constraints, optionally filtered."""
+    return [
+        (c.name, c.value, c.holds)
+        for c in evaluation.constraints
+        if names is None or c.name in names
+    ]

@@ -1,0 +1,202 @@
+"""End-to-end jobs behind the command line: optimize a mission, verify, write its files."""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from sotseq._io import write_json
+from sotseq.baseline import sequential_baseline
+from sotseq.constraints import evaluate_constraints
+from sotseq.errors import SotseqError
+from sotseq.mission import Mission
+from sotseq.optimize import FiniteDifferences, IterationRecord, Result, build_problem, solve
+from sotseq.outputs import write_run
+from sotseq.schedule import Schedule
+from sotseq.simulator import simulate
+from sotseq.verify import verify
+
+GRADIENTS = ("fd", "exact")
+
+
+@dataclass
+class Outcome:
+    """What :func:`optimize_mission` did.
+
+    Attributes:
+        exit_code: 0 optimized and verified, 3 no (verified) feasible schedule.
+        result: The solver's result.
+        baseline_duration: Duration of the sequential baseline [s].
+        verification: The dt/5 check (see :func:`sotseq.verify.verify`).
+        summary: The figures printed at the end.
+    """
+
+    exit_code: int
+    result: Result
+    baseline_duration: float
+    verification: dict[str, Any]
+    summary: dict[str, Any]
+
+
+def _print_progress(rec: IterationRecord) -> None:
+    best = f"{rec.best_feasible:8.3f} s" if rec.best_feasible is not None else "    none"
+    worst = f" ({rec.worst})" if rec.max_violation > 0 else ""
+    print(
+        f"  iter {rec.iteration:3d}  duration {rec.objective:8.3f} s  best feasible {best}"
+        f"  max violation {max(rec.max_violation, 0.0):8.2e}{worst}  step {rec.step:7.3f}"
+        f"  elapsed {rec.elapsed:6.1f} s",
+        flush=True,
+    )
+
+
+def optimize_mission(
+    mission: Mission,
+    out: str | os.PathLike[str],
+    *,
+    gradient: str = "fd",
+    fd_scheme: str = "forward",
+    max_iter: int = 60,
+    start: Schedule | None = None,
+    starts: int = 1,
+    margin: float = 0.02,
+    timing: str = "relative",
+    simulator: str = "fast",
+    workers: int | None = None,
+    progress: Callable[[IterationRecord], None] | None = _print_progress,
+    log: Callable[[str], None] = print,
+) -> Outcome:
+    """Baseline, optimization, verification at dt/5, and every output file in ``out``.
+
+    Raises:
+        SotseqError: Bad options (unknown gradient, timing, simulator...).
+    """
+    if gradient not in GRADIENTS:
+        raise SotseqError(f"unknown gradient '{gradient}'; valid: {', '.join(GRADIENTS)}")
+    if gradient == "exact":
+        raise SotseqError(
+            "exact gradients are not available yet (the compiled sensitivity "
+            "core is still open work); use --gradient fd"
+        )
+    if max_iter < 1 or starts < 1:
+        raise SotseqError("--max-iter and --starts must be >= 1")
+    t0 = time.perf_counter()
+    out = Path(out)
+    baseline = sequential_baseline(mission)
+    base_run = simulate(mission, baseline)
+    base_cons = evaluate_constraints(mission, base_run)
+    base_bad = [c.name for c in base_cons if not c.holds]
+    if base_bad and start is None:
+        log(
+            f"warning: the sequential baseline is not feasible ({', '.join(base_bad)}); the "
+            "optimizer starts from an infeasible point"
+        )
+    log(f"baseline: {baseline.duration:.3f} s")
+    problem = build_problem(
+        mission, timing=timing, simulator=simulator, start=start or baseline, margin=margin
+    )
+    log(
+        f"problem: {problem.n_variables} parameters, {problem.n_constraints} constraints "
+        f"({timing} timing, {simulator} simulator, {gradient} gradients, margin {margin})"
+    )
+    grad = FiniteDifferences(fd_scheme, workers)
+    try:
+        result = solve(problem, gradient=grad, max_iter=max_iter, starts=starts, progress=progress)
+    finally:
+        grad.close()
+    run = result.evaluation.result
+    all_cons = evaluate_constraints(mission, run)
+    check = verify(mission, result.schedule, problem.dt, coarse=run)
+    ratio = result.schedule.duration / baseline.duration
+    verified = result.feasible and check["passed"]
+    exit_code = 0 if verified and result.status != "interrupted" else 3
+    if result.status == "interrupted" and result.feasible:
+        exit_code = 0 if check["passed"] else 3
+    summary = {
+        "baseline_duration": baseline.duration,
+        "optimized_duration": result.schedule.duration,
+        "ratio": ratio,
+        "parameters": problem.n_variables,
+        "constraints": problem.n_constraints,
+        "iterations": result.nit,
+        "simulations": result.nfev,
+        "optimization_wall_time": result.wall_time,
+        "status": result.status,
+        "feasible": result.feasible,
+        "verified": bool(check["passed"]),
+        "interrupted": result.status == "interrupted",
+    }
+    write_run(
+        out,
+        mission,
+        run,
+        all_cons,
+        title=f"{mission.name} (optimized)",
+        report_extra={"simulator": simulator, "optimization": summary, "verification": check},
+        schedule_extra={
+            "baseline_duration": baseline.duration,
+            "ratio": ratio,
+            "interrupted": result.status == "interrupted",
+        },
+    )
+    write_json(
+        out / "optimization.json",
+        {
+            "mission": mission.name,
+            "status": result.status,
+            "message": result.message,
+            "success": result.success,
+            "feasible": result.feasible,
+            "gradient": gradient,
+            "fd_scheme": fd_scheme,
+            "timing": timing,
+            "simulator": simulator,
+            "margin": margin,
+            "wall_time": result.wall_time,
+            "simulation_time_main_process": result.simulation_time,
+            "gradient_time": result.gradient_time,
+            "iterations": result.nit,
+            "simulations": result.nfev,
+            "baseline_duration": baseline.duration,
+            "optimized_duration": result.schedule.duration,
+            "ratio": ratio,
+            "variables": problem.variable_names,
+            "x": result.x.tolist(),
+            "constraints": problem.constraint_names,
+            "starts": result.starts,
+            "history": [vars(h) for h in result.history],
+            "total_wall_time": time.perf_counter() - t0,
+        },
+    )
+    if not result.feasible:
+        ev = result.evaluation
+        bad = [n for n, g in zip(problem.constraint_names, ev.g, strict=True) if g > 0]
+        log(f"no feasible schedule found; violated (with margin {margin}): {', '.join(bad)}")
+    elif not check["passed"]:
+        log(
+            f"verification at dt/5 FAILED: {', '.join(check['violated'])}; the schedule is an "
+            "artefact of the step: rerun with a larger --margin"
+        )
+    return Outcome(exit_code, result, baseline.duration, check, summary)
+
+
+def print_summary(outcome: Outcome, stream: Any = sys.stdout) -> None:
+    """The short table printed after an optimization."""
+    s = outcome.summary
+    rows = [
+        ("baseline duration", f"{s['baseline_duration']:.2f} s"),
+        ("optimized duration", f"{s['optimized_duration']:.2f} s"),
+        ("ratio", f"{s['ratio']:.3f}"),
+        ("parameters / constraints", f"{s['parameters']} / {s['constraints']}"),
+        ("optimization wall time", f"{s['optimization_wall_time']:.1f} s"),
+        ("iterations / simulations", f"{s['iterations']} / {s['simulations']}"),
+        ("solver status", s["status"]),
+        ("verification at dt/5", "passed" if s["verified"] else "FAILED"),
+    ]
+    width = max(len(r[0]) for r in rows)
+    for name, value in rows:
+        print(f"  {name:<{width}}  {value}", file=stream)
