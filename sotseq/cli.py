@@ -124,6 +124,12 @@ def _optimization_options(p: argparse.ArgumentParser, demo: bool = False) -> Non
     p.add_argument(
         "--workers", type=int, help="processes for finite differences (default: every core)"
     )
+    p.add_argument(
+        "--method",
+        choices=("slsqp", "trust-constr"),
+        default="slsqp",
+        help="SciPy SQP method (default: slsqp)",
+    )
 
 
 def _summary(mission: Mission) -> str:
@@ -234,6 +240,7 @@ def _dispatch(args: argparse.Namespace) -> int:
             timing=args.timing,
             simulator=args.simulator,
             workers=args.workers,
+            method=args.method,
         )
         print_summary(outcome)
         print(

@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 import numpy as np
-from scipy.optimize import minimize
+from scipy.optimize import BFGS, Bounds, NonlinearConstraint, minimize
 
 from sotseq.baseline import sequential_baseline
 from sotseq.constraints import Constraint, evaluate_constraints
@@ -38,6 +38,7 @@ from sotseq.schedule import Schedule, from_relative, to_relative
 from sotseq.simulator import SimulationResult, get_simulator
 
 TIMINGS = ("relative", "absolute")
+METHODS = ("slsqp", "trust-constr")
 #: Constraints replaced by bounds (14)–(15) in the relative parameterization.
 _IMPLIED_BY_BOUNDS = ("entry_after_start:", "removal_after_entry:")
 #: Smallest dtF, the strict inequality (15) as a bound [s].
@@ -177,7 +178,9 @@ class Problem:
 
     def evaluate(self, x: np.ndarray) -> Evaluation:
         """Simulate x and evaluate every constraint (cached on x)."""
-        x = np.array(x, dtype=float)  # a copy: SLSQP reuses its arrays in place
+        # a copy (SLSQP reuses its arrays in place), on the bounds (trust-constr's
+        # iterates may cross them slightly)
+        x = np.clip(np.array(x, dtype=float), self.lower, self.upper)
         key = x.tobytes()
         if key in self._cache:
             return self._cache[key]
@@ -205,6 +208,18 @@ class Problem:
         by_name = {c.name: c.value for c in constraints}
         values = np.array([by_name[n] for n in self.constraint_names])
         return values / self.scale + self.margins
+
+    def stretched(self, x: np.ndarray, factor: float) -> np.ndarray:
+        """Return x with every time and delay multiplied by ``factor`` (gains unchanged).
+
+        Slowing a schedule down leaves every task more time to converge: a point that
+        violates (8b), (9) or (10) slightly becomes feasible.
+        """
+        out = np.array(x, dtype=float)
+        for k, name in enumerate(self.variable_names):
+            if not name.startswith(("lambda", "beta")):
+                out[k] *= factor
+        return np.clip(out, self.lower, self.upper)
 
     def describe(self) -> str:
         """A readable listing of variables (with bounds) and constraints."""
@@ -559,8 +574,9 @@ def solve(
     progress: Callable[[IterationRecord], None] | None = None,
     ftol: float = 1e-5,
     x_start: np.ndarray | None = None,
+    method: str = "slsqp",
 ) -> Result:
-    """Solve problem (7) with SLSQP, from x0 and ``starts − 1`` perturbed points.
+    """Solve problem (7) by SQP, from x0 and ``starts − 1`` perturbed points.
 
     Args:
         problem: From :func:`build_problem`.
@@ -570,9 +586,14 @@ def solve(
         seed: Seed of the perturbations.
         progress: Called after each iteration.
         ftol: SLSQP's precision goal on tEnd [s].
+        method: ``slsqp`` (default: SciPy's SLSQP, the nearest to the paper's MATLAB
+            SQP; it keeps every iterate within the bounds) or ``trust-constr`` (a
+            trust-region SQP; its iterates may cross the bounds and are projected back).
         x_start: First start (default x0); x0 is still evaluated first, so that a
             feasible point is known for restoration.
     """
+    if method not in METHODS:
+        raise SotseqError(f"unknown method '{method}'; valid: {', '.join(METHODS)}")
     owned = gradient is None
     grad: GradientMethod = gradient if gradient is not None else FiniteDifferences()
     t_start = time.perf_counter()
@@ -582,6 +603,7 @@ def solve(
     status, message, nit = "failed", "", 0
     start_records: list[dict[str, Any]] = []
     e_end = _unit(problem.n_variables, problem.end_index)
+    last = [problem.x0.copy()]  # the previous iterate, for the step length
 
     def fun(x: np.ndarray) -> tuple[float, np.ndarray]:
         return float(x[problem.end_index]), e_end
@@ -605,11 +627,13 @@ def solve(
                 if s == 0:
                     problem.evaluate(problem.x0)
                     x0 = (problem.x0 if x_start is None else np.asarray(x_start)).copy()
+                    problem.evaluate(x0)
                 else:
                     x0 = _perturb(problem, rng)
-                last = [x0.copy()]
+                last[0] = x0.copy()
 
-                def callback(xk: np.ndarray, last: list[np.ndarray] = last) -> None:
+                def callback(intermediate_result: Any) -> None:
+                    xk = np.array(intermediate_result.x)
                     ev = problem.evaluate(xk)
                     best = problem.best
                     if (
@@ -634,22 +658,17 @@ def solve(
                     if progress is not None:
                         progress(rec)
 
-                res = minimize(
-                    fun,
-                    x0,
-                    jac=True,
-                    method="SLSQP",
-                    bounds=bounds,
-                    constraints=[{"type": "ineq", "fun": cons, "jac": cons_jac}],
-                    options={"maxiter": max_iter, "ftol": ftol},
-                    callback=callback,
+                res = _minimize(
+                    problem, method, fun, cons, cons_jac, x0, bounds, max_iter, ftol, callback
                 )
                 if problem.best is not None:
                     _restore(problem, problem.best.x, res.x)
                 nit += int(res.nit)
                 message = str(res.message)
                 status = (
-                    "converged" if res.success else ("max_iter" if res.status == 9 else "failed")
+                    "converged"
+                    if res.success
+                    else ("max_iter" if res.nit >= max_iter else "failed")
                 )
                 ev = problem.evaluate(res.x)
                 start_records.append(
@@ -696,6 +715,47 @@ def solve(
         simulation_time=problem.simulation_time,
         gradient_time=grad_time[0],
         starts=start_records,
+    )
+
+
+def _minimize(
+    problem: Problem,
+    method: str,
+    fun: Callable[..., Any],
+    cons: Callable[[np.ndarray], np.ndarray],
+    cons_jac: Callable[..., np.ndarray],
+    x0: np.ndarray,
+    bounds: list[tuple[float, float | None]],
+    max_iter: int,
+    ftol: float,
+    callback: Callable[..., None],
+) -> Any:
+    """One SciPy run: SLSQP, or trust-constr with BFGS Hessians of the constraints."""
+    if method == "slsqp":
+        return minimize(
+            fun,
+            x0,
+            jac=True,
+            method="SLSQP",
+            bounds=bounds,
+            constraints=[{"type": "ineq", "fun": cons, "jac": cons_jac}],
+            options={"maxiter": max_iter, "ftol": ftol},
+            callback=callback,
+        )
+    n = problem.n_variables
+    nlc = NonlinearConstraint(
+        lambda x: -cons(x), -np.inf, 0.0, jac=lambda x: -cons_jac(x), hess=BFGS()
+    )
+    return minimize(
+        fun,
+        x0,
+        jac=True,
+        hess=lambda _x: np.zeros((n, n)),
+        method="trust-constr",
+        constraints=[nlc],
+        bounds=Bounds(problem.lower, problem.upper),
+        options={"maxiter": max_iter, "xtol": 1e-6, "gtol": 1e-6},
+        callback=callback,
     )
 
 

@@ -10,18 +10,29 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from sotseq._io import write_json
 from sotseq.baseline import sequential_baseline
 from sotseq.constraints import evaluate_constraints
 from sotseq.errors import SotseqError
 from sotseq.mission import Mission
-from sotseq.optimize import FiniteDifferences, IterationRecord, Result, build_problem, solve
+from sotseq.optimize import (
+    FEASIBILITY,
+    FiniteDifferences,
+    IterationRecord,
+    Result,
+    build_problem,
+    solve,
+)
 from sotseq.outputs import write_run
 from sotseq.schedule import Schedule
 from sotseq.simulator import simulate
 from sotseq.verify import verify
 
 GRADIENTS = ("fd", "exact")
+#: Re-optimizations with tightened margins when the dt/5 verification fails.
+REFINEMENTS = 2
 
 
 @dataclass
@@ -67,6 +78,7 @@ def optimize_mission(
     timing: str = "relative",
     simulator: str = "fast",
     workers: int | None = None,
+    method: str = "slsqp",
     progress: Callable[[IterationRecord], None] | None = _print_progress,
     log: Callable[[str], None] = print,
 ) -> Outcome:
@@ -105,12 +117,49 @@ def optimize_mission(
     )
     grad = FiniteDifferences(fd_scheme, workers)
     try:
-        result = solve(problem, gradient=grad, max_iter=max_iter, starts=starts, progress=progress)
+        result = solve(
+            problem,
+            gradient=grad,
+            max_iter=max_iter,
+            starts=starts,
+            progress=progress,
+            method=method,
+        )
+        check = verify(mission, result.schedule, problem.dt, coarse=result.evaluation.result)
+        for round_ in range(REFINEMENTS):
+            if check["passed"] or not result.feasible or result.status == "interrupted":
+                break
+            # tighten the constraints that the finer step broke by how much it moved them
+            fine = problem.scaled(check["constraints"])
+            moved = np.maximum(fine - result.evaluation.g, 0.0)
+            problem.set_margins(problem.margins + np.where(fine > 0, 2.0 * moved + margin, 0.0))
+            log(
+                f"verification at dt/5 failed ({', '.join(check['violated'])}): "
+                f"re-optimizing with larger margins on them ({round_ + 1}/{REFINEMENTS})"
+            )
+            previous = result
+            # restart from the result slowed down just enough to meet the new margins
+            for factor in (1.05, 1.1, 1.2, 1.4, 1.8):
+                x_start = problem.stretched(result.x, factor)
+                if problem.evaluate(x_start).max_violation <= FEASIBILITY:
+                    break
+            result = solve(
+                problem,
+                gradient=grad,
+                max_iter=max(10, max_iter // 3),
+                progress=progress,
+                x_start=x_start,
+                method=method,
+            )
+            if not result.feasible:  # keep the unverified one rather than nothing
+                result = previous
+                break
+            check = verify(mission, result.schedule, problem.dt, coarse=result.evaluation.result)
     finally:
         grad.close()
+    check.pop("constraints")
     run = result.evaluation.result
     all_cons = evaluate_constraints(mission, run)
-    check = verify(mission, result.schedule, problem.dt, coarse=run)
     ratio = result.schedule.duration / baseline.duration
     verified = result.feasible and check["passed"]
     exit_code = 0 if verified and result.status != "interrupted" else 3

@@ -1,0 +1,116 @@
+"""Problem (7) on small missions whose optimum is known (joint tasks on a UR5)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sotseq.errors import SotseqError
+from sotseq.mission import mission_from_dict
+from sotseq.optimize import FiniteDifferences, build_problem, solve
+from sotseq.simulator import simulate
+from sotseq.workflow import optimize_mission
+
+
+def joint_task(name: str, joint: str, target: float) -> dict:
+    return {"name": name, "type": "joints", "joints": [joint], "target": [target],
+            "tolerance": 0.01, "gain": {"lambda_i": 1.0, "lambda_f": 2.0, "beta": 5.0}}
+
+
+def mission(relations=(), velocity=True, tasks=None, initial=None):
+    return mission_from_dict({
+        "name": "ur5-joints",
+        "robot": {"model": "ur5", **({"initial": initial} if initial else {})},
+        "dt": 0.01,
+        "tasks": tasks or [joint_task("a", "shoulder_pan_joint", 0.8),
+                           joint_task("b", "elbow_joint", 0.6)],
+        "relations": list(relations),
+        "constraints": {"joint_limits": True, "velocity_limits": velocity},
+    })
+
+
+def optimize(m, iterations=25, **kw):
+    problem = build_problem(m, simulator="reference", **kw)
+    return problem, solve(problem, gradient=FiniteDifferences(workers=1), max_iter=iterations)
+
+
+def test_build_problem_counts_variables_and_constraints():
+    m = mission(relations=[{"before": "a", "after": "b", "type": "regulated-begin"}])
+    p = build_problem(m, simulator="reference")
+    assert p.n_variables == 2 * 5 + 1 == m.parameter_count
+    assert p.variable_names[:5] == ["dtI:a", "dtF:a", "lambda_i:a", "lambda_f:a", "beta:a"]
+    assert p.variable_names[-1] == "t_end"
+    # 1 relation, 2 terminations (8b), 2 x (7e), 2 x (8c), 2 robot families x (run + 2 tasks)
+    assert p.n_constraints == 1 + 2 + 2 + 2 + 2 * 3
+    assert "relation:a regulated-begin b" in p.constraint_names
+    assert np.all(p.lower <= p.x0) and np.all(p.x0 <= p.upper)
+    assert p.lower[p.variable_names.index("dtF:a")] > 0  # eq. (15) as a bound
+    absolute = build_problem(m, simulator="reference", timing="absolute")
+    assert absolute.variable_names[0] == "tI:a"
+    assert absolute.n_constraints == p.n_constraints + 2 * 2  # (8a) is no longer a bound
+
+
+def test_fixed_parameters_are_not_variables():
+    tasks = [joint_task("a", "shoulder_pan_joint", 0.8), joint_task("b", "elbow_joint", 0.6)]
+    tasks[0]["fixed"] = ["lambda_i", "beta"]
+    p = build_problem(mission(tasks=tasks), simulator="reference")
+    assert p.n_variables == 9
+    assert "lambda_i:a" not in p.variable_names and "lambda_f:a" in p.variable_names
+
+
+def test_independent_tasks_on_disjoint_joints_run_concurrently():
+    m = mission()
+    p, r = optimize(m)
+    assert r.feasible
+    s = r.schedule
+    assert s.entry[1] < s.removal[0] and s.entry[0] < s.removal[1]  # they overlap
+    alone = [s.removal[k] - s.entry[k] for k in range(2)]
+    # near the longer of the two, far from their sum
+    assert s.duration <= max(alone) * 1.05 + m.dt
+    assert s.duration < 0.7 * sum(alone)
+    assert s.duration < 0.6 * p.x0[p.end_index]
+
+
+def test_end_begin_chain_never_overlaps_and_keeps_tolerances(tmp_path):
+    rel = [{"before": "a", "after": "b", "type": "end-begin"}]
+    m = mission(relations=rel)
+    outcome = optimize_mission(m, tmp_path, simulator="reference", max_iter=25, workers=1,
+                               progress=None, log=lambda _m: None)
+    s = outcome.result.schedule
+    assert outcome.exit_code == 0 and outcome.result.feasible
+    assert s.removal[0] <= s.entry[1] + 1e-9
+    check = outcome.verification
+    assert check["passed"] and check["main_tasks_regulated_before_removal"]
+    assert outcome.summary["ratio"] < 0.8
+
+
+def test_a_binding_velocity_limit_is_just_met_and_verified(tmp_path):
+    m = mission(velocity=0.3)  # the baseline (about 0.82 rad/s) is feasible
+    outcome = optimize_mission(m, tmp_path, simulator="reference", max_iter=25, workers=1,
+                               progress=None, log=lambda _m: None)
+    assert outcome.exit_code == 0 and outcome.verification["passed"]
+    run = simulate(m, outcome.result.schedule)
+    ratio = np.max(np.abs(run.qd) / (0.3 * m.robot.velocity_limits))
+    assert 0.9 <= ratio <= 1.0  # the limit binds, and holds
+    fine = simulate(m, outcome.result.schedule, m.dt / 5)
+    assert np.max(np.abs(fine.qd) / (0.3 * m.robot.velocity_limits)) <= 1.0
+    _, free = optimize(mission())  # without the limit, the same tasks go faster
+    assert outcome.result.schedule.duration > free.schedule.duration
+
+
+def test_an_infeasible_mission_is_reported_with_its_violated_constraints():
+    m = mission(initial={"elbow_joint": 3.3})  # starts beyond its joint limit (pi)
+    p, r = optimize(m, iterations=5)
+    assert not r.feasible and r.status == "infeasible"
+    violated = {n for n, g in zip(p.constraint_names, r.evaluation.g, strict=True) if g > 0}
+    assert "joint_limits" in violated
+
+
+def test_bad_problem_options_raise_library_errors():
+    m = mission()
+    with pytest.raises(SotseqError, match="valid: relative, absolute"):
+        build_problem(m, timing="sideways", simulator="reference")
+    with pytest.raises(SotseqError, match="valid: reference, fast"):
+        build_problem(m, simulator="warp")
+    with pytest.raises(SotseqError, match="margin"):
+        build_problem(m, simulator="reference", margin=-1)
