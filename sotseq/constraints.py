@@ -15,6 +15,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import coal
 import numpy as np
@@ -134,9 +135,16 @@ def _convex(geometry: coal.CollisionGeometry) -> coal.CollisionGeometry:
 
 
 def robot_signals(
-    mission: Mission, result: SimulationResult, collisions: CollisionModel | None = None
+    mission: Mission,
+    result: SimulationResult,
+    collisions: CollisionModel | None = None,
+    with_collisions: bool = True,
 ) -> dict[str, tuple[np.ndarray, str]]:
-    """Every semi-infinite robot constraint signal c(t) ≤ 0, with its unit."""
+    """Every semi-infinite robot constraint signal c(t) ≤ 0, with its unit.
+
+    ``with_collisions=False`` leaves the collision signals out (a culling model such as
+    :class:`sotseq.fast.collisions.FastCollisionModel` reduces them without sampling).
+    """
     robot = mission.robot
     cons = mission.constraints
     out: dict[str, tuple[np.ndarray, str]] = {}
@@ -154,7 +162,7 @@ def robot_signals(
         out[f"hinge_range:{name}"] = (np.maximum(theta - hi_h, lo_h - theta), "rad")
         if obj.attach is not None:
             out[f"grasp_gap:{name}"] = (result.grasp_gap[:, k] - cons.grasp_gap, "m")
-    if cons.collisions:
+    if cons.collisions and with_collisions:
         model = collisions or CollisionModel(mission)
         for label, sig in model.signals(result).items():
             out[label] = (sig, "m")
@@ -176,9 +184,18 @@ def step_weights(result: SimulationResult) -> np.ndarray:
 
 
 def evaluate_constraints(
-    mission: Mission, result: SimulationResult, collisions: CollisionModel | None = None
+    mission: Mission, result: SimulationResult, collisions: Any = None
 ) -> list[Constraint]:
-    """Every constraint of problem (7) for a simulated schedule, as named values g ≤ 0."""
+    """Every constraint of problem (7) for a simulated schedule, as named values g ≤ 0.
+
+    Args:
+        mission: The mission.
+        result: A simulation of one of its schedules.
+        collisions: A prepared :class:`CollisionModel` (sampled at every point), or a
+            model with ``task_reductions(result)`` such as
+            :class:`sotseq.fast.collisions.FastCollisionModel`, which gives the same
+            values from a few exact distance queries. Default: a fresh CollisionModel.
+    """
     sched = result.schedule
     names = mission.task_names
     idx = {n: k for k, n in enumerate(names)}
@@ -255,20 +272,30 @@ def evaluate_constraints(
 
     # -- robot, whole run and per task ----------------------------------------------------
     weights = step_weights(result)
-    signals = robot_signals(mission, result, collisions)
-    for label, (c, unit) in signals.items():
-        out.append(Constraint(label, reduce_semi_infinite(c, weights), "robot", unit))
+    reduced = getattr(collisions, "task_reductions", None)  # a culling model reduces itself
+    signals = robot_signals(
+        mission,
+        result,
+        None if reduced else collisions,
+        with_collisions=reduced is None,
+    )
+    masks = [result.active[:, k] for k in range(len(mission.tasks))]
+    values: dict[str, tuple[list[float], str]] = {
+        label: (
+            [reduce_semi_infinite(c, weights)]
+            + [reduce_semi_infinite(c[m], weights[m]) for m in masks],
+            unit,
+        )
+        for label, (c, unit) in signals.items()
+    }
+    if reduced is not None:
+        values.update({label: (list(v), "m") for label, v in reduced(result).items()})
+    for label, (v, unit) in values.items():
+        out.append(Constraint(label, float(v[0]), "robot", unit))
     for k, spec in enumerate(mission.tasks):
-        mask = result.active[:, k]
-        for label, (c, unit) in signals.items():
+        for label, (v, unit) in values.items():
             out.append(
-                Constraint(
-                    f"{label}@{spec.name}",
-                    reduce_semi_infinite(c[mask], weights[mask]),
-                    "robot",
-                    unit,
-                    spec.name,
-                )
+                Constraint(f"{label}@{spec.name}", float(v[k + 1]), "robot", unit, spec.name)
             )
     return out
 

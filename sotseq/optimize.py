@@ -31,7 +31,7 @@ import numpy as np
 from scipy.optimize import BFGS, Bounds, NonlinearConstraint, minimize
 
 from sotseq.baseline import sequential_baseline
-from sotseq.constraints import Constraint, evaluate_constraints
+from sotseq.constraints import CollisionModel, Constraint, evaluate_constraints
 from sotseq.errors import SotseqError
 from sotseq.mission import GAIN_PARAMETERS, Mission
 from sotseq.schedule import Schedule, from_relative, to_relative
@@ -129,6 +129,7 @@ class Problem:
     simulation_time: float = 0.0
     best: Evaluation | None = field(default=None, repr=False)
     stop_requested: bool = False
+    collisions: Any = field(default=None, repr=False)
     _cache: dict[bytes, Evaluation] = field(default_factory=dict, repr=False)
 
     @property
@@ -237,7 +238,14 @@ class Problem:
 
 
 def _raw_values(problem: Problem, result: SimulationResult) -> list[Constraint]:
-    cons = evaluate_constraints(problem.mission, result)
+    if problem.collisions is None:  # built once per problem: hulls, bounds, coal shapes
+        if problem.simulator == "fast":
+            from sotseq.fast.collisions import FastCollisionModel
+
+            problem.collisions = FastCollisionModel(problem.mission)
+        else:
+            problem.collisions = CollisionModel(problem.mission)
+    cons = evaluate_constraints(problem.mission, result, problem.collisions)
     return [
         c
         for c in cons

@@ -1,0 +1,24 @@
+"""The culling collision model gives evaluate_constraints the same values as sampling."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from sotseq.baseline import sequential_baseline
+from sotseq.constraints import CollisionModel, evaluate_constraints
+from sotseq.fast.collisions import FastCollisionModel
+from sotseq.mission import load_mission
+from sotseq.simulator import simulate
+
+EXAMPLE = Path(__file__).parents[1] / "examples" / "talos_two_hands.yaml"
+
+
+def test_fast_collision_reductions_equal_sampled_ones_in_every_constraint():
+    m = load_mission(EXAMPLE)
+    result = simulate(m, sequential_baseline(m))
+    plain = evaluate_constraints(m, result, CollisionModel(m))
+    fast = evaluate_constraints(m, result, FastCollisionModel(m))
+    assert [c.name for c in plain] == [c.name for c in fast]
+    for a, b in zip(plain, fast, strict=True):
+        assert abs(a.value - b.value) <= 1e-12, a.name
+        assert a.unit == b.unit and a.task == b.task
