@@ -70,6 +70,22 @@ def get_argument_parser() -> argparse.ArgumentParser:
         "stops cleanly and writes the best feasible schedule found so far.",
     )
     _optimization_options(p)
+
+    p = sub.add_parser(
+        "demo",
+        help="the paper's experiment: Talos takes a can out of a fridge",
+        description="Validate the packaged fridge mission (11 tasks, sotseq/scenes/fridge), "
+        "build its sequential baseline, optimize it, verify at dt/5, and write "
+        "everything optimize writes plus baseline/ and replay.html into --out.",
+    )
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=Path("sotseq-demo"),
+        help="output folder (default: ./sotseq-demo)",
+    )
+    p.add_argument("--max-iter", type=int, default=40, help="SQP iterations")
+    p.add_argument("--workers", type=int, help="processes for finite differences")
     return parser
 
 
@@ -200,6 +216,20 @@ def _run_and_write(
 
 
 def _dispatch(args: argparse.Namespace) -> int:
+    out = getattr(args, "out", None)
+    if out is not None and out.exists() and not out.is_dir():
+        raise SotseqError(f"--out {out} exists and is not a folder")
+    if args.command == "demo":
+        from sotseq.workflow import print_summary, run_demo
+
+        outcome = run_demo(args.out, max_iter=args.max_iter, workers=args.workers)
+        print_summary(outcome)
+        print(f"  {'whole demo':<24}  {outcome.summary['demo_wall_time']:.1f} s")
+        print(
+            f"wrote {args.out}/: schedule.json, trajectory.npz, report.json, gantt.png, "
+            "errors.png, optimization.json, replay.html, baseline/"
+        )
+        return outcome.exit_code
     if args.command == "validate":
         mission = load_mission(args.mission)
         print(_summary(mission))
@@ -207,9 +237,6 @@ def _dispatch(args: argparse.Namespace) -> int:
     mission = load_mission(args.mission)
     if getattr(args, "dt", None) is not None and args.dt <= 0:
         raise SotseqError(f"--dt must be > 0, got {args.dt}")
-    out = getattr(args, "out", None)
-    if out is not None and out.exists() and not out.is_dir():
-        raise SotseqError(f"--out {out} exists and is not a folder")
     if args.command == "simulate":
         from sotseq.schedule import load_schedule, mission_schedule
 

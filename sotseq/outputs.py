@@ -153,3 +153,23 @@ def write_run(
     write_json(out / "report.json", report)
     write_figures(out, mission, result, title or mission.name)
     return out
+
+
+def write_replay_html(
+    path: str | os.PathLike[str], mission: Mission, result: SimulationResult, title: str = ""
+) -> Path:
+    """``replay.html``: the robot and every object, animated (MeshCat, offline)."""
+    from sotseq.replay import ReplayObject, write_replay
+
+    objects = [
+        ReplayObject(
+            o.name,
+            {o.shape: list(o.size) if len(o.size) > 1 else o.size[0]},
+            result.object_poses[:, k],
+            o.color,
+        )
+        for k, o in enumerate(mission.objects)
+    ]
+    return write_replay(
+        path, mission.robot, result.t, result.q, objects, title=title or mission.name
+    )

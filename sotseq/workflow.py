@@ -249,3 +249,46 @@ def print_summary(outcome: Outcome, stream: Any = sys.stdout) -> None:
     width = max(len(r[0]) for r in rows)
     for name, value in rows:
         print(f"  {name:<{width}}  {value}", file=stream)
+
+
+def run_demo(
+    out: str | os.PathLike[str],
+    *,
+    max_iter: int = 40,
+    workers: int | None = None,
+    mission_path: Path | None = None,
+) -> Outcome:
+    """The paper's experiment end to end: the fridge mission on Talos.
+
+    Validates the packaged mission, builds and simulates the sequential baseline (into
+    ``out/baseline``), optimizes, verifies at dt/5, writes the figures and ``replay.html``.
+    """
+    from sotseq.mission import load_mission
+    from sotseq.outputs import write_replay_html
+    from sotseq.scenes.fridge import fridge_mission_path
+
+    out = Path(out)
+    t0 = time.perf_counter()
+    mission = load_mission(mission_path or fridge_mission_path())
+    print(
+        f"mission '{mission.name}': {len(mission.tasks)} tasks, {len(mission.relations)} "
+        f"relations, {mission.robot.nv} DOF"
+    )
+    baseline = sequential_baseline(mission)
+    base_run = simulate(mission, baseline)
+    write_run(
+        out / "baseline",
+        mission,
+        base_run,
+        evaluate_constraints(mission, base_run),
+        title=f"{mission.name} (sequential baseline)",
+    )
+    outcome = optimize_mission(mission, out, max_iter=max_iter, workers=workers, start=None)
+    write_replay_html(
+        out / "replay.html",
+        mission,
+        outcome.result.evaluation.result,
+        title=f"{mission.name}: optimized, {outcome.result.schedule.duration:.1f} s",
+    )
+    outcome.summary["demo_wall_time"] = time.perf_counter() - t0
+    return outcome
