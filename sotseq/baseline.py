@@ -19,9 +19,14 @@ MAX_TASK_TIME = 60.0
 
 
 def sequential_baseline(
-    mission: Mission, dt: float | None = None, max_task_time: float = MAX_TASK_TIME
+    mission: Mission,
+    dt: float | None = None,
+    max_task_time: float = MAX_TASK_TIME,
+    simulator: str = "reference",
 ) -> Schedule:
     """Build the sequential baseline by simulating the tasks one after the other.
+
+    ``simulator`` is ``reference`` or ``fast`` (the same schedule, to round-off).
 
     Raises:
         ScheduleError: A task never reaches its tolerance alone within ``max_task_time``.
@@ -43,10 +48,16 @@ def sequential_baseline(
         ent[k], rem[k] = t, horizon
         trial = Schedule(ent, rem, li, lf, beta, horizon + 1.0)
 
-        def regulated(_n: int, reg: np.ndarray, k: int = k) -> bool:
-            return bool(np.isfinite(reg[k]))
+        if simulator == "fast":
+            from sotseq.fast.simulator import simulate_fast
 
-        result = simulate(mission, trial, dt, stop=regulated)
+            result = simulate_fast(mission, trial, dt, stop_on_regulation=k)
+        else:
+
+            def regulated(_n: int, reg: np.ndarray, k: int = k) -> bool:
+                return bool(np.isfinite(reg[k]))
+
+            result = simulate(mission, trial, dt, stop=regulated)
         t_reg = result.regulation[k]
         if not np.isfinite(t_reg):
             raise ScheduleError(

@@ -322,7 +322,7 @@ def build_problem(
     if margin < 0:
         raise SotseqError(f"margin must be >= 0, got {margin}")
     dt = float(dt if dt is not None else mission.dt)
-    sched = start if start is not None else sequential_baseline(mission, dt)
+    sched = start if start is not None else sequential_baseline(mission, dt, simulator=simulator)
     if stretch > 0:
         sched = sched.with_times(
             sched.entry * (1 + stretch), sched.removal * (1 + stretch), sched.end * (1 + stretch)

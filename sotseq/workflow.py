@@ -27,7 +27,7 @@ from sotseq.optimize import (
 )
 from sotseq.outputs import write_run
 from sotseq.schedule import Schedule
-from sotseq.simulator import simulate
+from sotseq.simulator import get_simulator
 from sotseq.verify import verify
 
 GRADIENTS = ("fd", "exact")
@@ -79,10 +79,15 @@ def optimize_mission(
     simulator: str = "fast",
     workers: int | None = None,
     method: str = "slsqp",
+    baseline: Schedule | None = None,
+    baseline_out: Path | None = None,
     progress: Callable[[IterationRecord], None] | None = _print_progress,
     log: Callable[[str], None] = print,
 ) -> Outcome:
     """Baseline, optimization, verification at dt/5, and every output file in ``out``.
+
+    ``baseline`` skips building the sequential baseline; ``baseline_out`` also writes the
+    baseline's own files there.
 
     Raises:
         SotseqError: Bad options (unknown gradient, timing, simulator...).
@@ -98,10 +103,19 @@ def optimize_mission(
         raise SotseqError("--max-iter and --starts must be >= 1")
     t0 = time.perf_counter()
     out = Path(out)
-    baseline = sequential_baseline(mission)
-    base_run = simulate(mission, baseline)
+    if baseline is None:
+        baseline = sequential_baseline(mission, simulator=simulator)
+    base_run = get_simulator(simulator)(mission, baseline)
     base_cons = evaluate_constraints(mission, base_run)
     base_bad = [c.name for c in base_cons if not c.holds]
+    if baseline_out is not None:
+        write_run(
+            baseline_out,
+            mission,
+            base_run,
+            base_cons,
+            title=f"{mission.name} (sequential baseline)",
+        )
     if base_bad and start is None:
         log(
             f"warning: the sequential baseline is not feasible ({', '.join(base_bad)}); the "
@@ -274,16 +288,9 @@ def run_demo(
         f"mission '{mission.name}': {len(mission.tasks)} tasks, {len(mission.relations)} "
         f"relations, {mission.robot.nv} DOF"
     )
-    baseline = sequential_baseline(mission)
-    base_run = simulate(mission, baseline)
-    write_run(
-        out / "baseline",
-        mission,
-        base_run,
-        evaluate_constraints(mission, base_run),
-        title=f"{mission.name} (sequential baseline)",
+    outcome = optimize_mission(
+        mission, out, max_iter=max_iter, workers=workers, baseline_out=out / "baseline"
     )
-    outcome = optimize_mission(mission, out, max_iter=max_iter, workers=workers, start=None)
     write_replay_html(
         out / "replay.html",
         mission,
