@@ -25,6 +25,8 @@ test: lint
 
 bench: $(STAMP)
 	$(BIN)/python bench/bench_stack.py
+	$(BIN)/python bench/bench_core.py
+	$(BIN)/python bench/bench_optimize.py
 
 clean:
 	rm -rf $(VENV) sotseq-demo .pytest_cache .mypy_cache .ruff_cache

@@ -1,0 +1,128 @@
+"""Simulation and gradient speed: reference vs compiled simulator, finite differences.
+
+Run: ``python bench/bench_core.py`` (or ``make bench``). Prints the machine, then, for
+the Talos two-hand example and an 11-task mission of about 11,000 Euler steps, the time
+of one simulation with each simulator, of the constraint evaluation, of a full
+constraint Jacobian by parallel finite differences, the first-call compile time (cold
+Numba cache) and the cached start-up, and peak memory. Ratios are measured in this run.
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import resource
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+MISSIONS = {
+    "two-hands example": HERE.parent / "examples" / "talos_two_hands.yaml",
+    "11-task benchmark": HERE / "talos_11_tasks.yaml",
+}
+
+COLD = """
+import time, resource
+t0 = time.perf_counter()
+from sotseq.mission import load_mission
+from sotseq.baseline import sequential_baseline
+from sotseq.fast.simulator import simulate_fast
+m = load_mission({path!r})
+from sotseq.schedule import Schedule
+import numpy as np
+n = len(m.tasks)
+s = Schedule(np.arange(n, dtype=float), np.arange(n, dtype=float) + 1.0, np.ones(n),
+             np.ones(n) * 2, np.ones(n), float(n))
+t1 = time.perf_counter()
+simulate_fast(m, s)
+t2 = time.perf_counter()
+print(t2 - t1, t1 - t0, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+"""
+
+
+def timed(fn, repeat: int = 1) -> float:
+    """Median wall time of ``repeat`` calls [s]."""
+    times = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
+def compile_times(path: Path) -> tuple[float, float, float]:
+    """(cold first call, cached first call, peak RSS MiB) in fresh processes."""
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache)
+        code = COLD.format(path=str(path))
+        cold = subprocess.run(
+            [sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True
+        ).stdout.split()
+        warm = subprocess.run(
+            [sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True
+        ).stdout.split()
+    return float(cold[0]), float(warm[0]), float(warm[2]) / 1024
+
+
+def main() -> None:
+    from sotseq.baseline import sequential_baseline
+    from sotseq.constraints import CollisionModel, evaluate_constraints
+    from sotseq.fast.collisions import FastCollisionModel
+    from sotseq.fast.simulator import simulate_fast
+    from sotseq.mission import load_mission
+    from sotseq.optimize import FiniteDifferences, build_problem
+    from sotseq.simulator import simulate
+
+    print(
+        f"machine: {platform.machine()} {platform.processor() or ''}, {os.cpu_count()} cores,"
+        f" Python {platform.python_version()}"
+    )
+    for label, path in MISSIONS.items():
+        m = load_mission(path)
+        sched = sequential_baseline(m, simulator="fast")
+        steps = simulate_fast(m, sched).t.size
+        print(
+            f"\n== {label}: {len(m.tasks)} tasks, {m.robot.nv} DOF, {steps} integration "
+            f"points (sequential baseline, {sched.duration:.1f} s at dt {m.dt})"
+        )
+        t_ref = timed(lambda: simulate(m, sched))
+        t_fast = timed(lambda: simulate_fast(m, sched), repeat=5)
+        print(
+            f"simulation   reference {t_ref:8.3f} s   fast {t_fast:8.4f} s   "
+            f"ratio {t_ref / t_fast:6.1f}x   ({t_fast / steps * 1e6:.1f} us/step fast)"
+        )
+        run = simulate_fast(m, sched)
+        plain_model, fast_model = CollisionModel(m), FastCollisionModel(m)
+        t_cref = timed(lambda: evaluate_constraints(m, run, plain_model))
+        t_cfast = timed(lambda: evaluate_constraints(m, run, fast_model), repeat=5)
+        print(
+            f"constraints  sampled   {t_cref:8.3f} s   culled {t_cfast:6.4f} s   "
+            f"ratio {t_cref / t_cfast:6.1f}x"
+        )
+        problem = build_problem(m, simulator="fast", start=sched)
+        x = problem.x0
+        for workers in (1, os.cpu_count() or 1):
+            fd = FiniteDifferences("forward", workers)
+            fd(problem, x)  # start the workers
+            t_fd = timed(lambda fd=fd: fd(problem, x))
+            fd.close()
+            print(
+                f"jacobian     forward differences, {workers} process(es): {t_fd:7.3f} s "
+                f"({problem.n_variables} parameters x {problem.n_constraints} constraints)"
+            )
+        print("jacobian     exact: not available (open work, see issue 4's note)")
+        cold, warm, rss = compile_times(path)
+        print(
+            f"compile      first call with a cold cache {cold:6.2f} s, with the cache "
+            f"{warm:6.3f} s; peak memory of that process {rss:.0f} MiB"
+        )
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    print(f"\npeak memory of this benchmark process: {peak:.0f} MiB")
+
+
+if __name__ == "__main__":
+    main()
