@@ -247,8 +247,9 @@ def optimize_mission(
     return Outcome(exit_code, result, baseline.duration, check, summary)
 
 
-def print_summary(outcome: Outcome, stream: Any = sys.stdout) -> None:
-    """The short table printed after an optimization."""
+def print_summary(outcome: Outcome, stream: Any = None) -> None:
+    """The short table printed after an optimization (default: on stdout)."""
+    stream = stream if stream is not None else sys.stdout
     s = outcome.summary
     rows = [
         ("baseline duration", f"{s['baseline_duration']:.2f} s"),

@@ -1,0 +1,198 @@
+"""`sotseq optimize` as a user runs it: exit statuses, files, a clean stop on SIGINT."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import yaml
+
+from sotseq.cli import main
+
+MISSION = {
+    "name": "ur5-joints",
+    "robot": {"model": "ur5"},
+    "dt": 0.01,
+    "tasks": [
+        {
+            "name": "a",
+            "type": "joints",
+            "joints": ["shoulder_pan_joint"],
+            "target": [0.8],
+            "tolerance": 0.01,
+            "gain": {"lambda_i": 1.0, "lambda_f": 2.0, "beta": 5.0},
+        },
+        {
+            "name": "b",
+            "type": "joints",
+            "joints": ["elbow_joint"],
+            "target": [0.6],
+            "tolerance": 0.01,
+            "gain": {"lambda_i": 1.0, "lambda_f": 2.0, "beta": 5.0},
+        },
+    ],
+    "relations": [{"before": "a", "after": "b", "type": "regulated-begin"}],
+    "constraints": {"joint_limits": True, "velocity_limits": True},
+}
+
+
+def write(tmp_path, data, name="mission.yaml"):
+    path = tmp_path / name
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def test_optimize_writes_every_file_and_beats_the_baseline(tmp_path, capsys):
+    path = write(tmp_path, MISSION)
+    out = tmp_path / "out"
+    code = main(
+        [
+            "optimize",
+            str(path),
+            "--out",
+            str(out),
+            "--simulator",
+            "reference",
+            "--max-iter",
+            "15",
+            "--workers",
+            "1",
+        ]
+    )
+    assert code == 0
+    for name in (
+        "schedule.json",
+        "trajectory.npz",
+        "report.json",
+        "gantt.png",
+        "errors.png",
+        "optimization.json",
+    ):
+        assert (out / name).is_file(), name
+    log = json.loads((out / "optimization.json").read_text())
+    assert log["history"] and {"objective", "max_violation", "step"} <= set(log["history"][0])
+    report = json.loads((out / "report.json").read_text())
+    assert report["verification"]["passed"] and report["optimization"]["ratio"] < 0.8
+    sched = json.loads((out / "schedule.json").read_text())
+    assert sched["baseline_duration"] > sched["duration"]
+    printed = capsys.readouterr().out
+    assert "iter" in printed and "ratio" in printed
+    # --from resumes from a schedule.json
+    code = main(
+        [
+            "optimize",
+            str(path),
+            "--out",
+            str(tmp_path / "again"),
+            "--simulator",
+            "reference",
+            "--max-iter",
+            "3",
+            "--workers",
+            "1",
+            "--from",
+            str(out / "schedule.json"),
+        ]
+    )
+    assert code == 0
+
+
+def test_an_infeasible_mission_exits_3_and_names_the_violations(tmp_path, capsys):
+    data = dict(MISSION, robot={"model": "ur5", "initial": {"elbow_joint": 3.3}})
+    path = write(tmp_path, data)
+    code = main(
+        [
+            "optimize",
+            str(path),
+            "--out",
+            str(tmp_path / "o"),
+            "--simulator",
+            "reference",
+            "--max-iter",
+            "3",
+            "--workers",
+            "1",
+        ]
+    )
+    assert code == 3
+    assert "joint_limits" in capsys.readouterr().out
+    assert json.loads((tmp_path / "o" / "report.json").read_text())["constraints"]["violated"]
+
+
+def test_bad_options_exit_2_without_traceback(tmp_path, capsys):
+    path = write(tmp_path, MISSION)
+    assert (
+        main(
+            [
+                "optimize",
+                str(path),
+                "--out",
+                str(tmp_path / "o"),
+                "--gradient",
+                "exact",
+                "--simulator",
+                "reference",
+            ]
+        )
+        == 2
+    )
+    err = capsys.readouterr().err
+    assert "exact gradients" in err and "Traceback" not in err
+    assert (
+        main(
+            [
+                "optimize",
+                str(path),
+                "--out",
+                str(tmp_path / "o"),
+                "--max-iter",
+                "0",
+                "--simulator",
+                "reference",
+            ]
+        )
+        == 2
+    )
+
+
+def test_sigint_stops_cleanly_and_writes_the_best_schedule(tmp_path):
+    path = write(tmp_path, MISSION)
+    out = tmp_path / "out"
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "sotseq.cli",
+            "optimize",
+            str(path),
+            "--out",
+            str(out),
+            "--simulator",
+            "reference",
+            "--max-iter",
+            "500",
+            "--workers",
+            "1",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=dict(os.environ, PYTHONUNBUFFERED="1"),
+    )
+    deadline = time.time() + 120
+    assert proc.stdout is not None
+    for line in proc.stdout:
+        if "iter   2" in line or time.time() > deadline:
+            break
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode in (0, 3)
+    assert "Traceback" not in err
+    sched = json.loads((out / "schedule.json").read_text())
+    assert sched["interrupted"] is True
+    report = json.loads((out / "report.json").read_text())
+    assert report["optimization"]["status"] == "interrupted"
