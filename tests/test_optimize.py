@@ -13,20 +13,28 @@ from sotseq.workflow import optimize_mission
 
 
 def joint_task(name: str, joint: str, target: float) -> dict:
-    return {"name": name, "type": "joints", "joints": [joint], "target": [target],
-            "tolerance": 0.01, "gain": {"lambda_i": 1.0, "lambda_f": 2.0, "beta": 5.0}}
+    return {
+        "name": name,
+        "type": "joints",
+        "joints": [joint],
+        "target": [target],
+        "tolerance": 0.01,
+        "gain": {"lambda_i": 1.0, "lambda_f": 2.0, "beta": 5.0},
+    }
 
 
 def mission(relations=(), velocity=True, tasks=None, initial=None):
-    return mission_from_dict({
-        "name": "ur5-joints",
-        "robot": {"model": "ur5", **({"initial": initial} if initial else {})},
-        "dt": 0.01,
-        "tasks": tasks or [joint_task("a", "shoulder_pan_joint", 0.8),
-                           joint_task("b", "elbow_joint", 0.6)],
-        "relations": list(relations),
-        "constraints": {"joint_limits": True, "velocity_limits": velocity},
-    })
+    return mission_from_dict(
+        {
+            "name": "ur5-joints",
+            "robot": {"model": "ur5", **({"initial": initial} if initial else {})},
+            "dt": 0.01,
+            "tasks": tasks
+            or [joint_task("a", "shoulder_pan_joint", 0.8), joint_task("b", "elbow_joint", 0.6)],
+            "relations": list(relations),
+            "constraints": {"joint_limits": True, "velocity_limits": velocity},
+        }
+    )
 
 
 def optimize(m, iterations=25, **kw):
@@ -74,8 +82,15 @@ def test_independent_tasks_on_disjoint_joints_run_concurrently():
 def test_end_begin_chain_never_overlaps_and_keeps_tolerances(tmp_path):
     rel = [{"before": "a", "after": "b", "type": "end-begin"}]
     m = mission(relations=rel)
-    outcome = optimize_mission(m, tmp_path, simulator="reference", max_iter=25, workers=1,
-                               progress=None, log=lambda _m: None)
+    outcome = optimize_mission(
+        m,
+        tmp_path,
+        simulator="reference",
+        max_iter=25,
+        workers=1,
+        progress=None,
+        log=lambda _m: None,
+    )
     s = outcome.result.schedule
     assert outcome.exit_code == 0 and outcome.result.feasible
     assert s.removal[0] <= s.entry[1] + 1e-9
@@ -86,8 +101,15 @@ def test_end_begin_chain_never_overlaps_and_keeps_tolerances(tmp_path):
 
 def test_a_binding_velocity_limit_is_just_met_and_verified(tmp_path):
     m = mission(velocity=0.3)  # the baseline (about 0.82 rad/s) is feasible
-    outcome = optimize_mission(m, tmp_path, simulator="reference", max_iter=25, workers=1,
-                               progress=None, log=lambda _m: None)
+    outcome = optimize_mission(
+        m,
+        tmp_path,
+        simulator="reference",
+        max_iter=25,
+        workers=1,
+        progress=None,
+        log=lambda _m: None,
+    )
     assert outcome.exit_code == 0 and outcome.verification["passed"]
     run = simulate(m, outcome.result.schedule)
     ratio = np.max(np.abs(run.qd) / (0.3 * m.robot.velocity_limits))
