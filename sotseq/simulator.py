@@ -220,8 +220,10 @@ def simulate(
         results = [task.compute(run.conf) for task in run.tasks]
         norms = np.array([np.linalg.norm(e) for e, _ in results])
         changed = False
-        # regulation inside the previous step, found on its line
+        # regulation inside the previous step, found on its line; the grasps it triggers
+        # fire once every instant is found, so that each root is of the step's own errors
         if n > 0:
+            regulated = []
             for k in range(n_tasks):
                 tol, slack = mission.tasks[k].tolerance, REGULATION_SLACK
                 if act_log[n - 1, k] and np.isnan(regulation[k]) and norms[k] <= tol + slack:
@@ -234,7 +236,9 @@ def simulate(
                         err_log[n - 1, k],
                         norms[k],
                     )
-                    changed |= run.fire(k, "regulated")
+                    regulated.append(k)
+            for k in regulated:
+                changed |= run.fire(k, "regulated")
         active = (entry_idx <= n) & (n < removal_idx)
         for k in map(int, np.flatnonzero(entry_idx == n)):
             changed |= run.fire(k, "entry")

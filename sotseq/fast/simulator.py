@@ -92,6 +92,7 @@ class _Work(NamedTuple):
     Jw: np.ndarray
     norms: np.ndarray
     active: np.ndarray
+    newly: np.ndarray
 
 
 class _SolveWork(NamedTuple):
@@ -128,6 +129,7 @@ def _new_work(enc: EncodedMission, nv: int) -> tuple[_Work, _SolveWork]:
         Jw=np.zeros((3, 6, nv)),
         norms=np.zeros(nt),
         active=np.zeros(nt, dtype=np.bool_),
+        newly=np.zeros(nt, dtype=np.bool_),
     )
     solve = _SolveWork(
         ids=np.zeros(nt, dtype=np.int64),
@@ -415,6 +417,10 @@ def _simulate_kernel(  # type: ignore[no-untyped-def]
                         if st != STATUS_OK:
                             return n, st, k
                         regulation[k] = t[n - 1] + s
+                    W.newly[k] = True
+            for k in range(nt):  # grasps fire once every instant of this step is found
+                if W.newly[k]:
+                    W.newly[k] = False
                     changed |= fire(T.events, objs, C.place, k, on_regulated)
         for k in range(nt):
             if entry_idx[k] == n:
