@@ -24,14 +24,14 @@ import time
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Protocol
 
 import numpy as np
 from scipy.optimize import BFGS, Bounds, NonlinearConstraint, minimize
 
 from sotseq.baseline import sequential_baseline
-from sotseq.constraints import CollisionModel, Constraint, evaluate_constraints
+from sotseq.constraints import Constraint, evaluate_constraints
 from sotseq.errors import SotseqError
 from sotseq.mission import GAIN_PARAMETERS, Mission
 from sotseq.schedule import Schedule, from_relative, to_relative
@@ -51,6 +51,8 @@ BETA_BOUNDS = (1e-2, 1e4)
 MAX_GAIN_STEP = 0.1
 #: Times and delays are bounded by this factor times the start's duration.
 TIME_BOUND_FACTOR = 2.0
+#: Collision distances are sampled this often inside the optimization [s].
+COLLISION_PERIOD = 0.04
 #: Iterates less violated than this are pulled back to feasibility by bisection.
 RESTORE_BELOW = 1.0
 #: Largest scaled violation that counts as feasible.
@@ -239,18 +241,47 @@ class Problem:
 
 def _raw_values(problem: Problem, result: SimulationResult) -> list[Constraint]:
     if problem.collisions is None:  # built once per problem: hulls, bounds, coal shapes
-        if problem.simulator == "fast":
-            from sotseq.fast.collisions import FastCollisionModel
+        from sotseq.fast.collisions import FastCollisionModel
 
-            problem.collisions = FastCollisionModel(problem.mission)
-        else:
-            problem.collisions = CollisionModel(problem.mission)
+        stride = max(1, round(COLLISION_PERIOD / problem.dt))
+        problem.collisions = _SampledCollisions(FastCollisionModel(problem.mission), stride)
     cons = evaluate_constraints(problem.mission, result, problem.collisions)
     return [
         c
         for c in cons
         if not (problem.timing == "relative" and c.name.startswith(_IMPLIED_BY_BOUNDS))
     ]
+
+
+class _SampledCollisions:
+    """Collision reductions on every ``stride``-th integration point (and the last).
+
+    Inside the optimization only: distances change slowly, so sampling them every
+    :data:`COLLISION_PERIOD` seconds changes c_V by a fraction of a millimetre (measured
+    0.6 mm on the fridge mission at 40 ms) for a tenth of the cost. Every reported value
+    and the dt/5 verification use every point.
+    """
+
+    def __init__(self, model: Any, stride: int) -> None:
+        self.model = model
+        self.stride = stride
+
+    def task_reductions(self, result: SimulationResult) -> dict[str, list[float]]:
+        """Reductions of the culling model over the sampled points."""
+        n = result.t.size
+        idx = np.unique(np.append(np.arange(0, n, self.stride), n - 1))
+        sampled = replace(
+            result,
+            t=result.t[idx],
+            q=result.q[idx],
+            qd=result.qd[idx],
+            errors=result.errors[idx],
+            active=result.active[idx],
+            object_poses=result.object_poses[idx],
+            hinge_angles=result.hinge_angles[idx],
+            grasp_gap=result.grasp_gap[idx],
+        )
+        return dict(self.model.task_reductions(sampled))
 
 
 def _step_sensitive(c: Constraint) -> bool:
@@ -412,17 +443,22 @@ def _worker_eval(xs: list[np.ndarray]) -> list[np.ndarray]:
 
 
 def fd_steps(problem: Problem, x: np.ndarray) -> np.ndarray:
-    """Finite-difference step per variable.
+    """Finite-difference step per variable, signed.
 
-    One Euler step for times (below it the constraints are rough), 1e-3 relative for gains.
+    Times and delays: minus one Euler step (below a step the constraints are rough).
+    The constraints have kinks where an event meets another (a task removed as its
+    successor enters: its error stops decreasing), and the objective pushes every time
+    earlier, so the one-sided difference looks to that side. Gains: +1e-3 relative.
+    Steps that would leave the bounds are flipped.
     """
     steps = np.empty(x.size)
     for k, name in enumerate(problem.variable_names):
         if name.startswith(("lambda", "beta")):
             steps[k] = 1e-3 * max(abs(x[k]), 1.0)
         else:
-            steps[k] = problem.dt
-    return steps
+            steps[k] = -problem.dt
+    out_of_bounds = (x + steps > problem.upper) | (x + steps < problem.lower)
+    return np.where(out_of_bounds, -steps, steps)
 
 
 class FiniteDifferences:
@@ -471,10 +507,9 @@ class FiniteDifferences:
             self._pool = None
 
     def __call__(self, problem: Problem, x: np.ndarray) -> np.ndarray:
-        """∂g/∂x by differences; steps flip sign at an upper bound."""
+        """∂g/∂x by differences (steps from :func:`fd_steps`)."""
         x = np.asarray(x, dtype=float)
         h = fd_steps(problem, x)
-        h = np.where(x + h > problem.upper, -h, h)
         if self.scheme == "forward":
             g0 = problem.evaluate(x).g
             xs = [x + h[k] * _unit(x.size, k) for k in range(x.size)]

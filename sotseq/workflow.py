@@ -56,7 +56,8 @@ class Outcome:
 
 def _print_progress(rec: IterationRecord) -> None:
     best = f"{rec.best_feasible:8.3f} s" if rec.best_feasible is not None else "    none"
-    worst = f" ({rec.worst})" if rec.max_violation > 0 else ""
+    label = rec.worst if len(rec.worst) <= 48 else rec.worst[:45] + "..."
+    worst = f" ({label})" if rec.max_violation > 0 else ""
     print(
         f"  iter {rec.iteration:3d}  duration {rec.objective:8.3f} s  best feasible {best}"
         f"  max violation {max(rec.max_violation, 0.0):8.2e}{worst}  step {rec.step:7.3f}"

@@ -1,0 +1,55 @@
+"""The packaged fridge experiment: valid, a feasible baseline, and an optimization that helps."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sotseq.baseline import sequential_baseline
+from sotseq.constraints import evaluate_constraints
+from sotseq.fast.collisions import FastCollisionModel
+from sotseq.fast.simulator import simulate_fast
+from sotseq.mission import load_mission
+from sotseq.optimize import FiniteDifferences, build_problem, solve
+from sotseq.scenes.fridge import fridge_mission_path
+
+
+@pytest.fixture(scope="module")
+def fridge():
+    return load_mission(fridge_mission_path())
+
+
+@pytest.fixture(scope="module")
+def baseline(fridge):
+    return sequential_baseline(fridge, simulator="fast")
+
+
+def test_the_fridge_mission_has_the_papers_eleven_tasks(fridge):
+    assert len(fridge.tasks) == 11
+    assert fridge.robot.nv >= 14
+    assert any(t.optional for t in fridge.tasks)
+    assert {o.name for o in fridge.objects if o.hinge is not None}
+    assert fridge.constraints.collisions
+
+
+def test_the_baseline_is_feasible_opens_the_door_and_carries_the_can(fridge, baseline):
+    run = simulate_fast(fridge, baseline)
+    cons = evaluate_constraints(fridge, run, FastCollisionModel(fridge))
+    assert [c.name for c in cons if not c.holds] == []
+    main = [k for k, t in enumerate(fridge.tasks) if not t.optional]
+    assert np.all(np.isfinite(run.regulation[main]))
+    assert np.max(np.abs(run.hinge_angles)) > 1.0  # the door really opens
+    names = [o.name for o in fridge.objects]
+    can = next(n for n in names if "can" in n)
+    moved = (
+        run.object_poses[-1, names.index(can), :3, 3] - run.object_poses[0, names.index(can), :3, 3]
+    )
+    assert np.linalg.norm(moved) > 0.1  # the can leaves the shelf with the hand
+
+
+def test_a_short_optimization_shortens_the_mission_and_stays_feasible(fridge, baseline):
+    problem = build_problem(fridge, simulator="fast", start=baseline, margin=0.02)
+    result = solve(problem, gradient=FiniteDifferences(workers=2), max_iter=3)
+    assert result.feasible
+    assert result.schedule.duration < problem.x0[problem.end_index]
+    assert result.evaluation.max_violation <= 1e-6
