@@ -182,6 +182,7 @@ def _run_and_write(
     mission: Mission, schedule: object, dt: float | None, out: Path, label: str
 ) -> int:
     from sotseq.constraints import evaluate_constraints
+    from sotseq.fast.collisions import FastCollisionModel
     from sotseq.outputs import write_run
     from sotseq.schedule import Schedule
     from sotseq.simulator import simulate
@@ -190,7 +191,7 @@ def _run_and_write(
     t0 = time.perf_counter()
     result = simulate(mission, schedule, dt)
     wall = time.perf_counter() - t0
-    constraints = evaluate_constraints(mission, result)
+    constraints = evaluate_constraints(mission, result, FastCollisionModel(mission))
     write_run(
         out,
         mission,

@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from sotseq.constraints import evaluate_constraints
+from sotseq.fast.collisions import FastCollisionModel
 from sotseq.mission import Mission
 from sotseq.schedule import Schedule
 from sotseq.simulator import SimulationResult, simulate
@@ -49,7 +50,7 @@ def verify(
     dt = float(dt if dt is not None else mission.dt)
     fine_dt = dt / factor
     fine = simulate(mission, schedule, fine_dt)
-    cons = evaluate_constraints(mission, fine)
+    cons = evaluate_constraints(mission, fine, FastCollisionModel(mission))  # exact, culled
     violated = [c.name for c in cons if not c.holds]
     termination = [c for c in cons if c.name.startswith("termination:")]
     record: dict[str, Any] = {

@@ -16,6 +16,7 @@ from sotseq._io import write_json
 from sotseq.baseline import sequential_baseline
 from sotseq.constraints import evaluate_constraints
 from sotseq.errors import SotseqError
+from sotseq.fast.collisions import FastCollisionModel
 from sotseq.mission import Mission
 from sotseq.optimize import (
     FEASIBILITY,
@@ -107,7 +108,8 @@ def optimize_mission(
     if baseline is None:
         baseline = sequential_baseline(mission, simulator=simulator)
     base_run = get_simulator(simulator)(mission, baseline)
-    base_cons = evaluate_constraints(mission, base_run)
+    collisions = FastCollisionModel(mission)  # exact values, few coal queries
+    base_cons = evaluate_constraints(mission, base_run, collisions)
     base_bad = [c.name for c in base_cons if not c.holds]
     if baseline_out is not None:
         write_run(
@@ -174,7 +176,7 @@ def optimize_mission(
         grad.close()
     check.pop("constraints")
     run = result.evaluation.result
-    all_cons = evaluate_constraints(mission, run)
+    all_cons = evaluate_constraints(mission, run, collisions)
     ratio = result.schedule.duration / baseline.duration
     verified = result.feasible and check["passed"]
     exit_code = 0 if verified and result.status != "interrupted" else 3
