@@ -98,7 +98,9 @@ class CollisionModel:
                     obj = geom.geometryObjects[gid]  # type: ignore[union-attr]
                     for o in spec.objects:
                         pairs.append((obj.parentJoint, obj.placement, hulls[gid], names.index(o)))
-            label = f"collision:{'+'.join(spec.objects)}|{'+'.join(spec.links)}"
+            label = f"collision:{_names(spec.objects)}|{_names(spec.links)}"
+            if any(label == other for other, _, _ in self.specs):
+                label += f"#{len(self.specs)}"
             self.specs.append((label, pairs, spec.margin))
         self.request = coal.DistanceRequest()
         self.result = coal.DistanceResult()
@@ -124,6 +126,11 @@ class CollisionModel:
                     worst = max(worst, margin - d)
                 out[label][n] = worst
         return out
+
+
+def _names(names: tuple[str, ...]) -> str:
+    """Short label of a set of names: ``a+b`` for two, ``a+3 more`` beyond."""
+    return "+".join(names) if len(names) <= 2 else f"{names[0]}+{len(names) - 1} more"
 
 
 def _convex(geometry: coal.CollisionGeometry) -> coal.CollisionGeometry:

@@ -24,7 +24,7 @@ import time
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from contextlib import contextmanager
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 import numpy as np
@@ -53,6 +53,8 @@ MAX_GAIN_STEP = 0.1
 TIME_BOUND_FACTOR = 2.0
 #: Collision distances are sampled this often inside the optimization [s].
 COLLISION_PERIOD = 0.04
+#: Extra distance kept on sampled collision constraints [m].
+SAMPLING_ALLOWANCE = 0.0015
 #: Iterates less violated than this are pulled back to feasibility by bisection.
 RESTORE_BELOW = 1.0
 #: Largest scaled violation that counts as feasible.
@@ -270,18 +272,7 @@ class _SampledCollisions:
         """Reductions of the culling model over the sampled points."""
         n = result.t.size
         idx = np.unique(np.append(np.arange(0, n, self.stride), n - 1))
-        sampled = replace(
-            result,
-            t=result.t[idx],
-            q=result.q[idx],
-            qd=result.qd[idx],
-            errors=result.errors[idx],
-            active=result.active[idx],
-            object_poses=result.object_poses[idx],
-            hinge_angles=result.hinge_angles[idx],
-            grasp_gap=result.grasp_gap[idx],
-        )
-        return dict(self.model.task_reductions(sampled))
+        return dict(self.model.task_reductions(result.select(idx)))
 
 
 def _step_sensitive(c: Constraint) -> bool:
@@ -410,7 +401,6 @@ def build_problem(
     result = get_simulator(simulator)(mission, problem.schedule(problem.x0), dt)
     cons = _raw_values(problem, result)
     problem.constraint_names = [c.name for c in cons]
-    problem.margins = np.array([margin if _step_sensitive(c) else 0.0 for c in cons])
     floors = [
         c.natural_scale
         if c.natural_scale is not None
@@ -418,6 +408,11 @@ def build_problem(
         for c in cons
     ]
     problem.scale = np.maximum(np.abs([c.value for c in cons]), scale_floor * np.array(floors))
+    problem.margins = np.array([margin if _step_sensitive(c) else 0.0 for c in cons])
+    # collisions are sampled every COLLISION_PERIOD inside the optimization: keep a
+    # distance allowance for what happens between samples
+    allowance = [SAMPLING_ALLOWANCE if c.name.startswith("collision:") else 0.0 for c in cons]
+    problem.margins += np.array(allowance) / problem.scale
     return problem
 
 
@@ -704,6 +699,7 @@ def solve(
                 res = _minimize(
                     problem, method, fun, cons, cons_jac, x0, bounds, max_iter, ftol, callback
                 )
+                _dilate(problem, res.x)
                 if problem.best is not None:
                     _restore(problem, problem.best.x, res.x)
                 nit += int(res.nit)
@@ -800,6 +796,24 @@ def _minimize(
         options={"maxiter": max_iter, "xtol": 1e-6, "gtol": 1e-6},
         callback=callback,
     )
+
+
+def _dilate(problem: Problem, x: np.ndarray) -> None:
+    """Try the solver's last point slowed down by a few percent (time dilation).
+
+    Slowing every time down leaves each task more time to converge before the events
+    that depend on its regulation, (8b), (9), (10): a final iterate that violates them
+    becomes feasible at a small cost in duration. Points tried are recorded as usual.
+    """
+    if problem.evaluate(x).max_violation <= FEASIBILITY:
+        return
+    best = problem.best.objective if problem.best is not None else np.inf
+    for factor in (1.02, 1.05, 1.1, 1.2):
+        trial = problem.stretched(x, factor)
+        if trial[problem.end_index] >= best:
+            return
+        if problem.evaluate(trial).max_violation <= FEASIBILITY:
+            return
 
 
 def _restore(problem: Problem, feasible: np.ndarray, target: np.ndarray, steps: int = 8) -> None:

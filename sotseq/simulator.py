@@ -14,7 +14,7 @@ This simulator is the reference that the fast one is tested against: keep it cle
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.optimize import brentq
@@ -73,6 +73,20 @@ class SimulationResult:
     def duration(self) -> float:
         """Length of the run [s]."""
         return float(self.t[-1])
+
+    def select(self, points: slice | np.ndarray) -> SimulationResult:
+        """The same run restricted to some integration points (a prefix, a sample)."""
+        return replace(
+            self,
+            t=self.t[points],
+            q=self.q[points],
+            qd=self.qd[points],
+            errors=self.errors[points],
+            active=self.active[points],
+            object_poses=self.object_poses[points],
+            hinge_angles=self.hinge_angles[points],
+            grasp_gap=self.grasp_gap[points],
+        )
 
 
 def integration_points(schedule: Schedule, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -272,20 +286,20 @@ def simulate(
     act_log[last - 1] = False
     qd_log[last - 1] = 0.0  # nothing is applied after the last point
     return SimulationResult(
-        t=t[:last],
-        q=q_log[:last],
-        qd=qd_log[:last],
-        errors=err_log[:last],
-        active=act_log[:last],
+        t=t,
+        q=q_log,
+        qd=qd_log,
+        errors=err_log,
+        active=act_log,
         regulation=regulation,
         entry_index=entry_idx,
         removal_index=removal_idx,
-        object_poses=pose_log[:last],
-        hinge_angles=hinge_log[:last],
-        grasp_gap=gap_log[:last],
+        object_poses=pose_log,
+        hinge_angles=hinge_log,
+        grasp_gap=gap_log,
         schedule=schedule,
         dt=dt,
-    )
+    ).select(slice(0, last))
 
 
 #: Simulator names accepted by :func:`get_simulator`.

@@ -561,20 +561,20 @@ class FastModel:
         if status != STATUS_OK:
             self._raise(status, int(bad), float(t[min(int(last), N - 1)]))
         return SimulationResult(
-            t=t[:last],
-            q=q_log[:last],
-            qd=qd_log[:last],
-            errors=err_log[:last],
-            active=act_log[:last],
+            t=t,
+            q=q_log,
+            qd=qd_log,
+            errors=err_log,
+            active=act_log,
             regulation=regulation,
             entry_index=entry_idx,
             removal_index=removal_idx,
-            object_poses=pose_log[:last],
-            hinge_angles=hinge_log[:last],
-            grasp_gap=gap_log[:last],
+            object_poses=pose_log,
+            hinge_angles=hinge_log,
+            grasp_gap=gap_log,
             schedule=schedule,
             dt=dt,
-        )
+        ).select(slice(0, int(last)))
 
     def _raise(self, status: int, task: int, when: float) -> None:
         name = self.mission.tasks[task].name if 0 <= task < self.n_tasks else "?"
