@@ -156,9 +156,16 @@ def write_run(
 
 
 def write_replay_html(
-    path: str | os.PathLike[str], mission: Mission, result: SimulationResult, title: str = ""
+    path: str | os.PathLike[str],
+    mission: Mission,
+    result: SimulationResult,
+    title: str = "",
+    camera: tuple[Sequence[float], Sequence[float]] | None = None,
 ) -> Path:
-    """``replay.html``: the robot and every object, animated (MeshCat, offline)."""
+    """``replay.html``: the robot and every object, animated (MeshCat, offline).
+
+    ``camera`` is (position, target) in the world [m]; default: framed automatically.
+    """
     from sotseq.replay import ReplayObject, write_replay
 
     objects = [
@@ -171,5 +178,12 @@ def write_replay_html(
         for k, o in enumerate(mission.objects)
     ]
     return write_replay(
-        path, mission.robot, result.t, result.q, objects, title=title or mission.name
+        path,
+        mission.robot,
+        result.t,
+        result.q,
+        objects,
+        title=title or mission.name,
+        camera_position=camera[0] if camera else None,
+        camera_target=camera[1] if camera else None,
     )

@@ -300,6 +300,7 @@ def run_demo(
         mission,
         outcome.result.evaluation.result,
         title=f"{mission.name}: optimized, {outcome.result.schedule.duration:.1f} s",
+        camera=([-0.6, -1.7, 1.9], [0.55, 0.0, 1.0]),  # behind the right shoulder
     )
     outcome.summary["demo_wall_time"] = time.perf_counter() - t0
     return outcome
