@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import difflib
 from collections.abc import Iterable
 
 
@@ -9,8 +10,11 @@ class SotseqError(Exception):
     """Root of every error raised by sotseq on bad input or an impossible request."""
 
 
-def _choices(valid: Iterable[str], limit: int = 40) -> str:
+def _choices(valid: Iterable[str], limit: int = 40, near: str | None = None) -> str:
     names = sorted(set(valid))
+    if near is not None:  # the closest names first, so that a typo shows its fix
+        close = difflib.get_close_matches(near, names, n=5, cutoff=0.5)
+        names = close + [n for n in names if n not in close]
     shown = ", ".join(names[:limit])
     if len(names) > limit:
         shown += f", ... ({len(names) - limit} more)"
@@ -30,7 +34,7 @@ class NotFoundError(SotseqError):
         self.kind = kind
         self.name = name
         self.valid = sorted(set(valid))
-        super().__init__(f"unknown {kind} '{name}'; valid: {_choices(self.valid)}")
+        super().__init__(f"unknown {kind} '{name}'; valid: {_choices(self.valid, near=name)}")
 
 
 class FrameNotFound(NotFoundError):

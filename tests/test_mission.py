@@ -250,7 +250,7 @@ CASES = [
     (
         "unknown object sub-frame in a target lists that object's frames",
         lambda d: task(d, "reach").update(target={"frame": "can.grsp"}),
-        ["task 'reach'.target.frame: unknown frame 'can.grsp'; valid: can, can.grasp"],
+        ["task 'reach'.target.frame: unknown frame 'can.grsp'; valid: can.grasp, can"],
     ),
     (
         "unknown attach frame",
@@ -280,7 +280,7 @@ CASES = [
     (
         "unknown object of a hinge task",
         lambda d: task(d, "open_door").update(object="dor"),
-        ["task 'open_door'.object: unknown object 'dor'", "valid: can, door, handle, table"],
+        ["task 'open_door'.object: unknown object 'dor'", "valid: door, can, handle, table"],
     ),
     (
         "hinge task on an object without hinge",
@@ -357,7 +357,7 @@ CASES = [
     (
         "relation naming an unknown task",
         lambda d: d["relations"][0].update(after="rech"),
-        ["relations[0].after: unknown task 'rech'; valid: grip, open_door, reach"],
+        ["relations[0].after: unknown task 'rech'; valid: reach, grip, open_door"],
     ),
     (
         "relation of a task with itself",
