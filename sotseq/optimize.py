@@ -21,7 +21,7 @@ import multiprocessing
 import os
 import signal
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -844,14 +844,3 @@ def _perturb(problem: Problem, rng: np.random.Generator) -> np.ndarray:
     x = problem.x0 * rng.uniform(0.7, 1.3, size=problem.n_variables)
     x[problem.end_index] = problem.x0[problem.end_index] * 1.3
     return np.clip(x, problem.lower, problem.upper)
-
-
-def constraint_table(
-    evaluation: Evaluation, names: Sequence[str] | None = None
-) -> list[tuple[str, float, bool]]:
-    """(name, raw value, holds) of the evaluation's constraints, optionally filtered."""
-    return [
-        (c.name, c.value, c.holds)
-        for c in evaluation.constraints
-        if names is None or c.name in names
-    ]
