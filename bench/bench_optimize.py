@@ -1,10 +1,11 @@
-"""Full optimization timings: the two-hand example and the 11-task mission.
+"""Full optimization timings: the two-hand example, the 11-task mission, the fridge.
 
 Run: ``python bench/bench_optimize.py`` (or ``make bench``). For each mission: baseline
-duration, optimized duration and their ratio, wall time, iterations and simulations,
-with finite-difference gradients on the compiled simulator; on the two-hand example the
-same optimization on the reference simulator too, side by side. Verification at dt/5 is
-part of each run, as in ``sotseq optimize``.
+duration, optimized duration and their ratio, wall time, iterations and simulations, for
+the two solvers side by side on the compiled simulator: the feasible-path search (the
+default) and SLSQP with finite-difference gradients (the paper's method); on the two-hand
+example the search on the reference simulator too. Verification at dt/5 is part of each
+run, as in ``sotseq optimize``. ``--skip-slsqp`` and ``--skip-reference`` shorten it.
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 
 
-def run(path: Path, simulator: str, max_iter: int) -> dict:
+def run(path: Path, simulator: str, max_iter: int, method: str = "search") -> dict:
     from sotseq.mission import load_mission
     from sotseq.workflow import optimize_mission
 
@@ -27,7 +28,13 @@ def run(path: Path, simulator: str, max_iter: int) -> dict:
     with tempfile.TemporaryDirectory() as out:
         t0 = time.perf_counter()
         outcome = optimize_mission(
-            m, out, simulator=simulator, max_iter=max_iter, progress=None, log=lambda _m: None
+            m,
+            out,
+            simulator=simulator,
+            max_iter=max_iter,
+            method=method,
+            progress=None,
+            log=lambda _m: None,
         )
         wall = time.perf_counter() - t0
     s = dict(outcome.summary)
@@ -46,23 +53,36 @@ def show(label: str, s: dict) -> None:
 
 
 def main() -> None:
+    from sotseq.scenes.fridge import fridge_mission_path
+
     print(
         f"machine: {platform.machine()} {platform.processor() or ''}, {os.cpu_count()} cores,"
-        f" Python {platform.python_version()}; gradients: forward differences in "
-        f"{os.cpu_count()} processes"
+        f" Python {platform.python_version()}; {os.cpu_count()} worker processes (search "
+        "trials, forward differences)"
     )
-    example = HERE.parent / "examples" / "talos_two_hands.yaml"
-    fast = run(example, "fast", 40)
-    show("two-hands example, fast simulator", fast)
-    if "--skip-reference" not in sys.argv:
-        ref = run(example, "reference", 40)
-        show("two-hands example, reference simulator", ref)
-        print(
-            f"{'':42s} solve-time ratio reference / fast: "
-            f"{ref['optimization_wall_time'] / fast['optimization_wall_time']:.1f}x"
-        )
-    big = run(HERE / "talos_11_tasks.yaml", "fast", 40)
-    show("11-task mission, fast simulator", big)
+    missions = [
+        ("two-hands example", HERE.parent / "examples" / "talos_two_hands.yaml"),
+        ("11-task mission", HERE / "talos_11_tasks.yaml"),
+        ("fridge (demo)", fridge_mission_path()),
+    ]
+    for label, path in missions:
+        search = run(path, "fast", 40)
+        show(f"{label}, search", search)
+        if "--skip-slsqp" not in sys.argv:
+            sqp = run(path, "fast", 40, method="slsqp")
+            show(f"{label}, SLSQP + differences", sqp)
+            print(
+                f"{'':42s} search / SLSQP: duration "
+                f"{search['optimized_duration'] / sqp['optimized_duration']:.3f}, wall time "
+                f"{search['optimization_wall_time'] / sqp['optimization_wall_time']:.3f}"
+            )
+        if path == missions[0][1] and "--skip-reference" not in sys.argv:
+            ref = run(path, "reference", 40)
+            show(f"{label}, search, reference simulator", ref)
+            print(
+                f"{'':42s} wall-time ratio reference / fast: "
+                f"{ref['optimization_wall_time'] / search['optimization_wall_time']:.1f}x"
+            )
     print(
         "exact gradients: not available yet; the ratio exact / finite differences "
         "cannot be measured"

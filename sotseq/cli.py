@@ -112,7 +112,12 @@ def _optimization_options(p: argparse.ArgumentParser, demo: bool = False) -> Non
         default="forward",
         help="finite-difference scheme (default: forward)",
     )
-    p.add_argument("--max-iter", type=int, default=60, help="SQP iterations per start")
+    p.add_argument(
+        "--max-iter",
+        type=int,
+        default=60,
+        help="solver iterations per start (a search iteration: every time and gain once)",
+    )
     p.add_argument(
         "--starts",
         type=int,
@@ -138,13 +143,14 @@ def _optimization_options(p: argparse.ArgumentParser, demo: bool = False) -> Non
         help="simulator used inside the optimization (default: fast)",
     )
     p.add_argument(
-        "--workers", type=int, help="processes for finite differences (default: every core)"
+        "--workers", type=int, help="processes for simulations in parallel (default: every core)"
     )
     p.add_argument(
         "--method",
-        choices=("slsqp", "trust-constr"),
-        default="slsqp",
-        help="SciPy SQP method (default: slsqp)",
+        choices=("search", "slsqp", "trust-constr"),
+        default="search",
+        help="solver: the feasible-path coordinate search (default; derivative-free, "
+        "uses --workers), or SciPy's SQP methods with --gradient (slsqp, trust-constr)",
     )
 
 

@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 import numpy as np
-from scipy.optimize import BFGS, Bounds, NonlinearConstraint, minimize
+from scipy.optimize import BFGS, Bounds, NonlinearConstraint, OptimizeResult, minimize
 
 from sotseq.baseline import sequential_baseline
 from sotseq.constraints import Constraint, evaluate_constraints
@@ -38,7 +38,7 @@ from sotseq.schedule import Schedule, from_relative, to_relative
 from sotseq.simulator import SimulationResult, get_simulator
 
 TIMINGS = ("relative", "absolute")
-METHODS = ("slsqp", "trust-constr")
+METHODS = ("search", "slsqp", "trust-constr")
 #: Constraints replaced by bounds (14)–(15) in the relative parameterization.
 _IMPLIED_BY_BOUNDS = ("entry_after_start:", "removal_after_entry:")
 #: Smallest dtF, the strict inequality (15) as a bound [s].
@@ -208,6 +208,33 @@ class Problem:
         self._cache.clear()
         self.best = None
 
+    def tighten(self, fine: np.ndarray, coarse: np.ndarray) -> np.ndarray:
+        """Margins grown where a finer step breaks a constraint (not applied).
+
+        Args:
+            fine: Scaled g of a point simulated at a finer step.
+            coarse: Its scaled g at the problem's step.
+
+        Returns:
+            The new margins: on each constraint violated at the fine step, twice what
+            the finer step moved it, plus the problem's margin.
+        """
+        moved = np.maximum(fine - coarse, 0.0)
+        return self.margins + np.where(fine > FEASIBILITY, 2.0 * moved + self.margin, 0.0)
+
+    def fine_g(self, x: np.ndarray, factor: int = 5) -> np.ndarray:
+        """Scaled g of x simulated at dt / ``factor`` (the problem's simulator).
+
+        Collisions are sampled as inside the optimization (every
+        :data:`COLLISION_PERIOD`): a cheap preview of the dt/5 verification, which is run
+        with the reference simulator on every point.
+        """
+        if self.collisions is None:
+            self.evaluate(x)  # builds the collision model
+        fine = get_simulator(self.simulator)(self.mission, self.schedule(x), self.dt / factor)
+        sampled = _SampledCollisions(self.collisions.model, self.collisions.stride * factor)
+        return self.scaled(_raw_values(self, fine, sampled))
+
     def scaled(self, constraints: list[Constraint]) -> np.ndarray:
         """The problem's scaled g (margins included) from named constraint values."""
         by_name = {c.name: c.value for c in constraints}
@@ -241,13 +268,15 @@ class Problem:
         return "\n".join(lines)
 
 
-def _raw_values(problem: Problem, result: SimulationResult) -> list[Constraint]:
+def _raw_values(
+    problem: Problem, result: SimulationResult, collisions: Any = None
+) -> list[Constraint]:
     if problem.collisions is None:  # built once per problem: hulls, bounds, coal shapes
         from sotseq.fast.collisions import FastCollisionModel
 
         stride = max(1, round(COLLISION_PERIOD / problem.dt))
         problem.collisions = _SampledCollisions(FastCollisionModel(problem.mission), stride)
-    cons = evaluate_constraints(problem.mission, result, problem.collisions)
+    cons = evaluate_constraints(problem.mission, result, collisions or problem.collisions)
     return [
         c
         for c in cons
@@ -456,29 +485,30 @@ def fd_steps(problem: Problem, x: np.ndarray) -> np.ndarray:
     return np.where(out_of_bounds, -steps, steps)
 
 
-class FiniteDifferences:
-    """Forward or central differences, the columns spread over worker processes.
+class ParallelEvaluator:
+    """Simulates many candidate x at once, spread over forked worker processes.
+
+    The workers inherit the problem when they are forked; they are forked again when the
+    problem or its margins change.
 
     Args:
-        scheme: ``forward`` (n simulations) or ``central`` (2n).
         workers: Processes (default: every core). 1 runs in this process.
     """
 
-    def __init__(self, scheme: str = "forward", workers: int | None = None) -> None:
-        if scheme not in ("forward", "central"):
-            raise SotseqError(f"unknown difference scheme '{scheme}'; valid: forward, central")
-        self.scheme = scheme
+    def __init__(self, workers: int | None = None) -> None:
         self.workers = workers or os.cpu_count() or 1
         self._pool: ProcessPoolExecutor | None = None
-        self._pool_problem: Problem | None = None
+        self._pool_key: tuple[int, bytes] | None = None
         self.simulations = 0
 
-    def _map(self, problem: Problem, xs: list[np.ndarray]) -> list[np.ndarray]:
+    def g(self, problem: Problem, xs: list[np.ndarray]) -> list[np.ndarray]:
+        """The scaled constraint vector g of each x."""
         self.simulations += len(xs)
         if self.workers <= 1 or len(xs) < 2:
             return [_simulate_and_scale(problem, x).g for x in xs]
         global _WORKER_PROBLEM
-        if self._pool is None or self._pool_problem is not problem:
+        key = (id(problem), problem.margins.tobytes())
+        if self._pool is None or self._pool_key != key:
             self.close()
             _WORKER_PROBLEM = problem  # inherited by the forked workers
             self._pool = ProcessPoolExecutor(
@@ -486,7 +516,7 @@ class FiniteDifferences:
                 mp_context=multiprocessing.get_context("fork"),
                 initializer=_ignore_sigint,
             )
-            self._pool_problem = problem
+            self._pool_key = key
         chunks = [xs[i :: self.workers] for i in range(self.workers)]
         parts = list(self._pool.map(_worker_eval, chunks))
         out: list[np.ndarray] = [np.empty(0)] * len(xs)
@@ -501,6 +531,35 @@ class FiniteDifferences:
             self._pool.shutdown(cancel_futures=True)
             self._pool = None
 
+
+class FiniteDifferences:
+    """Forward or central differences, the columns spread over worker processes.
+
+    Args:
+        scheme: ``forward`` (n simulations) or ``central`` (2n).
+        workers: Processes (default: every core). 1 runs in this process.
+    """
+
+    def __init__(self, scheme: str = "forward", workers: int | None = None) -> None:
+        if scheme not in ("forward", "central"):
+            raise SotseqError(f"unknown difference scheme '{scheme}'; valid: forward, central")
+        self.scheme = scheme
+        self.evaluator = ParallelEvaluator(workers)
+
+    @property
+    def workers(self) -> int:
+        """Worker processes."""
+        return self.evaluator.workers
+
+    @property
+    def simulations(self) -> int:
+        """Simulations run by the differences (and by a search sharing the workers)."""
+        return self.evaluator.simulations
+
+    def close(self) -> None:
+        """Shut the worker processes down."""
+        self.evaluator.close()
+
     def __call__(self, problem: Problem, x: np.ndarray) -> np.ndarray:
         """∂g/∂x by differences (steps from :func:`fd_steps`)."""
         x = np.asarray(x, dtype=float)
@@ -508,10 +567,10 @@ class FiniteDifferences:
         if self.scheme == "forward":
             g0 = problem.evaluate(x).g
             xs = [x + h[k] * _unit(x.size, k) for k in range(x.size)]
-            gs = self._map(problem, xs)
+            gs = self.evaluator.g(problem, xs)
             return np.stack([(g - g0) / h[k] for k, g in enumerate(gs)], axis=1)
         xs = [x + s * h[k] * _unit(x.size, k) for k in range(x.size) for s in (1, -1)]
-        gs = self._map(problem, xs)
+        gs = self.evaluator.g(problem, xs)
         return np.stack([(gs[2 * k] - gs[2 * k + 1]) / (2 * h[k]) for k in range(x.size)], axis=1)
 
 
@@ -612,21 +671,24 @@ def solve(
     progress: Callable[[IterationRecord], None] | None = None,
     ftol: float = 1e-5,
     x_start: np.ndarray | None = None,
-    method: str = "slsqp",
+    method: str = "search",
 ) -> Result:
-    """Solve problem (7) by SQP, from x0 and ``starts − 1`` perturbed points.
+    """Solve problem (7), from x0 and ``starts − 1`` perturbed points.
 
     Args:
         problem: From :func:`build_problem`.
-        gradient: Constraint Jacobian method (default: parallel forward differences).
-        max_iter: SLSQP iterations per start.
+        gradient: Constraint Jacobian method of the SQP methods (default: parallel
+            forward differences; the search uses its worker processes).
+        max_iter: Iterations per start.
         starts: Number of starts (x0, then random perturbations of its delays and gains).
         seed: Seed of the perturbations.
         progress: Called after each iteration.
-        ftol: SLSQP's precision goal on tEnd [s].
-        method: ``slsqp`` (default: SciPy's SLSQP, the nearest to the paper's MATLAB
-            SQP; it keeps every iterate within the bounds) or ``trust-constr`` (a
-            trust-region SQP; its iterates may cross the bounds and are projected back).
+        ftol: Precision goal on tEnd [s].
+        method: ``search`` (default: the feasible-path coordinate search of
+            :func:`_search`, derivative-free), ``slsqp`` (SciPy's SLSQP, the nearest to
+            the paper's MATLAB SQP; it keeps every iterate within the bounds) or
+            ``trust-constr`` (a trust-region SQP; its iterates may cross the bounds and
+            are projected back).
         x_start: First start (default x0); x0 is still evaluated first, so that a
             feasible point is known for restoration.
     """
@@ -634,6 +696,7 @@ def solve(
         raise SotseqError(f"unknown method '{method}'; valid: {', '.join(METHODS)}")
     owned = gradient is None
     grad: GradientMethod = gradient if gradient is not None else FiniteDifferences()
+    evaluator = grad.evaluator if isinstance(grad, FiniteDifferences) else ParallelEvaluator(1)
     t_start = time.perf_counter()
     history: list[IterationRecord] = []
     grad_time = [0.0]
@@ -696,9 +759,27 @@ def solve(
                     if progress is not None:
                         progress(rec)
 
-                res = _minimize(
-                    problem, method, fun, cons, cons_jac, x0, bounds, max_iter, ftol, callback
-                )
+                if method == "search":
+                    if problem.evaluate(x0).max_violation > FEASIBILITY:
+                        # the search needs a feasible start: SLSQP looks for one first
+                        res = _minimize(
+                            problem,
+                            "slsqp",
+                            fun,
+                            cons,
+                            cons_jac,
+                            x0,
+                            bounds,
+                            max_iter,
+                            ftol,
+                            callback,
+                        )
+                        x0 = problem.best.x if problem.best is not None else res.x
+                    res = _search(problem, evaluator, x0, max_iter, ftol, callback)
+                else:
+                    res = _minimize(
+                        problem, method, fun, cons, cons_jac, x0, bounds, max_iter, ftol, callback
+                    )
                 _dilate(problem, res.x)
                 if problem.best is not None:
                     _restore(problem, problem.best.x, res.x)
@@ -707,7 +788,7 @@ def solve(
                 status = (
                     "converged"
                     if res.success
-                    else ("max_iter" if res.nit >= max_iter else "failed")
+                    else ("max_iter" if max(res.nit, res.get("njev", 0)) >= max_iter else "failed")
                 )
                 ev = problem.evaluate(res.x)
                 start_records.append(
@@ -798,6 +879,209 @@ def _minimize(
     )
 
 
+#: Search: factors tried on a task's gains, largest first.
+SEARCH_SPEEDUPS = (2.0, 1.5, 1.25, 1.1)
+#: Search: how many times the dt/5 preview may grow the margins.
+SEARCH_TIGHTENINGS = 3
+#: Search: resolution of the earliest feasible time [s].
+SEARCH_RESOLUTION = 0.01
+#: Search: halvings of the interval between a time's bound and its value.
+SEARCH_HALVINGS = 5
+
+
+def _search(
+    problem: Problem,
+    evaluator: ParallelEvaluator,
+    x0: np.ndarray,
+    max_iter: int,
+    ftol: float,
+    callback: Callable[..., None],
+    fine_check: bool = True,
+) -> OptimizeResult:
+    """Feasible-path coordinate search: move every time earlier, make every task faster.
+
+    A first *compress*, then iterations of *speed* and *compress*, two sweeps over the
+    variables that keep every constraint satisfied (each trial is one simulation; the
+    trials of one decision are simulated together, one per worker):
+
+    - *compress*: each time or delay, in the order of the instants they set, is moved
+      to its lower bound, or else bisected down towards the earliest feasible value;
+      then tEnd to the last removal. This is where tasks come to overlap: a task enters
+      as soon as its relations, its predecessors' regulation (9)–(10) and the robot
+      constraints (collisions, limits) allow;
+    - *speed*: the free gains λI, λF, β of each task are multiplied together by the
+      first factor of :data:`SEARCH_SPEEDUPS` that stays feasible (λ(e) of eq. (5) is
+      then scaled as a whole, until a velocity limit or a collision binds).
+
+    It needs no gradient: the constraints are maxima and sums over a simulated time, with
+    kinks wherever an event crosses a step or a maximum moves, where linearizations
+    mislead (docs/architecture.md compares it with SLSQP). Every iterate is feasible, so
+    an interrupted search still has a usable schedule. It needs a feasible start; from an
+    infeasible one it returns at once.
+
+    With ``fine_check``, each iterate is also simulated at dt/5 (what the verification
+    will do): where the finer step breaks a constraint, its margin grows
+    (:meth:`Problem.tighten`) and the search goes on from the furthest point towards x
+    that holds the new margins (at most :data:`SEARCH_TIGHTENINGS` times). High gains make the Euler
+    regulation early by about λ·dt/2 of a task's duration; this keeps the search off
+    schedules that only the coarse step allows.
+
+    Stops when an iteration shortens the mission by less than ``ftol`` (at least
+    :data:`SEARCH_RESOLUTION`), or after
+    ``max_iter`` iterations.
+    """
+    x = np.clip(np.array(x0, dtype=float), problem.lower, problem.upper)
+    if problem.evaluate(x).max_violation > FEASIBILITY:
+        return OptimizeResult(
+            x=x, nit=0, success=False, message="the start is infeasible: nothing to search"
+        )
+    nit, message, success = 0, "iteration limit reached", False
+    x = _compress(problem, evaluator, x)
+    iterates = [np.clip(np.array(x0, dtype=float), problem.lower, problem.upper), x]
+    objective = float(x[problem.end_index])
+    tightenings = 0
+    while nit < max_iter:
+        x = _compress(problem, evaluator, _speed_up(problem, evaluator, x))
+        nit += 1
+        if fine_check and tightenings < SEARCH_TIGHTENINGS:
+            back = _check_step(problem, x, [*iterates, x])
+            if back is not None:  # margins grown: go on from the last iterate that holds
+                tightenings += 1
+                x = back
+                objective = float(x[problem.end_index])
+                callback(OptimizeResult(x=x.copy()))
+                continue
+        iterates.append(x)
+        callback(OptimizeResult(x=x.copy()))
+        before, objective = objective, float(x[problem.end_index])
+        if before - objective < max(ftol, SEARCH_RESOLUTION):
+            message, success = "an iteration shortened the mission by less than ftol", True
+            break
+    return OptimizeResult(x=x, nit=nit, success=success, message=message)
+
+
+def _check_step(problem: Problem, x: np.ndarray, iterates: list[np.ndarray]) -> np.ndarray | None:
+    """Preview the dt/5 verification of x; on failure grow the margins it breaks.
+
+    Returns:
+        None if x holds at dt/5 (or no earlier iterate holds the grown margins: then they
+        are not grown); else the furthest feasible point under the grown margins on the
+        segment from the latest iterate that holds them to x.
+    """
+    coarse = problem.evaluate(x).g
+    fine = problem.fine_g(x)
+    if not np.any(fine > FEASIBILITY):
+        return None
+    old = problem.margins.copy()
+    problem.set_margins(problem.tighten(fine, coarse))
+    for candidate in reversed(iterates):
+        if problem.evaluate(candidate).max_violation <= FEASIBILITY:
+            return _restore(problem, candidate, x)
+    problem.set_margins(old)
+    return None
+
+
+def _feasible(problem: Problem, evaluator: ParallelEvaluator, xs: list[np.ndarray]) -> list[bool]:
+    """Whether each x satisfies every constraint (simulated together when there are workers)."""
+    if problem.stop_requested:
+        raise Interrupted
+    if evaluator.workers > 1 and len(xs) > 1:
+        gs = evaluator.g(problem, xs)
+    else:
+        gs = [problem.evaluate(x).g for x in xs]
+    return [not g.size or float(np.max(g)) <= FEASIBILITY for g in gs]
+
+
+def _compress(problem: Problem, evaluator: ParallelEvaluator, x: np.ndarray) -> np.ndarray:
+    """Each time/delay to its earliest feasible value, then tEnd to the last removal."""
+    sched = problem.schedule(x)
+    index = {name: k for k, name in enumerate(problem.mission.task_names)}
+    order = []
+    for i, name in enumerate(problem.variable_names):
+        kind, _, task = name.partition(":")
+        if kind in ("dtI", "tI"):
+            order.append((sched.entry[index[task]], i))
+        elif kind in ("dtF", "tF"):
+            order.append((sched.removal[index[task]], i))
+    for _, i in sorted(order):
+        x = _earliest(problem, evaluator, x, i, problem.lower[i])
+    end = problem.end_index
+    last = float(np.max(problem.schedule(x).removal))
+    return _earliest(problem, evaluator, x, end, max(problem.lower[end], last))
+
+
+def _earliest(
+    problem: Problem, evaluator: ParallelEvaluator, x: np.ndarray, i: int, lo: float
+) -> np.ndarray:
+    """X with x[i] lowered towards ``lo`` as far as feasibility allows.
+
+    The first trials are ``lo`` and x[i] less 1/2**:data:`SEARCH_HALVINGS` of the
+    interval: a time that cannot go down that far is left where it is (a time already
+    against its constraint costs two simulations, one round). Otherwise a search of the
+    interval narrows it :data:`SEARCH_HALVINGS` times by half (k workers: k points a
+    round, each dividing it by k + 1). The next iteration searches again from there.
+    """
+    best = float(x[i])
+    if best - lo < SEARCH_RESOLUTION:
+        return x
+    k = max(1, evaluator.workers)
+    goal = max(SEARCH_RESOLUTION, (best - lo) / 2**SEARCH_HALVINGS)
+    near = best - goal
+    points = [lo, near] if k > 1 else [lo]
+    while True:
+        trials = [_with(x, i, v) for v in points]
+        ok = _feasible(problem, evaluator, trials)
+        if points[0] == lo and ok[0]:
+            return trials[0]
+        if near is not None:  # the step next to x[i]: with one worker, tried second
+            if len(points) == 1:
+                trials = [_with(x, i, near)]
+                ok = ok + _feasible(problem, evaluator, trials)
+                points = [lo, near]
+            if not ok[-1]:
+                return x
+            best, near = near, None
+            points = [lo + (best - lo) * j / (k + 1) for j in range(1, k + 1)]
+            continue
+        first = next((j for j, good in enumerate(ok) if good), None)
+        if first is None:
+            lo = points[-1]
+        else:
+            best = points[first]
+            if first > 0:
+                lo = points[first - 1]
+        if best - lo <= goal:
+            return _with(x, i, best)
+        points = [lo + (best - lo) * j / (k + 1) for j in range(1, k + 1)]
+
+
+def _with(x: np.ndarray, i: int, value: float) -> np.ndarray:
+    out = x.copy()
+    out[i] = value
+    return out
+
+
+def _speed_up(problem: Problem, evaluator: ParallelEvaluator, x: np.ndarray) -> np.ndarray:
+    """Each task's free gains multiplied by the largest feasible factor (or kept)."""
+    names = problem.variable_names
+    k = max(1, evaluator.workers)
+    for task in problem.mission.task_names:
+        ids = [names.index(f"{g}:{task}") for g in GAIN_PARAMETERS if f"{g}:{task}" in names]
+        trials = []
+        for factor in SEARCH_SPEEDUPS if ids else ():
+            trial = x.copy()
+            trial[ids] = np.clip(x[ids] * factor, problem.lower[ids], problem.upper[ids])
+            if not np.array_equal(trial, x):
+                trials.append(trial)
+        for start in range(0, len(trials), k):
+            chunk = trials[start : start + k]
+            ok = _feasible(problem, evaluator, chunk)
+            if any(ok):
+                x = chunk[ok.index(True)]
+                break
+    return x
+
+
 def _dilate(problem: Problem, x: np.ndarray) -> None:
     """Try the solver's last point slowed down by a few percent (time dilation).
 
@@ -816,23 +1100,30 @@ def _dilate(problem: Problem, x: np.ndarray) -> None:
             return
 
 
-def _restore(problem: Problem, feasible: np.ndarray, target: np.ndarray, steps: int = 8) -> None:
+def _restore(
+    problem: Problem, feasible: np.ndarray, target: np.ndarray, steps: int = 8
+) -> np.ndarray:
     """Bisect on the segment from a feasible point to the solver's last point.
 
     SQP iterates on non-smooth, simulated constraints often stop slightly infeasible;
     the furthest feasible point of the segment keeps most of their gain. Every point
     tried is recorded as usual, so ``problem.best`` holds the result.
+
+    Returns:
+        The furthest feasible point found on the segment.
     """
     lo, hi = 0.0, 1.0
     if problem.evaluate(target).max_violation <= FEASIBILITY:
-        return
+        return target
+    found = feasible
     for _ in range(steps):
         mid = 0.5 * (lo + hi)
         x = np.clip(feasible + mid * (target - feasible), problem.lower, problem.upper)
         if problem.evaluate(x).max_violation <= FEASIBILITY:
-            lo = mid
+            lo, found = mid, x
         else:
             hi = mid
+    return found
 
 
 def _fd_count(grad: object) -> int:

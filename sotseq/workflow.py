@@ -10,8 +10,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from sotseq._io import write_json
 from sotseq.baseline import sequential_baseline
 from sotseq.constraints import evaluate_constraints
@@ -80,7 +78,7 @@ def optimize_mission(
     timing: str = "relative",
     simulator: str = "fast",
     workers: int | None = None,
-    method: str = "slsqp",
+    method: str = "search",
     baseline: Schedule | None = None,
     baseline_out: Path | None = None,
     progress: Callable[[IterationRecord], None] | None = _print_progress,
@@ -133,6 +131,7 @@ def optimize_mission(
         f"({timing} timing, {simulator} simulator, {gradient} gradients, margin {margin})"
     )
     grad = FiniteDifferences(fd_scheme, workers)
+    t_opt = time.perf_counter()
     try:
         result = solve(
             problem,
@@ -143,23 +142,25 @@ def optimize_mission(
             method=method,
         )
         check = verify(mission, result.schedule, problem.dt, coarse=result.evaluation.result)
+        iterations = result.nit
         for round_ in range(REFINEMENTS):
             if check["passed"] or not result.feasible or result.status == "interrupted":
                 break
             # tighten the constraints that the finer step broke by how much it moved them
             fine = problem.scaled(check["constraints"])
-            moved = np.maximum(fine - result.evaluation.g, 0.0)
-            problem.set_margins(problem.margins + np.where(fine > 0, 2.0 * moved + margin, 0.0))
+            problem.set_margins(problem.tighten(fine, result.evaluation.g))
             log(
                 f"verification at dt/5 failed ({', '.join(check['violated'])}): "
                 f"re-optimizing with larger margins on them ({round_ + 1}/{REFINEMENTS})"
             )
             previous = result
-            # restart from the result slowed down just enough to meet the new margins
-            for factor in (1.05, 1.1, 1.2, 1.4, 1.8):
-                x_start = problem.stretched(result.x, factor)
-                if problem.evaluate(x_start).max_violation <= FEASIBILITY:
-                    break
+            # restart from the result slowed down just enough to meet the new margins,
+            # else from the start (the search needs a feasible point)
+            candidates = [problem.stretched(result.x, f) for f in (1.05, 1.1, 1.2, 1.4, 1.8)]
+            x_start = next(
+                (x for x in candidates if problem.evaluate(x).max_violation <= FEASIBILITY),
+                problem.x0,
+            )
             result = solve(
                 problem,
                 gradient=grad,
@@ -168,12 +169,14 @@ def optimize_mission(
                 x_start=x_start,
                 method=method,
             )
+            iterations += result.nit
             if not result.feasible:  # keep the unverified one rather than nothing
                 result = previous
                 break
             check = verify(mission, result.schedule, problem.dt, coarse=result.evaluation.result)
     finally:
         grad.close()
+    optimization_time = time.perf_counter() - t_opt  # solves, refinements, verifications
     check.pop("constraints")
     run = result.evaluation.result
     all_cons = evaluate_constraints(mission, run, collisions)
@@ -188,9 +191,9 @@ def optimize_mission(
         "ratio": ratio,
         "parameters": problem.n_variables,
         "constraints": problem.n_constraints,
-        "iterations": result.nit,
+        "iterations": iterations,
         "simulations": result.nfev,
-        "optimization_wall_time": result.wall_time,
+        "optimization_wall_time": optimization_time,
         "status": result.status,
         "feasible": result.feasible,
         "verified": bool(check["passed"]),
@@ -217,15 +220,17 @@ def optimize_mission(
             "message": result.message,
             "success": result.success,
             "feasible": result.feasible,
+            "method": method,
             "gradient": gradient,
             "fd_scheme": fd_scheme,
             "timing": timing,
             "simulator": simulator,
             "margin": margin,
-            "wall_time": result.wall_time,
+            "wall_time": optimization_time,
+            "last_solve_wall_time": result.wall_time,
             "simulation_time_main_process": result.simulation_time,
             "gradient_time": result.gradient_time,
-            "iterations": result.nit,
+            "iterations": iterations,
             "simulations": result.nfev,
             "baseline_duration": baseline.duration,
             "optimized_duration": result.schedule.duration,

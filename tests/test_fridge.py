@@ -49,7 +49,12 @@ def test_the_baseline_is_feasible_opens_the_door_and_carries_the_can(fridge, bas
 
 def test_a_short_optimization_shortens_the_mission_and_stays_feasible(fridge, baseline):
     problem = build_problem(fridge, simulator="fast", start=baseline, margin=0.02)
-    result = solve(problem, gradient=FiniteDifferences(workers=2), max_iter=3)
+    result = solve(problem, gradient=FiniteDifferences(workers=2), max_iter=1)
     assert result.feasible
-    assert result.schedule.duration < problem.x0[problem.end_index]
     assert result.evaluation.max_violation <= 1e-6
+    s, run = result.schedule, result.evaluation.result
+    assert s.duration <= 0.66 * baseline.duration  # the paper's ratio, in one iteration
+    # the optimizer finds the overlap by itself (no relation asks for it): the left arm
+    # moves into the fridge area before the door is open
+    k = {t.name: i for i, t in enumerate(fridge.tasks)}
+    assert s.entry[k["approach_can"]] < run.regulation[k["open_fridge"]]

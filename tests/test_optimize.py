@@ -2,12 +2,20 @@
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 
 from sotseq.errors import SotseqError
 from sotseq.mission import mission_from_dict
-from sotseq.optimize import FiniteDifferences, build_problem, solve
+from sotseq.optimize import (
+    FEASIBILITY,
+    FiniteDifferences,
+    ParallelEvaluator,
+    build_problem,
+    solve,
+)
 from sotseq.simulator import simulate
 from sotseq.workflow import optimize_mission
 
@@ -37,9 +45,10 @@ def mission(relations=(), velocity=True, tasks=None, initial=None):
     )
 
 
-def optimize(m, iterations=25, **kw):
+def optimize(m, iterations=25, method="search", **kw):
     problem = build_problem(m, simulator="reference", **kw)
-    return problem, solve(problem, gradient=FiniteDifferences(workers=1), max_iter=iterations)
+    grad = FiniteDifferences(workers=1)
+    return problem, solve(problem, gradient=grad, max_iter=iterations, method=method)
 
 
 def test_build_problem_counts_variables_and_constraints():
@@ -66,9 +75,10 @@ def test_fixed_parameters_are_not_variables():
     assert "lambda_i:a" not in p.variable_names and "lambda_f:a" in p.variable_names
 
 
-def test_independent_tasks_on_disjoint_joints_run_concurrently():
+@pytest.mark.parametrize("method", ["search", "slsqp"])
+def test_independent_tasks_on_disjoint_joints_run_concurrently(method):
     m = mission()
-    p, r = optimize(m)
+    p, r = optimize(m, method=method)
     assert r.feasible
     s = r.schedule
     assert s.entry[1] < s.removal[0] and s.entry[0] < s.removal[1]  # they overlap
@@ -136,3 +146,26 @@ def test_bad_problem_options_raise_library_errors():
         build_problem(m, simulator="warp")
     with pytest.raises(SotseqError, match="margin"):
         build_problem(m, simulator="reference", margin=-1)
+
+
+def test_every_search_iterate_is_feasible_and_no_worse_than_the_last():
+    p, r = optimize(mission(relations=[{"before": "a", "after": "b", "type": "begin-begin"}]))
+    assert r.success and r.history
+    durations = [h.objective for h in r.history]
+    assert all(h.max_violation <= FEASIBILITY for h in r.history)
+    assert all(b <= a + 1e-12 for a, b in itertools.pairwise(durations))
+    assert durations[0] < p.x0[p.end_index]
+
+
+def test_parallel_evaluations_match_this_process_and_follow_new_margins():
+    p = build_problem(mission(), simulator="fast", margin=0.02)
+    xs = [p.x0, p.stretched(p.x0, 0.8), p.stretched(p.x0, 1.2)]
+    ev = ParallelEvaluator(workers=2)
+    try:
+        for margins in (p.margins, p.margins + 0.5):  # the workers must see the new margins
+            p.set_margins(margins)
+            expected = [p.evaluate(x).g for x in xs]
+            for got, want in zip(ev.g(p, xs), expected, strict=True):
+                np.testing.assert_array_equal(got, want)
+    finally:
+        ev.close()
