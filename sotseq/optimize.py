@@ -1,8 +1,11 @@
 """The time-optimal schedule: problem (7) of the paper, built then solved.
 
 :func:`build_problem` gives an inspectable :class:`Problem` (variables with bounds and
-names, constraints with names and scales) without solving it; :func:`solve` solves it
-with an SQP method (SciPy's SLSQP, the nearest equivalent of the paper's MATLAB SQP).
+names, constraints with names and scales) without solving it; :func:`solve` solves it,
+by default with a feasible-path coordinate search (:func:`_search`: every time moved as
+early as the constraints allow, every task's gains raised while they hold), or with an
+SQP method (SciPy's SLSQP, the nearest equivalent of the paper's MATLAB SQP, or
+trust-constr).
 
 Variables per task: timing (relative delays dtI, dtF of eqs. (12)–(13) by default, or
 absolute tI, tF) and gains λI, λF, β; plus tEnd. The objective is tEnd itself, given
@@ -10,9 +13,10 @@ implicitly by the constraints tF_i ≤ tEnd (7e), not as a non-smooth max. Const
 sequencing (6), (8)–(10), robot (11) aggregated and per task; (14)–(15) are bounds.
 Every constraint is scaled by its magnitude at x0 ("Technical aspects").
 
-The optimizer does not know how gradients are obtained: a :class:`GradientMethod`
+The SQP methods do not know how gradients are obtained: a :class:`GradientMethod`
 returns the constraint Jacobian. Finite differences (forward or central, in parallel
-processes) are the paper's method.
+processes) are the paper's method. The search needs none; its trials run in the same
+worker processes (:class:`ParallelEvaluator`).
 """
 
 from __future__ import annotations
@@ -702,6 +706,7 @@ def solve(
     grad_time = [0.0]
     rng = np.random.default_rng(seed)
     status, message, nit = "failed", "", 0
+    searched: Evaluation | None = None
     start_records: list[dict[str, Any]] = []
     e_end = _unit(problem.n_variables, problem.end_index)
     last = [problem.x0.copy()]  # the previous iterate, for the step length
@@ -780,9 +785,10 @@ def solve(
                     res = _minimize(
                         problem, method, fun, cons, cons_jac, x0, bounds, max_iter, ftol, callback
                     )
-                _dilate(problem, res.x)
-                if problem.best is not None:
-                    _restore(problem, problem.best.x, res.x)
+                if method != "search":
+                    _dilate(problem, res.x)
+                    if problem.best is not None:
+                        _restore(problem, problem.best.x, res.x)
                 nit += int(res.nit)
                 message = str(res.message)
                 status = (
@@ -791,6 +797,12 @@ def solve(
                     else ("max_iter" if max(res.nit, res.get("njev", 0)) >= max_iter else "failed")
                 )
                 ev = problem.evaluate(res.x)
+                if (
+                    method == "search"
+                    and ev.max_violation <= FEASIBILITY
+                    and (searched is None or ev.objective < searched.objective)
+                ):
+                    searched = ev  # its last iterate: previewed at dt/5, unlike problem.best
                 start_records.append(
                     {
                         "start": s,
@@ -806,7 +818,7 @@ def solve(
     finally:
         if owned and isinstance(grad, FiniteDifferences):
             grad.close()
-    best = problem.best
+    best = searched if searched is not None and status != "interrupted" else problem.best
     if best is None:
         best = (
             min(problem._cache.values(), key=lambda e: e.max_violation)
@@ -882,7 +894,9 @@ def _minimize(
 #: Search: factors tried on a task's gains, largest first.
 SEARCH_SPEEDUPS = (2.0, 1.5, 1.25, 1.1)
 #: Search: how many times the dt/5 preview may grow the margins.
-SEARCH_TIGHTENINGS = 3
+SEARCH_TIGHTENINGS = 4
+#: Search: time factors tried to repair an iterate that the grown margins reject.
+SEARCH_REPAIR_STRETCH = (1.01, 1.02, 1.05, 1.1)
 #: Search: resolution of the earliest feasible time [s].
 SEARCH_RESOLUTION = 0.01
 #: Search: halvings of the interval between a time's bound and its value.
@@ -921,14 +935,15 @@ def _search(
 
     With ``fine_check``, each iterate is also simulated at dt/5 (what the verification
     will do): where the finer step breaks a constraint, its margin grows
-    (:meth:`Problem.tighten`) and the search goes on from the furthest point towards x
-    that holds the new margins (at most :data:`SEARCH_TIGHTENINGS` times). High gains make the Euler
+    (:meth:`Problem.tighten`, at most :data:`SEARCH_TIGHTENINGS` times) and the search
+    goes on from x slowed down a little, or from the furthest point towards x, that holds
+    the new margins; past that, from the furthest point towards x that holds at dt/5
+    (:func:`_fine_restore`). The result is the last iterate. High gains make the Euler
     regulation early by about λ·dt/2 of a task's duration; this keeps the search off
     schedules that only the coarse step allows.
 
-    Stops when an iteration shortens the mission by less than ``ftol`` (at least
-    :data:`SEARCH_RESOLUTION`), or after
-    ``max_iter`` iterations.
+    Stops when an iteration (not a repair) shortens the mission by less than ``ftol`` (at
+    least :data:`SEARCH_RESOLUTION`), or after ``max_iter`` iterations.
     """
     x = np.clip(np.array(x0, dtype=float), problem.lower, problem.upper)
     if problem.evaluate(x).max_violation > FEASIBILITY:
@@ -936,49 +951,88 @@ def _search(
             x=x, nit=0, success=False, message="the start is infeasible: nothing to search"
         )
     nit, message, success = 0, "iteration limit reached", False
+    passed = [x]  # iterates that hold at dt/5 (the start is taken as it is)
     x = _compress(problem, evaluator, x)
-    iterates = [np.clip(np.array(x0, dtype=float), problem.lower, problem.upper), x]
-    objective = float(x[problem.end_index])
-    tightenings = 0
-    while nit < max_iter:
-        x = _compress(problem, evaluator, _speed_up(problem, evaluator, x))
-        nit += 1
-        if fine_check and tightenings < SEARCH_TIGHTENINGS:
-            back = _check_step(problem, x, [*iterates, x])
-            if back is not None:  # margins grown: go on from the last iterate that holds
-                tightenings += 1
-                x = back
-                objective = float(x[problem.end_index])
-                callback(OptimizeResult(x=x.copy()))
-                continue
-        iterates.append(x)
+    tightenings, repaired_last = 0, False
+    while True:
+        if fine_check:
+            fine_ok, repaired = _check_step(
+                problem, x, passed, may_tighten=tightenings < SEARCH_TIGHTENINGS
+            )
+            if not fine_ok:
+                if repaired is None:  # margins cannot grow: the furthest point that holds
+                    repaired = _fine_restore(problem, passed[-1], x)
+                    if repaired is passed[-1]:
+                        x = repaired
+                        message, success = "the dt/5 preview rejects further progress", True
+                        break
+                else:
+                    tightenings += 1
+                x, repaired_last = repaired, True
+                continue  # checked again before it counts
+        before = float(passed[-1][problem.end_index])
+        passed.append(x)
         callback(OptimizeResult(x=x.copy()))
-        before, objective = objective, float(x[problem.end_index])
-        if before - objective < max(ftol, SEARCH_RESOLUTION):
+        progress = before - float(x[problem.end_index])
+        if nit > 0 and not repaired_last and progress < max(ftol, SEARCH_RESOLUTION):
             message, success = "an iteration shortened the mission by less than ftol", True
             break
+        if nit >= max_iter:
+            break
+        x = _compress(problem, evaluator, _speed_up(problem, evaluator, x))
+        nit += 1
+        repaired_last = False
     return OptimizeResult(x=x, nit=nit, success=success, message=message)
 
 
-def _check_step(problem: Problem, x: np.ndarray, iterates: list[np.ndarray]) -> np.ndarray | None:
+def _check_step(
+    problem: Problem, x: np.ndarray, passed: list[np.ndarray], *, may_tighten: bool
+) -> tuple[bool, np.ndarray | None]:
     """Preview the dt/5 verification of x; on failure grow the margins it breaks.
 
     Returns:
-        None if x holds at dt/5 (or no earlier iterate holds the grown margins: then they
-        are not grown); else the furthest feasible point under the grown margins on the
-        segment from the latest iterate that holds them to x.
+        ``(True, None)`` if x holds at dt/5. Else ``(False, repaired)``: with the margins
+        grown (when ``may_tighten``), x slowed down by the first factor of
+        :data:`SEARCH_REPAIR_STRETCH` that holds them, else the furthest feasible point
+        on the segment from the latest earlier iterate that holds them to x; ``None``
+        when none does (the margins are then not grown).
     """
     coarse = problem.evaluate(x).g
     fine = problem.fine_g(x)
     if not np.any(fine > FEASIBILITY):
-        return None
+        return True, None
+    if not may_tighten:
+        return False, None
     old = problem.margins.copy()
     problem.set_margins(problem.tighten(fine, coarse))
-    for candidate in reversed(iterates):
+    for factor in SEARCH_REPAIR_STRETCH:  # slowed down: each task has more time to regulate
+        slower = problem.stretched(x, factor)
+        if problem.evaluate(slower).max_violation <= FEASIBILITY:
+            return False, slower
+    for candidate in reversed(passed):
         if problem.evaluate(candidate).max_violation <= FEASIBILITY:
-            return _restore(problem, candidate, x)
+            return False, _restore(problem, candidate, x)
     problem.set_margins(old)
-    return None
+    return False, None
+
+
+def _fine_restore(
+    problem: Problem, good: np.ndarray, bad: np.ndarray, steps: int = 6
+) -> np.ndarray:
+    """The furthest point from ``good`` towards ``bad`` feasible at dt and at dt/5.
+
+    A bisection; ``good`` itself if none of the points tried holds.
+    """
+    lo, hi, found = 0.0, 1.0, good
+    for _ in range(steps):
+        mid = 0.5 * (lo + hi)
+        x = np.clip(good + mid * (bad - good), problem.lower, problem.upper)
+        ok = problem.evaluate(x).max_violation <= FEASIBILITY
+        if ok and not np.any(problem.fine_g(x) > FEASIBILITY):
+            lo, found = mid, x
+        else:
+            hi = mid
+    return found
 
 
 def _feasible(problem: Problem, evaluator: ParallelEvaluator, xs: list[np.ndarray]) -> list[bool]:

@@ -140,19 +140,33 @@ class Run:
                     (obj.name, "release")
                 )
 
-    def fire(self, task: int, event: str) -> bool:
-        """Apply the object events of ``task``'s ``event`` at the current configuration.
+    def fire(self, task: int, event: str, conf: Configuration | None = None) -> bool:
+        """Apply the object events of ``task``'s ``event`` at ``conf`` (default: current).
 
         Returns:
             Whether any object was grasped or released.
         """
         todo = self.object_events.get((task, event), [])
+        at = conf if conf is not None else self.conf
         for name, what in todo:
             if what == "attach":
-                self.state.attach(name, self.conf)
+                self.state.attach(name, at)
             else:
-                self.state.release(name, self.conf)
+                self.state.release(name, at)
         return bool(todo)
+
+    def fire_regulated(
+        self, task: int, t_reg: float, t0: float, q0: np.ndarray, qd: np.ndarray
+    ) -> bool:
+        """Fire ``task``'s ``regulated`` events at q(tR) = q0 + (tR − t0) q̇.
+
+        On the line of the step that starts at (t0, q0): a grasp holds the object where
+        the hand was at tR, not at the end of the step.
+        """
+        if not self.object_events.get((task, "regulated")):
+            return False
+        self.probe.update(q0 + (t_reg - t0) * qd)
+        return self.fire(task, "regulated", self.probe)
 
     def error_norm_on_line(self, k: int, q0: np.ndarray, qd: np.ndarray, h: float) -> float:
         """‖e_k‖ at q0 + h q̇ (a point inside the current step)."""
@@ -252,7 +266,9 @@ def simulate(
                     )
                     regulated.append(k)
             for k in regulated:
-                changed |= run.fire(k, "regulated")
+                changed |= run.fire_regulated(
+                    k, float(regulation[k]), t[n - 1], q_log[n - 1], qd_log[n - 1]
+                )
         active = (entry_idx <= n) & (n < removal_idx)
         for k in map(int, np.flatnonzero(entry_idx == n)):
             changed |= run.fire(k, "entry")

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import itertools
-
 import numpy as np
 import pytest
 
@@ -148,13 +146,13 @@ def test_bad_problem_options_raise_library_errors():
         build_problem(m, simulator="reference", margin=-1)
 
 
-def test_every_search_iterate_is_feasible_and_no_worse_than_the_last():
+def test_every_search_iterate_is_feasible_and_the_result_holds_at_a_finer_step():
     p, r = optimize(mission(relations=[{"before": "a", "after": "b", "type": "begin-begin"}]))
     assert r.success and r.history
-    durations = [h.objective for h in r.history]
     assert all(h.max_violation <= FEASIBILITY for h in r.history)
-    assert all(b <= a + 1e-12 for a, b in itertools.pairwise(durations))
-    assert durations[0] < p.x0[p.end_index]
+    assert r.schedule.duration < 0.8 * p.x0[p.end_index]
+    # the search previews the dt/5 verification: its result holds there too
+    assert np.all(p.fine_g(r.x) <= FEASIBILITY)
 
 
 def test_parallel_evaluations_match_this_process_and_follow_new_margins():

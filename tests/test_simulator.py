@@ -7,6 +7,7 @@ import pytest
 
 from sotseq.configuration import Configuration
 from sotseq.errors import SotseqError
+from sotseq.fast.simulator import simulate_fast
 from sotseq.mission import mission_from_dict
 from sotseq.schedule import Schedule, mission_schedule
 from sotseq.simulator import MERGE_TOLERANCE, integration_points, simulate
@@ -232,14 +233,8 @@ def test_inputs_are_not_modified_by_a_run(mission):
     np.testing.assert_array_equal(mission.q0, q0)
 
 
-@pytest.mark.xfail(
-    reason="simulator fires 'regulated' object events at the grid point after tR, so the "
-    "grasp is recorded at q(t_n) instead of q(tR): the carried object's pose jumps by "
-    "~dt·|v| as tR crosses a grid point (sotseq/simulator.py, simulate(): "
-    "run.fire(k, 'regulated') at point n)",
-    strict=True,
-)
-def test_an_object_attached_at_a_regulated_event_is_grasped_at_q_of_tr():
+@pytest.mark.parametrize("sim", [simulate, simulate_fast], ids=["reference", "fast"])
+def test_an_object_attached_at_a_regulated_event_is_grasped_at_q_of_tr(sim):
     data = mission_dict(end=1.6)
     data["objects"] = [
         {
@@ -252,7 +247,7 @@ def test_an_object_attached_at_a_regulated_event_is_grasped_at_q_of_tr():
     data["tasks"][1]["tolerance"] = 0.05  # regulated while the hand still moves fast
     data["tasks"][1]["schedule"] = {"entry": 0.0, "removal": 1.6}
     m = mission_from_dict(data)
-    result = simulate(m, mission_schedule(m))
+    result = sim(m, mission_schedule(m))
     t_reg = result.regulation[1]
     n = int(np.searchsorted(result.t, t_reg))  # step [t_{n-1}, t_n] holds tR
     q_reg = result.q[n - 1] + (t_reg - result.t[n - 1]) * result.qd[n - 1]

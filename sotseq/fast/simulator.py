@@ -157,6 +157,15 @@ def _joint_error(tasks, jidx, jtarget, q, k, e):  # type: ignore[no-untyped-def]
 
 
 @internal
+def _has_event(events, task, event):  # type: ignore[no-untyped-def]
+    """Whether ``task``'s ``event`` grasps or releases an object."""
+    for i in range(events.shape[0]):
+        if events[i].task == task and events[i].event == event:
+            return True
+    return False
+
+
+@internal
 def _norm(e, m):  # type: ignore[no-untyped-def]
     s = 0.0
     for a in range(m):
@@ -418,10 +427,17 @@ def _simulate_kernel(  # type: ignore[no-untyped-def]
                             return n, st, k
                         regulation[k] = t[n - 1] + s
                     W.newly[k] = True
-            for k in range(nt):  # grasps fire once every instant of this step is found
-                if W.newly[k]:
+            for k in range(nt):  # grasps fire once every instant of this step is found,
+                if W.newly[k]:  # at q(tR) on the step's line
                     W.newly[k] = False
-                    changed |= fire(T.events, objs, C.place, k, on_regulated)
+                    if _has_event(T.events, k, on_regulated):
+                        s = regulation[k] - t[n - 1]
+                        qp = W.q_probe
+                        for i in range(nv):
+                            qp[i] = q_log[n - 1, i] + s * qd_log[n - 1, i]
+                        no = np.bool_(False)
+                        update_frame_cache(tree, used_fids, qp, Cp.oR, Cp.op, Cp.place, C.jac, no)
+                        changed |= fire(T.events, objs, Cp.place, k, on_regulated)
         for k in range(nt):
             if entry_idx[k] == n:
                 changed |= fire(T.events, objs, C.place, k, on_entry)
