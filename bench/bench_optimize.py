@@ -46,7 +46,8 @@ def show(label: str, s: dict) -> None:
     print(
         f"{label:42s} baseline {s['baseline_duration']:7.2f} s  optimized "
         f"{s['optimized_duration']:7.2f} s  ratio {s['ratio']:.3f}  solve "
-        f"{s['optimization_wall_time']:7.1f} s  total {s['total_wall_time']:7.1f} s  "
+        f"{s['optimization_wall_time']:7.1f} s  verify {s['verification_wall_time']:5.1f} s  "
+        f"total {s['total_wall_time']:7.1f} s  "
         f"iterations {s['iterations']:3d}  simulations {s['simulations']:5d}  "
         f"verified {s['verified']}"
     )

@@ -131,7 +131,14 @@ def optimize_mission(
         f"({timing} timing, {simulator} simulator, {gradient} gradients, margin {margin})"
     )
     grad = FiniteDifferences(fd_scheme, workers)
-    t_opt = time.perf_counter()
+    timed = {"solve": 0.0, "verify": 0.0}
+
+    def checked(r: Result) -> dict[str, Any]:
+        t = time.perf_counter()
+        out = verify(mission, r.schedule, problem.dt, coarse=r.evaluation.result)
+        timed["verify"] += time.perf_counter() - t
+        return out
+
     try:
         result = solve(
             problem,
@@ -141,7 +148,8 @@ def optimize_mission(
             progress=progress,
             method=method,
         )
-        check = verify(mission, result.schedule, problem.dt, coarse=result.evaluation.result)
+        timed["solve"] += result.wall_time
+        check = checked(result)
         iterations = result.nit
         for round_ in range(REFINEMENTS):
             if check["passed"] or not result.feasible or result.status == "interrupted":
@@ -170,13 +178,13 @@ def optimize_mission(
                 method=method,
             )
             iterations += result.nit
+            timed["solve"] += result.wall_time
             if not result.feasible:  # keep the unverified one rather than nothing
                 result = previous
                 break
-            check = verify(mission, result.schedule, problem.dt, coarse=result.evaluation.result)
+            check = checked(result)
     finally:
         grad.close()
-    optimization_time = time.perf_counter() - t_opt  # solves, refinements, verifications
     check.pop("constraints")
     run = result.evaluation.result
     all_cons = evaluate_constraints(mission, run, collisions)
@@ -193,7 +201,8 @@ def optimize_mission(
         "constraints": problem.n_constraints,
         "iterations": iterations,
         "simulations": result.nfev,
-        "optimization_wall_time": optimization_time,
+        "optimization_wall_time": timed["solve"],
+        "verification_wall_time": timed["verify"],
         "status": result.status,
         "feasible": result.feasible,
         "verified": bool(check["passed"]),
@@ -226,8 +235,8 @@ def optimize_mission(
             "timing": timing,
             "simulator": simulator,
             "margin": margin,
-            "wall_time": optimization_time,
-            "last_solve_wall_time": result.wall_time,
+            "wall_time": timed["solve"],
+            "verification_wall_time": timed["verify"],
             "simulation_time_main_process": result.simulation_time,
             "gradient_time": result.gradient_time,
             "iterations": iterations,
@@ -265,6 +274,7 @@ def print_summary(outcome: Outcome, stream: Any = None) -> None:
         ("ratio", f"{s['ratio']:.3f}"),
         ("parameters / constraints", f"{s['parameters']} / {s['constraints']}"),
         ("optimization wall time", f"{s['optimization_wall_time']:.1f} s"),
+        ("verification wall time", f"{s['verification_wall_time']:.1f} s"),
         ("iterations / simulations", f"{s['iterations']} / {s['simulations']}"),
         ("solver status", s["status"]),
         ("verification at dt/5", "passed" if s["verified"] else "FAILED"),
