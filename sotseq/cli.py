@@ -62,8 +62,9 @@ def get_argument_parser() -> argparse.ArgumentParser:
     p = sub.add_parser(
         "optimize",
         help="compute the time-optimal schedule (problem 7)",
-        description="Start from the sequential baseline (or --from), solve problem (7) with "
-        "SLSQP, verify the result with the reference simulator at dt/5, and write "
+        description="Start from the sequential baseline (or --from), solve problem (7) (by "
+        "default with the feasible-path search, or --method slsqp), verify the result with "
+        "the reference simulator at dt/5, and write "
         "the files of simulate plus optimization.json. Exit status: 0 optimized "
         "and verified, 3 no verified feasible schedule (the best one is still "
         "written, with its violations named), 2 bad input. Ctrl-C or SIGTERM "
@@ -84,8 +85,8 @@ def get_argument_parser() -> argparse.ArgumentParser:
         default=Path("sotseq-demo"),
         help="output folder (default: ./sotseq-demo)",
     )
-    p.add_argument("--max-iter", type=int, default=40, help="SQP iterations")
-    p.add_argument("--workers", type=int, help="processes for finite differences")
+    p.add_argument("--max-iter", type=int, default=40, help="search iterations at most")
+    p.add_argument("--workers", type=int, help="processes for simulations in parallel")
     return parser
 
 
@@ -103,8 +104,9 @@ def _optimization_options(p: argparse.ArgumentParser, demo: bool = False) -> Non
         "--gradient",
         choices=("fd", "exact"),
         default="fd",
-        help="constraint Jacobian: finite differences in parallel processes "
-        "(the paper's method) or exact sensitivities (default: fd)",
+        help="constraint Jacobian of the SQP methods: finite differences in parallel "
+        "processes (the paper's method) or exact sensitivities (not available yet) "
+        "(default: fd)",
     )
     p.add_argument(
         "--fd-scheme",
