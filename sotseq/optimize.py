@@ -735,7 +735,7 @@ def solve(
                     x0 = (problem.x0 if x_start is None else np.asarray(x_start)).copy()
                     problem.evaluate(x0)
                 else:
-                    x0 = _perturb(problem, rng)
+                    x0 = _perturb(problem, rng, slower=method == "search")
                 last[0] = x0.copy()
 
                 def callback(intermediate_result: Any) -> None:
@@ -968,6 +968,10 @@ def _search(
                         break
                 else:
                     tightenings += 1
+                    # the earlier iterates that still hold (the start is kept as it is)
+                    passed = passed[:1] + [
+                        p for p in passed[1:] if problem.evaluate(p).max_violation <= FEASIBILITY
+                    ]
                 x, repaired_last = repaired, True
                 continue  # checked again before it counts
         before = float(passed[-1][problem.end_index])
@@ -1184,8 +1188,16 @@ def _fd_count(grad: object) -> int:
     return int(getattr(grad, "simulations", 0))
 
 
-def _perturb(problem: Problem, rng: np.random.Generator) -> np.ndarray:
-    """x0 with delays and gains scaled by random factors in [0.7, 1.3]."""
-    x = problem.x0 * rng.uniform(0.7, 1.3, size=problem.n_variables)
+def _perturb(problem: Problem, rng: np.random.Generator, slower: bool = False) -> np.ndarray:
+    """x0 with delays and gains scaled by random factors in [0.7, 1.3].
+
+    ``slower`` (for the search, which needs a feasible start): delays in [1, 1.3] and
+    gains in [0.6, 1], a slower start that keeps the baseline's feasibility more often.
+    """
+    lo, hi = (1.0, 1.3) if slower else (0.7, 1.3)
+    x = problem.x0 * rng.uniform(lo, hi, size=problem.n_variables)
+    if slower:
+        gains = np.array([v.startswith(GAIN_PARAMETERS) for v in problem.variable_names])
+        x[gains] = problem.x0[gains] * rng.uniform(0.6, 1.0, size=int(gains.sum()))
     x[problem.end_index] = problem.x0[problem.end_index] * 1.3
     return np.clip(x, problem.lower, problem.upper)
