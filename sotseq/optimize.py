@@ -133,6 +133,7 @@ class Problem:
     margins: np.ndarray = field(repr=False)
     full0: np.ndarray = field(repr=False)
     free: np.ndarray = field(repr=False)
+    base_margins: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)
     evaluations: int = 0
     simulation_time: float = 0.0
     best: Evaluation | None = field(default=None, repr=False)
@@ -212,38 +213,50 @@ class Problem:
         self._cache.clear()
         self.best = None
 
-    def tighten(self, fine: np.ndarray, coarse: np.ndarray) -> np.ndarray:
+    def tighten(self, fine: np.ndarray, coarse: np.ndarray, failed: np.ndarray) -> np.ndarray:
         """Margins grown where a finer step breaks a constraint (not applied).
 
         Args:
-            fine: Scaled g of a point simulated at a finer step.
-            coarse: Its scaled g at the problem's step.
+            fine: value/scale of each constraint (no margin) at a finer step.
+            coarse: The same at the problem's step.
+            failed: Which constraints the finer step breaks.
 
         Returns:
-            The new margins: on each constraint violated at the fine step, twice what
-            the finer step moved it, plus the problem's margin.
+            The new margins: on each failed constraint, twice what the finer step moved
+            it, plus the problem's margin.
         """
         moved = np.maximum(fine - coarse, 0.0)
-        return self.margins + np.where(fine > FEASIBILITY, 2.0 * moved + self.margin, 0.0)
+        return self.margins + np.where(failed, 2.0 * moved + self.margin, 0.0)
 
-    def fine_g(self, x: np.ndarray, factor: int = 5) -> np.ndarray:
-        """Scaled g of x simulated at dt / ``factor`` (the problem's simulator).
+    def fine_values(self, x: np.ndarray, factor: int = 5) -> np.ndarray:
+        """value/scale of every constraint (no margin) for x simulated at dt / ``factor``.
 
-        Collisions are sampled as inside the optimization (every
+        The problem's simulator, collisions sampled as inside the optimization (every
         :data:`COLLISION_PERIOD`): a cheap preview of the dt/5 verification, which is run
-        with the reference simulator on every point.
+        with the reference simulator on every point. Counted as one evaluation.
         """
         if self.collisions is None:
             self.evaluate(x)  # builds the collision model
+        t0 = time.perf_counter()
         fine = get_simulator(self.simulator)(self.mission, self.schedule(x), self.dt / factor)
         sampled = _SampledCollisions(self.collisions.model, self.collisions.stride * factor)
-        return self.scaled(_raw_values(self, fine, sampled))
+        values = self.values(_raw_values(self, fine, sampled))
+        self.simulation_time += time.perf_counter() - t0
+        self.evaluations += 1
+        return values
+
+    def holds_finer(self, x: np.ndarray) -> bool:
+        """Whether x holds at dt/5 with the problem's first margins (the preview)."""
+        return not np.any(self.fine_values(x) + self.base_margins > FEASIBILITY)
+
+    def values(self, constraints: list[Constraint]) -> np.ndarray:
+        """value/scale of each of the problem's constraints (no margin), by name."""
+        by_name = {c.name: c.value for c in constraints}
+        return np.array([by_name[n] for n in self.constraint_names]) / self.scale
 
     def scaled(self, constraints: list[Constraint]) -> np.ndarray:
         """The problem's scaled g (margins included) from named constraint values."""
-        by_name = {c.name: c.value for c in constraints}
-        values = np.array([by_name[n] for n in self.constraint_names])
-        return values / self.scale + self.margins
+        return self.values(constraints) + self.margins
 
     def stretched(self, x: np.ndarray, factor: float) -> np.ndarray:
         """Return x with every time and delay multiplied by ``factor`` (gains unchanged).
@@ -446,6 +459,7 @@ def build_problem(
     # distance allowance for what happens between samples
     allowance = [SAMPLING_ALLOWANCE if c.name.startswith("collision:") else 0.0 for c in cons]
     problem.margins += np.array(allowance) / problem.scale
+    problem.base_margins = problem.margins.copy()
     return problem
 
 
@@ -706,7 +720,7 @@ def solve(
     grad_time = [0.0]
     rng = np.random.default_rng(seed)
     status, message, nit = "failed", "", 0
-    searched: Evaluation | None = None
+    ends: list[np.ndarray] = []  # the search's result of each start
     start_records: list[dict[str, Any]] = []
     e_end = _unit(problem.n_variables, problem.end_index)
     last = [problem.x0.copy()]  # the previous iterate, for the step length
@@ -765,8 +779,10 @@ def solve(
                         progress(rec)
 
                 if method == "search":
+                    pre = 0
                     if problem.evaluate(x0).max_violation > FEASIBILITY:
                         # the search needs a feasible start: SLSQP looks for one first
+                        known = problem.best
                         res = _minimize(
                             problem,
                             "slsqp",
@@ -779,8 +795,12 @@ def solve(
                             ftol,
                             callback,
                         )
-                        x0 = problem.best.x if problem.best is not None else res.x
+                        pre = int(res.nit)
+                        found = problem.best if problem.best is not known else None
+                        x0 = found.x if found is not None else res.x
                     res = _search(problem, evaluator, x0, max_iter, ftol, callback)
+                    res.nit += pre
+                    ends.append(res.x)
                 else:
                     res = _minimize(
                         problem, method, fun, cons, cons_jac, x0, bounds, max_iter, ftol, callback
@@ -797,12 +817,6 @@ def solve(
                     else ("max_iter" if max(res.nit, res.get("njev", 0)) >= max_iter else "failed")
                 )
                 ev = problem.evaluate(res.x)
-                if (
-                    method == "search"
-                    and ev.max_violation <= FEASIBILITY
-                    and (searched is None or ev.objective < searched.objective)
-                ):
-                    searched = ev  # its last iterate: previewed at dt/5, unlike problem.best
                 start_records.append(
                     {
                         "start": s,
@@ -818,7 +832,12 @@ def solve(
     finally:
         if owned and isinstance(grad, FiniteDifferences):
             grad.close()
-    best = searched if searched is not None and status != "interrupted" else problem.best
+    # the search's result is the last iterate of a start (previewed at dt/5, unlike
+    # problem.best), the best of them that holds the margins as they are now
+    stop, problem.stop_requested = problem.stop_requested, False  # a few evaluations more
+    held = [e for e in map(problem.evaluate, ends) if e.max_violation <= FEASIBILITY]
+    problem.stop_requested = stop
+    best = min(held, key=lambda e: e.objective) if held else problem.best
     if best is None:
         best = (
             min(problem._cache.values(), key=lambda e: e.max_violation)
@@ -986,6 +1005,8 @@ def _search(
         x = _compress(problem, evaluator, _speed_up(problem, evaluator, x))
         nit += 1
         repaired_last = False
+    if problem.evaluate(x).max_violation > FEASIBILITY:  # the start, under grown margins
+        message, success = f"{message}; the last iterate no longer holds the margins", False
     return OptimizeResult(x=x, nit=nit, success=success, message=message)
 
 
@@ -1001,14 +1022,15 @@ def _check_step(
         on the segment from the latest earlier iterate that holds them to x; ``None``
         when none does (the margins are then not grown).
     """
-    coarse = problem.evaluate(x).g
-    fine = problem.fine_g(x)
-    if not np.any(fine > FEASIBILITY):
+    coarse = problem.evaluate(x).g - problem.margins
+    fine = problem.fine_values(x)
+    failed = fine + problem.base_margins > FEASIBILITY
+    if not np.any(failed):
         return True, None
     if not may_tighten:
         return False, None
     old = problem.margins.copy()
-    problem.set_margins(problem.tighten(fine, coarse))
+    problem.set_margins(problem.tighten(fine, coarse, failed))
     for factor in SEARCH_REPAIR_STRETCH:  # slowed down: each task has more time to regulate
         slower = problem.stretched(x, factor)
         if problem.evaluate(slower).max_violation <= FEASIBILITY:
@@ -1032,7 +1054,7 @@ def _fine_restore(
         mid = 0.5 * (lo + hi)
         x = np.clip(good + mid * (bad - good), problem.lower, problem.upper)
         ok = problem.evaluate(x).max_violation <= FEASIBILITY
-        if ok and not np.any(problem.fine_g(x) > FEASIBILITY):
+        if ok and problem.holds_finer(x):
             lo, found = mid, x
         else:
             hi = mid
@@ -1191,13 +1213,19 @@ def _fd_count(grad: object) -> int:
 def _perturb(problem: Problem, rng: np.random.Generator, slower: bool = False) -> np.ndarray:
     """x0 with delays and gains scaled by random factors in [0.7, 1.3].
 
-    ``slower`` (for the search, which needs a feasible start): delays in [1, 1.3] and
-    gains in [0.6, 1], a slower start that keeps the baseline's feasibility more often.
+    ``slower`` (for the search, which needs a feasible start): each task's gains times a
+    factor c in [0.6, 1] and its delays times 1/c, tEnd times 1.7: a slower start that
+    keeps the baseline's feasibility more often.
     """
-    lo, hi = (1.0, 1.3) if slower else (0.7, 1.3)
-    x = problem.x0 * rng.uniform(lo, hi, size=problem.n_variables)
-    if slower:
-        gains = np.array([v.startswith(GAIN_PARAMETERS) for v in problem.variable_names])
-        x[gains] = problem.x0[gains] * rng.uniform(0.6, 1.0, size=int(gains.sum()))
-    x[problem.end_index] = problem.x0[problem.end_index] * 1.3
+    if not slower:
+        x = problem.x0 * rng.uniform(0.7, 1.3, size=problem.n_variables)
+        x[problem.end_index] = problem.x0[problem.end_index] * 1.3
+        return np.clip(x, problem.lower, problem.upper)
+    x = problem.x0.copy()
+    factors = {task: rng.uniform(0.6, 1.0) for task in problem.mission.task_names}
+    for i, name in enumerate(problem.variable_names):
+        kind, _, task = name.partition(":")
+        if task:
+            x[i] *= factors[task] if kind in GAIN_PARAMETERS else 1.0 / factors[task]
+    x[problem.end_index] = problem.x0[problem.end_index] * 1.7
     return np.clip(x, problem.lower, problem.upper)

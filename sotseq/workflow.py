@@ -10,6 +10,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from sotseq._io import write_json
 from sotseq.baseline import sequential_baseline
 from sotseq.constraints import evaluate_constraints
@@ -155,8 +157,10 @@ def optimize_mission(
             if check["passed"] or not result.feasible or result.status == "interrupted":
                 break
             # tighten the constraints that the finer step broke by how much it moved them
-            fine = problem.scaled(check["constraints"])
-            problem.set_margins(problem.tighten(fine, result.evaluation.g))
+            fine = problem.values(check["constraints"])
+            coarse = problem.evaluate(result.x).g - problem.margins
+            failed = np.isin(problem.constraint_names, check["violated"])
+            problem.set_margins(problem.tighten(fine, coarse, failed))
             log(
                 f"verification at dt/5 failed ({', '.join(check['violated'])}): "
                 f"re-optimizing with larger margins on them ({round_ + 1}/{REFINEMENTS})"

@@ -152,7 +152,7 @@ def test_every_search_iterate_is_feasible_and_the_result_holds_at_a_finer_step()
     assert all(h.max_violation <= FEASIBILITY for h in r.history)
     assert r.schedule.duration < 0.8 * p.x0[p.end_index]
     # the search previews the dt/5 verification: its result holds there too
-    assert np.all(p.fine_g(r.x) <= FEASIBILITY)
+    assert p.holds_finer(r.x)
 
 
 def test_parallel_evaluations_match_this_process_and_follow_new_margins():
