@@ -13,7 +13,6 @@ is reduced over the whole run and, per task, over the time that task is in the s
 
 from __future__ import annotations
 
-from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -305,14 +304,3 @@ def evaluate_constraints(
                 Constraint(f"{label}@{spec.name}", float(v[k + 1]), "robot", unit, spec.name)
             )
     return out
-
-
-def scale_constraints(
-    values: Mapping[str, float], reference: Mapping[str, float], floor: float = 1e-3
-) -> dict[str, float]:
-    """Normalize each value by its magnitude at the initial schedule x0 ("Scaling").
-
-    A reference smaller than ``floor`` in magnitude is replaced by ``floor``, so that a
-    constraint that is active at x0 is not blown up.
-    """
-    return {k: v / max(abs(reference.get(k, 1.0)), floor) for k, v in values.items()}

@@ -14,7 +14,6 @@ from sotseq.constraints import (
     evaluate_constraints,
     reduce_semi_infinite,
     robot_signals,
-    scale_constraints,
     step_weights,
 )
 from sotseq.mission import mission_from_dict
@@ -201,13 +200,6 @@ def test_step_weights_follow_the_trapezoidal_rule():
 def test_constraint_holds_within_the_feasibility_tolerance():
     assert Constraint("x", FEASIBILITY_TOLERANCE / 2, "robot", "m").holds
     assert not Constraint("x", 2 * FEASIBILITY_TOLERANCE, "robot", "m").holds
-
-
-def test_scaling_divides_by_the_magnitude_at_x0_with_a_floor():
-    scaled = scale_constraints(
-        {"a": 0.2, "b": -0.5, "c": 0.01, "d": 3.0}, {"a": -0.4, "b": 2.0, "c": 0.0}
-    )
-    assert scaled == pytest.approx({"a": 0.5, "b": -0.25, "c": 10.0, "d": 3.0})
 
 
 # -- robot constraints, eq. (11): whole run and per task ------------------------------------
