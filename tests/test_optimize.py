@@ -167,3 +167,13 @@ def test_parallel_evaluations_match_this_process_and_follow_new_margins():
                 np.testing.assert_array_equal(got, want)
     finally:
         ev.close()
+
+
+def test_multi_start_search_reports_each_start_and_keeps_the_best():
+    problem = build_problem(mission(), simulator="reference")
+    grad = FiniteDifferences(workers=1)
+    r = solve(problem, gradient=grad, max_iter=10, starts=2, seed=3)
+    assert len(r.starts) == 2 and r.feasible
+    held = [s["objective"] for s in r.starts if s["max_violation"] <= FEASIBILITY]
+    assert held and r.schedule.duration <= min(held) + 1e-9
+    assert problem.holds_finer(r.x)
