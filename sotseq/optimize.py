@@ -235,12 +235,9 @@ class Problem:
         :data:`COLLISION_PERIOD`): a cheap preview of the dt/5 verification, which is run
         with the reference simulator on every point. Counted as one evaluation.
         """
-        if self.collisions is None:
-            self.evaluate(x)  # builds the collision model
         t0 = time.perf_counter()
         fine = get_simulator(self.simulator)(self.mission, self.schedule(x), self.dt / factor)
-        sampled = _SampledCollisions(self.collisions.model, self.collisions.stride * factor)
-        values = self.values(_raw_values(self, fine, sampled))
+        values = self.values(_raw_values(self, fine, factor))
         self.simulation_time += time.perf_counter() - t0
         self.evaluations += 1
         return values
@@ -286,14 +283,18 @@ class Problem:
 
 
 def _raw_values(
-    problem: Problem, result: SimulationResult, collisions: Any = None
+    problem: Problem, result: SimulationResult, refinement: int = 1
 ) -> list[Constraint]:
+    """The problem's constraints of a run at dt / ``refinement`` (collisions sampled)."""
     if problem.collisions is None:  # built once per problem: hulls, bounds, coal shapes
         from sotseq.fast.collisions import FastCollisionModel
 
         stride = max(1, round(COLLISION_PERIOD / problem.dt))
         problem.collisions = _SampledCollisions(FastCollisionModel(problem.mission), stride)
-    cons = evaluate_constraints(problem.mission, result, collisions or problem.collisions)
+    collisions = problem.collisions
+    if refinement != 1:  # the same period in time
+        collisions = _SampledCollisions(collisions.model, collisions.stride * refinement)
+    cons = evaluate_constraints(problem.mission, result, collisions)
     return [
         c
         for c in cons
@@ -778,33 +779,24 @@ def solve(
                     if progress is not None:
                         progress(rec)
 
+                # the search needs a feasible start: from an infeasible one, SLSQP first
+                sqp = method if method != "search" else None
+                if sqp is None and problem.evaluate(x0).max_violation > FEASIBILITY:
+                    sqp = "slsqp"
+                known = problem.best
+                if sqp is not None:
+                    res = _minimize(
+                        problem, sqp, fun, cons, cons_jac, x0, bounds, max_iter, ftol, callback
+                    )
                 if method == "search":
                     pre = 0
-                    if problem.evaluate(x0).max_violation > FEASIBILITY:
-                        # the search needs a feasible start: SLSQP looks for one first
-                        known = problem.best
-                        res = _minimize(
-                            problem,
-                            "slsqp",
-                            fun,
-                            cons,
-                            cons_jac,
-                            x0,
-                            bounds,
-                            max_iter,
-                            ftol,
-                            callback,
-                        )
+                    if sqp is not None:
                         pre = int(res.nit)
                         found = problem.best if problem.best is not known else None
                         x0 = found.x if found is not None else res.x
                     res = _search(problem, evaluator, x0, max_iter, ftol, callback)
                     res.nit += pre
                     ends.append(res.x)
-                else:
-                    res = _minimize(
-                        problem, method, fun, cons, cons_jac, x0, bounds, max_iter, ftol, callback
-                    )
                 if method != "search":
                     _dilate(problem, res.x)
                     if problem.best is not None:
@@ -1093,7 +1085,7 @@ def _compress(problem: Problem, evaluator: ParallelEvaluator, x: np.ndarray) -> 
 def _earliest(
     problem: Problem, evaluator: ParallelEvaluator, x: np.ndarray, i: int, lo: float
 ) -> np.ndarray:
-    """X with x[i] lowered towards ``lo`` as far as feasibility allows.
+    """Return x with x[i] lowered towards ``lo`` as far as feasibility allows.
 
     The first trials are ``lo`` and x[i] less 1/2**:data:`SEARCH_HALVINGS` of the
     interval: a time that cannot go down that far is left where it is (a time already
@@ -1107,32 +1099,27 @@ def _earliest(
     k = max(1, evaluator.workers)
     goal = max(SEARCH_RESOLUTION, (best - lo) / 2**SEARCH_HALVINGS)
     near = best - goal
-    points = [lo, near] if k > 1 else [lo]
+    first = [lo, near] if k > 1 else [lo]  # one worker: near only if lo fails
+    ok = _feasible(problem, evaluator, [_with(x, i, v) for v in first])
+    if ok[0]:
+        return _with(x, i, lo)
+    if len(ok) == 1:
+        ok += _feasible(problem, evaluator, [_with(x, i, near)])
+    if not ok[1]:
+        return x
+    best = near
     while True:
-        trials = [_with(x, i, v) for v in points]
-        ok = _feasible(problem, evaluator, trials)
-        if points[0] == lo and ok[0]:
-            return trials[0]
-        if near is not None:  # the step next to x[i]: with one worker, tried second
-            if len(points) == 1:
-                trials = [_with(x, i, near)]
-                ok = ok + _feasible(problem, evaluator, trials)
-                points = [lo, near]
-            if not ok[-1]:
-                return x
-            best, near = near, None
-            points = [lo + (best - lo) * j / (k + 1) for j in range(1, k + 1)]
-            continue
-        first = next((j for j, good in enumerate(ok) if good), None)
-        if first is None:
+        points = [lo + (best - lo) * j / (k + 1) for j in range(1, k + 1)]
+        ok = _feasible(problem, evaluator, [_with(x, i, v) for v in points])
+        good = next((j for j, o in enumerate(ok) if o), None)
+        if good is None:
             lo = points[-1]
         else:
-            best = points[first]
-            if first > 0:
-                lo = points[first - 1]
+            best = points[good]
+            if good > 0:
+                lo = points[good - 1]
         if best - lo <= goal:
             return _with(x, i, best)
-        points = [lo + (best - lo) * j / (k + 1) for j in range(1, k + 1)]
 
 
 def _with(x: np.ndarray, i: int, value: float) -> np.ndarray:
