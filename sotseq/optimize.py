@@ -39,7 +39,7 @@ from sotseq.constraints import Constraint, evaluate_constraints
 from sotseq.errors import SotseqError
 from sotseq.mission import GAIN_PARAMETERS, Mission
 from sotseq.schedule import Schedule, from_relative, to_relative
-from sotseq.simulator import SimulationResult, get_simulator
+from sotseq.simulator import MERGE_TOLERANCE, SimulationResult, get_simulator
 
 TIMINGS = ("relative", "absolute")
 METHODS = ("search", "slsqp", "trust-constr")
@@ -303,23 +303,30 @@ def _raw_values(
 
 
 class _SampledCollisions:
-    """Collision reductions on every ``stride``-th integration point (and the last).
+    """Collision reductions on the grid points k·dt, k a multiple of ``stride`` (and the end).
 
     Inside the optimization only: distances change slowly, so sampling them every
     :data:`COLLISION_PERIOD` seconds changes c_V by a fraction of a millimetre (measured
-    0.6 mm on the fridge mission at 40 ms) for a tenth of the cost. Every reported value
-    and the dt/5 verification use every point.
+    0.6 mm on the fridge mission at 40 ms) for a tenth of the cost. The samples are fixed
+    in time, so moving an event (which inserts a point) does not move them. Every
+    reported value and the dt/5 verification use every point.
     """
 
     def __init__(self, model: Any, stride: int) -> None:
         self.model = model
         self.stride = stride
 
+    def points(self, result: SimulationResult) -> np.ndarray:
+        """Indices of the sampled points of a run."""
+        k = np.round(result.t / result.dt)
+        on_grid = np.abs(k * result.dt - result.t) <= MERGE_TOLERANCE
+        keep = on_grid & (k.astype(np.int64) % self.stride == 0)
+        keep[-1] = True
+        return np.flatnonzero(keep)
+
     def task_reductions(self, result: SimulationResult) -> dict[str, list[float]]:
         """Reductions of the culling model over the sampled points."""
-        n = result.t.size
-        idx = np.unique(np.append(np.arange(0, n, self.stride), n - 1))
-        return dict(self.model.task_reductions(result.select(idx)))
+        return dict(self.model.task_reductions(result.select(self.points(result))))
 
 
 def _step_sensitive(c: Constraint) -> bool:

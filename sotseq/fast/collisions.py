@@ -1118,6 +1118,79 @@ class FastCollisionModel:
         )
         return out
 
+    # -- derivatives ----------------------------------------------------------------------
+    def reduction_terms(
+        self, result: SimulationResult, masks: Sequence[np.ndarray | None]
+    ) -> dict[str, list[tuple[bool, list[tuple[int, int, float]]]]]:
+        """What each c_V of :meth:`reduced` is made of, for its derivative.
+
+        Returns:
+            label -> per mask ``(violated, terms)``. When the constraint holds
+            (``violated`` false), ``terms`` is the largest c as ``[(point, pair, c)]``;
+            otherwise one ``(point, pair, c)`` per point where c > 0, whose time weights
+            are the mask's step weights. ``pair`` is the pair that sets c at the point.
+        """
+        n_pts = result.t.size
+        weights = step_weights(result)
+        work = _Work(self, result)
+        out: dict[str, list[tuple[bool, list[tuple[int, int, float]]]]] = {}
+        for s, label in enumerate(self.labels):
+            sp = work.specs[s]
+            per_mask: list[tuple[bool, list[tuple[int, int, float]]]] = []
+            for m in masks:
+                pts = np.arange(n_pts) if m is None else np.flatnonzero(np.asarray(m))
+                if pts.size == 0:
+                    per_mask.append((False, []))
+                    continue
+                value = work.reduce(s, pts, weights)
+                rp = sp.rep[pts]
+                exact = sp.state[rp] == 1
+                positive = exact & (sp.cval[rp] > 0.0)
+                if np.any(positive):
+                    chosen = pts[positive]
+                else:
+                    hit = exact & (sp.cval[rp] == value)
+                    chosen = pts[np.flatnonzero(hit)[:1]]
+                terms = []
+                for n in chosen.tolist():
+                    r = int(sp.rep[n])
+                    c = np.array(sp.margins) - sp.dist[r]
+                    i = int(np.nanargmax(c))
+                    terms.append((n, sp.ids[i], float(c[i])))
+                per_mask.append((bool(np.any(positive)), terms))
+            out[label] = per_mask
+        self.exact_calls += work.exact_calls
+        return out
+
+    def distance_gradient(self, q: np.ndarray, object_poses: np.ndarray, pair: int) -> np.ndarray:
+        """∂(margin − d)/∂q of a pair at one configuration (the object does not move).
+
+        From coal's witness points p₁ (link) and p₂ (object) and its normal n (from the
+        link to the object): moving p₁ by δp changes d by −nᵀ δp, so the gradient is
+        nᵀ J(p₁), with J(p₁) the Jacobian of the link point p₁ (Pinocchio).
+        """
+        model, data = self.model, self.data
+        pin.computeJointJacobians(model, data, q)
+        self._fk_q = None
+        joint = int(self._joint[pair])
+        oMg = data.oMi[joint] * self._placement[pair]
+        T1 = coal.Transform3s(oMg.rotation, oMg.translation)
+        k = int(self._object[pair])
+        pose = object_poses[k]
+        T2 = coal.Transform3s(pose[:3, :3], pose[:3, 3])
+        ref = self.reference
+        res = coal.DistanceResult()
+        coal.distance(self._shape[pair], T1, ref.object_shapes[k], T2, ref.request, res)
+        p1 = np.asarray(res.getNearestPoint1(), dtype=float)
+        p2 = np.asarray(res.getNearestPoint2(), dtype=float)
+        gap = p2 - p1
+        dist = float(np.linalg.norm(gap))
+        normal = gap / dist if res.min_distance > 0 and dist > 0 else np.asarray(res.normal)
+        J = pin.getJointJacobian(model, data, joint, pin.LOCAL_WORLD_ALIGNED)
+        r = p1 - data.oMi[joint].translation
+        Jp = J[:3] - pin.skew(r) @ J[3:]
+        return np.asarray(normal @ Jp, dtype=float)
+
 
 class _Spec:
     """Search state of one collision constraint over one run (pair indices are local)."""

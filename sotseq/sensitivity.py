@@ -1,0 +1,577 @@
+"""Exact gradients of problem (7): the constraint Jacobian by forward sensitivities.
+
+:class:`ExactGradient` is a :class:`sotseq.optimize.GradientMethod`. For a schedule x it
+takes the problem's (cached) primal run and propagates ∂q_n/∂x along it with the compiled
+tangent kernel (:mod:`sotseq.fast.sensitivity`), then assembles the derivative of every
+constraint:
+
+- times, eqs. (6a), (6d), (6e), (7e), (8a) and gains (8c): linear in x, through the
+  relative delays of eqs. (12)–(13) (the branch of each max that the schedule takes);
+- errors at events, eqs. (8b), (9), (10): ∂‖e_i‖/∂q · ∂q/∂x at the event's point;
+- joint and velocity limits, collisions (11): the derivative of the semi-infinite
+  reduction, at its largest point when the constraint holds, else the sum of the
+  violated points and of their time weights. Collision distances are differentiated at
+  coal's witness points.
+
+Event instants move with x; grid points do not. Where events with different slopes meet
+at one point (a task entering as its predecessor leaves, with a zero delay), moving x
+opens sub-steps between them: their velocities are computed and added as switching terms,
+so that the derivative is the one-sided one towards later times. Regulation instants
+never enter the constraints (eqs. (9)–(10) reformulate them), so no implicit-function
+term is needed.
+
+What is exact is the derivative of the discrete simulation that the optimizer sees. Two
+cases have no derivative there, and get a one-sided one: a time exactly on another event
+or on a grid point (within ``MERGE_TOLERANCE``), and a max of eq. (12) between tied
+predecessors (the first is taken, as :func:`sotseq.schedule.from_relative` does).
+
+Covered missions: joint, position and gaze tasks (fixed targets) on robot frames, with
+objects as fixed obstacles; others raise :class:`~sotseq.errors.SotseqError` with what is
+not covered (use finite differences for them).
+"""
+
+from __future__ import annotations
+
+import time
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from sotseq.constraints import step_weights
+from sotseq.errors import SotseqError
+from sotseq.fast.encode import FRAME_ROBOT, TASK_FRAME, TASK_GAZE, TASK_JOINTS
+from sotseq.fast.sensitivity import (
+    REQUEST_DQ,
+    REQUEST_DV,
+    REQUEST_ERROR,
+    REQUEST_VECTOR,
+    tangent_kernel,
+    velocity_at,
+)
+from sotseq.fast.simulator import _frame_cache, _new_work, fast_model
+from sotseq.mission import Mission
+from sotseq.schedule import Schedule, _relative_order, predecessors
+from sotseq.simulator import MERGE_TOLERANCE, SimulationResult
+from sotseq.stack import RANK_THRESHOLD
+
+if TYPE_CHECKING:
+    from sotseq.optimize import Problem
+
+__all__ = ["ExactGradient", "exact_gradient_support", "schedule_slopes", "state_sensitivity"]
+
+
+def exact_gradient_support(mission: Mission) -> list[str]:
+    """What in ``mission`` exact gradients do not cover (empty: everything is covered)."""
+    model = fast_model(mission)
+    tables = model.encoded.tables
+    problems = []
+    for k, rec in enumerate(tables.tasks):
+        name = mission.tasks[k].name
+        kind = int(rec["type"])
+        if kind == TASK_JOINTS:
+            continue
+        robot_frame = int(tables.frames[int(rec["frame"])]["kind"]) == FRAME_ROBOT
+        if kind == TASK_FRAME:
+            if int(rec["ref"]) >= 0 or int(rec["row0"]) != 0 or int(rec["dim"]) != 3:
+                problems.append(f"task '{name}' (orientation, pose or relative)")
+            elif not robot_frame:
+                problems.append(f"task '{name}' (on an object frame)")
+        elif kind == TASK_GAZE:
+            if int(rec["look"]) >= 0 or not robot_frame:
+                problems.append(f"task '{name}' (gaze at or from a frame that moves)")
+        else:
+            problems.append(f"task '{name}' (hinge)")
+    for obj in mission.objects:
+        if obj.attach is not None or obj.hinge is not None:
+            problems.append(f"object '{obj.name}' (held or hinged)")
+    return problems
+
+
+def schedule_slopes(
+    problem: Problem, sched: Schedule
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """∂tI/∂x, ∂tF/∂x (n × n_x), ∂tEnd/∂x (n_x,) and the gain columns (n × 3, −1: fixed).
+
+    Relative timing follows eqs. (12)–(13) through the predecessor that sets each max in
+    ``sched`` (the first of tied ones, as :func:`sotseq.schedule.from_relative`).
+    """
+    mission = problem.mission
+    n = len(mission.tasks)
+    nx = problem.n_variables
+    col = np.full(5 * n + 1, -1, dtype=np.int64)
+    col[np.arange(5 * n + 1)[problem.free]] = np.arange(nx)
+
+    def unit(p: int) -> np.ndarray:
+        e = np.zeros(nx)
+        if col[p] >= 0:
+            e[col[p]] = 1.0
+        return e
+
+    entry = np.zeros((n, nx))
+    removal = np.zeros((n, nx))
+    if problem.timing == "relative":
+        preds = predecessors(mission)
+        for k in _relative_order(mission):
+            cands = [(sched.entry[j], entry[j]) for j in preds[k][0]]
+            cands += [(sched.removal[j], removal[j]) for j in preds[k][1]]
+            base = np.zeros(nx)
+            if cands:
+                best = max(c[0] for c in cands)
+                base = next(c[1] for c in cands if c[0] == best)
+            entry[k] = base + unit(5 * k)
+            removal[k] = entry[k] + unit(5 * k + 1)
+    else:
+        for k in range(n):
+            entry[k] = unit(5 * k)
+            removal[k] = unit(5 * k + 1)
+    gains = np.stack([col[5 * np.arange(n) + 2 + p] for p in range(3)], axis=1)
+    return entry, removal, unit(5 * n), np.ascontiguousarray(gains, dtype=np.int64)
+
+
+class _Requests:
+    """Derivative requests of the kernel, gathered per point."""
+
+    def __init__(self, n_vec: int) -> None:
+        self.rows: list[tuple[int, int, int, float, int]] = []  # point, kind, index, coef, row
+        self.vectors: list[np.ndarray] = []
+        self.n_vec = n_vec
+
+    def add(self, point: int, kind: int, index: int, coef: float, row: int) -> int:
+        self.rows.append((point, kind, index, coef, row))
+        return len(self.rows) - 1
+
+    def vector(self, point: int, vec: np.ndarray, coef: float, row: int) -> None:
+        self.vectors.append(np.asarray(vec, dtype=float))
+        self.add(point, REQUEST_VECTOR, len(self.vectors) - 1, coef, row)
+
+    def arrays(self, n_points: int, nv: int) -> tuple[np.ndarray, ...]:
+        order = sorted(range(len(self.rows)), key=lambda r: self.rows[r][0])
+        pts = np.array([self.rows[r][0] for r in order], dtype=np.int64)
+        ptr = np.searchsorted(pts, np.arange(n_points + 1)).astype(np.int64)
+        kind = np.array([self.rows[r][1] for r in order], dtype=np.int64)
+        index = np.array([self.rows[r][2] for r in order], dtype=np.int64)
+        coef = np.array([self.rows[r][3] for r in order], dtype=float)
+        row = np.array([self.rows[r][4] for r in order], dtype=np.int64)
+        vec = np.array(self.vectors, dtype=float).reshape(-1, nv)
+        return ptr, kind, index, coef, row, vec, np.array(order, dtype=np.int64)
+
+
+class ExactGradient:
+    """∂g/∂x of problem (7) by forward sensitivities of the compiled simulation.
+
+    A :class:`~sotseq.optimize.GradientMethod`; one primal run (the problem's, cached)
+    and one tangent pass per call.
+
+    Attributes:
+        calls: Jacobians computed.
+        time: Their total wall time [s].
+    """
+
+    def __init__(self) -> None:
+        self.calls = 0
+        self.time = 0.0
+
+    @staticmethod
+    def check(mission: Mission) -> None:
+        """Raise SotseqError naming what exact gradients do not cover in ``mission``."""
+        missing = exact_gradient_support(mission)
+        if missing:
+            raise SotseqError(
+                "exact gradients do not cover "
+                + ", ".join(missing)
+                + "; use --gradient fd for this mission"
+            )
+
+    def __call__(self, problem: Problem, x: np.ndarray) -> np.ndarray:
+        """∂g/∂x at x (scaled constraints, margins constant)."""
+        t0 = time.perf_counter()
+        raw = self.raw(problem, x)
+        self.calls += 1
+        self.time += time.perf_counter() - t0
+        return raw / problem.scale[:, None]
+
+    def raw(self, problem: Problem, x: np.ndarray) -> np.ndarray:
+        """∂(constraint values)/∂x at x, unscaled, rows in ``problem.constraint_names``."""
+        self.check(problem.mission)
+        x = np.clip(np.array(x, dtype=float), problem.lower, problem.upper)
+        ev = problem.evaluate(x)
+        return _jacobian(problem, ev.schedule, ev.result, ev.constraints)
+
+
+def _jacobian(
+    problem: Problem, sched: Schedule, result: SimulationResult, cons: list[Any]
+) -> np.ndarray:
+    mission = problem.mission
+    model = fast_model(mission)
+    nv = model.nv
+    nt = len(mission.tasks)
+    nx = problem.n_variables
+    S_entry, S_removal, S_end, gain_cols = schedule_slopes(problem, sched)
+    rows = {c.name: i for i, c in enumerate(cons)}
+    J = np.zeros((len(cons), nx))
+
+    # -- times and gains ----------------------------------------------------------------
+    names = mission.task_names
+    idx = {name: k for k, name in enumerate(names)}
+    for r in mission.relations:
+        i, j = idx[r.before], idx[r.after]
+        row = rows.get(f"relation:{r.before} {r.type} {r.after}")
+        if row is None:
+            continue
+        if r.type == "begin-begin":
+            J[row] = S_entry[i] - S_entry[j]
+        elif r.type == "end-begin":
+            J[row] = S_removal[i] - S_entry[j]
+        elif r.type == "end-end":
+            J[row] = S_removal[i] - S_removal[j]
+    for k, name in enumerate(names):
+        for label, vec in (
+            (f"entry_after_start:{name}", -S_entry[k]),
+            (f"removal_after_entry:{name}", S_entry[k] - S_removal[k]),
+            (f"removal_before_end:{name}", S_removal[k] - S_end),
+        ):
+            if label in rows:
+                J[rows[label]] = vec
+        row = rows.get(f"gains:{name}")
+        if row is not None:
+            for p, sign in ((0, 1.0), (1, -1.0)):
+                if gain_cols[k, p] >= 0:
+                    J[row, gain_cols[k, p]] = sign
+
+    N = result.t.size
+    slopes, corrections, stage = _switching(problem, sched, result, S_entry, S_removal, S_end)
+
+    # -- requests -----------------------------------------------------------------------
+    req = _Requests(nv)
+    err_requests: list[tuple[int, int, tuple[int, str, int]]] = []  # request, row, stage key
+    for r in mission.relations:
+        if r.type not in ("regulated-begin", "regulated-end"):
+            continue
+        row = rows.get(f"relation:{r.before} {r.type} {r.after}")
+        if row is None:
+            continue
+        i, j = idx[r.before], idx[r.after]
+        kind = "entry" if r.type == "regulated-begin" else "removal"
+        index = result.entry_index if kind == "entry" else result.removal_index
+        n = min(int(index[j]), N - 1)
+        rq = req.add(n, REQUEST_ERROR, i, 1.0, row)
+        err_requests.append((rq, row, (n, kind, j)))
+    for k, spec in enumerate(mission.tasks):
+        row = rows.get(f"termination:{spec.name}")
+        if row is None:
+            continue
+        n = min(int(result.removal_index[k]), N - 1)
+        rq = req.add(n, REQUEST_ERROR, k, 1.0, row)
+        err_requests.append((rq, row, (n, "removal", k)))
+
+    weights = step_weights(result)
+    dweights = _weight_slopes(slopes)
+    masks = [None, *(result.active[:, k] for k in range(nt))]
+    suffixes = ["", *(f"@{name}" for name in names)]
+    robot = mission.robot
+    signals: list[tuple[str, np.ndarray, np.ndarray, np.ndarray, int]] = []
+    if mission.constraints.joint_limits:
+        over = np.stack([result.q - robot.upper_limits, robot.lower_limits - result.q])
+        which = np.argmax(over, axis=0)  # (N, nv): 0 upper, 1 lower
+        per_joint = np.max(over, axis=0)
+        j_arg = np.argmax(per_joint, axis=1)
+        sign = np.where(which[np.arange(N), j_arg] == 0, 1.0, -1.0)
+        signals.append(("joint_limits", per_joint[np.arange(N), j_arg], j_arg, sign, REQUEST_DQ))
+    if mission.constraints.velocity_scale is not None:
+        vmax = mission.constraints.velocity_scale * robot.velocity_limits
+        ratio = np.abs(result.qd) / vmax
+        j_arg = np.argmax(ratio, axis=1)
+        qd = result.qd[np.arange(N), j_arg]
+        sign = np.sign(qd) / vmax[j_arg]
+        c = ratio[np.arange(N), j_arg] - 1.0
+        signals.append(("velocity_limits", c, j_arg, sign, REQUEST_DV))
+    for label, c, j_arg, sign, kind in signals:
+        for mask, suffix in zip(masks, suffixes, strict=True):
+            row = rows.get(label + suffix)
+            if row is None:
+                continue
+            pts = np.arange(N) if mask is None else np.flatnonzero(mask)
+            if pts.size == 0:
+                continue
+            cm = c[pts]
+            if np.all(cm <= 0.0):
+                n = int(pts[int(np.argmax(cm))])
+                req.add(n, kind, int(j_arg[n]), float(sign[n]), row)
+            else:
+                for n in pts[cm > 0.0].tolist():
+                    req.add(n, kind, int(j_arg[n]), float(weights[n] * sign[n]), row)
+                    J[row] += c[n] * dweights[n]
+    _collision_requests(problem, result, slopes, rows, masks, suffixes, req, J)
+
+    # -- the tangent pass -----------------------------------------------------------------
+    out, req_g, position = _run(
+        problem, sched, result, gain_cols, slopes, corrections, req, len(cons)
+    )
+    J += out
+    for rq, row, key in err_requests:
+        for c, fix in stage.get(key, {}).items():
+            J[row, c] += float(req_g[position[rq]] @ fix)
+    return J
+
+
+def _switching(
+    problem: Problem,
+    sched: Schedule,
+    result: SimulationResult,
+    S_entry: np.ndarray,
+    S_removal: np.ndarray,
+    S_end: np.ndarray,
+) -> tuple[np.ndarray, list[tuple[int, int, np.ndarray]], dict[Any, dict[int, np.ndarray]]]:
+    """Point slopes T_n, switching terms, and the sub-step corrections of each event.
+
+    Each point's sources are its events (with their slopes) and, for a grid point, the
+    grid (slope 0). In a column where they differ, moving x by ε > 0 opens sub-steps
+    between the groups of equal slope σ_1 < … < σ_K; the point's slope is σ_K (the last
+    sub-point, from which the next step leaves) and the state there gains
+    Σ_g (σ_{g+1} − σ_g)(q̇^(g) − q̇_{n−1}), q̇^(g) the velocity with the groups ≤ g applied.
+
+    Returns:
+        slopes (N × n_x), switching terms ``(point, column, vector)``, and per event
+        ``(point, kind, task)`` the correction from the last sub-point back to the event's
+        own sub-point, per column.
+    """
+    nv = result.q.shape[1]
+    nt = result.active.shape[1]
+    nx = S_end.size
+    N = result.t.size
+    t = result.t
+    duration = sched.duration
+    sources: list[list[tuple[str, int, np.ndarray]]] = [[] for _ in range(N)]
+    for k in range(nt):
+        for kind, times, index, S in (
+            ("entry", sched.entry, result.entry_index, S_entry),
+            ("removal", sched.removal, result.removal_index, S_removal),
+        ):
+            n = int(index[k])
+            if abs(times[k] - t[n]) <= MERGE_TOLERANCE and times[k] <= duration:
+                sources[n].append((kind, k, S[k]))
+    # tEnd is no point of its own: it sets the last one only when it is the duration
+    end_slope = S_end if sched.end >= duration - MERGE_TOLERANCE else None
+    slopes = np.zeros((N, nx))
+    corrections: list[tuple[int, int, np.ndarray]] = []
+    stage: dict[tuple[int, str, int], dict[int, np.ndarray]] = {}
+    work = _VelocityWork(problem, sched, result)
+    for n in range(N):
+        src = sources[n]
+        dt = problem.dt
+        anchored = n < N - 1 and abs(round(t[n] / dt) * dt - t[n]) <= MERGE_TOLERANCE
+        rows_s = [s[2] for s in src] + ([np.zeros(nx)] if anchored else [])
+        if n == N - 1 and end_slope is not None:
+            rows_s.append(end_slope)
+        if not rows_s:
+            continue
+        Sm = np.array(rows_s)
+        top = Sm.max(axis=0)
+        slopes[n] = top
+        if n == N - 1 and end_slope is not None:
+            Sm = Sm[:-1]  # tEnd opens a sub-step only as the last sub-point
+            if not len(Sm):
+                continue
+        split = np.flatnonzero(np.any(Sm != top, axis=0))
+        for c in split.tolist():
+            levels = np.unique(np.append(Sm[:, c], top[c]))
+            v_prev = result.qd[n - 1] if n > 0 else np.zeros(nv)
+            group = [int(np.searchsorted(levels, s[2][c])) for s in src]
+            moves = []  # (σ_{g+1} − σ_g) q̇^(g), g = 0 .. K−2
+            for g in range(levels.size - 1):
+                active = _active_after(result, n, src, group, g)
+                moves.append((levels[g + 1] - levels[g]) * work.velocity(n, active))
+            span = levels[-1] - levels[0]
+            corrections.append((n, c, np.sum(moves, axis=0) - span * v_prev))
+            for s, g in zip(src, group, strict=True):
+                if g < levels.size - 1:  # back from the last sub-point to the event's
+                    stage.setdefault((n, s[0], s[1]), {})[c] = -np.sum(moves[g:], axis=0)
+
+    return slopes, corrections, stage
+
+
+def _run(
+    problem: Problem,
+    sched: Schedule,
+    result: SimulationResult,
+    gain_cols: np.ndarray,
+    slopes: np.ndarray,
+    corrections: list[tuple[int, int, np.ndarray]],
+    req: _Requests,
+    n_rows: int,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The tangent kernel on a primal run.
+
+    Returns:
+        The requested rows, ∂‖e‖/∂q of each error request, and the kernel position of
+        each request.
+    """
+    enc = fast_model(problem.mission).encoded
+    N = result.t.size
+    nv = result.q.shape[1]
+    ptr, kind_a, index_a, coef_a, row_a, vec_a, order = req.arrays(N, nv)
+    position = np.empty(len(order), dtype=np.int64)
+    position[order] = np.arange(len(order))
+    corr_sorted = sorted(corrections, key=lambda c: c[0])
+    corr_pts = np.array([c[0] for c in corr_sorted], dtype=np.int64)
+    corr_ptr = np.searchsorted(corr_pts, np.arange(N + 1)).astype(np.int64)
+    corr_col = np.array([c[1] for c in corr_sorted], dtype=np.int64)
+    corr_vec = np.array([c[2] for c in corr_sorted], dtype=float).reshape(-1, nv)
+    out = np.zeros((n_rows, problem.n_variables))
+    req_g = np.zeros((len(order), nv))
+    C = _frame_cache(enc, nv)
+    W, _ = _new_work(enc, nv)
+    status, point = tangent_kernel(
+        enc.tree,
+        enc.used_fids,
+        enc.tables,
+        enc.objects.copy(),
+        C,
+        W,
+        np.ascontiguousarray(result.t),
+        np.ascontiguousarray(result.q),
+        np.ascontiguousarray(result.qd),
+        np.ascontiguousarray(result.active),
+        np.asarray(sched.lambda_i, dtype=float),
+        np.asarray(sched.lambda_f, dtype=float),
+        np.asarray(sched.beta, dtype=float),
+        float(RANK_THRESHOLD),
+        gain_cols,
+        slopes,
+        corr_ptr,
+        corr_col,
+        corr_vec,
+        ptr,
+        kind_a,
+        index_a,
+        coef_a,
+        row_a,
+        vec_a,
+        out,
+        req_g,
+    )
+    if status != 0:
+        raise SotseqError(f"the tangent pass failed at point {point} (status {status})")
+    return out, req_g, position
+
+
+def state_sensitivity(problem: Problem, x: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """∂q_n/∂x at some points of the run of x, (len(points), nv, n_x).
+
+    At a point where events meet, the state of its last sub-point (see :func:`_switching`).
+    """
+    ExactGradient.check(problem.mission)
+    ev = problem.evaluate(np.clip(np.array(x, dtype=float), problem.lower, problem.upper))
+    sched, result = ev.schedule, ev.result
+    S_entry, S_removal, S_end, gain_cols = schedule_slopes(problem, sched)
+    slopes, corrections, _ = _switching(problem, sched, result, S_entry, S_removal, S_end)
+    nv = result.q.shape[1]
+    req = _Requests(nv)
+    pts = np.asarray(points, dtype=np.int64)
+    for i, n in enumerate(pts.tolist()):
+        for j in range(nv):
+            req.add(n, REQUEST_DQ, j, 1.0, i * nv + j)
+    out, _, _ = _run(problem, sched, result, gain_cols, slopes, corrections, req, pts.size * nv)
+    return out.reshape(pts.size, nv, problem.n_variables)
+
+
+def _active_after(
+    result: SimulationResult,
+    n: int,
+    src: list[tuple[str, int, np.ndarray]],
+    group: list[int],
+    g: int,
+) -> np.ndarray:
+    """The stack after the events of point n in groups 0..g (the others not yet)."""
+    at_n = {(s[0], s[1]): grp for s, grp in zip(src, group, strict=True)}
+    nt = result.active.shape[1]
+    active = np.zeros(nt, dtype=np.bool_)
+    for k in range(nt):
+        e, r = int(result.entry_index[k]), int(result.removal_index[k])
+        entered = e < n or (e == n and at_n.get(("entry", k), -1) <= g)
+        removed = r < n or (r == n and at_n.get(("removal", k), -1) <= g)
+        active[k] = entered and not removed
+    return active
+
+
+def _weight_slopes(slopes: np.ndarray) -> np.ndarray:
+    """∂w_n/∂x of the trapezoidal step weights (:func:`sotseq.constraints.step_weights`)."""
+    N = slopes.shape[0]
+    if N < 2:
+        return np.zeros_like(slopes)
+    nxt = slopes[np.minimum(np.arange(N) + 1, N - 1)]
+    prv = slopes[np.maximum(np.arange(N) - 1, 0)]
+    return 0.5 * (nxt - prv)
+
+
+def _collision_requests(
+    problem: Problem,
+    result: SimulationResult,
+    slopes: np.ndarray,
+    rows: dict[str, int],
+    masks: list[np.ndarray | None],
+    suffixes: list[str],
+    req: _Requests,
+    J: np.ndarray,
+) -> None:
+    """Requests of the collision constraints, reduced on the problem's sampled points."""
+    sampled = problem.collisions
+    if sampled is None or not problem.mission.constraints.collisions:
+        return
+    model = sampled.model
+    pts = sampled.points(result)
+    sub = result.select(pts)
+    sub_masks = [None if m is None else sub.active[:, k - 1] for k, m in enumerate(masks)]
+    weights = step_weights(sub)
+    dweights = _weight_slopes(slopes[pts])
+    terms = model.reduction_terms(sub, sub_masks)
+    grads: dict[tuple[int, int], np.ndarray] = {}
+    for label, per_mask in terms.items():
+        for (violated, items), suffix in zip(per_mask, suffixes, strict=True):
+            row = rows.get(label + suffix)
+            if row is None:
+                continue
+            for i, pair, c in items:
+                key = (i, pair)
+                if key not in grads:
+                    grads[key] = model.distance_gradient(sub.q[i], sub.object_poses[i], pair)
+                if violated:
+                    req.vector(int(pts[i]), grads[key], float(weights[i]), row)
+                    J[row] += c * dweights[i]
+                else:
+                    req.vector(int(pts[i]), grads[key], 1.0, row)
+
+
+class _VelocityWork:
+    """q̇ at a point of a run with another stack (the sub-steps of a switching point)."""
+
+    def __init__(self, problem: Problem, sched: Any, result: SimulationResult) -> None:
+        self.model = fast_model(problem.mission)
+        enc = self.model.encoded
+        self.enc = enc
+        self.C = _frame_cache(enc, self.model.nv)
+        self.W, self.V = _new_work(enc, self.model.nv)
+        self.objs = enc.objects.copy()
+        self.sched = sched
+        self.result = result
+
+    def velocity(self, n: int, active: np.ndarray) -> np.ndarray:
+        enc = self.enc
+        st = velocity_at(
+            enc.tree,
+            enc.used_fids,
+            enc.tables,
+            self.objs,
+            self.C,
+            self.W,
+            self.V,
+            np.ascontiguousarray(self.result.q[n]),
+            active,
+            np.asarray(self.sched.lambda_i, dtype=float),
+            np.asarray(self.sched.lambda_f, dtype=float),
+            np.asarray(self.sched.beta, dtype=float),
+            float(RANK_THRESHOLD),
+        )
+        if st != 0:
+            raise SotseqError(f"velocity at point {n} failed (status {st})")
+        return self.V.qd.copy()
