@@ -102,11 +102,12 @@ def _optimization_options(p: argparse.ArgumentParser, demo: bool = False) -> Non
         )
     p.add_argument(
         "--gradient",
-        choices=("fd", "exact"),
-        default="fd",
-        help="constraint Jacobian of the SQP methods: finite differences in parallel "
-        "processes (the paper's method) or exact sensitivities (not available yet) "
-        "(default: fd)",
+        choices=("auto", "exact", "fd"),
+        default="auto",
+        help="constraint Jacobian of the SQP methods: exact forward sensitivities of the "
+        "compiled simulation (joint, position and gaze tasks, fixed obstacles), or finite "
+        "differences in parallel processes (the paper's method); auto: exact where the "
+        "mission allows it, else fd (default: auto)",
     )
     p.add_argument(
         "--fd-scheme",

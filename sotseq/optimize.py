@@ -722,7 +722,8 @@ def solve(
         raise SotseqError(f"unknown method '{method}'; valid: {', '.join(METHODS)}")
     owned = gradient is None
     grad: GradientMethod = gradient if gradient is not None else FiniteDifferences()
-    evaluator = grad.evaluator if isinstance(grad, FiniteDifferences) else ParallelEvaluator(1)
+    # the search's worker processes: those of the gradient method when it has some
+    evaluator: ParallelEvaluator = getattr(grad, "evaluator", None) or ParallelEvaluator(1)
     t_start = time.perf_counter()
     history: list[IterationRecord] = []
     grad_time = [0.0]

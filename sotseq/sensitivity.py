@@ -33,7 +33,7 @@ not covered (use finite differences for them).
 from __future__ import annotations
 
 import time
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
@@ -50,12 +50,10 @@ from sotseq.fast.sensitivity import (
 )
 from sotseq.fast.simulator import _frame_cache, _new_work, fast_model
 from sotseq.mission import Mission
+from sotseq.optimize import ParallelEvaluator, Problem
 from sotseq.schedule import Schedule, _relative_order, predecessors
 from sotseq.simulator import MERGE_TOLERANCE, SimulationResult
 from sotseq.stack import RANK_THRESHOLD
-
-if TYPE_CHECKING:
-    from sotseq.optimize import Problem
 
 __all__ = ["ExactGradient", "exact_gradient_support", "schedule_slopes", "state_sensitivity"]
 
@@ -162,14 +160,23 @@ class ExactGradient:
     A :class:`~sotseq.optimize.GradientMethod`; one primal run (the problem's, cached)
     and one tangent pass per call.
 
+    Args:
+        workers: Processes of the search's trials, which share this object's
+            :attr:`evaluator` (the Jacobian itself runs in this process).
+
     Attributes:
         calls: Jacobians computed.
         time: Their total wall time [s].
     """
 
-    def __init__(self) -> None:
+    def __init__(self, workers: int | None = None) -> None:
+        self.evaluator = ParallelEvaluator(workers)
         self.calls = 0
         self.time = 0.0
+
+    def close(self) -> None:
+        """Shut the search's worker processes down."""
+        self.evaluator.close()
 
     @staticmethod
     def check(mission: Mission) -> None:

@@ -28,10 +28,11 @@ from sotseq.optimize import (
 )
 from sotseq.outputs import write_run
 from sotseq.schedule import Schedule
+from sotseq.sensitivity import ExactGradient, exact_gradient_support
 from sotseq.simulator import get_simulator
 from sotseq.verify import verify
 
-GRADIENTS = ("fd", "exact")
+GRADIENTS = ("auto", "exact", "fd")
 #: Re-optimizations with tightened margins when the dt/5 verification fails.
 REFINEMENTS = 2
 
@@ -71,7 +72,7 @@ def optimize_mission(
     mission: Mission,
     out: str | os.PathLike[str],
     *,
-    gradient: str = "fd",
+    gradient: str = "auto",
     fd_scheme: str = "forward",
     max_iter: int = 60,
     start: Schedule | None = None,
@@ -96,11 +97,10 @@ def optimize_mission(
     """
     if gradient not in GRADIENTS:
         raise SotseqError(f"unknown gradient '{gradient}'; valid: {', '.join(GRADIENTS)}")
+    if gradient == "auto":
+        gradient = "fd" if exact_gradient_support(mission) else "exact"
     if gradient == "exact":
-        raise SotseqError(
-            "exact gradients are not available yet (the compiled sensitivity "
-            "core is still open work); use --gradient fd"
-        )
+        ExactGradient.check(mission)
     if max_iter < 1 or starts < 1:
         raise SotseqError("--max-iter and --starts must be >= 1")
     t0 = time.perf_counter()
@@ -132,7 +132,9 @@ def optimize_mission(
         f"problem: {problem.n_variables} parameters, {problem.n_constraints} constraints "
         f"({timing} timing, {simulator} simulator, {gradient} gradients, margin {margin})"
     )
-    grad = FiniteDifferences(fd_scheme, workers)
+    grad: FiniteDifferences | ExactGradient = (
+        ExactGradient(workers) if gradient == "exact" else FiniteDifferences(fd_scheme, workers)
+    )
     timed = {"solve": 0.0, "verify": 0.0}
 
     def checked(r: Result) -> dict[str, Any]:
