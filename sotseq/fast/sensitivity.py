@@ -44,6 +44,7 @@ __all__ = [
     "REQUEST_DV",
     "REQUEST_ERROR",
     "REQUEST_VECTOR",
+    "frame_hessian_column",
     "tangent_kernel",
     "velocity_at",
 ]
@@ -61,7 +62,7 @@ def _cross(a0, a1, a2, b0, b1, b2):  # type: ignore[no-untyped-def]
     return a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
 
 
-@internal
+@njit(cache=True)
 def frame_hessian_column(Jf, j, dJf):  # type: ignore[no-untyped-def]
     """∂J/∂q_j of a ``LOCAL_WORLD_ALIGNED`` frame Jacobian ``Jf`` (6 × nv), into ``dJf``.
 
