@@ -3,8 +3,9 @@
 Run: ``python bench/bench_core.py`` (or ``make bench``). Prints the machine, then, for
 the Talos two-hand example and an 11-task mission of about 11,000 Euler steps, the time
 of one simulation with each simulator, of the constraint evaluation, of a full
-constraint Jacobian by parallel finite differences, the first-call compile time (cold
-Numba cache) and the cached start-up, and peak memory. Ratios are measured in this run.
+constraint Jacobian by forward differences (one process and in parallel) and by exact
+forward sensitivities, the first-call compile times (cold Numba cache) and the cached
+start-up, and peak memory. Ratios are measured in this run.
 """
 
 from __future__ import annotations
@@ -40,7 +41,14 @@ s = Schedule(np.arange(n, dtype=float), np.arange(n, dtype=float) + 1.0, np.ones
 t1 = time.perf_counter()
 simulate_fast(m, s)
 t2 = time.perf_counter()
-print(t2 - t1, t1 - t0, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+from sotseq.optimize import build_problem
+from sotseq.sensitivity import ExactGradient
+p = build_problem(m, start=s)
+p.evaluate(p.x0)
+t3 = time.perf_counter()
+ExactGradient(1)(p, p.x0)
+t4 = time.perf_counter()
+print(t2 - t1, t4 - t3, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
 """
 
 
@@ -54,8 +62,9 @@ def timed(fn, repeat: int = 1) -> float:
     return statistics.median(times)
 
 
-def compile_times(path: Path) -> tuple[float, float, float]:
-    """(cold first call, cached first call, peak RSS MiB) in fresh processes."""
+def compile_times(path: Path) -> tuple[float, float, float, float, float]:
+    """First simulation and first exact Jacobian with a cold cache, the same cached, and
+    the peak RSS [MiB] of the cached process, each in a fresh process."""
     with tempfile.TemporaryDirectory() as cache:
         env = dict(os.environ, NUMBA_CACHE_DIR=cache)
         code = COLD.format(path=str(path))
@@ -65,7 +74,7 @@ def compile_times(path: Path) -> tuple[float, float, float]:
         warm = subprocess.run(
             [sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True
         ).stdout.split()
-    return float(cold[0]), float(warm[0]), float(warm[2]) / 1024
+    return float(cold[0]), float(cold[1]), float(warm[0]), float(warm[1]), float(warm[2]) / 1024
 
 
 def main() -> None:
@@ -75,6 +84,7 @@ def main() -> None:
     from sotseq.fast.simulator import simulate_fast
     from sotseq.mission import load_mission
     from sotseq.optimize import FiniteDifferences, build_problem
+    from sotseq.sensitivity import ExactGradient
     from sotseq.simulator import simulate
 
     print(
@@ -105,20 +115,29 @@ def main() -> None:
         )
         problem = build_problem(m, simulator="fast", start=sched)
         x = problem.x0
+        t_fd = {}
         for workers in (1, os.cpu_count() or 1):
             fd = FiniteDifferences("forward", workers)
             fd(problem, x)  # start the workers
-            t_fd = timed(lambda fd=fd: fd(problem, x))
+            t_fd[workers] = timed(lambda fd=fd: fd(problem, x))
             fd.close()
             print(
-                f"jacobian     forward differences, {workers} process(es): {t_fd:7.3f} s "
+                f"jacobian     forward differences, {workers} process(es): {t_fd[workers]:7.3f} s "
                 f"({problem.n_variables} parameters x {problem.n_constraints} constraints)"
             )
-        print("jacobian     exact: not available (open work, see issue 4's note)")
-        cold, warm, rss = compile_times(path)
+        exact = ExactGradient(1)
+        exact(problem, x)  # compile
+        t_ex = timed(lambda: exact(problem, x), repeat=5)
+        parallel = t_fd[max(t_fd)]
         print(
-            f"compile      first call with a cold cache {cold:6.2f} s, with the cache "
-            f"{warm:6.3f} s; peak memory of that process {rss:.0f} MiB"
+            f"jacobian     exact (forward sensitivities, 1 process): {t_ex:7.3f} s   "
+            f"ratio to parallel differences {parallel / t_ex:6.1f}x"
+        )
+        cold, cold_ex, warm, warm_ex, rss = compile_times(path)
+        print(
+            f"compile      first call with a cold cache: simulation {cold:6.2f} s, exact "
+            f"Jacobian {cold_ex:6.2f} s; with the cache {warm:6.3f} s and {warm_ex:6.3f} s; "
+            f"peak memory of that process {rss:.0f} MiB"
         )
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(f"\npeak memory of this benchmark process: {peak:.0f} MiB")

@@ -2,10 +2,12 @@
 
 Run: ``python bench/bench_optimize.py`` (or ``make bench``). For each mission: baseline
 duration, optimized duration and their ratio, wall time, iterations and simulations, for
-the two solvers side by side on the compiled simulator: the feasible-path search (the
-default) and SLSQP with finite-difference gradients (the paper's method); on the two-hand
-example the search on the reference simulator too. Verification at dt/5 is part of each
-run, as in ``sotseq optimize``. ``--skip-slsqp`` and ``--skip-reference`` shorten it.
+the solvers side by side on the compiled simulator: the feasible-path search (the
+default), SLSQP with exact gradients (forward sensitivities, where the mission is
+covered) and SLSQP with finite-difference gradients (the paper's method), with the
+exact / differences ratios; on the two-hand example the search on the reference
+simulator too. Verification at dt/5 is part of each run, as in ``sotseq optimize``.
+``--skip-slsqp`` and ``--skip-reference`` shorten it.
 """
 
 from __future__ import annotations
@@ -20,7 +22,9 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 
 
-def run(path: Path, simulator: str, max_iter: int, method: str = "search") -> dict:
+def run(
+    path: Path, simulator: str, max_iter: int, method: str = "search", gradient: str = "fd"
+) -> dict:
     from sotseq.mission import load_mission
     from sotseq.workflow import optimize_mission
 
@@ -33,6 +37,7 @@ def run(path: Path, simulator: str, max_iter: int, method: str = "search") -> di
             simulator=simulator,
             max_iter=max_iter,
             method=method,
+            gradient=gradient,
             progress=None,
             log=lambda _m: None,
         )
@@ -54,7 +59,9 @@ def show(label: str, s: dict) -> None:
 
 
 def main() -> None:
+    from sotseq.mission import load_mission
     from sotseq.scenes.fridge import fridge_mission_path
+    from sotseq.sensitivity import exact_gradient_support
 
     print(
         f"machine: {platform.machine()} {platform.processor() or ''}, {os.cpu_count()} cores,"
@@ -70,13 +77,27 @@ def main() -> None:
         search = run(path, "fast", 40)
         show(f"{label}, search", search)
         if "--skip-slsqp" not in sys.argv:
+            missing = exact_gradient_support(load_mission(path))
+            exact = None
+            if not missing:
+                exact = run(path, "fast", 40, method="slsqp", gradient="exact")
+                show(f"{label}, SLSQP + exact gradients", exact)
             sqp = run(path, "fast", 40, method="slsqp")
             show(f"{label}, SLSQP + differences", sqp)
             print(
-                f"{'':42s} search / SLSQP: duration "
+                f"{'':42s} search / SLSQP + differences: duration "
                 f"{search['optimized_duration'] / sqp['optimized_duration']:.3f}, wall time "
                 f"{search['optimization_wall_time'] / sqp['optimization_wall_time']:.3f}"
             )
+            if exact is None:
+                print(f"{'':42s} exact gradients do not cover {', '.join(missing[:3])}...")
+            else:
+                print(
+                    f"{'':42s} SLSQP exact / differences: duration "
+                    f"{exact['optimized_duration'] / sqp['optimized_duration']:.3f}, wall time "
+                    f"{exact['optimization_wall_time'] / sqp['optimization_wall_time']:.3f}, "
+                    f"gradient time {exact['gradient_time']:.1f} s vs {sqp['gradient_time']:.1f} s"
+                )
         if path == missions[0][1] and "--skip-reference" not in sys.argv:
             ref = run(path, "reference", 40)
             show(f"{label}, search, reference simulator", ref)
@@ -84,10 +105,6 @@ def main() -> None:
                 f"{'':42s} wall-time ratio reference / fast: "
                 f"{ref['optimization_wall_time'] / search['optimization_wall_time']:.1f}x"
             )
-    print(
-        "exact gradients: not available yet; the ratio exact / finite differences "
-        "cannot be measured"
-    )
 
 
 if __name__ == "__main__":

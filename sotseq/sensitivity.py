@@ -174,6 +174,11 @@ class ExactGradient:
         self.calls = 0
         self.time = 0.0
 
+    @property
+    def simulations(self) -> int:
+        """Simulations run by the search in the shared worker processes."""
+        return self.evaluator.simulations
+
     def close(self) -> None:
         """Shut the search's worker processes down."""
         self.evaluator.close()
@@ -348,7 +353,9 @@ def _switching(
     N = result.t.size
     t = result.t
     duration = sched.duration
-    sources: list[list[tuple[str, int, np.ndarray]]] = [[] for _ in range(N)]
+    # every point is a grid point (slope 0) or an event instant; only the latter, and
+    # the last point, need work
+    sources: dict[int, list[tuple[str, int, np.ndarray]]] = {N - 1: []}
     for k in range(nt):
         for kind, times, index, S in (
             ("entry", sched.entry, result.entry_index, S_entry),
@@ -356,16 +363,15 @@ def _switching(
         ):
             n = int(index[k])
             if abs(times[k] - t[n]) <= MERGE_TOLERANCE and times[k] <= duration:
-                sources[n].append((kind, k, S[k]))
+                sources.setdefault(n, []).append((kind, k, S[k]))
     # tEnd is no point of its own: it sets the last one only when it is the duration
     end_slope = S_end if sched.end >= duration - MERGE_TOLERANCE else None
     slopes = np.zeros((N, nx))
     corrections: list[tuple[int, int, np.ndarray]] = []
     stage: dict[tuple[int, str, int], dict[int, np.ndarray]] = {}
     work = _VelocityWork(problem, sched, result)
-    for n in range(N):
-        src = sources[n]
-        dt = problem.dt
+    dt = problem.dt
+    for n, src in sorted(sources.items()):
         anchored = n < N - 1 and abs(round(t[n] / dt) * dt - t[n]) <= MERGE_TOLERANCE
         rows_s = [s[2] for s in src] + ([np.zeros(nx)] if anchored else [])
         if n == N - 1 and end_slope is not None:

@@ -135,7 +135,7 @@ def optimize_mission(
     grad: FiniteDifferences | ExactGradient = (
         ExactGradient(workers) if gradient == "exact" else FiniteDifferences(fd_scheme, workers)
     )
-    timed = {"solve": 0.0, "verify": 0.0}
+    timed = {"solve": 0.0, "verify": 0.0, "gradient": 0.0}
 
     def checked(r: Result) -> dict[str, Any]:
         t = time.perf_counter()
@@ -153,6 +153,7 @@ def optimize_mission(
             method=method,
         )
         timed["solve"] += result.wall_time
+        timed["gradient"] += result.gradient_time
         check = checked(result)
         iterations = result.nit
         for round_ in range(REFINEMENTS):
@@ -185,6 +186,7 @@ def optimize_mission(
             )
             iterations += result.nit
             timed["solve"] += result.wall_time
+            timed["gradient"] += result.gradient_time
             if not result.feasible:  # keep the unverified one rather than nothing
                 result = previous
                 break
@@ -209,6 +211,9 @@ def optimize_mission(
         "simulations": result.nfev,
         "optimization_wall_time": timed["solve"],
         "verification_wall_time": timed["verify"],
+        "method": method,
+        "gradient": gradient,
+        "gradient_time": timed["gradient"],
         "status": result.status,
         "feasible": result.feasible,
         "verified": bool(check["passed"]),
@@ -244,7 +249,7 @@ def optimize_mission(
             "wall_time": timed["solve"],
             "verification_wall_time": timed["verify"],
             "simulation_time_main_process": result.simulation_time,
-            "gradient_time": result.gradient_time,
+            "gradient_time": timed["gradient"],
             "iterations": iterations,
             "simulations": result.nfev,
             "baseline_duration": baseline.duration,
@@ -282,9 +287,11 @@ def print_summary(outcome: Outcome, stream: Any = None) -> None:
         ("optimization wall time", f"{s['optimization_wall_time']:.1f} s"),
         ("verification wall time", f"{s['verification_wall_time']:.1f} s"),
         ("iterations / simulations", f"{s['iterations']} / {s['simulations']}"),
-        ("solver status", s["status"]),
+        ("solver status", f"{s['status']} ({s['method']})"),
         ("verification at dt/5", "passed" if s["verified"] else "FAILED"),
     ]
+    if s["method"] != "search":  # the search needs no gradient
+        rows.insert(6, ("gradients", f"{s['gradient']}, {s['gradient_time']:.1f} s"))
     width = max(len(r[0]) for r in rows)
     for name, value in rows:
         print(f"  {name:<{width}}  {value}", file=stream)
