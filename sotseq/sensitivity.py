@@ -20,10 +20,11 @@ so that the derivative is the one-sided one towards later times. Regulation inst
 never enter the constraints (eqs. (9)–(10) reformulate them), so no implicit-function
 term is needed.
 
-What is exact is the derivative of the discrete simulation that the optimizer sees. Two
-cases have no derivative there, and get a one-sided one: a time exactly on another event
-or on a grid point (within ``MERGE_TOLERANCE``), and a max of eq. (12) between tied
-predecessors (the first is taken, as :func:`sotseq.schedule.from_relative` does).
+What is exact is the derivative of the discrete simulation that the optimizer sees. Where
+it has none, the gradient is the one-sided derivative towards later times: a time exactly
+on another event or on a grid point (within ``MERGE_TOLERANCE``), and a max of eq. (12)
+between tied predecessors. A maximum tied between two points or joints of a reduction
+takes the first.
 
 Covered missions: joint, position and gaze tasks (fixed targets) on robot frames, with
 objects as fixed obstacles; others raise :class:`~sotseq.errors.SotseqError` with what is
@@ -91,7 +92,8 @@ def schedule_slopes(
     """∂tI/∂x, ∂tF/∂x (n × n_x), ∂tEnd/∂x (n_x,) and the gain columns (n × 3, −1: fixed).
 
     Relative timing follows eqs. (12)–(13) through the predecessor that sets each max in
-    ``sched`` (the first of tied ones, as :func:`sotseq.schedule.from_relative`).
+    ``sched``; between tied ones, the derivative towards later times (the largest slope,
+    per column).
     """
     mission = problem.mission
     n = len(mission.tasks)
@@ -113,9 +115,9 @@ def schedule_slopes(
             cands = [(sched.entry[j], entry[j]) for j in preds[k][0]]
             cands += [(sched.removal[j], removal[j]) for j in preds[k][1]]
             base = np.zeros(nx)
-            if cands:
+            if cands:  # towards later times, a max of tied times moves with the fastest
                 best = max(c[0] for c in cands)
-                base = next(c[1] for c in cands if c[0] == best)
+                base = np.max([c[1] for c in cands if c[0] == best], axis=0)
             entry[k] = base + unit(5 * k)
             removal[k] = entry[k] + unit(5 * k + 1)
     else:
@@ -129,10 +131,9 @@ def schedule_slopes(
 class _Requests:
     """Derivative requests of the kernel, gathered per point."""
 
-    def __init__(self, n_vec: int) -> None:
+    def __init__(self) -> None:
         self.rows: list[tuple[int, int, int, float, int]] = []  # point, kind, index, coef, row
         self.vectors: list[np.ndarray] = []
-        self.n_vec = n_vec
 
     def add(self, point: int, kind: int, index: int, coef: float, row: int) -> int:
         self.rows.append((point, kind, index, coef, row))
@@ -213,18 +214,37 @@ class ExactGradient:
 def _jacobian(
     problem: Problem, sched: Schedule, result: SimulationResult, cons: list[Any]
 ) -> np.ndarray:
-    mission = problem.mission
-    model = fast_model(mission)
-    nv = model.nv
-    nt = len(mission.tasks)
-    nx = problem.n_variables
+    """∂(constraint values)/∂x of one run, rows in the order of ``cons``."""
     S_entry, S_removal, S_end, gain_cols = schedule_slopes(problem, sched)
     rows = {c.name: i for i, c in enumerate(cons)}
-    J = np.zeros((len(cons), nx))
+    J = np.zeros((len(cons), problem.n_variables))
+    _sequencing_rows(problem.mission, rows, S_entry, S_removal, S_end, gain_cols, J)
+    slopes, corrections, stage = _switching(problem, sched, result, S_entry, S_removal, S_end)
+    req = _Requests()
+    err_requests = _error_requests(problem.mission, result, rows, req)
+    _limit_requests(problem.mission, result, slopes, rows, req, J)
+    _collision_requests(problem, result, slopes, rows, req, J)
+    out, req_g, position = _run(
+        problem, sched, result, gain_cols, slopes, corrections, req, len(cons)
+    )
+    J += out
+    for rq, row, key in err_requests:  # each error at its own event's sub-point
+        for c, fix in stage.get(key, {}).items():
+            J[row, c] += float(req_g[position[rq]] @ fix)
+    return J
 
-    # -- times and gains ----------------------------------------------------------------
-    names = mission.task_names
-    idx = {name: k for k, name in enumerate(names)}
+
+def _sequencing_rows(
+    mission: Mission,
+    rows: dict[str, int],
+    S_entry: np.ndarray,
+    S_removal: np.ndarray,
+    S_end: np.ndarray,
+    gain_cols: np.ndarray,
+    J: np.ndarray,
+) -> None:
+    """Rows of the constraints on times, (6a), (6d), (6e), (7e), (8a), and gains (8c)."""
+    idx = {name: k for k, name in enumerate(mission.task_names)}
     for r in mission.relations:
         i, j = idx[r.before], idx[r.after]
         row = rows.get(f"relation:{r.before} {r.type} {r.after}")
@@ -236,7 +256,7 @@ def _jacobian(
             J[row] = S_removal[i] - S_entry[j]
         elif r.type == "end-end":
             J[row] = S_removal[i] - S_removal[j]
-    for k, name in enumerate(names):
+    for k, name in enumerate(mission.task_names):
         for label, vec in (
             (f"entry_after_start:{name}", -S_entry[k]),
             (f"removal_after_entry:{name}", S_entry[k] - S_removal[k]),
@@ -250,12 +270,14 @@ def _jacobian(
                 if gain_cols[k, p] >= 0:
                     J[row, gain_cols[k, p]] = sign
 
-    N = result.t.size
-    slopes, corrections, stage = _switching(problem, sched, result, S_entry, S_removal, S_end)
 
-    # -- requests -----------------------------------------------------------------------
-    req = _Requests(nv)
-    err_requests: list[tuple[int, int, tuple[int, str, int]]] = []  # request, row, stage key
+def _error_requests(
+    mission: Mission, result: SimulationResult, rows: dict[str, int], req: _Requests
+) -> list[tuple[int, int, tuple[int, str, int]]]:
+    """Requests of the errors at events, (8b), (9), (10): (request, row, event key)."""
+    N = result.t.size
+    idx = {name: k for k, name in enumerate(mission.task_names)}
+    out: list[tuple[int, int, tuple[int, str, int]]] = []
     for r in mission.relations:
         if r.type not in ("regulated-begin", "regulated-end"):
             continue
@@ -266,20 +288,33 @@ def _jacobian(
         kind = "entry" if r.type == "regulated-begin" else "removal"
         index = result.entry_index if kind == "entry" else result.removal_index
         n = min(int(index[j]), N - 1)
-        rq = req.add(n, REQUEST_ERROR, i, 1.0, row)
-        err_requests.append((rq, row, (n, kind, j)))
+        out.append((req.add(n, REQUEST_ERROR, i, 1.0, row), row, (n, kind, j)))
     for k, spec in enumerate(mission.tasks):
         row = rows.get(f"termination:{spec.name}")
         if row is None:
             continue
         n = min(int(result.removal_index[k]), N - 1)
-        rq = req.add(n, REQUEST_ERROR, k, 1.0, row)
-        err_requests.append((rq, row, (n, "removal", k)))
+        out.append((req.add(n, REQUEST_ERROR, k, 1.0, row), row, (n, "removal", k)))
+    return out
 
+
+def _reduction_sets(mission: Mission, active: np.ndarray) -> list[tuple[str, np.ndarray | None]]:
+    """(name suffix, mask) of the whole run and of each task's stack time."""
+    return [("", None), *((f"@{n}", active[:, k]) for k, n in enumerate(mission.task_names))]
+
+
+def _limit_requests(
+    mission: Mission,
+    result: SimulationResult,
+    slopes: np.ndarray,
+    rows: dict[str, int],
+    req: _Requests,
+    J: np.ndarray,
+) -> None:
+    """Requests of the joint and velocity limits (11), whole run and per task."""
+    N = result.t.size
     weights = step_weights(result)
     dweights = _weight_slopes(slopes)
-    masks = [None, *(result.active[:, k] for k in range(nt))]
-    suffixes = ["", *(f"@{name}" for name in names)]
     robot = mission.robot
     signals: list[tuple[str, np.ndarray, np.ndarray, np.ndarray, int]] = []
     if mission.constraints.joint_limits:
@@ -293,37 +328,23 @@ def _jacobian(
         vmax = mission.constraints.velocity_scale * robot.velocity_limits
         ratio = np.abs(result.qd) / vmax
         j_arg = np.argmax(ratio, axis=1)
-        qd = result.qd[np.arange(N), j_arg]
-        sign = np.sign(qd) / vmax[j_arg]
+        sign = np.sign(result.qd[np.arange(N), j_arg]) / vmax[j_arg]
         c = ratio[np.arange(N), j_arg] - 1.0
         signals.append(("velocity_limits", c, j_arg, sign, REQUEST_DV))
     for label, c, j_arg, sign, kind in signals:
-        for mask, suffix in zip(masks, suffixes, strict=True):
+        for suffix, mask in _reduction_sets(mission, result.active):
             row = rows.get(label + suffix)
-            if row is None:
-                continue
             pts = np.arange(N) if mask is None else np.flatnonzero(mask)
-            if pts.size == 0:
+            if row is None or pts.size == 0:
                 continue
             cm = c[pts]
-            if np.all(cm <= 0.0):
+            if np.all(cm <= 0.0):  # it holds: the largest value
                 n = int(pts[int(np.argmax(cm))])
                 req.add(n, kind, int(j_arg[n]), float(sign[n]), row)
-            else:
+            else:  # Σ w c over the violations
                 for n in pts[cm > 0.0].tolist():
                     req.add(n, kind, int(j_arg[n]), float(weights[n] * sign[n]), row)
                     J[row] += c[n] * dweights[n]
-    _collision_requests(problem, result, slopes, rows, masks, suffixes, req, J)
-
-    # -- the tangent pass -----------------------------------------------------------------
-    out, req_g, position = _run(
-        problem, sched, result, gain_cols, slopes, corrections, req, len(cons)
-    )
-    J += out
-    for rq, row, key in err_requests:
-        for c, fix in stage.get(key, {}).items():
-            J[row, c] += float(req_g[position[rq]] @ fix)
-    return J
 
 
 def _switching(
@@ -479,7 +500,7 @@ def state_sensitivity(problem: Problem, x: np.ndarray, points: np.ndarray) -> np
     S_entry, S_removal, S_end, gain_cols = schedule_slopes(problem, sched)
     slopes, corrections, _ = _switching(problem, sched, result, S_entry, S_removal, S_end)
     nv = result.q.shape[1]
-    req = _Requests(nv)
+    req = _Requests()
     pts = np.asarray(points, dtype=np.int64)
     for i, n in enumerate(pts.tolist()):
         for j in range(nv):
@@ -522,8 +543,6 @@ def _collision_requests(
     result: SimulationResult,
     slopes: np.ndarray,
     rows: dict[str, int],
-    masks: list[np.ndarray | None],
-    suffixes: list[str],
     req: _Requests,
     J: np.ndarray,
 ) -> None:
@@ -534,25 +553,24 @@ def _collision_requests(
     model = sampled.model
     pts = sampled.points(result)
     sub = result.select(pts)
-    sub_masks = [None if m is None else sub.active[:, k - 1] for k, m in enumerate(masks)]
+    sets = _reduction_sets(problem.mission, sub.active)
     weights = step_weights(sub)
     dweights = _weight_slopes(slopes[pts])
-    terms = model.reduction_terms(sub, sub_masks)
+    terms = model.reduction_terms(sub, [mask for _, mask in sets])
     grads: dict[tuple[int, int], np.ndarray] = {}
     for label, per_mask in terms.items():
-        for (violated, items), suffix in zip(per_mask, suffixes, strict=True):
+        for (violated, items), (suffix, _) in zip(per_mask, sets, strict=True):
             row = rows.get(label + suffix)
             if row is None:
                 continue
             for i, pair, c in items:
-                key = (i, pair)
-                if key not in grads:
-                    grads[key] = model.distance_gradient(sub.q[i], sub.object_poses[i], pair)
+                if (i, pair) not in grads:
+                    grads[i, pair] = model.distance_gradient(sub.q[i], sub.object_poses[i], pair)
                 if violated:
-                    req.vector(int(pts[i]), grads[key], float(weights[i]), row)
+                    req.vector(int(pts[i]), grads[i, pair], float(weights[i]), row)
                     J[row] += c * dweights[i]
                 else:
-                    req.vector(int(pts[i]), grads[key], 1.0, row)
+                    req.vector(int(pts[i]), grads[i, pair], 1.0, row)
 
 
 class _VelocityWork:

@@ -159,10 +159,15 @@ def optimize_mission(
         for round_ in range(REFINEMENTS):
             if check["passed"] or not result.feasible or result.status == "interrupted":
                 break
-            # tighten the constraints that the finer step broke by how much it moved them
+            # tighten the constraints that the finer step broke, and those it moved towards
+            # their bound while active, by how much it moved them (an SQP result sits on
+            # many at once: tightening only the broken ones moves the failure to the next)
             fine = problem.values(check["constraints"])
             coarse = problem.evaluate(result.x).g - problem.margins
-            failed = np.isin(problem.constraint_names, check["violated"])
+            active = coarse + problem.margins >= -problem.margin
+            failed = np.isin(problem.constraint_names, check["violated"]) | (
+                active & (fine > coarse)
+            )
             problem.set_margins(problem.tighten(fine, coarse, failed))
             log(
                 f"verification at dt/5 failed ({', '.join(check['violated'])}): "
