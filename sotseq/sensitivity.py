@@ -26,9 +26,9 @@ on another event or on a grid point (within ``MERGE_TOLERANCE``), and a max of e
 between tied predecessors. A maximum tied between two points or joints of a reduction
 takes the first.
 
-Covered missions: joint, position and gaze tasks (fixed targets) on robot frames, with
-objects as fixed obstacles; others raise :class:`~sotseq.errors.SotseqError` with what is
-not covered (use finite differences for them).
+Covered missions: joint tasks, and position, orientation, pose and gaze tasks with fixed
+targets on robot frames, with objects as fixed obstacles. Others raise
+:class:`~sotseq.errors.SotseqError` naming what is not covered (use finite differences).
 """
 
 from __future__ import annotations
@@ -71,8 +71,8 @@ def exact_gradient_support(mission: Mission) -> list[str]:
             continue
         robot_frame = int(tables.frames[int(rec["frame"])]["kind"]) == FRAME_ROBOT
         if kind == TASK_FRAME:
-            if int(rec["ref"]) >= 0 or int(rec["row0"]) != 0 or int(rec["dim"]) != 3:
-                problems.append(f"task '{name}' (orientation, pose or relative)")
+            if int(rec["ref"]) >= 0:
+                problems.append(f"task '{name}' (relative)")
             elif not robot_frame:
                 problems.append(f"task '{name}' (on an object frame)")
         elif kind == TASK_GAZE:

@@ -5,10 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 import pytest
+import yaml
 
 from sotseq.errors import SotseqError
 from sotseq.fast.sensitivity import frame_hessian_column
-from sotseq.mission import load_mission
+from sotseq.mission import load_mission, mission_from_dict
 from sotseq.optimize import build_problem, solve
 from sotseq.sensitivity import ExactGradient, exact_gradient_support, state_sensitivity
 
@@ -19,10 +20,38 @@ FRAMES = {
 }
 
 
-@pytest.fixture(scope="module")
-def two_hands():
-    """The two-hands problem at a schedule where no two events meet (the effect is smooth)."""
-    problem = build_problem(load_mission(TWO_HANDS))
+def _pose_mission():
+    """Talos turning and placing both hands: pose and orientation tasks."""
+    data = yaml.safe_load(open(TWO_HANDS))
+    data["name"] = "talos-poses"
+    data["tasks"] = [
+        {
+            "name": "place_left",
+            "type": "pose",
+            "frame": "gripper_left_base_link",
+            "target": {"position": [0.4, 0.3, 0.9], "rpy": [0.3, -0.4, 0.2]},
+            "tolerance": 0.01,
+            "gain": {"lambda_i": 0.5, "lambda_f": 3.0, "beta": 20.0},
+        },
+        {
+            "name": "turn_right",
+            "type": "orientation",
+            "frame": "gripper_right_base_link",
+            "target": {"rpy": [1.0, 0.2, -0.5]},
+            "tolerance": 0.01,
+            "gain": {"lambda_i": 0.6, "lambda_f": 2.0, "beta": 10.0},
+        },
+        data["tasks"][2],  # reach_right
+    ]
+    data["relations"] = [
+        {"before": "turn_right", "after": "reach_right", "type": "regulated-begin"}
+    ]
+    data["constraints"]["collisions"] = data["constraints"]["collisions"][:1]
+    return mission_from_dict(data)
+
+
+def _smooth_point(problem):
+    """A schedule of ``problem`` where no two events meet (the effect is smooth)."""
     x = problem.x0.copy()
     for k, name in enumerate(problem.variable_names):
         if name.startswith("dtI") and x[k] > 0:
@@ -33,8 +62,23 @@ def two_hands():
             x[k] += 0.05
         else:
             x[k] *= 1 + 0.0037 * k  # gains: no left/right symmetry, no ties
+    return x
+
+
+@pytest.fixture(scope="module")
+def two_hands():
+    """The two-hands problem (position, joint, gaze tasks) at a smooth point."""
+    problem = build_problem(load_mission(TWO_HANDS))
+    x = _smooth_point(problem)
     assert problem.evaluate(x).max_violation <= 0
     return problem, x
+
+
+@pytest.fixture(scope="module")
+def poses():
+    """Pose and orientation tasks at a smooth point (joint limits violated there)."""
+    problem = build_problem(_pose_mission())
+    return problem, _smooth_point(problem)
 
 
 @pytest.mark.parametrize("name", ["talos", "panda"])
@@ -63,8 +107,9 @@ def test_frame_jacobian_derivative_matches_pinocchio_differences(name, talos, pa
                 np.testing.assert_allclose(dJ, fd, atol=1e-8, err_msg=f"{frame} q[{j}]")
 
 
-def test_state_sensitivity_matches_differences_of_the_trajectory(two_hands):
-    problem, x = two_hands
+@pytest.mark.parametrize("case", ["two_hands", "poses"])
+def test_state_sensitivity_matches_differences_of_the_trajectory(case, request):
+    problem, x = request.getfixturevalue(case)
     run = problem.evaluate(x).result
     dt = problem.dt
     grid = np.flatnonzero(np.abs(np.round(run.t / dt) * dt - run.t) < 1e-12)
@@ -85,8 +130,9 @@ def test_state_sensitivity_matches_differences_of_the_trajectory(two_hands):
         assert np.abs(S[:, :, k] - fd).max() <= 1e-4 * scale + 1e-9, name
 
 
-def test_exact_constraint_jacobian_matches_central_differences(two_hands):
-    problem, x = two_hands
+@pytest.mark.parametrize("case", ["two_hands", "poses"])
+def test_exact_constraint_jacobian_matches_central_differences(case, request):
+    problem, x = request.getfixturevalue(case)
     grad = ExactGradient(workers=1)
     J = grad.raw(problem, x)
     assert J.shape == (problem.n_constraints, problem.n_variables)
@@ -146,7 +192,7 @@ def test_at_meeting_events_the_derivative_is_the_one_towards_later_times():
     assert J[row, k] == pytest.approx(0.0, abs=1e-12)
 
 
-def test_slsqp_with_exact_gradients_beats_the_baseline(two_hands):
+def test_slsqp_with_exact_gradients_beats_the_baseline():
     problem = build_problem(load_mission(TWO_HANDS))
     grad = ExactGradient(workers=1)
     result = solve(problem, gradient=grad, method="slsqp", max_iter=15)

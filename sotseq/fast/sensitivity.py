@@ -22,8 +22,9 @@ the pseudo-inverse at constant rank (Golub and Pereyra):
 with A = J_i P_{i−1}, P_{i−1} = I − Σ_{l<i} A_l⁺ A_l, so that only m_i × nv products are
 needed per level and direction.
 
-Covered: joint tasks, position tasks and gaze tasks (fixed targets) on robot frames. Held or
-hinged objects, orientation and relative tasks are refused by :mod:`sotseq.sensitivity`.
+Covered: joint tasks, and position, orientation, pose and gaze tasks with fixed targets on
+robot frames. Held or hinged objects and relative tasks are refused by
+:mod:`sotseq.sensitivity`.
 """
 
 from __future__ import annotations
@@ -35,9 +36,10 @@ from numba import njit
 
 from sotseq.fast._jit import internal
 from sotseq.fast.encode import TASK_GAZE, TASK_JOINTS
+from sotseq.fast.kinematics import _PREC3
 from sotseq.fast.linalg import JACOBI_MAX_ROWS, jacobi_rows
 from sotseq.fast.simulator import _compute_all, _solve
-from sotseq.fast.tasks import STATUS_OK, task_error, update_frame_cache
+from sotseq.fast.tasks import STATUS_OK, jlog3_t, task_error, update_frame_cache
 
 __all__ = [
     "REQUEST_DQ",
@@ -176,6 +178,83 @@ def _gaze_dJ(tk, place, u, j, X, Y, DV, geo, dJf, dJ):  # type: ignore[no-untype
                 + geo[7 + 3 * r] * g0
                 + geo[8 + 3 * r] * g1
                 + geo[9 + 3 * r] * g2
+            )
+
+
+@internal
+def _rot_setup(place, u, Jf, w0, w1, w2, Y, geo):  # type: ignore[no-untyped-def]
+    """Orientation rows at q: Y = Rᵀ Jω (3 × nv); ``geo`` = [w (3), Jlog₃(w) (9)]."""
+    P = place[u]
+    nv = Jf.shape[1]
+    for c in range(nv):
+        for b in range(3):
+            Y[b, c] = P[b] * Jf[3, c] + P[3 + b] * Jf[4, c] + P[6 + b] * Jf[5, c]
+    geo[0] = w0
+    geo[1] = w1
+    geo[2] = w2
+    Jl = jlog3_t((w0, w1, w2))
+    for a in range(9):
+        geo[3 + a] = Jl[a]
+
+
+@internal
+def _rot_dJ(place, u, j, Y, geo, dJf, dJ, r):  # type: ignore[no-untyped-def]
+    """∂/∂q_j of the rows J = Jlog₃(w) Rᵀ Jω of log₃(R*ᵀ R), into rows r..r+2 of ``dJ``.
+
+    Jlog₃(w) = α w wᵀ + d I + ½ [w]×, d = (θ/2) cot(θ/2), α = (1 − d)/θ²
+    (:func:`sotseq.fast.tasks.jlog3_t`, the same series below ``_PREC3``).
+    """
+    P = place[u]
+    nv = Y.shape[1]
+    w0, w1, w2 = geo[0], geo[1], geo[2]
+    yj0, yj1, yj2 = Y[0, j], Y[1, j], Y[2, j]
+    dw0 = geo[3] * yj0 + geo[4] * yj1 + geo[5] * yj2
+    dw1 = geo[6] * yj0 + geo[7] * yj1 + geo[8] * yj2
+    dw2 = geo[9] * yj0 + geo[10] * yj1 + geo[11] * yj2
+    th2 = w0 * w0 + w1 * w1 + w2 * w2
+    th = math.sqrt(th2)
+    s = w0 * dw0 + w1 * dw1 + w2 * dw2  # θ δθ
+    if th < _PREC3:
+        alpha = 1.0 / 12.0 + th2 / 720.0
+        d_alpha = s / 360.0
+        d_diag = -s / 6.0
+    else:
+        half = 0.5 * th
+        diag = half / math.tan(half)
+        alpha = (1.0 - diag) / th2
+        ddiag = 0.5 / math.tan(half) - 0.25 * th / (math.sin(half) ** 2)  # d'(θ)
+        dth = s / th
+        d_diag = ddiag * dth
+        d_alpha = (-ddiag / th2 - 2.0 * (1.0 - diag) / (th2 * th)) * dth
+    w = (w0, w1, w2)
+    dw = (dw0, dw1, dw2)
+    dJl = np.empty((3, 3))
+    for a in range(3):
+        for b in range(3):
+            dJl[a, b] = d_alpha * w[a] * w[b] + alpha * (dw[a] * w[b] + w[a] * dw[b])
+        dJl[a, a] += d_diag
+    # + ½ [δw]×
+    dJl[0, 1] -= 0.5 * dw2
+    dJl[0, 2] += 0.5 * dw1
+    dJl[1, 0] += 0.5 * dw2
+    dJl[1, 2] -= 0.5 * dw0
+    dJl[2, 0] -= 0.5 * dw1
+    dJl[2, 1] += 0.5 * dw0
+    for c in range(nv):
+        y0, y1, y2 = Y[0, c], Y[1, c], Y[2, c]
+        # δ(Rᵀ Jω_c) = −(Rᵀ ω_j) × (Rᵀ Jω_c) + Rᵀ δJω_c
+        x0, x1, x2 = _cross(yj0, yj1, yj2, y0, y1, y2)
+        z0 = -x0 + P[0] * dJf[3, c] + P[3] * dJf[4, c] + P[6] * dJf[5, c]
+        z1 = -x1 + P[1] * dJf[3, c] + P[4] * dJf[4, c] + P[7] * dJf[5, c]
+        z2 = -x2 + P[2] * dJf[3, c] + P[5] * dJf[4, c] + P[8] * dJf[5, c]
+        for a in range(3):
+            dJ[r + a, c] = (
+                dJl[a, 0] * y0
+                + dJl[a, 1] * y1
+                + dJl[a, 2] * y2
+                + geo[3 + 3 * a] * z0
+                + geo[4 + 3 * a] * z1
+                + geo[5 + 3 * a] * z2
             )
 
 
@@ -454,6 +533,11 @@ def tangent_kernel(  # type: ignore[no-untyped-def]
             if tk.type == TASK_GAZE:
                 u = T.frames[tk.frame].u
                 _gaze_setup(tk, C.place, u, C.jac[u], GX[i], GY[i], GDV[i], geo[i])
+            elif tk.type != TASK_JOINTS and tk.row0 + m > 3:  # orientation rows
+                u = T.frames[tk.frame].u
+                r = 3 - tk.row0
+                e = W.E[k]
+                _rot_setup(C.place, u, C.jac[u], e[r], e[r + 1], e[r + 2], GX[i], geo[i])
             lm, dln, dli, dlf, dlb = _gain(li[k], lf[k], beta[k], W.norms[k])
             lam[i, 0] = lm
             lam[i, 1] = dln
@@ -522,10 +606,13 @@ def tangent_kernel(  # type: ignore[no-untyped-def]
                     frame_hessian_column(C.jac[u], j, dJf)
                     if tk.type == TASK_GAZE:
                         _gaze_dJ(tk, C.place, u, j, GX[i], GY[i], GDV[i], geo[i], dJf, dJ[i])
-                    else:
-                        for a in range(m):
-                            for c in range(nv):
-                                dJ[i, a, c] = dJf[a, c]
+                    else:  # frame task: position rows, then orientation rows
+                        if tk.row0 == 0:
+                            for a in range(3):
+                                for c in range(nv):
+                                    dJ[i, a, c] = dJf[a, c]
+                        if tk.row0 + m > 3:
+                            _rot_dJ(C.place, u, j, GX[i], geo[i], dJf, dJ[i], 3 - tk.row0)
                 nk = W.norms[k]
                 dn = 0.0
                 if nk > 0.0:
