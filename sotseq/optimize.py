@@ -308,8 +308,9 @@ class _SampledCollisions:
     Inside the optimization only: distances change slowly, so sampling them every
     :data:`COLLISION_PERIOD` seconds changes c_V by a fraction of a millimetre (measured
     0.6 mm on the fridge mission at 40 ms) for a tenth of the cost. The samples are fixed
-    in time, so moving an event (which inserts a point) does not move them. Every
-    reported value and the dt/5 verification use every point.
+    in time, so moving an event (which inserts a point) does not move them (a task's
+    stack time still gains or loses a sample when its entry or removal crosses one).
+    Every reported value and the dt/5 verification use every point.
     """
 
     def __init__(self, model: Any, stride: int) -> None:

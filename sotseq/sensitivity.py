@@ -20,11 +20,17 @@ so that the derivative is the one-sided one towards later times. Regulation inst
 never enter the constraints (eqs. (9)–(10) reformulate them), so no implicit-function
 term is needed.
 
-What is exact is the derivative of the discrete simulation that the optimizer sees. Where
-it has none, the gradient is the one-sided derivative towards later times: a time exactly
-on another event or on a grid point (within ``MERGE_TOLERANCE``), and a max of eq. (12)
-between tied predecessors. A maximum tied between two points or joints of a reduction
-takes the first.
+What is exact is the derivative of the discrete simulation that the optimizer sees,
+wherever it has one. Where a time sits exactly on another event or on a grid point
+(within ``MERGE_TOLERANCE``), or a max of eq. (12) is tied, the run has only one-sided
+derivatives, and the gradient is the one towards later times for the trajectory, the
+times, the errors at events and the largest joint-limit and collision values. Three
+cases there have no one-sided derivative either, and get the last sub-point's value: a
+velocity limit at such a point (each sub-step has its own velocity, so the maximum may
+jump), a sum of violations, and a per-task reduction (moving an entry or a removal moves
+a point in or out of the task's stack time). A maximum tied between two points or joints
+takes the first. With a rank-deficient level, the derivative is that of the inverse at
+constant rank (singular values below the threshold are treated as zero).
 
 Covered missions: joint tasks, and position, orientation, pose and gaze tasks with fixed
 targets on robot frames, with objects as fixed obstacles. Others raise
@@ -34,6 +40,7 @@ targets on robot frames, with objects as fixed obstacles. Others raise
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -117,7 +124,8 @@ def schedule_slopes(
             base = np.zeros(nx)
             if cands:  # towards later times, a max of tied times moves with the fastest
                 best = max(c[0] for c in cands)
-                base = np.max([c[1] for c in cands if c[0] == best], axis=0)
+                tied = [c[1] for c in cands if c[0] >= best - MERGE_TOLERANCE]
+                base = np.max(tied, axis=0)
             entry[k] = base + unit(5 * k)
             removal[k] = entry[k] + unit(5 * k + 1)
     else:
@@ -174,6 +182,7 @@ class ExactGradient:
         self.evaluator = ParallelEvaluator(workers)
         self.calls = 0
         self.time = 0.0
+        self._checked: Mission | None = None
 
     @property
     def simulations(self) -> int:
@@ -205,7 +214,9 @@ class ExactGradient:
 
     def raw(self, problem: Problem, x: np.ndarray) -> np.ndarray:
         """∂(constraint values)/∂x at x, unscaled, rows in ``problem.constraint_names``."""
-        self.check(problem.mission)
+        if problem.mission is not self._checked:
+            self.check(problem.mission)
+            self._checked = problem.mission
         x = np.clip(np.array(x, dtype=float), problem.lower, problem.upper)
         ev = problem.evaluate(x)
         return _jacobian(problem, ev.schedule, ev.result, ev.constraints)
@@ -219,19 +230,42 @@ def _jacobian(
     rows = {c.name: i for i, c in enumerate(cons)}
     J = np.zeros((len(cons), problem.n_variables))
     _sequencing_rows(problem.mission, rows, S_entry, S_removal, S_end, gain_cols, J)
-    slopes, corrections, stage = _switching(problem, sched, result, S_entry, S_removal, S_end)
+    sw = _switching(problem, sched, result, S_entry, S_removal, S_end)
     req = _Requests()
     err_requests = _error_requests(problem.mission, result, rows, req)
-    _limit_requests(problem.mission, result, slopes, rows, req, J)
-    _collision_requests(problem, result, slopes, rows, req, J)
+    terms = _Terms()
+    _limit_requests(problem.mission, result, sw, rows, req, J, terms)
+    _collision_requests(problem, result, sw, rows, req, J, terms)
     out, req_g, position = _run(
-        problem, sched, result, gain_cols, slopes, corrections, req, len(cons)
+        problem, sched, result, gain_cols, sw.slopes, sw.corrections, req, len(cons)
     )
     J += out
     for rq, row, key in err_requests:  # each error at its own event's sub-point
-        for c, fix in stage.get(key, {}).items():
+        for c, fix in sw.stage.get(key, {}).items():
             J[row, c] += float(req_g[position[rq]] @ fix)
+    # the largest value of a signal of q, at a point where events meet: it is the same at
+    # every sub-point there, so towards later times it grows as the fastest of them
+    for row, n, vec in terms.maxima:
+        for c, fixes in sw.subpoints.get(n, {}).items():
+            J[row, c] += max(float(vec @ fix) for fix in fixes)
+    # a violation summed there: the left half-step weighs the first sub-point
+    for row, n, vec, w_left in terms.sums:
+        for c, fixes in sw.subpoints.get(n, {}).items():
+            J[row, c] += w_left * float(vec @ fixes[0])
     return J
+
+
+@dataclass
+class _Terms:
+    """Reduction terms at points where events meet, completed after the tangent pass.
+
+    Attributes:
+        maxima: ``(row, point, ∂c/∂q)`` of the largest value of a holding constraint.
+        sums: ``(row, point, ∂c/∂q, left half-step weight)`` of a summed violation.
+    """
+
+    maxima: list[tuple[int, int, np.ndarray]] = field(default_factory=list)
+    sums: list[tuple[int, int, np.ndarray, float]] = field(default_factory=list)
 
 
 def _sequencing_rows(
@@ -306,15 +340,17 @@ def _reduction_sets(mission: Mission, active: np.ndarray) -> list[tuple[str, np.
 def _limit_requests(
     mission: Mission,
     result: SimulationResult,
-    slopes: np.ndarray,
+    sw: _Switching,
     rows: dict[str, int],
     req: _Requests,
     J: np.ndarray,
+    terms: _Terms,
 ) -> None:
     """Requests of the joint and velocity limits (11), whole run and per task."""
     N = result.t.size
+    nv = result.q.shape[1]
     weights = step_weights(result)
-    dweights = _weight_slopes(slopes)
+    dweights = _weight_slopes(sw.first, sw.slopes)
     robot = mission.robot
     signals: list[tuple[str, np.ndarray, np.ndarray, np.ndarray, int]] = []
     if mission.constraints.joint_limits:
@@ -341,10 +377,35 @@ def _limit_requests(
             if np.all(cm <= 0.0):  # it holds: the largest value
                 n = int(pts[int(np.argmax(cm))])
                 req.add(n, kind, int(j_arg[n]), float(sign[n]), row)
+                if kind == REQUEST_DQ:
+                    terms.maxima.append((row, n, sign[n] * np.eye(nv)[j_arg[n]]))
             else:  # Σ w c over the violations
                 for n in pts[cm > 0.0].tolist():
                     req.add(n, kind, int(j_arg[n]), float(weights[n] * sign[n]), row)
                     J[row] += c[n] * dweights[n]
+                    if kind == REQUEST_DQ and n > 0:
+                        left = 0.5 * (result.t[n] - result.t[n - 1])
+                        terms.sums.append((row, n, sign[n] * np.eye(nv)[j_arg[n]], left))
+
+
+@dataclass
+class _Switching:
+    """Where the events of a run meet: slopes and sub-point corrections (:func:`_switching`).
+
+    Attributes:
+        slopes: T_n of the last sub-point of each point (N × n_x).
+        first: T_n of the first sub-point (equal to ``slopes`` where nothing meets).
+        corrections: Switching terms ``(point, column, vector)`` added to Q_n.
+        stage: Per event ``(point, kind, task)`` and column, the correction from the last
+            sub-point back to the event's own.
+        subpoints: Per point and column, that correction for every sub-point, first to last.
+    """
+
+    slopes: np.ndarray
+    first: np.ndarray
+    corrections: list[tuple[int, int, np.ndarray]]
+    stage: dict[tuple[int, str, int], dict[int, np.ndarray]]
+    subpoints: dict[int, dict[int, list[np.ndarray]]]
 
 
 def _switching(
@@ -354,7 +415,7 @@ def _switching(
     S_entry: np.ndarray,
     S_removal: np.ndarray,
     S_end: np.ndarray,
-) -> tuple[np.ndarray, list[tuple[int, int, np.ndarray]], dict[Any, dict[int, np.ndarray]]]:
+) -> _Switching:
     """Point slopes T_n, switching terms, and the sub-step corrections of each event.
 
     Each point's sources are its events (with their slopes) and, for a grid point, the
@@ -363,10 +424,6 @@ def _switching(
     sub-point, from which the next step leaves) and the state there gains
     Σ_g (σ_{g+1} − σ_g)(q̇^(g) − q̇_{n−1}), q̇^(g) the velocity with the groups ≤ g applied.
 
-    Returns:
-        slopes (N × n_x), switching terms ``(point, column, vector)``, and per event
-        ``(point, kind, task)`` the correction from the last sub-point back to the event's
-        own sub-point, per column.
     """
     nv = result.q.shape[1]
     nt = result.active.shape[1]
@@ -388,8 +445,10 @@ def _switching(
     # tEnd is no point of its own: it sets the last one only when it is the duration
     end_slope = S_end if sched.end >= duration - MERGE_TOLERANCE else None
     slopes = np.zeros((N, nx))
+    first = np.zeros((N, nx))
     corrections: list[tuple[int, int, np.ndarray]] = []
     stage: dict[tuple[int, str, int], dict[int, np.ndarray]] = {}
+    subpoints: dict[int, dict[int, list[np.ndarray]]] = {}
     work = _VelocityWork(problem, sched, result)
     dt = problem.dt
     for n, src in sorted(sources.items()):
@@ -402,10 +461,12 @@ def _switching(
         Sm = np.array(rows_s)
         top = Sm.max(axis=0)
         slopes[n] = top
+        first[n] = top
         if n == N - 1 and end_slope is not None:
             Sm = Sm[:-1]  # tEnd opens a sub-step only as the last sub-point
             if not len(Sm):
                 continue
+        first[n] = Sm.min(axis=0)
         split = np.flatnonzero(np.any(Sm != top, axis=0))
         for c in split.tolist():
             levels = np.unique(np.append(Sm[:, c], top[c]))
@@ -417,11 +478,13 @@ def _switching(
                 moves.append((levels[g + 1] - levels[g]) * work.velocity(n, active))
             span = levels[-1] - levels[0]
             corrections.append((n, c, np.sum(moves, axis=0) - span * v_prev))
+            # from the last sub-point back to each group's
+            back = [-np.sum(moves[g:], axis=0) for g in range(levels.size - 1)]
+            subpoints.setdefault(n, {})[c] = [*back, np.zeros(nv)]
             for s, g in zip(src, group, strict=True):
-                if g < levels.size - 1:  # back from the last sub-point to the event's
-                    stage.setdefault((n, s[0], s[1]), {})[c] = -np.sum(moves[g:], axis=0)
-
-    return slopes, corrections, stage
+                if g < levels.size - 1:
+                    stage.setdefault((n, s[0], s[1]), {})[c] = back[g]
+    return _Switching(slopes, first, corrections, stage, subpoints)
 
 
 def _run(
@@ -498,14 +561,16 @@ def state_sensitivity(problem: Problem, x: np.ndarray, points: np.ndarray) -> np
     ev = problem.evaluate(np.clip(np.array(x, dtype=float), problem.lower, problem.upper))
     sched, result = ev.schedule, ev.result
     S_entry, S_removal, S_end, gain_cols = schedule_slopes(problem, sched)
-    slopes, corrections, _ = _switching(problem, sched, result, S_entry, S_removal, S_end)
+    sw = _switching(problem, sched, result, S_entry, S_removal, S_end)
     nv = result.q.shape[1]
     req = _Requests()
     pts = np.asarray(points, dtype=np.int64)
     for i, n in enumerate(pts.tolist()):
         for j in range(nv):
             req.add(n, REQUEST_DQ, j, 1.0, i * nv + j)
-    out, _, _ = _run(problem, sched, result, gain_cols, slopes, corrections, req, pts.size * nv)
+    out, _, _ = _run(
+        problem, sched, result, gain_cols, sw.slopes, sw.corrections, req, pts.size * nv
+    )
     return out.reshape(pts.size, nv, problem.n_variables)
 
 
@@ -528,23 +593,29 @@ def _active_after(
     return active
 
 
-def _weight_slopes(slopes: np.ndarray) -> np.ndarray:
-    """∂w_n/∂x of the trapezoidal step weights (:func:`sotseq.constraints.step_weights`)."""
-    N = slopes.shape[0]
+def _weight_slopes(first: np.ndarray, last: np.ndarray) -> np.ndarray:
+    """∂w_n/∂x of the trapezoidal step weights (:func:`sotseq.constraints.step_weights`).
+
+    With the sub-points of a point where events meet (slopes ``first`` .. ``last``), the
+    weight of all of them: half of each neighbouring step and the whole span between.
+    """
+    N = last.shape[0]
+    out = last - first
     if N < 2:
-        return np.zeros_like(slopes)
-    nxt = slopes[np.minimum(np.arange(N) + 1, N - 1)]
-    prv = slopes[np.maximum(np.arange(N) - 1, 0)]
-    return 0.5 * (nxt - prv)
+        return out
+    out[1:] += 0.5 * (first[1:] - last[:-1])  # the step on the left
+    out[:-1] += 0.5 * (first[1:] - last[:-1])  # the step on the right
+    return out
 
 
 def _collision_requests(
     problem: Problem,
     result: SimulationResult,
-    slopes: np.ndarray,
+    sw: _Switching,
     rows: dict[str, int],
     req: _Requests,
     J: np.ndarray,
+    terms: _Terms,
 ) -> None:
     """Requests of the collision constraints, reduced on the problem's sampled points."""
     sampled = problem.collisions
@@ -555,10 +626,10 @@ def _collision_requests(
     sub = result.select(pts)
     sets = _reduction_sets(problem.mission, sub.active)
     weights = step_weights(sub)
-    dweights = _weight_slopes(slopes[pts])
-    terms = model.reduction_terms(sub, [mask for _, mask in sets])
+    dweights = _weight_slopes(sw.first[pts], sw.slopes[pts])
+    reductions = model.reduction_terms(sub, [mask for _, mask in sets])
     grads: dict[tuple[int, int], np.ndarray] = {}
-    for label, per_mask in terms.items():
+    for label, per_mask in reductions.items():
         for (violated, items), (suffix, _) in zip(per_mask, sets, strict=True):
             row = rows.get(label + suffix)
             if row is None:
@@ -566,17 +637,22 @@ def _collision_requests(
             for i, pair, c in items:
                 if (i, pair) not in grads:
                     grads[i, pair] = model.distance_gradient(sub.q[i], sub.object_poses[i], pair)
+                n = int(pts[i])
                 if violated:
-                    req.vector(int(pts[i]), grads[i, pair], float(weights[i]), row)
+                    req.vector(n, grads[i, pair], float(weights[i]), row)
                     J[row] += c * dweights[i]
+                    if i > 0:
+                        left = 0.5 * (sub.t[i] - sub.t[i - 1])
+                        terms.sums.append((row, n, grads[i, pair], left))
                 else:
-                    req.vector(int(pts[i]), grads[i, pair], 1.0, row)
+                    req.vector(n, grads[i, pair], 1.0, row)
+                    terms.maxima.append((row, n, grads[i, pair]))
 
 
 class _VelocityWork:
     """q̇ at a point of a run with another stack (the sub-steps of a switching point)."""
 
-    def __init__(self, problem: Problem, sched: Any, result: SimulationResult) -> None:
+    def __init__(self, problem: Problem, sched: Schedule, result: SimulationResult) -> None:
         self.model = fast_model(problem.mission)
         enc = self.model.encoded
         self.enc = enc
@@ -585,8 +661,16 @@ class _VelocityWork:
         self.objs = enc.objects.copy()
         self.sched = sched
         self.result = result
+        self._cache: dict[tuple[int, bytes], np.ndarray] = {}
 
     def velocity(self, n: int, active: np.ndarray) -> np.ndarray:
+        """q̇ at point n with the stack ``active`` (cached)."""
+        key = (n, active.tobytes())
+        if key not in self._cache:
+            self._cache[key] = self._velocity(n, active)
+        return self._cache[key]
+
+    def _velocity(self, n: int, active: np.ndarray) -> np.ndarray:
         enc = self.enc
         st = velocity_at(
             enc.tree,

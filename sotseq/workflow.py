@@ -164,7 +164,7 @@ def optimize_mission(
             # many at once: tightening only the broken ones moves the failure to the next)
             fine = problem.values(check["constraints"])
             coarse = problem.evaluate(result.x).g - problem.margins
-            active = coarse + problem.margins >= -problem.margin
+            active = coarse + problem.margins >= -max(problem.margin, 1e-3)
             failed = np.isin(problem.constraint_names, check["violated"]) | (
                 active & (fine > coarse)
             )

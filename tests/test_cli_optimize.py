@@ -125,19 +125,20 @@ def test_an_infeasible_mission_exits_3_and_names_the_violations(tmp_path, capsys
 
 def test_bad_options_exit_2_without_traceback(tmp_path, capsys):
     path = write(tmp_path, MISSION)
-    turn = {
-        "name": "turn_tool",
-        "type": "orientation",
+    hold = {  # a relative task: exact gradients do not cover it
+        "name": "hold_tool",
+        "type": "relative",
         "frame": "tool0",
-        "target": {"rpy": [0.0, 1.0, 0.0]},
+        "reference": "base_link",
         "tolerance": 0.01,
         "gain": {"lambda_i": 1.0, "lambda_f": 2.0, "beta": 5.0},
     }
-    uncovered = write(tmp_path, {**MISSION, "tasks": [*MISSION["tasks"], turn]}, "turn.yaml")
+    uncovered = write(tmp_path, {**MISSION, "tasks": [*MISSION["tasks"], hold]}, "hold.yaml")
     argv = ["optimize", str(uncovered), "--out", str(tmp_path / "o"), "--gradient", "exact"]
     assert main(argv) == 2
     err = capsys.readouterr().err
-    assert "exact gradients do not cover task 'turn_tool'" in err and "Traceback" not in err
+    assert "exact gradients do not cover task 'hold_tool' (relative)" in err
+    assert "Traceback" not in err
     assert len(err.strip().splitlines()) == 1
     assert not (tmp_path / "o").exists()
     assert (

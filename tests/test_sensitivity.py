@@ -190,6 +190,17 @@ def test_at_meeting_events_the_derivative_is_the_one_towards_later_times():
     # open_left_gripper's error at its own removal does not move when reach_left is later
     row = problem.constraint_names.index("termination:open_left_gripper")
     assert J[row, k] == pytest.approx(0.0, abs=1e-12)
+    # every whole-run constraint but the velocity limits has the one-sided derivative
+    # (per-task reductions jump there: a point enters or leaves the task's stack time)
+    v0 = np.array([c.value for c in problem.evaluate(x).constraints])
+    keep = np.array(["@" not in n and "velocity" not in n for n in problem.constraint_names])
+    row_scale = np.abs(J).max(axis=1) + 1e-12
+    for col in range(x.size):
+        e = np.zeros_like(x)
+        e[col] = 1e-7 * max(1.0, abs(x[col]))
+        right = (np.array([c.value for c in problem.evaluate(x + e).constraints]) - v0) / e[col]
+        err = np.abs(right - J[:, col]) / np.maximum(np.abs(right), row_scale)
+        assert np.all(err[keep] <= 1e-3), (problem.variable_names[col], err[keep].max())
 
 
 def test_slsqp_with_exact_gradients_beats_the_baseline():
