@@ -213,20 +213,31 @@ class Problem:
         self._cache.clear()
         self.best = None
 
-    def tighten(self, fine: np.ndarray, coarse: np.ndarray, failed: np.ndarray) -> np.ndarray:
+    def tighten(
+        self,
+        fine: np.ndarray,
+        coarse: np.ndarray,
+        failed: np.ndarray,
+        at_risk: np.ndarray | None = None,
+    ) -> np.ndarray:
         """Margins grown where a finer step breaks a constraint (not applied).
 
         Args:
             fine: value/scale of each constraint (no margin) at a finer step.
             coarse: The same at the problem's step.
             failed: Which constraints the finer step breaks.
+            at_risk: Which others to grow by what the finer step moved them (default:
+                none), e.g. active constraints that it moved towards their bound.
 
         Returns:
             The new margins: on each failed constraint, twice what the finer step moved
-            it, plus the problem's margin.
+            it, plus the problem's margin; on each one at risk, what it moved.
         """
         moved = np.maximum(fine - coarse, 0.0)
-        return self.margins + np.where(failed, 2.0 * moved + self.margin, 0.0)
+        grow = np.where(failed, 2.0 * moved + self.margin, 0.0)
+        if at_risk is not None:
+            grow = np.where(at_risk & ~failed, moved, grow)
+        return self.margins + grow
 
     def fine_values(self, x: np.ndarray, factor: int = 5) -> np.ndarray:
         """value/scale of every constraint (no margin) for x simulated at dt / ``factor``.

@@ -45,7 +45,7 @@ from typing import Any
 
 import numpy as np
 
-from sotseq.constraints import step_weights
+from sotseq.constraints import robot_signals, step_weights
 from sotseq.errors import SotseqError
 from sotseq.fast.encode import FRAME_ROBOT, TASK_FRAME, TASK_GAZE, TASK_JOINTS
 from sotseq.fast.sensitivity import (
@@ -352,21 +352,20 @@ def _limit_requests(
     weights = step_weights(result)
     dweights = _weight_slopes(sw.first, sw.slopes)
     robot = mission.robot
+    values = robot_signals(mission, result, with_collisions=False)  # c(t), as evaluated
     signals: list[tuple[str, np.ndarray, np.ndarray, np.ndarray, int]] = []
-    if mission.constraints.joint_limits:
+    if "joint_limits" in values:  # the joint and side that set c(t)
         over = np.stack([result.q - robot.upper_limits, robot.lower_limits - result.q])
         which = np.argmax(over, axis=0)  # (N, nv): 0 upper, 1 lower
-        per_joint = np.max(over, axis=0)
-        j_arg = np.argmax(per_joint, axis=1)
+        j_arg = np.argmax(np.max(over, axis=0), axis=1)
         sign = np.where(which[np.arange(N), j_arg] == 0, 1.0, -1.0)
-        signals.append(("joint_limits", per_joint[np.arange(N), j_arg], j_arg, sign, REQUEST_DQ))
-    if mission.constraints.velocity_scale is not None:
+        signals.append(("joint_limits", values["joint_limits"][0], j_arg, sign, REQUEST_DQ))
+    if "velocity_limits" in values:
+        assert mission.constraints.velocity_scale is not None
         vmax = mission.constraints.velocity_scale * robot.velocity_limits
-        ratio = np.abs(result.qd) / vmax
-        j_arg = np.argmax(ratio, axis=1)
+        j_arg = np.argmax(np.abs(result.qd) / vmax, axis=1)
         sign = np.sign(result.qd[np.arange(N), j_arg]) / vmax[j_arg]
-        c = ratio[np.arange(N), j_arg] - 1.0
-        signals.append(("velocity_limits", c, j_arg, sign, REQUEST_DV))
+        signals.append(("velocity_limits", values["velocity_limits"][0], j_arg, sign, REQUEST_DV))
     for label, c, j_arg, sign, kind in signals:
         for suffix, mask in _reduction_sets(mission, result.active):
             row = rows.get(label + suffix)

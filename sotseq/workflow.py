@@ -159,27 +159,28 @@ def optimize_mission(
         for round_ in range(REFINEMENTS):
             if check["passed"] or not result.feasible or result.status == "interrupted":
                 break
-            # tighten the constraints that the finer step broke, and those it moved towards
-            # their bound while active, by how much it moved them (an SQP result sits on
-            # many at once: tightening only the broken ones moves the failure to the next)
+            # tighten the constraints that the finer step broke by how much it moved them,
+            # and the active ones it moved towards their bound by that much (an SQP
+            # result sits on many at once: growing only the broken ones moves the failure
+            # to the next)
             fine = problem.values(check["constraints"])
             coarse = problem.evaluate(result.x).g - problem.margins
             active = coarse + problem.margins >= -max(problem.margin, 1e-3)
-            failed = np.isin(problem.constraint_names, check["violated"]) | (
-                active & (fine > coarse)
-            )
-            problem.set_margins(problem.tighten(fine, coarse, failed))
+            failed = np.isin(problem.constraint_names, check["violated"])
+            problem.set_margins(problem.tighten(fine, coarse, failed, active & (fine > coarse)))
             log(
                 f"verification at dt/5 failed ({', '.join(check['violated'])}): "
                 f"re-optimizing with larger margins on them ({round_ + 1}/{REFINEMENTS})"
             )
             previous = result
-            # restart from the result slowed down just enough to meet the new margins,
-            # else from the start (the search needs a feasible point)
-            candidates = [problem.stretched(result.x, f) for f in (1.05, 1.1, 1.2, 1.4, 1.8)]
+            # restart from the result slowed down just enough to meet the new margins, else
+            # from the start (the search needs a feasible point); an SQP method, which
+            # cannot climb back from a much slower point, restarts from the result itself
+            factors = (1.05, 1.1, 1.2, 1.4, 1.8) if method == "search" else (1.02, 1.05)
+            candidates = [problem.stretched(result.x, f) for f in factors]
             x_start = next(
                 (x for x in candidates if problem.evaluate(x).max_violation <= FEASIBILITY),
-                problem.x0,
+                problem.x0 if method == "search" else result.x,
             )
             result = solve(
                 problem,
