@@ -422,7 +422,6 @@ def _switching(
     between the groups of equal slope σ_1 < … < σ_K; the point's slope is σ_K (the last
     sub-point, from which the next step leaves) and the state there gains
     Σ_g (σ_{g+1} − σ_g)(q̇^(g) − q̇_{n−1}), q̇^(g) the velocity with the groups ≤ g applied.
-
     """
     nv = result.q.shape[1]
     nt = result.active.shape[1]
@@ -449,7 +448,7 @@ def _switching(
     stage: dict[tuple[int, str, int], dict[int, np.ndarray]] = {}
     subpoints: dict[int, dict[int, list[np.ndarray]]] = {}
     work = _VelocityWork(problem, sched, result)
-    dt = problem.dt
+    dt = result.dt
     for n, src in sorted(sources.items()):
         anchored = n < N - 1 and abs(round(t[n] / dt) * dt - t[n]) <= MERGE_TOLERANCE
         rows_s = [s[2] for s in src] + ([np.zeros(nx)] if anchored else [])

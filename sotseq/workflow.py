@@ -130,7 +130,8 @@ def optimize_mission(
     )
     log(
         f"problem: {problem.n_variables} parameters, {problem.n_constraints} constraints "
-        f"({timing} timing, {simulator} simulator, {gradient} gradients, margin {margin})"
+        f"({timing} timing, {simulator} simulator, "
+        f"{'no gradients' if method == 'search' else gradient + ' gradients'}, margin {margin})"
     )
     grad: FiniteDifferences | ExactGradient = (
         ExactGradient(workers) if gradient == "exact" else FiniteDifferences(fd_scheme, workers)
