@@ -155,6 +155,7 @@ def optimize_mission(
         )
         timed["solve"] += result.wall_time
         timed["gradient"] += result.gradient_time
+        last_method = method
         check = checked(result)
         iterations = result.nit
         for round_ in range(REFINEMENTS):
@@ -173,29 +174,39 @@ def optimize_mission(
                 f"verification at dt/5 failed ({', '.join(check['violated'])}): "
                 f"re-optimizing with larger margins on them ({round_ + 1}/{REFINEMENTS})"
             )
-            previous = result
-            # restart from the result slowed down just enough to meet the new margins, else
-            # from the start (the search needs a feasible point); an SQP method, which
-            # cannot climb back from a much slower point, restarts from the result itself
-            factors = (1.05, 1.1, 1.2, 1.4, 1.8) if method == "search" else (1.02, 1.05)
-            candidates = [problem.stretched(result.x, f) for f in factors]
-            x_start = next(
-                (x for x in candidates if problem.evaluate(x).max_violation <= FEASIBILITY),
-                problem.x0 if method == "search" else result.x,
-            )
-            result = solve(
-                problem,
-                gradient=grad,
-                max_iter=max(10, max_iter // 3),
-                progress=progress,
-                x_start=x_start,
-                method=method,
-            )
-            iterations += result.nit
-            timed["solve"] += result.wall_time
-            timed["gradient"] += result.gradient_time
+            previous, previous_method = result, last_method
+            # an SQP method, which cannot climb back from a much slower point, restarts
+            # from its result (slowed down a little if that meets the new margins); if it
+            # finds no feasible point, the search goes on from the result slowed down just
+            # enough, else from the start (it needs a feasible point)
+            tries: list[tuple[str, tuple[float, ...], np.ndarray]] = []
+            if method != "search":
+                tries.append((method, (1.02, 1.05), result.x))
+            tries.append(("search", (1.05, 1.1, 1.2, 1.4, 1.8), problem.x0))
+            for solver, factors, fallback in tries:
+                candidates = [problem.stretched(previous.x, f) for f in factors]
+                x_start = next(
+                    (x for x in candidates if problem.evaluate(x).max_violation <= FEASIBILITY),
+                    fallback,
+                )
+                if solver != method:
+                    log(f"{method} found no feasible point: the search goes on from its result")
+                result = solve(
+                    problem,
+                    gradient=grad,
+                    max_iter=max(10, max_iter // 3),
+                    progress=progress,
+                    x_start=x_start,
+                    method=solver,
+                )
+                last_method = solver
+                iterations += result.nit
+                timed["solve"] += result.wall_time
+                timed["gradient"] += result.gradient_time
+                if result.feasible:
+                    break
             if not result.feasible:  # keep the unverified one rather than nothing
-                result = previous
+                result, last_method = previous, previous_method
                 break
             check = checked(result)
     finally:
@@ -218,7 +229,7 @@ def optimize_mission(
         "simulations": result.nfev,
         "optimization_wall_time": timed["solve"],
         "verification_wall_time": timed["verify"],
-        "method": method,
+        "method": method if last_method == method else f"{method}, then {last_method}",
         "gradient": gradient,
         "gradient_time": timed["gradient"],
         "status": result.status,

@@ -195,3 +195,20 @@ def test_sigint_stops_cleanly_and_writes_the_best_schedule(tmp_path):
     assert sched["interrupted"] is True
     report = json.loads((out / "report.json").read_text())
     assert report["optimization"]["status"] == "interrupted"
+
+
+def test_slsqp_with_exact_gradients_from_the_command_line(tmp_path, capsys):
+    path = write(tmp_path, MISSION)
+    out = tmp_path / "exact"
+    argv = ["optimize", str(path), "--out", str(out), "--method", "slsqp", "--max-iter", "15"]
+    assert main([*argv, "--gradient", "exact", "--workers", "1"]) == 0
+    log = json.loads((out / "optimization.json").read_text())
+    assert log["gradient"] == "exact" and log["method"] == "slsqp"
+    assert log["gradient_time"] > 0
+    report = json.loads((out / "report.json").read_text())
+    assert report["verification"]["passed"] and report["optimization"]["ratio"] < 0.8
+    printed = capsys.readouterr().out
+    assert "gradients" in printed and "exact" in printed
+    # auto picks the exact gradients for this mission
+    assert main([*argv, "--workers", "1"]) == 0
+    assert json.loads((out / "optimization.json").read_text())["gradient"] == "exact"
