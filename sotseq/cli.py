@@ -105,8 +105,9 @@ def _optimization_options(p: argparse.ArgumentParser, demo: bool = False) -> Non
         choices=("auto", "exact", "fd"),
         default="auto",
         help="constraint Jacobian of the SQP methods: exact forward sensitivities of the "
-        "compiled simulation (joint, position, orientation, pose and gaze tasks, fixed "
-        "obstacles), or finite differences in parallel processes (the paper's method); "
+        "compiled simulation (joint, position, orientation, pose, relative and gaze tasks "
+        "in a scene that does not move), or finite differences in parallel processes (the "
+        "paper's method); "
         "auto: exact where the mission allows it, else fd (default: auto)",
     )
     p.add_argument(

@@ -32,8 +32,9 @@ a point in or out of the task's stack time). A maximum tied between two points o
 takes the first. With a rank-deficient level, the derivative is that of the inverse at
 constant rank (singular values below the threshold are treated as zero).
 
-Covered missions: joint tasks, and position, orientation, pose and gaze tasks with fixed
-targets on robot frames, with objects as fixed obstacles. Others raise
+Covered missions: joint tasks, and position, orientation, pose, relative and gaze tasks on
+robot frames whose targets do not move (fixed frames, objects that nobody holds), with
+objects as fixed obstacles. Others raise
 :class:`~sotseq.errors.SotseqError` naming what is not covered (use finite differences).
 """
 
@@ -47,7 +48,7 @@ import numpy as np
 
 from sotseq.constraints import robot_signals, step_weights
 from sotseq.errors import SotseqError
-from sotseq.fast.encode import FRAME_ROBOT, TASK_FRAME, TASK_GAZE, TASK_JOINTS
+from sotseq.fast.encode import FRAME_OBJECT, FRAME_ROBOT, TASK_FRAME, TASK_GAZE, TASK_JOINTS
 from sotseq.fast.sensitivity import (
     REQUEST_DQ,
     REQUEST_DV,
@@ -70,6 +71,15 @@ def exact_gradient_support(mission: Mission) -> list[str]:
     """What in ``mission`` exact gradients do not cover (empty: everything is covered)."""
     model = fast_model(mission)
     tables = model.encoded.tables
+    objects = model.encoded.objects
+    moving = {o for o, obj in enumerate(mission.objects) if obj.attach or obj.hinge}
+
+    def still(slot: int) -> bool:  # a fixed frame, or on an object that nobody moves
+        fr = tables.frames[slot]
+        if int(fr["kind"]) == FRAME_ROBOT:
+            return False
+        return int(fr["kind"]) != FRAME_OBJECT or int(objects[int(fr["obj"])]["root"]) not in moving
+
     problems = []
     for k, rec in enumerate(tables.tasks):
         name = mission.tasks[k].name
@@ -78,12 +88,12 @@ def exact_gradient_support(mission: Mission) -> list[str]:
             continue
         robot_frame = int(tables.frames[int(rec["frame"])]["kind"]) == FRAME_ROBOT
         if kind == TASK_FRAME:
-            if int(rec["ref"]) >= 0:
-                problems.append(f"task '{name}' (relative)")
-            elif not robot_frame:
+            if not robot_frame:
                 problems.append(f"task '{name}' (on an object frame)")
+            elif int(rec["ref"]) >= 0 and not still(int(rec["ref"])):
+                problems.append(f"task '{name}' (relative to a frame that moves)")
         elif kind == TASK_GAZE:
-            if int(rec["look"]) >= 0 or not robot_frame:
+            if not robot_frame or (int(rec["look"]) >= 0 and not still(int(rec["look"]))):
                 problems.append(f"task '{name}' (gaze at or from a frame that moves)")
         else:
             problems.append(f"task '{name}' (hinge)")

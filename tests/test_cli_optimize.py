@@ -137,7 +137,7 @@ def test_bad_options_exit_2_without_traceback(tmp_path, capsys):
     argv = ["optimize", str(uncovered), "--out", str(tmp_path / "o"), "--gradient", "exact"]
     assert main(argv) == 2
     err = capsys.readouterr().err
-    assert "exact gradients do not cover task 'hold_tool' (relative)" in err
+    assert "exact gradients do not cover task 'hold_tool' (relative to a frame that moves)" in err
     assert "Traceback" not in err
     assert len(err.strip().splitlines()) == 1
     assert not (tmp_path / "o").exists()

@@ -21,7 +21,7 @@ FRAMES = {
 
 
 def _pose_mission():
-    """Talos turning and placing both hands: pose and orientation tasks."""
+    """Talos turning and placing both hands: pose, orientation, relative and gaze tasks."""
     data = yaml.safe_load(open(TWO_HANDS))
     data["name"] = "talos-poses"
     data["tasks"] = [
@@ -42,7 +42,31 @@ def _pose_mission():
             "gain": {"lambda_i": 0.6, "lambda_f": 2.0, "beta": 10.0},
         },
         data["tasks"][2],  # reach_right
+        {
+            "name": "over_table",  # a relative task: the left hand above a rotated box
+            "type": "pose",
+            "frame": "gripper_left_base_link",
+            "target": {"frame": "box", "offset": {"position": [0.0, 0.0, 0.25]}},
+            "tolerance": 0.01,
+            "gain": {"lambda_i": 0.4, "lambda_f": 2.0, "beta": 10.0},
+        },
+        {
+            "name": "watch_box",  # a gaze at an object frame that does not move
+            "type": "gaze",
+            "frame": "rgbd_link",
+            "target": {"frame": "box"},
+            "tolerance": 0.02,
+            "optional": True,
+            "gain": {"lambda_i": 0.5, "lambda_f": 1.0, "beta": 2.0},
+        },
     ]
+    data["objects"].append(
+        {
+            "name": "box",
+            "shape": {"box": [0.1, 0.1, 0.1]},
+            "pose": {"position": [0.45, 0.25, 0.8], "rpy": [0.2, -0.1, 0.6]},
+        }
+    )
     data["relations"] = [
         {"before": "turn_right", "after": "reach_right", "type": "regulated-begin"}
     ]
@@ -125,7 +149,14 @@ def test_state_sensitivity_matches_differences_of_the_trajectory(case, request):
             other = problem.evaluate(x + e).result
             idx = np.append(np.searchsorted(other.t, run.t[points[:-1]] - 1e-12), other.t.size - 1)
             qs.append(other.q[idx])
-        fd = (qs[0] - qs[1]) / (2 * h) if len(sides) == 2 else (qs[0] - run.q[points]) / h
+        if len(sides) == 1:  # at a bound: a forward difference, with a shorter step
+            e = np.zeros_like(x)
+            e[k] = sides[0] * h / 10
+            other = problem.evaluate(x + e).result
+            idx = np.append(np.searchsorted(other.t, run.t[points[:-1]] - 1e-12), other.t.size - 1)
+            fd = (other.q[idx] - run.q[points]) / (sides[0] * h / 10)
+        else:
+            fd = (qs[0] - qs[1]) / (2 * h)
         scale = np.abs(fd).max() + 1e-9
         assert np.abs(S[:, :, k] - fd).max() <= 1e-4 * scale + 1e-9, name
 

@@ -22,9 +22,9 @@ the pseudo-inverse at constant rank (Golub and Pereyra):
 with A = J_i P_{i−1}, P_{i−1} = I − Σ_{l<i} A_l⁺ A_l, so that only m_i × nv products are
 needed per level and direction.
 
-Covered: joint tasks, and position, orientation, pose and gaze tasks with fixed targets on
-robot frames. Held or hinged objects and relative tasks are refused by
-:mod:`sotseq.sensitivity`.
+Covered: joint tasks, and position, orientation, pose, relative and gaze tasks on robot
+frames whose targets do not move (fixed frames, objects nobody holds). Held or hinged
+objects are refused by :mod:`sotseq.sensitivity`.
 """
 
 from __future__ import annotations
@@ -39,7 +39,7 @@ from sotseq.fast.encode import TASK_GAZE, TASK_JOINTS
 from sotseq.fast.kinematics import _PREC3
 from sotseq.fast.linalg import JACOBI_MAX_ROWS, jacobi_rows
 from sotseq.fast.simulator import _compute_all, _solve
-from sotseq.fast.tasks import STATUS_OK, jlog3_t, task_error, update_frame_cache
+from sotseq.fast.tasks import STATUS_OK, jlog3_t, slot_pose, task_error, update_frame_cache
 
 __all__ = [
     "REQUEST_DQ",
@@ -91,16 +91,17 @@ def frame_hessian_column(Jf, j, dJf):  # type: ignore[no-untyped-def]
 
 
 @internal
-def _gaze_setup(tk, place, u, Jf, X, Y, DV, geo):  # type: ignore[no-untyped-def]
+def _gaze_setup(tk, place, u, Jf, pt, X, Y, DV, geo):  # type: ignore[no-untyped-def]
     """Gaze quantities at q: X = Rᵀ Jv, Y = Rᵀ Jω, DV = ∂v/∂q (v = Rᵀ (p* − p)).
 
-    ``geo``: [v (3), u (3), dist, M (2 × 3, row-major)].
+    ``pt`` is the (fixed) target point p*; ``geo``: [v (3), u (3), dist, M (2 × 3,
+    row-major)].
     """
     P = place[u]
     nv = Jf.shape[1]
-    d0 = tk.pos[0] - P[9]
-    d1 = tk.pos[1] - P[10]
-    d2 = tk.pos[2] - P[11]
+    d0 = pt[0] - P[9]
+    d1 = pt[1] - P[10]
+    d2 = pt[2] - P[11]
     # R = P[0:9] row-major; Rᵀ x = (Σ_a R[a, b] x_a)_b
     v0 = P[0] * d0 + P[3] * d1 + P[6] * d2
     v1 = P[1] * d0 + P[4] * d1 + P[7] * d2
@@ -530,9 +531,12 @@ def tangent_kernel(  # type: ignore[no-untyped-def]
                 for c in range(nv):
                     if LJ[i, a, c] != 0.0:
                         depends[c] = True
-            if tk.type == TASK_GAZE:
+            if tk.type == TASK_GAZE:  # at a point, or at a frame that does not move
                 u = T.frames[tk.frame].u
-                _gaze_setup(tk, C.place, u, C.jac[u], GX[i], GY[i], GDV[i], geo[i])
+                pt = (tk.pos[0], tk.pos[1], tk.pos[2])
+                if tk.look >= 0:
+                    _, pt = slot_pose(T.frames, objs, C.place, tk.look)
+                _gaze_setup(tk, C.place, u, C.jac[u], pt, GX[i], GY[i], GDV[i], geo[i])
             elif tk.type != TASK_JOINTS and tk.row0 + m > 3:  # orientation rows
                 u = T.frames[tk.frame].u
                 r = 3 - tk.row0
@@ -607,10 +611,17 @@ def tangent_kernel(  # type: ignore[no-untyped-def]
                     if tk.type == TASK_GAZE:
                         _gaze_dJ(tk, C.place, u, j, GX[i], GY[i], GDV[i], geo[i], dJf, dJ[i])
                     else:  # frame task: position rows, then orientation rows
-                        if tk.row0 == 0:
-                            for a in range(3):
-                                for c in range(nv):
-                                    dJ[i, a, c] = dJf[a, c]
+                        if tk.row0 == 0:  # Rbᵀ Jv, Rb the (fixed) reference frame's
+                            Rb = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+                            if tk.ref >= 0:
+                                Rb, _ = slot_pose(T.frames, objs, C.place, tk.ref)
+                            for c in range(nv):
+                                for a in range(3):
+                                    dJ[i, a, c] = (
+                                        Rb[a] * dJf[0, c]
+                                        + Rb[3 + a] * dJf[1, c]
+                                        + Rb[6 + a] * dJf[2, c]
+                                    )
                         if tk.row0 + m > 3:
                             _rot_dJ(C.place, u, j, GX[i], geo[i], dJf, dJ[i], 3 - tk.row0)
                 nk = W.norms[k]
