@@ -125,7 +125,7 @@ def test_an_infeasible_mission_exits_3_and_names_the_violations(tmp_path, capsys
 
 def test_bad_options_exit_2_without_traceback(tmp_path, capsys):
     path = write(tmp_path, MISSION)
-    hold = {  # a relative task: exact gradients do not cover it
+    hold = {  # relative to a robot frame: exact gradients do not cover it
         "name": "hold_tool",
         "type": "relative",
         "frame": "tool0",
