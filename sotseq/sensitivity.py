@@ -277,6 +277,32 @@ class _Terms:
     maxima: list[tuple[int, int, np.ndarray]] = field(default_factory=list)
     sums: list[tuple[int, int, np.ndarray, float]] = field(default_factory=list)
 
+    def add(
+        self,
+        req: _Requests,
+        J: np.ndarray,
+        row: int,
+        n: int,
+        grad: np.ndarray,
+        violated: bool,
+        terms: tuple[float, float, np.ndarray, float],
+    ) -> None:
+        """Point n of the reduction of a signal c(q) with ∂c/∂q = ``grad`` into ``row``.
+
+        ``terms`` = (the point's weight w, c, ∂w/∂x, the left half-step of w). When the
+        constraint holds, n is its largest value and only ``grad`` counts; else n is one
+        of the violated points.
+        """
+        if not violated:
+            req.vector(n, grad, 1.0, row)
+            self.maxima.append((row, n, grad))
+            return
+        weight, c, dweight, left = terms
+        req.vector(n, grad, weight, row)
+        J[row] += c * dweight
+        if left > 0.0:
+            self.sums.append((row, n, grad, left))
+
 
 def _sequencing_rows(
     mission: Mission,
@@ -369,7 +395,7 @@ def _limit_requests(
         which = np.argmax(over, axis=0)  # (N, nv): 0 upper, 1 lower
         j_arg = np.argmax(np.max(over, axis=0), axis=1)
         sign = np.where(which[np.arange(N), j_arg] == 0, 1.0, -1.0)
-        signals.append(("joint_limits", values["joint_limits"][0], j_arg, sign, REQUEST_DQ))
+        signals.append(("joint_limits", values["joint_limits"][0], j_arg, sign, REQUEST_VECTOR))
     if "velocity_limits" in values:
         assert mission.constraints.velocity_scale is not None
         vmax = mission.constraints.velocity_scale * robot.velocity_limits
@@ -383,18 +409,18 @@ def _limit_requests(
             if row is None or pts.size == 0:
                 continue
             cm = c[pts]
-            if np.all(cm <= 0.0):  # it holds: the largest value
-                n = int(pts[int(np.argmax(cm))])
-                req.add(n, kind, int(j_arg[n]), float(sign[n]), row)
-                if kind == REQUEST_DQ:
-                    terms.maxima.append((row, n, sign[n] * np.eye(nv)[j_arg[n]]))
-            else:  # Σ w c over the violations
-                for n in pts[cm > 0.0].tolist():
-                    req.add(n, kind, int(j_arg[n]), float(weights[n] * sign[n]), row)
-                    J[row] += c[n] * dweights[n]
-                    if kind == REQUEST_DQ and n > 0:
-                        left = 0.5 * (result.t[n] - result.t[n - 1])
-                        terms.sums.append((row, n, sign[n] * np.eye(nv)[j_arg[n]], left))
+            violated = not np.all(cm <= 0.0)  # else it holds: the largest value
+            chosen = pts[cm > 0.0].tolist() if violated else [int(pts[int(np.argmax(cm))])]
+            for n in chosen:
+                if kind == REQUEST_DV:  # of q̇, which differs between sub-points
+                    coef = float(weights[n] * sign[n]) if violated else float(sign[n])
+                    req.add(n, kind, int(j_arg[n]), coef, row)
+                    if violated:
+                        J[row] += c[n] * dweights[n]
+                    continue
+                left = 0.5 * (result.t[n] - result.t[n - 1]) if n > 0 else 0.0
+                grad = sign[n] * np.eye(nv)[j_arg[n]]
+                terms.add(req, J, row, n, grad, violated, (weights[n], c[n], dweights[n], left))
 
 
 @dataclass
@@ -645,16 +671,11 @@ def _collision_requests(
             for i, pair, c in items:
                 if (i, pair) not in grads:
                     grads[i, pair] = model.distance_gradient(sub.q[i], sub.object_poses[i], pair)
-                n = int(pts[i])
-                if violated:
-                    req.vector(n, grads[i, pair], float(weights[i]), row)
-                    J[row] += c * dweights[i]
-                    if i > 0:
-                        left = 0.5 * (sub.t[i] - sub.t[i - 1])
-                        terms.sums.append((row, n, grads[i, pair], left))
-                else:
-                    req.vector(n, grads[i, pair], 1.0, row)
-                    terms.maxima.append((row, n, grads[i, pair]))
+                left = 0.5 * (sub.t[i] - sub.t[i - 1]) if i > 0 else 0.0
+                grad = grads[i, pair]
+                terms.add(
+                    req, J, row, int(pts[i]), grad, violated, (weights[i], c, dweights[i], left)
+                )
 
 
 class _VelocityWork:

@@ -39,7 +39,15 @@ from sotseq.fast.encode import TASK_GAZE, TASK_JOINTS
 from sotseq.fast.kinematics import _PREC3
 from sotseq.fast.linalg import JACOBI_MAX_ROWS, jacobi_rows
 from sotseq.fast.simulator import _compute_all, _solve
-from sotseq.fast.tasks import STATUS_OK, jlog3_t, slot_pose, task_error, update_frame_cache
+from sotseq.fast.tasks import (
+    STATUS_OK,
+    _mtv,
+    _mv,
+    jlog3_t,
+    slot_pose,
+    task_error,
+    update_frame_cache,
+)
 
 __all__ = [
     "REQUEST_DQ",
@@ -97,15 +105,9 @@ def _gaze_setup(tk, place, u, Jf, pt, X, Y, DV, geo):  # type: ignore[no-untyped
     ``pt`` is the (fixed) target point p*; ``geo``: [v (3), u (3), dist, M (2 × 3,
     row-major)].
     """
-    P = place[u]
+    P = place[u]  # R = P[0:9] row-major, p = P[9:12]
     nv = Jf.shape[1]
-    d0 = pt[0] - P[9]
-    d1 = pt[1] - P[10]
-    d2 = pt[2] - P[11]
-    # R = P[0:9] row-major; Rᵀ x = (Σ_a R[a, b] x_a)_b
-    v0 = P[0] * d0 + P[3] * d1 + P[6] * d2
-    v1 = P[1] * d0 + P[4] * d1 + P[7] * d2
-    v2 = P[2] * d0 + P[5] * d1 + P[8] * d2
+    v0, v1, v2 = _mtv(P, (pt[0] - P[9], pt[1] - P[10], pt[2] - P[11]))
     dist = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
     u0, u1, u2 = v0 / dist, v1 / dist, v2 / dist
     B = tk.basis
@@ -121,9 +123,8 @@ def _gaze_setup(tk, place, u, Jf, pt, X, Y, DV, geo):  # type: ignore[no-untyped
     geo[11] = (B[1, 1] - e1 * u1) / dist
     geo[12] = (B[1, 2] - e1 * u2) / dist
     for c in range(nv):
-        for b in range(3):
-            X[b, c] = P[b] * Jf[0, c] + P[3 + b] * Jf[1, c] + P[6 + b] * Jf[2, c]
-            Y[b, c] = P[b] * Jf[3, c] + P[3 + b] * Jf[4, c] + P[6 + b] * Jf[5, c]
+        X[0, c], X[1, c], X[2, c] = _mtv(P, (Jf[0, c], Jf[1, c], Jf[2, c]))
+        Y[0, c], Y[1, c], Y[2, c] = _mtv(P, (Jf[3, c], Jf[4, c], Jf[5, c]))
         c0, c1, c2 = _cross(v0, v1, v2, Y[0, c], Y[1, c], Y[2, c])
         DV[0, c] = -X[0, c] + c0
         DV[1, c] = -X[1, c] + c1
@@ -145,24 +146,21 @@ def _gaze_dJ(tk, place, u, j, X, Y, DV, geo, dJf, dJ):  # type: ignore[no-untype
     du0 = (dv0 - u0 * ud) / dist
     du1 = (dv1 - u1 * ud) / dist
     du2 = (dv2 - u2 * ud) / dist
-    # δM = −B (δu uᵀ + u δuᵀ) / ‖v‖ − M δ‖v‖ / ‖v‖
+    # δM = −B (δu uᵀ + u δuᵀ) / ‖v‖ − M δ‖v‖ / ‖v‖, row r
+    u = (u0, u1, u2)
+    du = (du0, du1, du2)
     dM = np.empty((2, 3))
     for r in range(2):
         bdu = B[r, 0] * du0 + B[r, 1] * du1 + B[r, 2] * du2
         bu = B[r, 0] * u0 + B[r, 1] * u1 + B[r, 2] * u2
         for b in range(3):
-            ub = u0 if b == 0 else (u1 if b == 1 else u2)
-            dub = du0 if b == 0 else (du1 if b == 1 else du2)
-            dM[r, b] = -(bdu * ub + bu * dub) / dist - geo[7 + 3 * r + b] * ud / dist
+            dM[r, b] = -(bdu * u[b] + bu * du[b]) / dist - geo[7 + 3 * r + b] * ud / dist
     for c in range(nv):
         # δx_c = −y_j × x_c + Rᵀ δJv_c ; δy_c = −y_j × y_c + Rᵀ δJω_c
         a0, a1, a2 = _cross(yj0, yj1, yj2, X[0, c], X[1, c], X[2, c])
         b0, b1, b2 = _cross(yj0, yj1, yj2, Y[0, c], Y[1, c], Y[2, c])
-        rx = np.empty(3)
-        ry = np.empty(3)
-        for b in range(3):
-            rx[b] = P[b] * dJf[0, c] + P[3 + b] * dJf[1, c] + P[6 + b] * dJf[2, c]
-            ry[b] = P[b] * dJf[3, c] + P[3 + b] * dJf[4, c] + P[6 + b] * dJf[5, c]
+        rx = _mtv(P, (dJf[0, c], dJf[1, c], dJf[2, c]))
+        ry = _mtv(P, (dJf[3, c], dJf[4, c], dJf[5, c]))
         dx0, dx1, dx2 = -a0 + rx[0], -a1 + rx[1], -a2 + rx[2]
         dy0, dy1, dy2 = -b0 + ry[0], -b1 + ry[1], -b2 + ry[2]
         # δ(dv_c) = −δx_c + δv × y_c + v × δy_c
@@ -188,14 +186,19 @@ def _rot_setup(place, u, Jf, w0, w1, w2, Y, geo):  # type: ignore[no-untyped-def
     P = place[u]
     nv = Jf.shape[1]
     for c in range(nv):
-        for b in range(3):
-            Y[b, c] = P[b] * Jf[3, c] + P[3 + b] * Jf[4, c] + P[6 + b] * Jf[5, c]
+        Y[0, c], Y[1, c], Y[2, c] = _mtv(P, (Jf[3, c], Jf[4, c], Jf[5, c]))
     geo[0] = w0
     geo[1] = w1
     geo[2] = w2
     Jl = jlog3_t((w0, w1, w2))
     for a in range(9):
         geo[3 + a] = Jl[a]
+
+
+@internal
+def _dww(d_alpha, alpha, wa, wb, dwa, dwb):  # type: ignore[no-untyped-def]
+    """Entry (a, b) of δ(α w wᵀ) = δα w wᵀ + α (δw wᵀ + w δwᵀ)."""
+    return d_alpha * wa * wb + alpha * (dwa * wb + wa * dwb)
 
 
 @internal
@@ -209,9 +212,8 @@ def _rot_dJ(place, u, j, Y, geo, dJf, dJ, r):  # type: ignore[no-untyped-def]
     nv = Y.shape[1]
     w0, w1, w2 = geo[0], geo[1], geo[2]
     yj0, yj1, yj2 = Y[0, j], Y[1, j], Y[2, j]
-    dw0 = geo[3] * yj0 + geo[4] * yj1 + geo[5] * yj2
-    dw1 = geo[6] * yj0 + geo[7] * yj1 + geo[8] * yj2
-    dw2 = geo[9] * yj0 + geo[10] * yj1 + geo[11] * yj2
+    Jl = geo[3:12]
+    dw0, dw1, dw2 = _mv(Jl, (yj0, yj1, yj2))
     th2 = w0 * w0 + w1 * w1 + w2 * w2
     th = math.sqrt(th2)
     s = w0 * dw0 + w1 * dw1 + w2 * dw2  # θ δθ
@@ -227,36 +229,29 @@ def _rot_dJ(place, u, j, Y, geo, dJf, dJ, r):  # type: ignore[no-untyped-def]
         dth = s / th
         d_diag = ddiag * dth
         d_alpha = (-ddiag / th2 - 2.0 * (1.0 - diag) / (th2 * th)) * dth
-    w = (w0, w1, w2)
-    dw = (dw0, dw1, dw2)
-    dJl = np.empty((3, 3))
-    for a in range(3):
-        for b in range(3):
-            dJl[a, b] = d_alpha * w[a] * w[b] + alpha * (dw[a] * w[b] + w[a] * dw[b])
-        dJl[a, a] += d_diag
-    # + ½ [δw]×
-    dJl[0, 1] -= 0.5 * dw2
-    dJl[0, 2] += 0.5 * dw1
-    dJl[1, 0] += 0.5 * dw2
-    dJl[1, 2] -= 0.5 * dw0
-    dJl[2, 0] -= 0.5 * dw1
-    dJl[2, 1] += 0.5 * dw0
+
+    # δJlog₃ = δα w wᵀ + α (δw wᵀ + w δwᵀ) + δd I + ½ [δw]×, row-major
+    dJl = (
+        _dww(d_alpha, alpha, w0, w0, dw0, dw0) + d_diag,
+        _dww(d_alpha, alpha, w0, w1, dw0, dw1) - 0.5 * dw2,
+        _dww(d_alpha, alpha, w0, w2, dw0, dw2) + 0.5 * dw1,
+        _dww(d_alpha, alpha, w1, w0, dw1, dw0) + 0.5 * dw2,
+        _dww(d_alpha, alpha, w1, w1, dw1, dw1) + d_diag,
+        _dww(d_alpha, alpha, w1, w2, dw1, dw2) - 0.5 * dw0,
+        _dww(d_alpha, alpha, w2, w0, dw2, dw0) - 0.5 * dw1,
+        _dww(d_alpha, alpha, w2, w1, dw2, dw1) + 0.5 * dw0,
+        _dww(d_alpha, alpha, w2, w2, dw2, dw2) + d_diag,
+    )
     for c in range(nv):
-        y0, y1, y2 = Y[0, c], Y[1, c], Y[2, c]
+        y = (Y[0, c], Y[1, c], Y[2, c])
         # δ(Rᵀ Jω_c) = −(Rᵀ ω_j) × (Rᵀ Jω_c) + Rᵀ δJω_c
-        x0, x1, x2 = _cross(yj0, yj1, yj2, y0, y1, y2)
-        z0 = -x0 + P[0] * dJf[3, c] + P[3] * dJf[4, c] + P[6] * dJf[5, c]
-        z1 = -x1 + P[1] * dJf[3, c] + P[4] * dJf[4, c] + P[7] * dJf[5, c]
-        z2 = -x2 + P[2] * dJf[3, c] + P[5] * dJf[4, c] + P[8] * dJf[5, c]
-        for a in range(3):
-            dJ[r + a, c] = (
-                dJl[a, 0] * y0
-                + dJl[a, 1] * y1
-                + dJl[a, 2] * y2
-                + geo[3 + 3 * a] * z0
-                + geo[4 + 3 * a] * z1
-                + geo[5 + 3 * a] * z2
-            )
+        x0, x1, x2 = _cross(yj0, yj1, yj2, y[0], y[1], y[2])
+        rz = _mtv(P, (dJf[3, c], dJf[4, c], dJf[5, c]))
+        a = _mv(dJl, y)
+        b = _mv(Jl, (rz[0] - x0, rz[1] - x1, rz[2] - x2))
+        dJ[r, c] = a[0] + b[0]
+        dJ[r + 1, c] = a[1] + b[1]
+        dJ[r + 2, c] = a[2] + b[2]
 
 
 @internal
@@ -616,12 +611,9 @@ def tangent_kernel(  # type: ignore[no-untyped-def]
                             if tk.ref >= 0:
                                 Rb, _ = slot_pose(T.frames, objs, C.place, tk.ref)
                             for c in range(nv):
-                                for a in range(3):
-                                    dJ[i, a, c] = (
-                                        Rb[a] * dJf[0, c]
-                                        + Rb[3 + a] * dJf[1, c]
-                                        + Rb[6 + a] * dJf[2, c]
-                                    )
+                                dJ[i, 0, c], dJ[i, 1, c], dJ[i, 2, c] = _mtv(
+                                    Rb, (dJf[0, c], dJf[1, c], dJf[2, c])
+                                )
                         if tk.row0 + m > 3:
                             _rot_dJ(C.place, u, j, GX[i], geo[i], dJf, dJ[i], 3 - tk.row0)
                 nk = W.norms[k]
