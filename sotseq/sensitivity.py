@@ -48,12 +48,22 @@ import numpy as np
 
 from sotseq.constraints import robot_signals, step_weights
 from sotseq.errors import SotseqError
-from sotseq.fast.encode import FRAME_OBJECT, FRAME_ROBOT, TASK_FRAME, TASK_GAZE, TASK_JOINTS
+from sotseq.fast.encode import (
+    EVENT_ENTRY,
+    EVENT_REGULATED,
+    FRAME_OBJECT,
+    FRAME_ROBOT,
+    TASK_GAZE,
+)
 from sotseq.fast.sensitivity import (
+    REQUEST_ANGLE,
     REQUEST_DQ,
     REQUEST_DV,
     REQUEST_ERROR,
+    REQUEST_GAP,
+    REQUEST_OBJECT,
     REQUEST_VECTOR,
+    attach_at,
     tangent_kernel,
     velocity_at,
 )
@@ -72,7 +82,7 @@ def exact_gradient_support(mission: Mission) -> list[str]:
     model = fast_model(mission)
     tables = model.encoded.tables
     objects = model.encoded.objects
-    moving = {o for o, obj in enumerate(mission.objects) if obj.attach or obj.hinge}
+    moving = _moving_roots(mission)
 
     def still(slot: int) -> bool:  # a fixed frame, or on an object that nobody moves
         fr = tables.frames[slot]
@@ -82,25 +92,67 @@ def exact_gradient_support(mission: Mission) -> list[str]:
 
     problems = []
     for k, rec in enumerate(tables.tasks):
-        name = mission.tasks[k].name
-        kind = int(rec["type"])
-        if kind == TASK_JOINTS:
+        if int(rec["type"]) != TASK_GAZE:
             continue
         robot_frame = int(tables.frames[int(rec["frame"])]["kind"]) == FRAME_ROBOT
-        if kind == TASK_FRAME:
-            if not robot_frame:
-                problems.append(f"task '{name}' (on an object frame)")
-            elif int(rec["ref"]) >= 0 and not still(int(rec["ref"])):
-                problems.append(f"task '{name}' (relative to a frame that moves)")
-        elif kind == TASK_GAZE:
-            if not robot_frame or (int(rec["look"]) >= 0 and not still(int(rec["look"]))):
-                problems.append(f"task '{name}' (gaze at or from a frame that moves)")
-        else:
-            problems.append(f"task '{name}' (hinge)")
+        if not robot_frame or (int(rec["look"]) >= 0 and not still(int(rec["look"]))):
+            problems.append(f"task '{mission.tasks[k].name}' (gaze at or from a frame that moves)")
     for obj in mission.objects:
-        if obj.attach is not None or obj.hinge is not None:
-            problems.append(f"object '{obj.name}' (held or hinged)")
+        if obj.attach is not None and obj.attach.end is not None:
+            problems.append(f"object '{obj.name}' (released before the end)")
     return problems
+
+
+def _moving_roots(mission: Mission) -> set[int]:
+    """Objects (indices) that a hand grasps: the roots whose pose depends on q."""
+    return {o for o, obj in enumerate(mission.objects) if obj.attach is not None}
+
+
+def _grasp_offsets(mission: Mission, nv: int) -> tuple[np.ndarray, int]:
+    """First z row of each grasped root (−1: none) in y = (q, z), and the number of z rows."""
+    zoff = np.full(len(mission.objects), -1, dtype=np.int64)
+    for i, o in enumerate(sorted(_moving_roots(mission))):
+        zoff[o] = nv + 6 * i
+    return zoff, 6 * len(_moving_roots(mission))
+
+
+def _grasps(mission: Mission, result: SimulationResult) -> np.ndarray:
+    """The grasps of a run as the kernel fires them, sorted by point.
+
+    Rows (G × 7): point, mode, s, task, event, object, frame-cache entry.
+    Mode 1: at q_n of the point (at an entry or a removal, or a regulation found at a point);
+    mode 0: at q_{n−1} + s q̇_{n−1}, a regulation inside the step before (the simulator's
+    Brent root, whose instant moves with x).
+    """
+    events = fast_model(mission).encoded.tables.events
+    t = result.t
+    N = t.size
+    rows = []
+    for ev in events:
+        if not bool(ev["attach"]):
+            continue
+        k, kind = int(ev["task"]), int(ev["event"])
+        s = 0.0
+        if kind == EVENT_REGULATED:
+            tR = float(result.regulation[k])
+            if not np.isfinite(tR):
+                continue
+            n_e = int(result.entry_index[k])
+            if n_e < N and t[n_e] == tR and (n_e == 0 or not result.active[n_e - 1, k]):
+                n, mode = n_e, 1
+            else:
+                n = max(int(np.searchsorted(t, tR - 1e-9)), 1)
+                s = tR - t[n - 1]
+                tol = float(fast_model(mission).encoded.tables.tasks[k]["tol"])
+                mode = 0 if result.errors[n, k] < tol else 1
+        else:
+            n = int(result.entry_index[k] if kind == EVENT_ENTRY else result.removal_index[k])
+            mode = 1
+        if n >= N:
+            continue
+        rows.append((n, mode, s, k, kind, int(ev["obj"]), int(ev["u"])))
+    rows.sort(key=lambda r: (r[0], -r[1]))  # mode 0 (inside the step before) first
+    return np.array(rows, dtype=float).reshape(-1, 7)
 
 
 def schedule_slopes(
@@ -152,16 +204,29 @@ class _Requests:
     def __init__(self) -> None:
         self.rows: list[tuple[int, int, int, float, int]] = []  # point, kind, index, coef, row
         self.vectors: list[np.ndarray] = []
+        self.geo: list[np.ndarray] = []
 
     def add(self, point: int, kind: int, index: int, coef: float, row: int) -> int:
         self.rows.append((point, kind, index, coef, row))
         return len(self.rows) - 1
 
-    def vector(self, point: int, vec: np.ndarray, coef: float, row: int) -> None:
+    def vector(self, point: int, vec: np.ndarray, coef: float, row: int) -> int:
         self.vectors.append(np.asarray(vec, dtype=float))
-        self.add(point, REQUEST_VECTOR, len(self.vectors) - 1, coef, row)
+        return self.add(point, REQUEST_VECTOR, len(self.vectors) - 1, coef, row)
 
-    def arrays(self, n_points: int, nv: int) -> tuple[np.ndarray, ...]:
+    def part(self, point: int, part: _Part, coef: float, row: int) -> int:
+        """One part of a gradient (a vector in y, or one the kernel computes)."""
+        kind, index, data = part
+        if kind == REQUEST_VECTOR:
+            assert data is not None
+            return self.vector(point, data, coef, row)
+        if kind == REQUEST_OBJECT:
+            assert data is not None
+            self.geo.append(np.asarray(data, dtype=float))
+            index = len(self.geo) - 1
+        return self.add(point, kind, index, coef, row)
+
+    def arrays(self, n_points: int, ny: int) -> tuple[np.ndarray, ...]:
         order = sorted(range(len(self.rows)), key=lambda r: self.rows[r][0])
         pts = np.array([self.rows[r][0] for r in order], dtype=np.int64)
         ptr = np.searchsorted(pts, np.arange(n_points + 1)).astype(np.int64)
@@ -169,8 +234,16 @@ class _Requests:
         index = np.array([self.rows[r][2] for r in order], dtype=np.int64)
         coef = np.array([self.rows[r][3] for r in order], dtype=float)
         row = np.array([self.rows[r][4] for r in order], dtype=np.int64)
-        vec = np.array(self.vectors, dtype=float).reshape(-1, nv)
-        return ptr, kind, index, coef, row, vec, np.array(order, dtype=np.int64)
+        vec = np.zeros((len(self.vectors), ny))
+        for i, v in enumerate(self.vectors):
+            vec[i, : v.size] = v
+        geo = np.array(self.geo, dtype=float).reshape(-1, 7)
+        return ptr, kind, index, coef, row, vec, geo, np.array(order, dtype=np.int64)
+
+
+#: A part of a gradient: (REQUEST_VECTOR, 0, vector in y), (REQUEST_OBJECT, 0, [object,
+#: normal, point]) or (REQUEST_ANGLE / REQUEST_GAP, hinged object, None).
+_Part = tuple[int, int, "np.ndarray | None"]
 
 
 class ExactGradient:
@@ -252,16 +325,22 @@ def _jacobian(
     J += out
     for rq, row, key in err_requests:  # each error at its own event's sub-point
         for c, fix in sw.stage.get(key, {}).items():
-            J[row, c] += float(req_g[position[rq]] @ fix)
+            J[row, c] += float(req_g[position[rq], : fix.size] @ fix)
     # the largest value of a signal of q, at a point where events meet: it is the same at
     # every sub-point there, so towards later times it grows as the fastest of them
-    for row, n, vec in terms.maxima:
+    nv = result.q.shape[1]
+
+    def gradient(ids: list[tuple[int, float]]) -> np.ndarray:
+        return sum(sign * req_g[position[rq], :nv] for rq, sign in ids)  # type: ignore[return-value]
+
+    for row, n, ids in terms.maxima:
         for c, fixes in sw.subpoints.get(n, {}).items():
+            vec = gradient(ids)
             J[row, c] += max(float(vec @ fix) for fix in fixes)
     # a violation summed there: the left half-step weighs the first sub-point
-    for row, n, vec, w_left in terms.sums:
+    for row, n, ids, w_left in terms.sums:
         for c, fixes in sw.subpoints.get(n, {}).items():
-            J[row, c] += w_left * float(vec @ fixes[0])
+            J[row, c] += w_left * float(gradient(ids) @ fixes[0])
     return J
 
 
@@ -270,12 +349,15 @@ class _Terms:
     """Reduction terms at points where events meet, completed after the tangent pass.
 
     Attributes:
-        maxima: ``(row, point, ∂c/∂q)`` of the largest value of a holding constraint.
-        sums: ``(row, point, ∂c/∂q, left half-step weight)`` of a summed violation.
+        maxima: ``(row, point, parts)`` of the largest value of a holding constraint.
+        sums: ``(row, point, parts, left half-step weight)`` of a summed violation.
+
+    ``parts`` are ``(request, sign)``: the signal's gradient is Σ sign · (the request's
+    gradient), read from the kernel's ``req_g`` once it has run.
     """
 
-    maxima: list[tuple[int, int, np.ndarray]] = field(default_factory=list)
-    sums: list[tuple[int, int, np.ndarray, float]] = field(default_factory=list)
+    maxima: list[tuple[int, int, list[tuple[int, float]]]] = field(default_factory=list)
+    sums: list[tuple[int, int, list[tuple[int, float]], float]] = field(default_factory=list)
 
     def add(
         self,
@@ -283,25 +365,25 @@ class _Terms:
         J: np.ndarray,
         row: int,
         n: int,
-        grad: np.ndarray,
+        parts: list[tuple[_Part, float]],
         violated: bool,
         terms: tuple[float, float, np.ndarray, float],
     ) -> None:
-        """Point n of the reduction of a signal c(q) with ∂c/∂q = ``grad`` into ``row``.
+        """Point n of the reduction of a signal c(y) with gradient Σ sign · part into ``row``.
 
         ``terms`` = (the point's weight w, c, ∂w/∂x, the left half-step of w). When the
-        constraint holds, n is its largest value and only ``grad`` counts; else n is one
-        of the violated points.
+        constraint holds, n is its largest value and only the gradient counts; else n is
+        one of the violated points.
         """
-        if not violated:
-            req.vector(n, grad, 1.0, row)
-            self.maxima.append((row, n, grad))
-            return
         weight, c, dweight, left = terms
-        req.vector(n, grad, weight, row)
+        coef = weight if violated else 1.0
+        ids = [(req.part(n, part, coef * sign, row), sign) for part, sign in parts]
+        if not violated:
+            self.maxima.append((row, n, ids))
+            return
         J[row] += c * dweight
         if left > 0.0:
-            self.sums.append((row, n, grad, left))
+            self.sums.append((row, n, ids, left))
 
 
 def _sequencing_rows(
@@ -382,7 +464,7 @@ def _limit_requests(
     J: np.ndarray,
     terms: _Terms,
 ) -> None:
-    """Requests of the joint and velocity limits (11), whole run and per task."""
+    """Requests of the joint and velocity limits (11), hinge ranges and grasp gaps."""
     N = result.t.size
     nv = result.q.shape[1]
     weights = step_weights(result)
@@ -402,6 +484,20 @@ def _limit_requests(
         j_arg = np.argmax(np.abs(result.qd) / vmax, axis=1)
         sign = np.sign(result.qd[np.arange(N), j_arg]) / vmax[j_arg]
         signals.append(("velocity_limits", values["velocity_limits"][0], j_arg, sign, REQUEST_DV))
+    hinged = [o for o, obj in enumerate(mission.objects) if obj.hinge is not None]
+    for h, o in enumerate(hinged):  # hinge range and grasp gap: computed by the kernel
+        obj = mission.objects[o]
+        assert obj.hinge is not None
+        index = np.full(N, o, dtype=np.int64)
+        label = f"hinge_range:{obj.name}"
+        if label in values:
+            theta = result.hinge_angles[:, h]
+            lo, hi = obj.hinge.range
+            side = np.where(theta - hi >= lo - theta, 1.0, -1.0)
+            signals.append((label, values[label][0], index, side, REQUEST_ANGLE))
+        label = f"grasp_gap:{obj.name}"
+        if label in values:
+            signals.append((label, values[label][0], index, np.ones(N), REQUEST_GAP))
     for label, c, j_arg, sign, kind in signals:
         for suffix, mask in _reduction_sets(mission, result.active):
             row = rows.get(label + suffix)
@@ -419,8 +515,19 @@ def _limit_requests(
                         J[row] += c[n] * dweights[n]
                     continue
                 left = 0.5 * (result.t[n] - result.t[n - 1]) if n > 0 else 0.0
-                grad = sign[n] * np.eye(nv)[j_arg[n]]
-                terms.add(req, J, row, n, grad, violated, (weights[n], c[n], dweights[n], left))
+                if kind == REQUEST_VECTOR:
+                    part: _Part = (kind, 0, np.eye(nv)[j_arg[n]])
+                else:
+                    part = (kind, int(j_arg[n]), None)
+                terms.add(
+                    req,
+                    J,
+                    row,
+                    n,
+                    [(part, float(sign[n]))],
+                    violated,
+                    (weights[n], c[n], dweights[n], left),
+                )
 
 
 @dataclass
@@ -540,7 +647,8 @@ def _run(
     enc = fast_model(problem.mission).encoded
     N = result.t.size
     nv = result.q.shape[1]
-    ptr, kind_a, index_a, coef_a, row_a, vec_a, order = req.arrays(N, nv)
+    zoff, nz = _grasp_offsets(problem.mission, nv)
+    ptr, kind_a, index_a, coef_a, row_a, vec_a, geo_a, order = req.arrays(N, nv + nz)
     position = np.empty(len(order), dtype=np.int64)
     position[order] = np.arange(len(order))
     corr_sorted = sorted(corrections, key=lambda c: c[0])
@@ -549,7 +657,7 @@ def _run(
     corr_col = np.array([c[1] for c in corr_sorted], dtype=np.int64)
     corr_vec = np.array([c[2] for c in corr_sorted], dtype=float).reshape(-1, nv)
     out = np.zeros((n_rows, problem.n_variables))
-    req_g = np.zeros((len(order), nv))
+    req_g = np.zeros((len(order), nv + nz))
     C = _frame_cache(enc, nv)
     W, _ = _new_work(enc, nv)
     status, point = tangent_kernel(
@@ -558,6 +666,7 @@ def _run(
         enc.tables,
         enc.objects.copy(),
         C,
+        _frame_cache(enc, nv),
         W,
         np.ascontiguousarray(result.t),
         np.ascontiguousarray(result.q),
@@ -569,6 +678,9 @@ def _run(
         float(RANK_THRESHOLD),
         gain_cols,
         slopes,
+        zoff,
+        nz,
+        _grasps(problem.mission, result),
         corr_ptr,
         corr_col,
         corr_vec,
@@ -578,6 +690,7 @@ def _run(
         coef_a,
         row_a,
         vec_a,
+        geo_a,
         out,
         req_g,
     )
@@ -662,19 +775,30 @@ def _collision_requests(
     weights = step_weights(sub)
     dweights = _weight_slopes(sw.first[pts], sw.slopes[pts])
     reductions = model.reduction_terms(sub, [mask for _, mask in sets])
-    grads: dict[tuple[int, int], np.ndarray] = {}
+    moving = _moving_roots(problem.mission)
+    roots = fast_model(problem.mission).encoded.objects["root"]
+    parts: dict[tuple[int, int], list[tuple[_Part, float]]] = {}
     for label, per_mask in reductions.items():
         for (violated, items), (suffix, _) in zip(per_mask, sets, strict=True):
             row = rows.get(label + suffix)
             if row is None:
                 continue
             for i, pair, c in items:
-                if (i, pair) not in grads:
-                    grads[i, pair] = model.distance_gradient(sub.q[i], sub.object_poses[i], pair)
+                if (i, pair) not in parts:
+                    grad, k, witness = model.distance_gradient(sub.q[i], sub.object_poses[i], pair)
+                    parts[i, pair] = [((REQUEST_VECTOR, 0, grad), 1.0)]
+                    if roots[k] in moving:  # the object's witness moves with it
+                        geo = np.concatenate([[k], witness])
+                        parts[i, pair].append(((REQUEST_OBJECT, 0, geo), -1.0))
                 left = 0.5 * (sub.t[i] - sub.t[i - 1]) if i > 0 else 0.0
-                grad = grads[i, pair]
                 terms.add(
-                    req, J, row, int(pts[i]), grad, violated, (weights[i], c, dweights[i], left)
+                    req,
+                    J,
+                    row,
+                    int(pts[i]),
+                    parts[i, pair],
+                    violated,
+                    (weights[i], c, dweights[i], left),
                 )
 
 
@@ -691,6 +815,7 @@ class _VelocityWork:
         self.sched = sched
         self.result = result
         self._cache: dict[tuple[int, bytes], np.ndarray] = {}
+        self._grasps = _grasps(problem.mission, result).tolist()  # replayed in point order
 
     def velocity(self, n: int, active: np.ndarray) -> np.ndarray:
         """q̇ at point n with the stack ``active`` (cached)."""
@@ -701,6 +826,21 @@ class _VelocityWork:
 
     def _velocity(self, n: int, active: np.ndarray) -> np.ndarray:
         enc = self.enc
+        q, qd = self.result.q, self.result.qd
+        while self._grasps and self._grasps[0][0] <= n:  # the objects held at point n
+            g = self._grasps.pop(0)
+            point, mode, task, event = int(g[0]), int(g[1]), int(g[3]), int(g[4])
+            qR = q[point] if mode == 1 else q[point - 1] + g[2] * qd[point - 1]
+            attach_at(
+                enc.tree,
+                enc.used_fids,
+                self.C,
+                enc.tables.events,
+                self.objs,
+                task,
+                event,
+                np.ascontiguousarray(qR),
+            )
         st = velocity_at(
             enc.tree,
             enc.used_fids,

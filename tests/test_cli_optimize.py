@@ -125,11 +125,11 @@ def test_an_infeasible_mission_exits_3_and_names_the_violations(tmp_path, capsys
 
 def test_bad_options_exit_2_without_traceback(tmp_path, capsys):
     path = write(tmp_path, MISSION)
-    hold = {  # relative to a robot frame: exact gradients do not cover it
-        "name": "hold_tool",
-        "type": "relative",
-        "frame": "tool0",
-        "reference": "base_link",
+    hold = {  # a gaze at a robot frame: exact gradients do not cover it
+        "name": "watch_tool",
+        "type": "gaze",
+        "frame": "base_link",
+        "target": {"frame": "tool0"},
         "tolerance": 0.01,
         "gain": {"lambda_i": 1.0, "lambda_f": 2.0, "beta": 5.0},
     }
@@ -137,7 +137,9 @@ def test_bad_options_exit_2_without_traceback(tmp_path, capsys):
     argv = ["optimize", str(uncovered), "--out", str(tmp_path / "o"), "--gradient", "exact"]
     assert main(argv) == 2
     err = capsys.readouterr().err
-    assert "exact gradients do not cover task 'hold_tool' (relative to a frame that moves)" in err
+    assert (
+        "exact gradients do not cover task 'watch_tool' (gaze at or from a frame that moves)" in err
+    )
     assert "Traceback" not in err
     assert len(err.strip().splitlines()) == 1
     assert not (tmp_path / "o").exists()

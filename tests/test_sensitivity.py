@@ -14,6 +14,7 @@ from sotseq.optimize import build_problem, solve
 from sotseq.sensitivity import ExactGradient, exact_gradient_support, state_sensitivity
 
 TWO_HANDS = "examples/talos_two_hands.yaml"
+FRIDGE = "sotseq/scenes/fridge/mission.yaml"
 FRAMES = {
     "talos": ["gripper_left_base_link", "gripper_right_base_link", "rgbd_link", "torso_2_link"],
     "panda": ["panda_hand_tcp", "panda_leftfinger", "panda_rightfinger", "panda_link4"],
@@ -49,6 +50,16 @@ def _pose_mission():
             "target": {"frame": "box", "offset": {"position": [0.0, 0.0, 0.25]}},
             "tolerance": 0.01,
             "gain": {"lambda_i": 0.4, "lambda_f": 2.0, "beta": 10.0},
+        },
+        {
+            "name": "hands_apart",  # relative to a robot frame, which moves
+            "type": "relative",
+            "frame": "gripper_left_base_link",
+            "reference": "gripper_right_base_link",
+            "target": {"position": [0.0, 0.45, 0.05], "rpy": [0.1, 0.0, -0.2]},
+            "tolerance": 0.01,
+            "optional": True,
+            "gain": {"lambda_i": 0.4, "lambda_f": 1.5, "beta": 10.0},
         },
         {
             "name": "watch_box",  # a gaze at an object frame that does not move
@@ -243,11 +254,208 @@ def test_slsqp_with_exact_gradients_beats_the_baseline():
     assert result.schedule.duration < 0.6 * problem.x0[problem.end_index]
 
 
-def test_uncovered_missions_are_refused_by_name():
-    fridge = load_mission("sotseq/scenes/fridge/mission.yaml")
-    missing = exact_gradient_support(fridge)
-    assert any("'door'" in m for m in missing) and any("hinge" in m for m in missing)
-    problem = build_problem(load_mission(TWO_HANDS))
+def _max_relative_error(problem, x, J, steps):
+    """Per entry, the smallest relative error of J against central differences."""
+
+    def values(z):
+        return np.array([c.value for c in problem.evaluate(z).constraints])
+
+    v0 = values(x)
+    # rows whose derivative is zero: round-off of the differences is not an error
+    row_scale = np.maximum(np.abs(J).max(axis=1), 1e-6)
+    best = np.full(J.shape, np.inf)
+    for h in steps:
+        for k, name in enumerate(problem.variable_names):
+            if np.all(best[:, k] <= 1e-4):
+                continue  # an earlier step size already agrees
+            step = h * max(1.0, abs(x[k])) if name.startswith(("lambda", "beta")) else h
+            e = np.zeros_like(x)
+            e[k] = step
+            if x[k] - step < problem.lower[k]:
+                fd = (values(x + e) - v0) / step
+            else:
+                fd = (values(x + e) - values(x - e)) / (2 * step)
+            err = np.abs(fd - J[:, k]) / np.maximum(np.abs(fd), row_scale)
+            best[:, k] = np.minimum(best[:, k], err)
+    return best
+
+
+def _carry_mission():
+    """Talos grasps a can and a door's handle while its hands still move, then lifts the can
+    (a pose task on its frame) and turns the door (a hinge task); the reaching tasks stay
+    in the stack after the grasps, relative to frames that now move with the hands."""
+    g = {"lambda_i": 0.5, "lambda_f": 3.0, "beta": 20.0}
+    data = {
+        "name": "carry",
+        "robot": {
+            "model": "talos",
+            "locked_joints": [f"leg_{s}_{i}_joint" for s in ("left", "right") for i in range(1, 7)],
+            "initial": {
+                "arm_left_4_joint": -0.6,
+                "arm_right_4_joint": -0.6,
+                "gripper_right_joint": -0.6,
+            },
+        },
+        "dt": 0.01,
+        "objects": [
+            {
+                "name": "can",
+                "shape": {"cylinder": [0.03, 0.12]},
+                "pose": {"position": [0.3, -0.3, 0.85]},
+                "frames": {"grasp": {"position": [0.0, 0.0, 0.02]}},
+                "attach": {"frame": "gripper_right_base_link", "from": "close_right.regulated"},
+            },
+            {
+                "name": "door",
+                "shape": {"box": [0.02, 0.6, 0.8]},
+                "pose": {"position": [0.3, 0.5, 0.85]},
+                "hinge": {"axis": [0, 0, 1], "point": [0.3, 0.65, 0.85], "range": [-1.0, 1.0]},
+                "attach": {"frame": "gripper_left_base_link", "from": "reach_handle.regulated"},
+            },
+            {
+                "name": "handle",
+                "shape": {"capsule": [0.01, 0.1]},
+                "parent": "door",
+                "pose": {"position": [0.2, 0.42, 0.82], "rpy": [0.2, -0.5, 0.16]},
+            },
+        ],
+        "tasks": [
+            {
+                "name": "reach_can",
+                "type": "position",
+                "frame": "gripper_right_base_link",
+                "target": {"frame": "can.grasp"},
+                "gain": g,
+                "tolerance": 0.005,
+            },
+            {
+                "name": "close_right",
+                "type": "joints",
+                "joints": ["gripper_right_joint"],
+                "target": [0.0],
+                "gain": {"lambda_i": 3.0, "lambda_f": 6.0, "beta": 5.0},
+                "tolerance": 0.01,
+            },
+            {
+                "name": "lift_can",
+                "type": "pose",
+                "frame": "can",
+                "target": {"position": [0.3, -0.3, 0.95], "rpy": [0, 0, 0]},
+                "gain": g,
+                "tolerance": 0.005,
+            },
+            {
+                "name": "reach_handle",
+                "type": "relative",
+                "frame": "gripper_left_base_link",
+                "reference": "handle",
+                "gain": g,
+                "tolerance": 0.02,
+            },
+            {
+                "name": "turn_door",
+                "type": "hinge",
+                "object": "door",
+                "target": 0.25,
+                "gain": {"lambda_i": 1.0, "lambda_f": 2.0, "beta": 5.0},
+                "tolerance": 0.01,
+            },
+        ],
+        "relations": [
+            {"before": "reach_can", "after": "close_right", "type": "begin-begin"},
+            {"before": "close_right", "after": "lift_can", "type": "regulated-begin"},
+            {"before": "reach_handle", "after": "turn_door", "type": "regulated-begin"},
+        ],
+        "constraints": {
+            "joint_limits": True,
+            "velocity_limits": True,
+            "grasp_gap": 0.02,
+            "collisions": [
+                {
+                    "robot": ["arm_right_5_link", "arm_right_6_link", "arm_right_7_link"],
+                    "object": "door",
+                    "margin": 0.01,
+                }
+            ],
+        },
+    }
+    return mission_from_dict(data)
+
+
+def test_grasps_while_the_hand_moves_match_central_differences():
+    """The grasp offsets depend on q(tR), and tR moves with x (implicit function theorem).
+
+    Without that term this check fails by up to 0.26 (tried), with it every entry agrees.
+    """
+    problem = build_problem(_carry_mission())
+    x = problem.x0.copy()
+    names = problem.variable_names
+    for name, value in {  # overlaps, no event on a grid point or on another event
+        "dtI:close_right": 0.6137,  # closes while reach_can still moves the hand
+        "dtF:reach_can": 2.6071,
+        "dtI:reach_handle": 0.0313,  # grasps the handle at its regulation, moving
+        "dtI:turn_door": 1.5213,
+        "t_end": 6.0,
+    }.items():
+        x[names.index(name)] = value
+    run = problem.evaluate(x).result
+    close, reach = (problem.mission.task_names.index(t) for t in ("close_right", "reach_can"))
+    tR = run.regulation[close]
+    assert run.t[run.entry_index[reach]] < tR < run.t[run.removal_index[reach]]
+    assert np.ptp(run.hinge_angles[:, 0]) > 0.2  # the door turns
+    J = ExactGradient(workers=1).raw(problem, x)
+    best = _max_relative_error(problem, x, J, (1e-6, 1e-5))
+    worst = np.unravel_index(np.argmax(best), best.shape)
+    assert best.max() <= 1e-4, (
+        problem.constraint_names[worst[0]],
+        problem.variable_names[worst[1]],
+        best.max(),
+    )
+
+
+def test_held_and_hinged_objects_match_central_differences():
+    """The fridge: a hinged door turned by hinge tasks through the hand that holds it, a
+    can carried by the other hand (pose tasks on its frame), reaching tasks relative to
+    the handle and the can (frames that move once grasped), collisions with the moving
+    door, its hinge range and grasp gap; grasps at regulation instants."""
+    problem = build_problem(load_mission(FRIDGE))
     assert exact_gradient_support(problem.mission) == []
+    x = _smooth_point(problem)
+    run = problem.evaluate(x)
+    assert run.max_violation <= 0
+    assert np.ptp(run.result.hinge_angles[:, 0]) > 1.0  # the door turns
+    can = [o.name for o in problem.mission.objects].index("can")
+    assert np.ptp(run.result.object_poses[:, can, 2, 3]) > 0.04  # the can is lifted
+    J = ExactGradient(workers=1).raw(problem, x)
+    best = _max_relative_error(problem, x, J, (1e-6, 1e-5))
+    worst = np.unravel_index(np.argmax(best), best.shape)
+    assert best.max() <= 1e-4, (
+        problem.constraint_names[worst[0]],
+        problem.variable_names[worst[1]],
+        best.max(),
+    )
+
+
+def test_uncovered_missions_are_refused_by_name():
+    data = yaml.safe_load(open(FRIDGE))
+    can = next(o for o in data["objects"] if o["name"] == "can")
+    can["attach"]["until"] = "take_can_out.removal"
+    data["tasks"].append(
+        {
+            "name": "watch_can",
+            "type": "gaze",
+            "frame": "rgbd_link",
+            "target": {"frame": "can"},
+            "tolerance": 0.02,
+            "gain": {"lambda_i": 0.5, "lambda_f": 1.0, "beta": 2.0},
+        }
+    )
+    mission = mission_from_dict(data)
+    missing = exact_gradient_support(mission)
+    assert missing == [
+        "task 'watch_can' (gaze at or from a frame that moves)",
+        "object 'can' (released before the end)",
+    ]
     with pytest.raises(SotseqError, match="use --gradient fd"):
-        ExactGradient.check(fridge)
+        ExactGradient.check(mission)
+    assert exact_gradient_support(load_mission(TWO_HANDS)) == []

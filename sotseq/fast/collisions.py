@@ -1162,12 +1162,16 @@ class FastCollisionModel:
         self.exact_calls += work.exact_calls
         return out
 
-    def distance_gradient(self, q: np.ndarray, object_poses: np.ndarray, pair: int) -> np.ndarray:
-        """∂(margin − d)/∂q of a pair at one configuration (the object does not move).
+    def distance_gradient(
+        self, q: np.ndarray, object_poses: np.ndarray, pair: int
+    ) -> tuple[np.ndarray, int, np.ndarray]:
+        """∂(margin − d)/∂q of a pair through its link, and the object's witness.
 
         From coal's witness points p₁ (link) and p₂ (object) and its normal n (from the
-        link to the object): moving p₁ by δp changes d by −nᵀ δp, so the gradient is
-        nᵀ J(p₁), with J(p₁) the Jacobian of the link point p₁ (Pinocchio).
+        link to the object): moving p₁ by δp changes d by −nᵀ δp, so the link's part of
+        the gradient is nᵀ J(p₁), with J(p₁) the Jacobian of the link point p₁
+        (Pinocchio). Moving p₂ by δp changes d by nᵀ δp: returned as (object index,
+        [n, p₂]) for a caller whose objects move.
         """
         model, data = self.model, self.data
         pin.computeJointJacobians(model, data, q)
@@ -1189,7 +1193,7 @@ class FastCollisionModel:
         J = pin.getJointJacobian(model, data, joint, pin.LOCAL_WORLD_ALIGNED)
         r = p1 - data.oMi[joint].translation
         Jp = J[:3] - pin.skew(r) @ J[3:]
-        return np.asarray(normal @ Jp, dtype=float)
+        return np.asarray(normal @ Jp, dtype=float), k, np.concatenate([normal, p2])
 
 
 class _Spec:

@@ -35,14 +35,30 @@ import numpy as np
 from numba import njit
 
 from sotseq.fast._jit import internal
-from sotseq.fast.encode import TASK_GAZE, TASK_JOINTS
+from sotseq.fast.encode import (
+    FRAME_OBJECT,
+    FRAME_ROBOT,
+    TASK_FRAME,
+    TASK_GAZE,
+    TASK_HINGE,
+    TASK_JOINTS,
+)
 from sotseq.fast.kinematics import _PREC3
 from sotseq.fast.linalg import JACOBI_MAX_ROWS, jacobi_rows
-from sotseq.fast.simulator import _compute_all, _solve
+from sotseq.fast.simulator import _compute_all, _joint_error, _norm, _solve
 from sotseq.fast.tasks import (
     STATUS_OK,
+    _hinge_dtheta,
+    _mat,
     _mtv,
+    _mul,
+    _mul_nt,
     _mv,
+    _robot,
+    _transpose,
+    exp3_axis,
+    fire,
+    hinge_angle,
     jlog3_t,
     slot_pose,
     task_error,
@@ -50,21 +66,29 @@ from sotseq.fast.tasks import (
 )
 
 __all__ = [
+    "REQUEST_ANGLE",
     "REQUEST_DQ",
     "REQUEST_DV",
     "REQUEST_ERROR",
+    "REQUEST_GAP",
+    "REQUEST_OBJECT",
     "REQUEST_VECTOR",
+    "attach_at",
     "frame_hessian_column",
     "tangent_kernel",
     "velocity_at",
 ]
 
 #: Request kinds: ``coef · Q_n[j]``, ``coef · (∂q̇_n/∂x)[j]``, ``coef · ∂‖e_k(q_n)‖/∂x``,
-#: ``coef · vecᵀ Q_n``.
+#: ``coef · vecᵀ Q_n``, ``coef · nᵀ ∂p/∂x`` of a point p fixed to an object (``req_geo``
+#: row: object, n, p), ``coef · ∂θ/∂x`` and ``coef · ∂(grasp gap)/∂x`` of a hinged object.
 REQUEST_DQ = 0
 REQUEST_DV = 1
 REQUEST_ERROR = 2
 REQUEST_VECTOR = 3
+REQUEST_OBJECT = 4
+REQUEST_ANGLE = 5
+REQUEST_GAP = 6
 
 
 @internal
@@ -79,8 +103,12 @@ def frame_hessian_column(Jf, j, dJf):  # type: ignore[no-untyped-def]
     For 1-DOF joints numbered parent before child (Pinocchio's order), with ω_c the
     angular part of column c (zero for a prismatic joint):
     column c ≥ j: ω_j × J_c (both halves); column c < j: (ω_c × Jv_j, 0).
+
+    Only ``dJf``'s columns are filled: ``Jf`` may be an extended Jacobian whose columns
+    beyond them are virtual joints after the whole chain (the grasp of a held object),
+    for which every column is a c < j one.
     """
-    nv = Jf.shape[1]
+    nv = dJf.shape[1]
     w0, w1, w2 = Jf[3, j], Jf[4, j], Jf[5, j]
     l0, l1, l2 = Jf[0, j], Jf[1, j], Jf[2, j]
     for c in range(nv):
@@ -181,39 +209,18 @@ def _gaze_dJ(tk, place, u, j, X, Y, DV, geo, dJf, dJ):  # type: ignore[no-untype
 
 
 @internal
-def _rot_setup(place, u, Jf, w0, w1, w2, Y, geo):  # type: ignore[no-untyped-def]
-    """Orientation rows at q: Y = Rᵀ Jω (3 × nv); ``geo`` = [w (3), Jlog₃(w) (9)]."""
-    P = place[u]
-    nv = Jf.shape[1]
-    for c in range(nv):
-        Y[0, c], Y[1, c], Y[2, c] = _mtv(P, (Jf[3, c], Jf[4, c], Jf[5, c]))
-    geo[0] = w0
-    geo[1] = w1
-    geo[2] = w2
-    Jl = jlog3_t((w0, w1, w2))
-    for a in range(9):
-        geo[3 + a] = Jl[a]
-
-
-@internal
 def _dww(d_alpha, alpha, wa, wb, dwa, dwb):  # type: ignore[no-untyped-def]
     """Entry (a, b) of δ(α w wᵀ) = δα w wᵀ + α (δw wᵀ + w δwᵀ)."""
     return d_alpha * wa * wb + alpha * (dwa * wb + wa * dwb)
 
 
 @internal
-def _rot_dJ(place, u, j, Y, geo, dJf, dJ, r):  # type: ignore[no-untyped-def]
-    """∂/∂q_j of the rows J = Jlog₃(w) Rᵀ Jω of log₃(R*ᵀ R), into rows r..r+2 of ``dJ``.
+def _djlog3(w0, w1, w2, dw0, dw1, dw2):  # type: ignore[no-untyped-def]
+    """δJlog₃ (row-major) along δw.
 
     Jlog₃(w) = α w wᵀ + d I + ½ [w]×, d = (θ/2) cot(θ/2), α = (1 − d)/θ²
     (:func:`sotseq.fast.tasks.jlog3_t`, the same series below ``_PREC3``).
     """
-    P = place[u]
-    nv = Y.shape[1]
-    w0, w1, w2 = geo[0], geo[1], geo[2]
-    yj0, yj1, yj2 = Y[0, j], Y[1, j], Y[2, j]
-    Jl = geo[3:12]
-    dw0, dw1, dw2 = _mv(Jl, (yj0, yj1, yj2))
     th2 = w0 * w0 + w1 * w1 + w2 * w2
     th = math.sqrt(th2)
     s = w0 * dw0 + w1 * dw1 + w2 * dw2  # θ δθ
@@ -229,9 +236,8 @@ def _rot_dJ(place, u, j, Y, geo, dJf, dJ, r):  # type: ignore[no-untyped-def]
         dth = s / th
         d_diag = ddiag * dth
         d_alpha = (-ddiag / th2 - 2.0 * (1.0 - diag) / (th2 * th)) * dth
-
-    # δJlog₃ = δα w wᵀ + α (δw wᵀ + w δwᵀ) + δd I + ½ [δw]×, row-major
-    dJl = (
+    # δJlog₃ = δα w wᵀ + α (δw wᵀ + w δwᵀ) + δd I + ½ [δw]×
+    return (
         _dww(d_alpha, alpha, w0, w0, dw0, dw0) + d_diag,
         _dww(d_alpha, alpha, w0, w1, dw0, dw1) - 0.5 * dw2,
         _dww(d_alpha, alpha, w0, w2, dw0, dw2) + 0.5 * dw1,
@@ -242,16 +248,469 @@ def _rot_dJ(place, u, j, Y, geo, dJf, dJ, r):  # type: ignore[no-untyped-def]
         _dww(d_alpha, alpha, w2, w1, dw2, dw1) + 0.5 * dw0,
         _dww(d_alpha, alpha, w2, w2, dw2, dw2) + d_diag,
     )
+
+
+@internal
+def _rot_rows(w0, w1, w2, Y, LX, r):  # type: ignore[no-untyped-def]
+    """Rows r..r+2 of LX = Jlog₃(w) Y (every column); returns Jlog₃(w)."""
+    Jl = jlog3_t((w0, w1, w2))
+    for c in range(Y.shape[1]):
+        v = _mv(Jl, (Y[0, c], Y[1, c], Y[2, c]))
+        LX[r, c] = v[0]
+        LX[r + 1, c] = v[1]
+        LX[r + 2, c] = v[2]
+    return Jl
+
+
+@internal
+def _rot_dJ(geo, Y, j, yr, R, DW, dJ, r):  # type: ignore[no-untyped-def]
+    """∂/∂y_j of the rows Jlog₃(w) Y_c of a log₃ error, into rows r..r+2 of ``dJ``.
+
+    Y_c = Rᵀ ω_c is the error's body angular velocity per column (ω_c relative, in the
+    world); w moves by Jlog₃ Y_j, and Y_c by −y_r × Y_c + Rᵀ δω_c, with y_r = Rᵀ ω_R,j
+    the rotation of R itself and ``DW`` (3 × nv) the δω_c. ``geo`` = [w (3), Jlog₃ (9)].
+    """
+    nv = dJ.shape[1]
+    w0, w1, w2 = geo[0], geo[1], geo[2]
+    Jl = geo[3:12]
+    dw0, dw1, dw2 = _mv(Jl, (Y[0, j], Y[1, j], Y[2, j]))
+    dJl = _djlog3(w0, w1, w2, dw0, dw1, dw2)
     for c in range(nv):
         y = (Y[0, c], Y[1, c], Y[2, c])
-        # δ(Rᵀ Jω_c) = −(Rᵀ ω_j) × (Rᵀ Jω_c) + Rᵀ δJω_c
-        x0, x1, x2 = _cross(yj0, yj1, yj2, y[0], y[1], y[2])
-        rz = _mtv(P, (dJf[3, c], dJf[4, c], dJf[5, c]))
+        x0, x1, x2 = _cross(yr[0], yr[1], yr[2], y[0], y[1], y[2])
+        rz = _mtv(R, (DW[0, c], DW[1, c], DW[2, c]))
         a = _mv(dJl, y)
         b = _mv(Jl, (rz[0] - x0, rz[1] - x1, rz[2] - x2))
         dJ[r, c] = a[0] + b[0]
         dJ[r + 1, c] = a[1] + b[1]
         dJ[r + 2, c] = a[2] + b[2]
+
+
+# -- moving frames: held objects ----------------------------------------------------------
+#
+# The extended state is y = (q, z): z holds, per grasped root object, the six numbers its
+# grasp record depends on (constant after the grasp; their sensitivity Z = ∂z/∂x is seeded
+# at the grasp from ∂q(tR)/∂x). A rigidly held object: z is the hand's body twist that
+# perturbs the grasp offset (a virtual free joint after the hand's chain: δT_obj =
+# T_hand [ζ] O); its frames' extended Jacobian columns are (R_h e_k, 0) and
+# (R_h e_k × (p − p_h), R_h e_k). A hinged one: z = (φ at the grasp, ρ₀, z₀, the body
+# rotation of the relative orientation of the hand), θ = θ_g + φ(p_hand) − φ_R, and a door
+# frame at p moves by s = (a × (p − c), a) per radian.
+
+
+@internal
+def _held_setup(objs, place, jac, o, OG, OT):  # type: ignore[no-untyped-def]
+    """Geometry of hinged root ``o`` held at ``place``: OG = [g (3), x̂ (3), ρ], OT = ∂θ/∂q.
+
+    g = a × r⊥ / ρ² (∂θ/∂p_hand), x̂ = r⊥ / ρ.
+    """
+    ob = objs[o]
+    if not (ob.held and ob.hinged):
+        return
+    _, rho, _, perp = hinge_angle(objs, place, o)
+    _hinge_dtheta(objs, jac, o, perp, rho, OT[o])
+    a = ob.axis
+    den2 = max(rho * rho, 1e-12)
+    den = max(rho, 1e-12)
+    g0, g1, g2 = _cross(a[0], a[1], a[2], perp[0], perp[1], perp[2])
+    OG[o, 0] = g0 / den2
+    OG[o, 1] = g1 / den2
+    OG[o, 2] = g2 / den2
+    OG[o, 3] = perp[0] / den
+    OG[o, 4] = perp[1] / den
+    OG[o, 5] = perp[2] / den
+    OG[o, 6] = den
+
+
+@internal
+def _point_jacobian(objs, place, jac, zoff, o, p, OT, J):  # type: ignore[no-untyped-def]
+    """Extended Jacobian (6 × (nv + nz)) of world point ``p`` fixed to object ``o``."""
+    nv = jac.shape[2]
+    for r in range(6):
+        for c in range(J.shape[1]):
+            J[r, c] = 0.0
+    root = objs[o].root
+    ob = objs[root]
+    if not ob.held:
+        return
+    z = zoff[root]
+    if not ob.hinged:
+        Jh = jac[ob.g_u]
+        P = place[ob.g_u]
+        d0, d1, d2 = p[0] - P[9], p[1] - P[10], p[2] - P[11]
+        for c in range(nv):
+            x0, x1, x2 = _cross(Jh[3, c], Jh[4, c], Jh[5, c], d0, d1, d2)
+            J[0, c] = Jh[0, c] + x0
+            J[1, c] = Jh[1, c] + x1
+            J[2, c] = Jh[2, c] + x2
+            J[3, c] = Jh[3, c]
+            J[4, c] = Jh[4, c]
+            J[5, c] = Jh[5, c]
+        for k in range(3):
+            e0, e1, e2 = P[k], P[3 + k], P[6 + k]  # R_h e_k
+            J[0, z + k] = e0
+            J[1, z + k] = e1
+            J[2, z + k] = e2
+            x0, x1, x2 = _cross(e0, e1, e2, d0, d1, d2)
+            J[0, z + 3 + k] = x0
+            J[1, z + 3 + k] = x1
+            J[2, z + 3 + k] = x2
+            J[3, z + 3 + k] = e0
+            J[4, z + 3 + k] = e1
+            J[5, z + 3 + k] = e2
+        return
+    a = ob.axis
+    s0, s1, s2 = _cross(
+        a[0], a[1], a[2], p[0] - ob.point[0], p[1] - ob.point[1], p[2] - ob.point[2]
+    )
+    th = OT[root]
+    for c in range(nv):
+        J[0, c] = s0 * th[c]
+        J[1, c] = s1 * th[c]
+        J[2, c] = s2 * th[c]
+        J[3, c] = a[0] * th[c]
+        J[4, c] = a[1] * th[c]
+        J[5, c] = a[2] * th[c]
+    J[0, z] = -s0
+    J[1, z] = -s1
+    J[2, z] = -s2
+    J[3, z] = -a[0]
+    J[4, z] = -a[1]
+    J[5, z] = -a[2]
+
+
+@internal
+def _slot_setup(frames, objs, place, jac, zoff, slot, OT, SP, SJ):  # type: ignore[no-untyped-def]
+    """Pose ``SP[slot]`` (R row-major, p) and extended Jacobian ``SJ[slot]`` of a slot."""
+    R, p = slot_pose(frames, objs, place, slot)
+    for a in range(9):
+        SP[slot, a] = R[a]
+    for a in range(3):
+        SP[slot, 9 + a] = p[a]
+    fr = frames[slot]
+    J = SJ[slot]
+    if fr.kind == FRAME_OBJECT:
+        _point_jacobian(objs, place, jac, zoff, fr.obj, p, OT, J)
+        return
+    for r in range(6):
+        for c in range(J.shape[1]):
+            J[r, c] = 0.0
+    if fr.kind == FRAME_ROBOT:
+        Jr = jac[fr.u]
+        for r in range(6):
+            for c in range(Jr.shape[1]):
+                J[r, c] = Jr[r, c]
+
+
+@internal
+def _held_dir(objs, jac, o, j, OG, HdJ, Hth):  # type: ignore[no-untyped-def]
+    """Per direction y_j: the holding hand's ∂J/∂y_j (HdJ[o]) and, hinged, ∂²θ/∂q∂y_j."""
+    ob = objs[o]
+    nv = jac.shape[2]
+    if j >= nv:
+        for r in range(6):
+            for c in range(nv):
+                HdJ[o, r, c] = 0.0
+        for c in range(nv):
+            Hth[o, c] = 0.0
+        return
+    Jh = jac[ob.g_u]
+    frame_hessian_column(Jh, j, HdJ[o])
+    if not ob.hinged:
+        return
+    a = ob.axis
+    g0, g1, g2 = OG[o, 0], OG[o, 1], OG[o, 2]
+    x0, x1, x2 = OG[o, 3], OG[o, 4], OG[o, 5]
+    rho = OG[o, 6]
+    r0, r1, r2 = Jh[0, j], Jh[1, j], Jh[2, j]
+    ar = a[0] * r0 + a[1] * r1 + a[2] * r2
+    p0, p1, p2 = r0 - ar * a[0], r1 - ar * a[1], r2 - ar * a[2]  # δr⊥
+    xd = x0 * p0 + x1 * p1 + x2 * p2
+    c0, c1, c2 = _cross(a[0], a[1], a[2], p0, p1, p2)
+    # δg = a × δr⊥ / ρ² − 2 g (x̂ · δr⊥) / ρ
+    d0 = c0 / (rho * rho) - 2.0 * g0 * xd / rho
+    d1 = c1 / (rho * rho) - 2.0 * g1 * xd / rho
+    d2 = c2 / (rho * rho) - 2.0 * g2 * xd / rho
+    dJ = HdJ[o]
+    for c in range(nv):
+        Hth[o, c] = (
+            d0 * Jh[0, c]
+            + d1 * Jh[1, c]
+            + d2 * Jh[2, c]
+            + g0 * dJ[0, c]
+            + g1 * dJ[1, c]
+            + g2 * dJ[2, c]
+        )
+
+
+@internal
+def _slot_dJ(frames, objs, zoff, slot, j, SP, SJ, OT, HdJ, Hth, out):  # type: ignore[no-untyped-def]
+    """∂J_slot/∂y_j (its q columns) into ``out`` (6 × nv)."""
+    nv = out.shape[1]
+    fr = frames[slot]
+    hinged = False
+    root = 0
+    if fr.kind == FRAME_OBJECT:
+        root = objs[fr.obj].root
+        hinged = objs[root].hinged and objs[root].held
+    if not hinged:  # robot frame, rigidly held object (virtual joints last), or still
+        frame_hessian_column(SJ[slot], j, out)
+        return
+    ob = objs[root]
+    a = ob.axis
+    P = SP[slot]
+    s0, s1, s2 = _cross(
+        a[0], a[1], a[2], P[9] - ob.point[0], P[10] - ob.point[1], P[11] - ob.point[2]
+    )
+    t0, t1, t2 = _cross(a[0], a[1], a[2], s0, s1, s2)
+    th = OT[root]
+    th_j = 0.0
+    if j < nv:
+        th_j = th[j]
+    elif j == zoff[root]:
+        th_j = -1.0
+    for c in range(nv):
+        hc = Hth[root, c] if j < nv else 0.0
+        f = th_j * th[c]
+        out[0, c] = t0 * f + s0 * hc
+        out[1, c] = t1 * f + s1 * hc
+        out[2, c] = t2 * f + s2 * hc
+        out[3, c] = a[0] * hc
+        out[4, c] = a[1] * hc
+        out[5, c] = a[2] * hc
+
+
+@internal
+def _frame_setup(tk, e, SP, SJ, LX, Y, geo):  # type: ignore[no-untyped-def]
+    """Extended Jacobian rows ``LX`` of a frame task (``_frame_task``, every column).
+
+    Position rows R_bᵀ (Jv_a − Jv_b + d × Jω_b); orientation rows Jlog₃(w) Y,
+    Y = R_aᵀ (Jω_a − Jω_b) (kept in ``Y``); ``geo`` = [w, Jlog₃(w)].
+    """
+    nz = LX.shape[1]
+    fa = tk.frame
+    fb = tk.ref
+    Pa = SP[fa]
+    Ja = SJ[fa]
+    Rb = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+    d0, d1, d2 = Pa[9], Pa[10], Pa[11]
+    if fb >= 0:
+        Pb = SP[fb]
+        Rb = (Pb[0], Pb[1], Pb[2], Pb[3], Pb[4], Pb[5], Pb[6], Pb[7], Pb[8])
+        d0, d1, d2 = d0 - Pb[9], d1 - Pb[10], d2 - Pb[11]
+    Jb = SJ[max(fb, 0)]
+    r = 0
+    if tk.row0 == 0:
+        for c in range(nz):
+            v0, v1, v2 = Ja[0, c], Ja[1, c], Ja[2, c]
+            if fb >= 0:
+                x0, x1, x2 = _cross(d0, d1, d2, Jb[3, c], Jb[4, c], Jb[5, c])
+                v0 += x0 - Jb[0, c]
+                v1 += x1 - Jb[1, c]
+                v2 += x2 - Jb[2, c]
+            LX[0, c], LX[1, c], LX[2, c] = _mtv(Rb, (v0, v1, v2))
+        r = 3
+    if tk.row0 + tk.dim > 3:
+        for c in range(nz):
+            w0, w1, w2 = Ja[3, c], Ja[4, c], Ja[5, c]
+            if fb >= 0:
+                w0 -= Jb[3, c]
+                w1 -= Jb[4, c]
+                w2 -= Jb[5, c]
+            Y[0, c], Y[1, c], Y[2, c] = _mtv(Pa, (w0, w1, w2))
+        Jl = _rot_rows(e[r], e[r + 1], e[r + 2], Y, LX, r)
+        geo[0], geo[1], geo[2] = e[r], e[r + 1], e[r + 2]
+        for a in range(9):
+            geo[3 + a] = Jl[a]
+
+
+@internal
+def _frame_dJ(tk, SP, SJ, SdJ, LX, Y, geo, j, DW, dJ):  # type: ignore[no-untyped-def]
+    """∂/∂y_j of a frame task's Jacobian (q columns) into ``dJ``; ``DW`` is workspace."""
+    nv = dJ.shape[1]
+    fa = tk.frame
+    fb = tk.ref
+    Pa = SP[fa]
+    Ja = SJ[fa]
+    dJa = SdJ[fa]
+    moving = fb >= 0
+    Jb = SJ[max(fb, 0)]
+    dJb = SdJ[max(fb, 0)]
+    r = 0
+    if tk.row0 == 0:
+        if not moving:
+            for c in range(nv):
+                dJ[0, c], dJ[1, c], dJ[2, c] = dJa[0, c], dJa[1, c], dJa[2, c]
+        else:
+            Pb = SP[fb]
+            d0, d1, d2 = Pa[9] - Pb[9], Pa[10] - Pb[10], Pa[11] - Pb[11]
+            dd0, dd1, dd2 = Ja[0, j] - Jb[0, j], Ja[1, j] - Jb[1, j], Ja[2, j] - Jb[2, j]
+            yb = _mtv(Pb, (Jb[3, j], Jb[4, j], Jb[5, j]))
+            for c in range(nv):
+                x0, x1, x2 = _cross(dd0, dd1, dd2, Jb[3, c], Jb[4, c], Jb[5, c])
+                z0, z1, z2 = _cross(d0, d1, d2, dJb[3, c], dJb[4, c], dJb[5, c])
+                v = _mtv(
+                    Pb,
+                    (
+                        dJa[0, c] - dJb[0, c] + x0 + z0,
+                        dJa[1, c] - dJb[1, c] + x1 + z1,
+                        dJa[2, c] - dJb[2, c] + x2 + z2,
+                    ),
+                )
+                k0, k1, k2 = _cross(yb[0], yb[1], yb[2], LX[0, c], LX[1, c], LX[2, c])
+                dJ[0, c] = v[0] - k0
+                dJ[1, c] = v[1] - k1
+                dJ[2, c] = v[2] - k2
+        r = 3
+    if tk.row0 + tk.dim > 3:
+        for c in range(nv):
+            for a in range(3):
+                DW[a, c] = dJa[3 + a, c] - (dJb[3 + a, c] if moving else 0.0)
+        yr = _mtv(Pa, (Ja[3, j], Ja[4, j], Ja[5, j]))
+        _rot_dJ(geo, Y, j, yr, Pa, DW, dJ, r)
+
+
+@internal
+def _hinge_setup(tk, objs, place, jac, zoff, OG, OT, e, LX, Y, geo):  # type: ignore[no-untyped-def]
+    """Extended Jacobian rows of a hinge task (``_hinge_task``): θ, ρ − ρ₀, z − z₀, log₃."""
+    nz = LX.shape[1]
+    nv = jac.shape[2]
+    for r in range(6):
+        for c in range(nz):
+            LX[r, c] = 0.0
+    o = tk.obj
+    ob = objs[o]
+    if not ob.held:
+        return
+    z = zoff[o]
+    a = ob.axis
+    P = place[ob.g_u]
+    Jh = jac[ob.g_u]
+    th = OT[o]
+    x0, x1, x2 = OG[o, 3], OG[o, 4], OG[o, 5]
+    for c in range(nz):
+        Y[0, c] = Y[1, c] = Y[2, c] = 0.0
+    for c in range(nv):
+        LX[0, c] = th[c]
+        LX[1, c] = x0 * Jh[0, c] + x1 * Jh[1, c] + x2 * Jh[2, c]
+        LX[2, c] = a[0] * Jh[0, c] + a[1] * Jh[1, c] + a[2] * Jh[2, c]
+        Y[0, c], Y[1, c], Y[2, c] = _mtv(
+            P, (Jh[3, c] - a[0] * th[c], Jh[4, c] - a[1] * th[c], Jh[5, c] - a[2] * th[c])
+        )
+    LX[0, z] = -1.0
+    LX[1, z + 1] = -1.0
+    LX[2, z + 2] = -1.0
+    Y[0, z], Y[1, z], Y[2, z] = _mtv(P, (a[0], a[1], a[2]))
+    # R_err = g_relᵀ R_objᵀ R_h; the body rotation ω_b of g_rel moves w by −Jlog₃ R_errᵀ ω_b
+    R_obj = _mul(exp3_axis(a, e[0] + tk.angle), _mat(ob.rot0))
+    Rh, _ = _robot(place, ob.g_u)
+    R_err = _mul(_mul_nt(_transpose(_mat(ob.g_rel)), R_obj), Rh)
+    for k in range(3):
+        Y[0, z + 3 + k] = -R_err[3 * k]
+        Y[1, z + 3 + k] = -R_err[3 * k + 1]
+        Y[2, z + 3 + k] = -R_err[3 * k + 2]
+    Jl = _rot_rows(e[3], e[4], e[5], Y, LX, 3)
+    geo[0], geo[1], geo[2] = e[3], e[4], e[5]
+    for k in range(9):
+        geo[3 + k] = Jl[k]
+
+
+@internal
+def _hinge_dJ(tk, objs, place, jac, OG, HdJ, Hth, Y, geo, j, DW, dJ):  # type: ignore[no-untyped-def]
+    """∂/∂y_j of a hinge task's Jacobian (q columns) into ``dJ``; ``DW`` is workspace."""
+    nv = dJ.shape[1]
+    for r in range(6):
+        for c in range(nv):
+            dJ[r, c] = 0.0
+    o = tk.obj
+    ob = objs[o]
+    if not ob.held:
+        return
+    a = ob.axis
+    P = place[ob.g_u]
+    yr = (0.0, 0.0, 0.0)
+    if j < nv:
+        Jh = jac[ob.g_u]
+        dJh = HdJ[o]
+        H = Hth[o]
+        x0, x1, x2 = OG[o, 3], OG[o, 4], OG[o, 5]
+        rho = OG[o, 6]
+        r0, r1, r2 = Jh[0, j], Jh[1, j], Jh[2, j]
+        ar = a[0] * r0 + a[1] * r1 + a[2] * r2
+        p0, p1, p2 = r0 - ar * a[0], r1 - ar * a[1], r2 - ar * a[2]
+        xd = x0 * p0 + x1 * p1 + x2 * p2
+        dx0, dx1, dx2 = (p0 - x0 * xd) / rho, (p1 - x1 * xd) / rho, (p2 - x2 * xd) / rho
+        for c in range(nv):
+            dJ[0, c] = H[c]
+            dJ[1, c] = (
+                dx0 * Jh[0, c]
+                + dx1 * Jh[1, c]
+                + dx2 * Jh[2, c]
+                + x0 * dJh[0, c]
+                + x1 * dJh[1, c]
+                + x2 * dJh[2, c]
+            )
+            dJ[2, c] = a[0] * dJh[0, c] + a[1] * dJh[1, c] + a[2] * dJh[2, c]
+            DW[0, c] = dJh[3, c] - a[0] * H[c]
+            DW[1, c] = dJh[4, c] - a[1] * H[c]
+            DW[2, c] = dJh[5, c] - a[2] * H[c]
+        yr = _mtv(P, (Jh[3, j], Jh[4, j], Jh[5, j]))
+    else:
+        for r in range(3):
+            for c in range(nv):
+                DW[r, c] = 0.0
+    _rot_dJ(geo, Y, j, yr, P, DW, dJ, 3)
+
+
+@internal
+def _grasp_seed(objs, place, jac, o, u, zoff, D, Q):  # type: ignore[no-untyped-def]
+    """Z rows of root ``o`` grasped by cached frame ``u`` at q_R, ∂q_R/∂x = ``D``.
+
+    Rigid: ζ = −(R_hᵀ Jv_h D, R_hᵀ Jω_h D). Hinged: (gᵀ Jv_h D, x̂ᵀ Jv_h D, aᵀ Jv_h D,
+    R_hᵀ Jω_h D), the changes of φ_R, ρ₀, z₀ and of the hand's rotation in g_rel.
+    """
+    ob = objs[o]
+    z = zoff[o]
+    P = place[u]
+    Jh = jac[u]
+    nv = D.shape[0]
+    nx = D.shape[1]
+    for x in range(nx):
+        v0 = v1 = v2 = w0 = w1 = w2 = 0.0
+        for c in range(nv):
+            dc = D[c, x]
+            if dc != 0.0:
+                v0 += Jh[0, c] * dc
+                v1 += Jh[1, c] * dc
+                v2 += Jh[2, c] * dc
+                w0 += Jh[3, c] * dc
+                w1 += Jh[4, c] * dc
+                w2 += Jh[5, c] * dc
+        bw = _mtv(P, (w0, w1, w2))
+        if not ob.hinged:
+            bv = _mtv(P, (v0, v1, v2))
+            for k in range(3):
+                Q[z + k, x] = -bv[k]
+                Q[z + 3 + k, x] = -bw[k]
+            continue
+        a = ob.axis
+        r0, r1, r2 = P[9] - ob.point[0], P[10] - ob.point[1], P[11] - ob.point[2]
+        ar = a[0] * r0 + a[1] * r1 + a[2] * r2
+        p0, p1, p2 = r0 - ar * a[0], r1 - ar * a[1], r2 - ar * a[2]
+        rho = max(math.sqrt(p0 * p0 + p1 * p1 + p2 * p2), 1e-12)
+        g0, g1, g2 = _cross(a[0], a[1], a[2], p0, p1, p2)
+        Q[z, x] = (g0 * v0 + g1 * v1 + g2 * v2) / (rho * rho)
+        Q[z + 1, x] = (p0 * v0 + p1 * v1 + p2 * v2) / rho
+        Q[z + 2, x] = a[0] * v0 + a[1] * v1 + a[2] * v2
+        for k in range(3):
+            Q[z + 3 + k, x] = bw[k]
+
+
+@njit(cache=True)
+def attach_at(tree, used_fids, C, events, objs, task, event, q):  # type: ignore[no-untyped-def]
+    """Fire ``task``'s ``event`` (its grasps) with the robot at ``q``."""
+    update_frame_cache(tree, used_fids, q, C.oR, C.op, C.place, C.jac, np.bool_(False))
+    fire(events, objs, C.place, task, event)
 
 
 @internal
@@ -401,6 +860,80 @@ def velocity_at(tree, used_fids, T, objs, C, W, V, q, active, li, lf, beta, thre
     return STATUS_OK
 
 
+@internal
+def _task_ext(T, objs, place, jac, zoff, OG, OT, SP, SJ, W, k, LX, Y, geo):  # type: ignore[no-untyped-def]
+    """Extended Jacobian ∂e_k/∂(q, z) into ``LX`` (with the geometry its derivative uses).
+
+    ``W.E[k]`` must hold the error at the configuration of ``place``; a gaze task reads
+    its Jacobian from ``W.JJ[k]``.
+    """
+    tasks = T.tasks
+    tk = tasks[k]
+    m = tk.dim
+    nv = jac.shape[2]
+    for a in range(m):
+        for c in range(LX.shape[1]):
+            LX[a, c] = 0.0
+    if tk.type == TASK_JOINTS:
+        for a in range(m):
+            LX[a, T.jidx[tk.jptr + a]] = 1.0
+    elif tk.type == TASK_FRAME:
+        _slot_setup(T.frames, objs, place, jac, zoff, tk.frame, OT, SP, SJ)
+        if tk.ref >= 0:
+            _slot_setup(T.frames, objs, place, jac, zoff, tk.ref, OT, SP, SJ)
+        _frame_setup(tk, W.E[k], SP, SJ, LX, Y, geo)
+    elif tk.type == TASK_HINGE:
+        _hinge_setup(tk, objs, place, jac, zoff, OG, OT, W.E[k], LX, Y, geo)
+    else:  # a gaze from a robot frame at a still point: no z columns
+        for a in range(m):
+            for c in range(nv):
+                LX[a, c] = W.JJ[k, a, c]
+
+
+@internal
+def _norm_gradient(E, LX, m, nk, g):  # type: ignore[no-untyped-def]
+    """∂‖e‖/∂y = eᵀ LX / ‖e‖ into ``g`` (zero at e = 0)."""
+    for c in range(g.shape[0]):
+        g[c] = 0.0
+    if nk > 0.0:
+        for a in range(m):
+            f = E[a] / nk
+            if f != 0.0:
+                for c in range(g.shape[0]):
+                    g[c] += f * LX[a, c]
+
+
+@internal
+def _hinge_gradient(objs, place, jac, zoff, OG, OT, o, gap, g):  # type: ignore[no-untyped-def]
+    """∂θ/∂y (``gap`` false) or ∂(grasp gap)/∂y of hinged root ``o`` into ``g``."""
+    for c in range(g.shape[0]):
+        g[c] = 0.0
+    ob = objs[o]
+    if not ob.held:
+        return
+    nv = jac.shape[2]
+    z = zoff[o]
+    if not gap:
+        for c in range(nv):
+            g[c] = OT[o, c]
+        g[z] = -1.0
+        return
+    _, rho, zz, _ = hinge_angle(objs, place, o)
+    e1 = rho - ob.g_rho0
+    e2 = zz - ob.g_z0
+    d = math.hypot(e1, e2)
+    if d == 0.0:
+        return
+    a = ob.axis
+    Jh = jac[ob.g_u]
+    for c in range(nv):
+        x = OG[o, 3] * Jh[0, c] + OG[o, 4] * Jh[1, c] + OG[o, 5] * Jh[2, c]
+        h = a[0] * Jh[0, c] + a[1] * Jh[1, c] + a[2] * Jh[2, c]
+        g[c] = (e1 * x + e2 * h) / d
+    g[z + 1] = -e1 / d
+    g[z + 2] = -e2 / d
+
+
 @njit(cache=True)
 def tangent_kernel(  # type: ignore[no-untyped-def]
     tree,
@@ -408,6 +941,7 @@ def tangent_kernel(  # type: ignore[no-untyped-def]
     T,
     objs,
     C,
+    C2,
     W,
     t,
     q_log,
@@ -419,6 +953,9 @@ def tangent_kernel(  # type: ignore[no-untyped-def]
     threshold,
     gain_cols,
     slopes,
+    zoff,
+    nz,
+    grasps,
     corr_ptr,
     corr_col,
     corr_vec,
@@ -428,21 +965,28 @@ def tangent_kernel(  # type: ignore[no-untyped-def]
     req_coef,
     req_row,
     req_vec,
+    req_geo,
     out,
     req_g,
 ):
-    """Propagate Q_n = ∂q_n/∂x along a primal run and evaluate the requested derivatives.
+    """Propagate Q_n = ∂(q_n, z)/∂x along a primal run and evaluate the requested derivatives.
 
     ``tree``, ``used_fids``, ``T``, ``objs``, ``C``, ``W`` are the encoded mission and
-    workspaces of the compiled simulator; ``t``, ``q_log``, ``qd_log``, ``act_log`` the
-    primal run (points, q, q̇, stack); ``li``, ``lf``, ``beta`` the gains, ``threshold``
-    the rank threshold of the exact inverse; ``gain_cols`` (nt × 3) the column of λI,
-    λF, β of each task in x (−1: fixed); ``slopes`` T_n = ∂t_n/∂x (N × n_x).
-    ``corr_ptr``, ``corr_col``, ``corr_vec``: switching terms added to column
+    workspaces of the compiled simulator (``C2`` a second frame cache); ``t``, ``q_log``,
+    ``qd_log``, ``act_log`` the primal run (points, q, q̇, stack); ``li``, ``lf``,
+    ``beta`` the gains, ``threshold`` the rank threshold of the exact inverse;
+    ``gain_cols`` (nt × 3) the column of λI, λF, β of each task in x (−1: fixed);
+    ``slopes`` T_n = ∂t_n/∂x (N × n_x). ``zoff`` (per object) the first of the six z rows
+    of a grasped root object (−1: none), ``nz`` their number; ``grasps`` (G × 7 floats:
+    point, mode, s, task, event, object, frame-cache entry) the grasps of the run, fired
+    at the start of their point (mode 1, at q_n) or inside the step before it (mode 0,
+    at q_{n−1} + s q̇_{n−1}, the regulation instant moving by the implicit function
+    theorem). ``corr_ptr``, ``corr_col``, ``corr_vec``: switching terms added to column
     ``corr_col`` of Q_n at point n (CSR over the points). ``req_ptr``, ``req_kind``,
-    ``req_index``, ``req_coef``, ``req_row``, ``req_vec``: requests at each point (CSR),
-    ``out[row] += coef · (derivative of kind, index)``; ``out`` (n_rows × n_x)
-    accumulates them and ``req_g`` (n_req × nv) gets ∂‖e_k‖/∂q of each error request.
+    ``req_index``, ``req_coef``, ``req_row``, ``req_vec``, ``req_geo``: requests at each
+    point (CSR), ``out[row] += coef · (derivative of kind, index)``; ``out`` (n_rows ×
+    n_x) accumulates them and ``req_g`` (n_req × (nv + nz)) gets the gradient (in y) of
+    each request but the DQ and DV ones.
 
     Returns:
         (status, point): ``STATUS_OK`` or the first task error and where.
@@ -450,13 +994,18 @@ def tangent_kernel(  # type: ignore[no-untyped-def]
     N = t.shape[0]
     nt = T.tasks.shape[0]
     nv = q_log.shape[1]
+    ny = nv + nz
     nx = slopes.shape[1]
     tasks = T.tasks
+    n_obj = objs.shape[0]
+    n_slot = T.frames.shape[0]
     mmax = W.E.shape[1]
-    Q = np.zeros((nv, nx))
-    A = np.zeros((nv, nv))
+    Q = np.zeros((ny, nx))
+    A = np.zeros((nv, ny))
     Bm = np.zeros((nv, nx))
     dV = np.zeros((nv, nx))
+    D = np.zeros((nv, nx))
+    LX = np.zeros((nt + 1, mmax, ny))
     LJ = np.zeros((nt, mmax, nv))
     LA = np.zeros((nt, mmax, nv))
     LAp = np.zeros((nt, nv, mmax))
@@ -478,13 +1027,24 @@ def tangent_kernel(  # type: ignore[no-untyped-def]
     G = np.zeros((max(mmax, 1), max(mmax, 1)))
     wk = np.zeros((8, max(mmax, 1), max(nv, mmax)))
     dJf = np.zeros((6, nv))
+    DW = np.zeros((3, nv))
     GX = np.zeros((nt, 3, nv))
-    GY = np.zeros((nt, 3, nv))
+    GY = np.zeros((nt + 1, 3, ny))
     GDV = np.zeros((nt, 3, nv))
-    geo = np.zeros((nt, 13))
-    depends = np.zeros(nv, dtype=np.bool_)
-    g = np.zeros(nv)
+    geo = np.zeros((nt + 1, 13))
+    SP = np.zeros((n_slot, 12))
+    SJ = np.zeros((n_slot, 6, ny))
+    SdJ = np.zeros((n_slot, 6, nv))
+    OG = np.zeros((n_obj, 7))
+    OT = np.zeros((n_obj, nv))
+    HdJ = np.zeros((n_obj, 6, nv))
+    Hth = np.zeros((n_obj, nv))
+    Jpt = np.zeros((6, ny))
+    depends = np.zeros(ny, dtype=np.bool_)
+    g = np.zeros(ny)
+    gy = np.zeros(ny)
     yes = np.bool_(True)
+    n_grasp = grasps.shape[0]
     for n in range(N):
         for i in range(corr_ptr[n], corr_ptr[n + 1]):
             col = corr_col[i]
@@ -492,11 +1052,24 @@ def tangent_kernel(  # type: ignore[no-untyped-def]
                 Q[c, col] += corr_vec[i, c]
         q = q_log[n]
         update_frame_cache(tree, used_fids, q, C.oR, C.op, C.place, C.jac, yes)
+        for gi in range(n_grasp):  # grasps at q_n
+            if int(grasps[gi, 0]) == n and int(grasps[gi, 1]) == 1:
+                o = int(grasps[gi, 5])
+                _grasp_seed(objs, C.place, C.jac, o, int(grasps[gi, 6]), zoff, Q[:nv], Q)
+                fire(T.events, objs, C.place, int(grasps[gi, 3]), int(grasps[gi, 4]))
         for k in range(nt):
             W.active[k] = act_log[n, k]
         st, _ = _compute_all(T, objs, C, W, q)
         if st != STATUS_OK:
             return st, n
+        for c in range(ny):
+            depends[c] = False
+        for o in range(n_obj):
+            if objs[o].held and objs[o].root == o:
+                _held_setup(objs, C.place, C.jac, o, OG, OT)
+                if zoff[o] >= 0:
+                    for c in range(6):
+                        depends[zoff[o] + c] = True
         # -- the stack's levels and the primal solve --------------------------------------
         L = 0
         for k in range(nt):
@@ -505,26 +1078,16 @@ def tangent_kernel(  # type: ignore[no-untyped-def]
                 dims[L] = tasks[k].dim
                 L += 1
         for c in range(nv):
-            depends[c] = False
-        for c in range(nv):
             g[c] = 0.0  # q̇ of the levels so far
         for i in range(L):
             k = Lk[i]
             tk = tasks[k]
             m = dims[i]
+            _task_ext(T, objs, C.place, C.jac, zoff, OG, OT, SP, SJ, W, k, LX[i], GY[i], geo[i])
             for a in range(m):
                 for c in range(nv):
-                    LJ[i, a, c] = 0.0
-            if tk.type == TASK_JOINTS:
-                for a in range(m):
-                    LJ[i, a, T.jidx[tk.jptr + a]] = 1.0
-            else:
-                for a in range(m):
-                    for c in range(nv):
-                        LJ[i, a, c] = W.JJ[k, a, c]
-            for a in range(m):
-                for c in range(nv):
-                    if LJ[i, a, c] != 0.0:
+                    LJ[i, a, c] = LX[i, a, c]
+                    if LX[i, a, c] != 0.0:
                         depends[c] = True
             if tk.type == TASK_GAZE:  # at a point, or at a frame that does not move
                 u = T.frames[tk.frame].u
@@ -532,11 +1095,6 @@ def tangent_kernel(  # type: ignore[no-untyped-def]
                 if tk.look >= 0:
                     _, pt = slot_pose(T.frames, objs, C.place, tk.look)
                 _gaze_setup(tk, C.place, u, C.jac[u], pt, GX[i], GY[i], GDV[i], geo[i])
-            elif tk.type != TASK_JOINTS and tk.row0 + m > 3:  # orientation rows
-                u = T.frames[tk.frame].u
-                r = 3 - tk.row0
-                e = W.E[k]
-                _rot_setup(C.place, u, C.jac[u], e[r], e[r + 1], e[r + 2], GX[i], geo[i])
             lm, dln, dli, dlf, dlb = _gain(li[k], lf[k], beta[k], W.norms[k])
             lam[i, 0] = lm
             lam[i, 1] = dln
@@ -582,16 +1140,19 @@ def tangent_kernel(  # type: ignore[no-untyped-def]
                     s_ += LAp[i, c, a] * Lu[i, c]
                 Lw[i, a] = s
                 Lz[i, a] = s_
-        # -- A_n = ∂q̇/∂q, one state direction at a time -----------------------------------
+        # -- A_n = ∂q̇/∂(q, z), one direction at a time ------------------------------------
         has_dJ = False
         for i in range(L):
             if tasks[Lk[i]].type != TASK_JOINTS:
                 has_dJ = True
-        for j in range(nv):
+        for j in range(ny):
             if not depends[j] or L == 0:
                 for c in range(nv):
                     A[c, j] = 0.0
                 continue
+            for o in range(n_obj):
+                if objs[o].held and objs[o].root == o:
+                    _held_dir(objs, C.jac, o, j, OG, HdJ, Hth)
             for i in range(L):
                 k = Lk[i]
                 tk = tasks[k]
@@ -600,31 +1161,30 @@ def tangent_kernel(  # type: ignore[no-untyped-def]
                     for a in range(m):
                         for c in range(nv):
                             dJ[i, a, c] = 0.0
-                else:
+                elif tk.type == TASK_FRAME:
+                    _slot_dJ(T.frames, objs, zoff, tk.frame, j, SP, SJ, OT, HdJ, Hth, SdJ[tk.frame])
+                    if tk.ref >= 0:
+                        _slot_dJ(T.frames, objs, zoff, tk.ref, j, SP, SJ, OT, HdJ, Hth, SdJ[tk.ref])
+                    _frame_dJ(tk, SP, SJ, SdJ, LX[i], GY[i], geo[i], j, DW, dJ[i])
+                elif tk.type == TASK_HINGE:
+                    _hinge_dJ(tk, objs, C.place, C.jac, OG, HdJ, Hth, GY[i], geo[i], j, DW, dJ[i])
+                elif j < nv:
                     u = T.frames[tk.frame].u
                     frame_hessian_column(C.jac[u], j, dJf)
-                    if tk.type == TASK_GAZE:
-                        _gaze_dJ(tk, C.place, u, j, GX[i], GY[i], GDV[i], geo[i], dJf, dJ[i])
-                    else:  # frame task: position rows, then orientation rows
-                        if tk.row0 == 0:  # Rbᵀ Jv, Rb the (fixed) reference frame's
-                            Rb = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
-                            if tk.ref >= 0:
-                                Rb, _ = slot_pose(T.frames, objs, C.place, tk.ref)
-                            for c in range(nv):
-                                dJ[i, 0, c], dJ[i, 1, c], dJ[i, 2, c] = _mtv(
-                                    Rb, (dJf[0, c], dJf[1, c], dJf[2, c])
-                                )
-                        if tk.row0 + m > 3:
-                            _rot_dJ(C.place, u, j, GX[i], geo[i], dJf, dJ[i], 3 - tk.row0)
+                    _gaze_dJ(tk, C.place, u, j, GX[i], GY[i], GDV[i], geo[i], dJf, dJ[i])
+                else:
+                    for a in range(m):
+                        for c in range(nv):
+                            dJ[i, a, c] = 0.0
                 nk = W.norms[k]
                 dn = 0.0
                 if nk > 0.0:
                     for a in range(m):
-                        dn += W.E[k, a] * LJ[i, a, j]
+                        dn += W.E[k, a] * LX[i, a, j]
                     dn /= nk
                 dl = lam[i, 1] * dn
                 for a in range(m):
-                    db[i, a] = -dl * W.E[k, a] - lam[i, 0] * LJ[i, a, j]
+                    db[i, a] = -dl * W.E[k, a] - lam[i, 0] * LX[i, a, j]
             _jvp(L, dims, LJ, LA, LAp, Lu, Lw, Lz, Lvp, LJAp, LJN, dJ, db, has_dJ, dA, dv, wk)
             for c in range(nv):
                 A[c, j] = dv[c]
@@ -650,7 +1210,7 @@ def tangent_kernel(  # type: ignore[no-untyped-def]
         for c in range(nv):
             for x in range(nx):
                 dV[c, x] = Bm[c, x]
-        for j in range(nv):
+        for j in range(ny):
             if not depends[j]:
                 continue
             for c in range(nv):
@@ -671,40 +1231,84 @@ def tangent_kernel(  # type: ignore[no-untyped-def]
             if kind == REQUEST_DQ:
                 for x in range(nx):
                     out[row, x] += coef * Q[idx, x]
-            elif kind == REQUEST_DV:
+                continue
+            if kind == REQUEST_DV:
                 for x in range(nx):
                     out[row, x] += coef * dV[idx, x]
+                continue
+            if kind == REQUEST_ERROR:
+                k = idx
+                if tasks[k].type == TASK_GAZE:  # its Jacobian, also out of the stack
+                    st = task_error(tasks, T.frames, objs, C.place, C.jac, k, yes, W.E, W.JJ, W.Jw)
+                    if st != STATUS_OK:
+                        return st, n
+                _task_ext(
+                    T, objs, C.place, C.jac, zoff, OG, OT, SP, SJ, W, k, LX[nt], GY[nt], geo[nt]
+                )
+                _norm_gradient(W.E[k], LX[nt], tasks[k].dim, W.norms[k], g)
+            elif kind == REQUEST_OBJECT:
+                geo_r = req_geo[idx]
+                _point_jacobian(objs, C.place, C.jac, zoff, int(geo_r[0]), geo_r[4:7], OT, Jpt)
+                for c in range(ny):
+                    g[c] = geo_r[1] * Jpt[0, c] + geo_r[2] * Jpt[1, c] + geo_r[3] * Jpt[2, c]
+            elif kind == REQUEST_ANGLE or kind == REQUEST_GAP:
+                _hinge_gradient(objs, C.place, C.jac, zoff, OG, OT, idx, kind == REQUEST_GAP, g)
             else:
-                if kind == REQUEST_ERROR:
-                    k = idx
-                    tk = tasks[k]
-                    m = tk.dim
-                    nk = W.norms[k]
+                for c in range(ny):
+                    g[c] = req_vec[idx, c]
+            for c in range(ny):
+                req_g[r, c] = g[c]
+            for c in range(ny):
+                gc = coef * g[c]
+                if gc != 0.0:
+                    for x in range(nx):
+                        out[row, x] += gc * Q[c, x]
+        # -- grasps inside the coming step, at q(tR) on its line ----------------------------
+        for gi in range(n_grasp):
+            if int(grasps[gi, 0]) != n + 1 or int(grasps[gi, 1]) != 0:
+                continue
+            s = grasps[gi, 2]
+            kk = int(grasps[gi, 3])
+            qd = qd_log[n]
+            qR = W.q_probe
+            for c in range(nv):
+                qR[c] = q[c] + s * qd[c]
+            update_frame_cache(tree, used_fids, qR, C2.oR, C2.op, C2.place, C2.jac, yes)
+            for c in range(nv):
+                for x in range(nx):
+                    D[c, x] = Q[c, x] + s * dV[c, x]
+            # ‖e_k(q(tR))‖ = ε: ∂tR/∂x from the step's line (implicit function theorem)
+            for o in range(n_obj):
+                if objs[o].held and objs[o].root == o:
+                    _held_setup(objs, C2.place, C2.jac, o, OG, OT)
+            tk = tasks[kk]
+            if tk.type == TASK_JOINTS:
+                _joint_error(tasks, T.jidx, T.jtarget, qR, kk, W.E[kk])
+            else:
+                st = task_error(tasks, T.frames, objs, C2.place, C2.jac, kk, yes, W.E, W.JJ, W.Jw)
+                if st != STATUS_OK:
+                    return st, n
+            nk = _norm(W.E[kk], tk.dim)
+            _task_ext(
+                T, objs, C2.place, C2.jac, zoff, OG, OT, SP, SJ, W, kk, LX[nt], GY[nt], geo[nt]
+            )
+            _norm_gradient(W.E[kk], LX[nt], tk.dim, nk, gy)
+            gv = 0.0
+            for c in range(nv):
+                gv += gy[c] * qd[c]
+            if abs(gv) > 1e-12:
+                for x in range(nx):
+                    s_ = 0.0
                     for c in range(nv):
-                        g[c] = 0.0
-                    if nk > 0.0:
-                        if tk.type == TASK_JOINTS:
-                            for a in range(m):
-                                g[T.jidx[tk.jptr + a]] += W.E[k, a] / nk
-                        else:
-                            st = task_error(
-                                tasks, T.frames, objs, C.place, C.jac, k, yes, W.E, W.JJ, W.Jw
-                            )
-                            if st != STATUS_OK:
-                                return st, n
-                            for a in range(m):
-                                for c in range(nv):
-                                    g[c] += W.E[k, a] * W.JJ[k, a, c] / nk
+                        s_ += gy[c] * D[c, x]
+                    for c in range(nv, ny):
+                        s_ += gy[c] * Q[c, x]
+                    alpha = -s_ / gv
                     for c in range(nv):
-                        req_g[r, c] = g[c]
-                else:
-                    for c in range(nv):
-                        g[c] = req_vec[idx, c]
-                for c in range(nv):
-                    gc = coef * g[c]
-                    if gc != 0.0:
-                        for x in range(nx):
-                            out[row, x] += gc * Q[c, x]
+                        D[c, x] += alpha * qd[c]
+            o = int(grasps[gi, 5])
+            _grasp_seed(objs, C2.place, C2.jac, o, int(grasps[gi, 6]), zoff, D, Q)
+            fire(T.events, objs, C2.place, kk, int(grasps[gi, 4]))
         # -- the step -----------------------------------------------------------------------
         if n < N - 1:
             h = t[n + 1] - t[n]
