@@ -1,11 +1,13 @@
 """Simulation and gradient speed: reference vs compiled simulator, finite differences.
 
 Run: ``python bench/bench_core.py`` (or ``make bench``). Prints the machine, then, for
-the Talos two-hand example and an 11-task mission of about 11,000 Euler steps, the time
+the Talos two-hand example, an 11-task mission of about 11,000 Euler steps and the fridge
+demo (a hinged door and a carried can), the time
 of one simulation with each simulator, of the constraint evaluation, of a full
 constraint Jacobian by forward differences (one process and in parallel) and by exact
-forward sensitivities, the first-call compile times (cold Numba cache) and the cached
-start-up, and peak memory. Ratios are measured in this run.
+forward sensitivities, the first-call compile times (cold Numba cache; the kernels are
+the same for every mission, measured on the first two) and the cached start-up, and peak
+memory. Ratios are measured in this run.
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ HERE = Path(__file__).resolve().parent
 MISSIONS = {
     "two-hands example": HERE.parent / "examples" / "talos_two_hands.yaml",
     "11-task benchmark": HERE / "talos_11_tasks.yaml",
+    "fridge demo": HERE.parent / "sotseq" / "scenes" / "fridge" / "mission.yaml",
 }
 
 COLD = """
@@ -133,6 +136,8 @@ def main() -> None:
             f"jacobian     exact (forward sensitivities, 1 process): {t_ex:7.3f} s   "
             f"ratio to parallel differences {parallel / t_ex:6.1f}x"
         )
+        if label == "fridge demo":  # the same kernels (array types), compiled above
+            continue
         cold, cold_ex, warm, warm_ex, rss = compile_times(path)
         print(
             f"compile      first call with a cold cache: simulation {cold:6.2f} s, exact "

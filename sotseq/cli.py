@@ -105,9 +105,9 @@ def _optimization_options(p: argparse.ArgumentParser, demo: bool = False) -> Non
         choices=("auto", "exact", "fd"),
         default="auto",
         help="constraint Jacobian of the SQP methods: exact forward sensitivities of the "
-        "compiled simulation (joint, position, orientation, pose, relative and gaze tasks "
-        "in a scene that does not move), or finite differences in parallel processes (the "
-        "paper's method); "
+        "compiled simulation (every task type, held and hinged objects such as the "
+        "fridge's; not a gaze at a moving frame, nor an object released before the end), "
+        "or finite differences in parallel processes (the paper's method); "
         "auto: exact where the mission allows it, else fd (default: auto)",
     )
     p.add_argument(

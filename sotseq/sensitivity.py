@@ -8,17 +8,18 @@ constraint:
 - times, eqs. (6a), (6d), (6e), (7e), (8a) and gains (8c): linear in x, through the
   relative delays of eqs. (12)–(13) (the branch of each max that the schedule takes);
 - errors at events, eqs. (8b), (9), (10): ∂‖e_i‖/∂q · ∂q/∂x at the event's point;
-- joint and velocity limits, collisions (11): the derivative of the semi-infinite
-  reduction, at its largest point when the constraint holds, else the sum of the
-  violated points and of their time weights. Collision distances are differentiated at
-  coal's witness points.
+- joint and velocity limits, hinge ranges, grasp gaps, collisions (11): the derivative of
+  the semi-infinite reduction, at its largest point when the constraint holds, else the
+  sum of the violated points and of their time weights. Collision distances are
+  differentiated at coal's witness points, on the link and, for a held or hinged object,
+  on the object.
 
 Event instants move with x; grid points do not. Where events with different slopes meet
 at one point (a task entering as its predecessor leaves, with a zero delay), moving x
 opens sub-steps between them: their velocities are computed and added as switching terms,
 so that the derivative is the one-sided one towards later times. Regulation instants
-never enter the constraints (eqs. (9)–(10) reformulate them), so no implicit-function
-term is needed.
+enter no constraint (eqs. (9)–(10) reformulate them), but a grasp at a regulation records
+the hand's pose at q(tR): the kernel moves tR by the implicit function theorem.
 
 What is exact is the derivative of the discrete simulation that the optimizer sees,
 wherever it has one. Where a time sits exactly on another event or on a grid point
@@ -32,9 +33,11 @@ a point in or out of the task's stack time). A maximum tied between two points o
 takes the first. With a rank-deficient level, the derivative is that of the inverse at
 constant rank (singular values below the threshold are treated as zero).
 
-Covered missions: joint tasks, and position, orientation, pose, relative and gaze tasks on
-robot frames whose targets do not move (fixed frames, objects that nobody holds), with
-objects as fixed obstacles. Others raise
+Covered missions: joint, position, orientation, pose, relative and hinge tasks on any
+frames (robot frames, fixed frames, object frames, held or hinged, the fridge's), and gaze
+tasks from a robot frame at a point or at a frame that does not move; objects grasped at an
+entry, a regulation or a removal and held until the end. Others (a gaze at or from a
+frame that moves, an object released before the end) raise
 :class:`~sotseq.errors.SotseqError` naming what is not covered (use finite differences).
 """
 

@@ -11,20 +11,33 @@ with its time, a grid point does not), A_n = ∂v/∂q and B_n = ∂v/∂(λI, �
 (:mod:`sotseq.sensitivity`) adds, at points where events with different slopes meet, the
 switching terms of the sub-steps that open there.
 
-``A_n`` is built column by column (one state direction each) from exact directional
-derivatives: of the task errors (their Jacobians), of the task Jacobians (the kinematic
-Hessian of a ``LOCAL_WORLD_ALIGNED`` frame Jacobian, from its own columns), of the
-adaptive gains (eq. 5), and of the hierarchical solve (eq. 4) through the derivative of
-the pseudo-inverse at constant rank (Golub and Pereyra):
+Held objects extend the state to y = (q, z). A grasp records, at q(tR), what the held
+object's pose will depend on (the grasp offset of a rigid object; the angle, radius, height
+and relative orientation of a hinged one's grasp); z is those six numbers per grasped root
+object, constant after the grasp, and Z = ∂z/∂x is seeded there from ∂q(tR)/∂x. A grasp at
+a regulation found inside a step moves with the regulation instant, which the implicit
+function theorem gives: ‖e_k(q(tR))‖ = ε on the step's line, so
+∂q(tR)/∂x = Q_n + s ∂q̇_n/∂x + α q̇_n with α = −∇‖e_k‖ · (Q_n + s ∂q̇_n/∂x) / (∇‖e_k‖ · q̇_n).
+A rigid grasp is a virtual free joint after the hand's chain, so the kinematic Hessian of
+its frames is the same formula; a hinged one turns its frames by θ(q, z) = θ_g + φ(p_hand)
+− φ_R, whose second derivatives come from those of the hand.
+
+``A_n`` is built column by column (one direction of y each) from exact directional
+derivatives: of the task errors (their extended Jacobians), of the task Jacobians (the
+kinematic Hessian of a ``LOCAL_WORLD_ALIGNED`` frame Jacobian, from its own columns, for
+the frame and for the reference of a relative task), of the adaptive gains (eq. 5), and of
+the hierarchical solve (eq. 4) through the derivative of the pseudo-inverse at constant
+rank (Golub and Pereyra):
 
     d(A⁺) = −A⁺ dA A⁺ + A⁺ A⁺ᵀ dAᵀ (I − A A⁺) + (I − A⁺ A) dAᵀ A⁺ᵀ A⁺,
 
 with A = J_i P_{i−1}, P_{i−1} = I − Σ_{l<i} A_l⁺ A_l, so that only m_i × nv products are
 needed per level and direction.
 
-Covered: joint tasks, and position, orientation, pose, relative and gaze tasks on robot
-frames whose targets do not move (fixed frames, objects nobody holds). Held or hinged
-objects are refused by :mod:`sotseq.sensitivity`.
+Covered: joint, position, orientation, pose and relative tasks on any frames (robot, fixed,
+object frames, held or hinged), hinge tasks, and gaze tasks from a robot frame at a point
+or at a frame that does not move. :mod:`sotseq.sensitivity` refuses the rest (a gaze at
+or from a frame that moves, an object released before the end).
 """
 
 from __future__ import annotations
