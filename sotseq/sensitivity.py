@@ -54,6 +54,7 @@ from sotseq.errors import SotseqError
 from sotseq.fast.encode import (
     EVENT_ENTRY,
     EVENT_REGULATED,
+    EVENT_REMOVAL,
     FRAME_OBJECT,
     FRAME_ROBOT,
     TASK_GAZE,
@@ -143,18 +144,18 @@ def _grasps(mission: Mission, result: SimulationResult) -> np.ndarray:
             n_e = int(result.entry_index[k])
             if n_e < N and t[n_e] == tR and (n_e == 0 or not result.active[n_e - 1, k]):
                 n, mode = n_e, 1
-            else:
-                n = max(int(np.searchsorted(t, tR - 1e-9)), 1)
+            else:  # found inside the step before point n (t[n−1] + h may round above t[n])
+                n = max(int(np.searchsorted(t, tR - 1e-12 * max(1.0, tR))), 1)
                 s = tR - t[n - 1]
-                tol = float(fast_model(mission).encoded.tables.tasks[k]["tol"])
-                mode = 0 if result.errors[n, k] < tol else 1
+                # within REGULATION_SLACK of ε at the point: tR = t[n−1] + h, no root
+                mode = 1 if tR == t[n - 1] + (t[n] - t[n - 1]) else 0
         else:
             n = int(result.entry_index[k] if kind == EVENT_ENTRY else result.removal_index[k])
             mode = 1
         if n >= N:
             continue
         rows.append((n, mode, s, k, kind, int(ev["obj"]), int(ev["u"])))
-    rows.sort(key=lambda r: (r[0], -r[1]))  # mode 0 (inside the step before) first
+    rows.sort(key=lambda r: (r[0], r[1]))
     return np.array(rows, dtype=float).reshape(-1, 7)
 
 
@@ -322,9 +323,7 @@ def _jacobian(
     terms = _Terms()
     _limit_requests(problem.mission, result, sw, rows, req, J, terms)
     _collision_requests(problem, result, sw, rows, req, J, terms)
-    out, req_g, position = _run(
-        problem, sched, result, gain_cols, sw.slopes, sw.corrections, req, len(cons)
-    )
+    out, req_g, position = _run(problem, sched, result, gain_cols, sw, req, len(cons))
     J += out
     for rq, row, key in err_requests:  # each error at its own event's sub-point
         for c, fix in sw.stage.get(key, {}).items():
@@ -636,12 +635,11 @@ def _run(
     sched: Schedule,
     result: SimulationResult,
     gain_cols: np.ndarray,
-    slopes: np.ndarray,
-    corrections: list[tuple[int, int, np.ndarray]],
+    sw: _Switching,
     req: _Requests,
     n_rows: int,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The tangent kernel on a primal run.
+    """The tangent kernel on a primal run, with the slopes and switching terms of ``sw``.
 
     Returns:
         The requested rows, ∂‖e‖/∂q of each error request, and the kernel position of
@@ -651,10 +649,11 @@ def _run(
     N = result.t.size
     nv = result.q.shape[1]
     zoff, nz = _grasp_offsets(problem.mission, nv)
+    grasps = _grasps(problem.mission, result)
     ptr, kind_a, index_a, coef_a, row_a, vec_a, geo_a, order = req.arrays(N, nv + nz)
     position = np.empty(len(order), dtype=np.int64)
     position[order] = np.arange(len(order))
-    corr_sorted = sorted(corrections, key=lambda c: c[0])
+    corr_sorted = sorted(sw.corrections, key=lambda c: c[0])
     corr_pts = np.array([c[0] for c in corr_sorted], dtype=np.int64)
     corr_ptr = np.searchsorted(corr_pts, np.arange(N + 1)).astype(np.int64)
     corr_col = np.array([c[1] for c in corr_sorted], dtype=np.int64)
@@ -680,10 +679,11 @@ def _run(
         np.asarray(sched.beta, dtype=float),
         float(RANK_THRESHOLD),
         gain_cols,
-        slopes,
+        sw.slopes,
         zoff,
         nz,
-        _grasps(problem.mission, result),
+        grasps,
+        _grasp_fixes(grasps, sw, nv, problem.n_variables),
         corr_ptr,
         corr_col,
         corr_vec,
@@ -702,6 +702,28 @@ def _run(
     return out, req_g, position
 
 
+def _grasp_fixes(grasps: np.ndarray, sw: _Switching, nv: int, nx: int) -> np.ndarray:
+    """Per grasp at a point (mode 1), the correction back to its own sub-point (G × nv × n_x).
+
+    The kernel holds the state of the point's last sub-point; a grasp fired by an event
+    of an earlier group of slopes, or by a regulation found on the previous step (before
+    the point's events), sees an earlier one.
+    """
+    fix = np.zeros((len(grasps), nv, nx))
+    names = {EVENT_ENTRY: "entry", EVENT_REMOVAL: "removal", EVENT_REGULATED: "entry"}
+    for g, (n, mode, s, task, event, _, _) in enumerate(grasps.tolist()):
+        if mode != 1:
+            continue
+        n, task, event = int(n), int(task), int(event)
+        if event == EVENT_REGULATED and s > 0.0:  # found on the previous step: first sub-point
+            for c, fixes in sw.subpoints.get(n, {}).items():
+                fix[g, :, c] = fixes[0]
+            continue
+        for c, vec in sw.stage.get((n, names[event], task), {}).items():
+            fix[g, :, c] = vec
+    return fix
+
+
 def state_sensitivity(problem: Problem, x: np.ndarray, points: np.ndarray) -> np.ndarray:
     """∂q_n/∂x at some points of the run of x, (len(points), nv, n_x).
 
@@ -718,9 +740,7 @@ def state_sensitivity(problem: Problem, x: np.ndarray, points: np.ndarray) -> np
     for i, n in enumerate(pts.tolist()):
         for j in range(nv):
             req.add(n, REQUEST_DQ, j, 1.0, i * nv + j)
-    out, _, _ = _run(
-        problem, sched, result, gain_cols, sw.slopes, sw.corrections, req, pts.size * nv
-    )
+    out, _, _ = _run(problem, sched, result, gain_cols, sw, req, pts.size * nv)
     return out.reshape(pts.size, nv, problem.n_variables)
 
 

@@ -280,10 +280,13 @@ def _max_relative_error(problem, x, J, steps):
     return best
 
 
-def _carry_mission():
+def _carry_mission(can_grasp="close_right.regulated"):
     """Talos grasps a can and a door's handle while its hands still move, then lifts the can
     (a pose task on its frame) and turns the door (a hinge task); the reaching tasks stay
-    in the stack after the grasps, relative to frames that now move with the hands."""
+    in the stack after the grasps, relative to frames that now move with the hands.
+
+    ``can_grasp``: the event at which the right hand grasps the can.
+    """
     g = {"lambda_i": 0.5, "lambda_f": 3.0, "beta": 20.0}
     data = {
         "name": "carry",
@@ -303,7 +306,7 @@ def _carry_mission():
                 "shape": {"cylinder": [0.03, 0.12]},
                 "pose": {"position": [0.3, -0.3, 0.85]},
                 "frames": {"grasp": {"position": [0.0, 0.0, 0.02]}},
-                "attach": {"frame": "gripper_right_base_link", "from": "close_right.regulated"},
+                "attach": {"frame": "gripper_right_base_link", "from": can_grasp},
             },
             {
                 "name": "door",
@@ -382,12 +385,15 @@ def _carry_mission():
     return mission_from_dict(data)
 
 
-def test_grasps_while_the_hand_moves_match_central_differences():
+@pytest.mark.parametrize("can_grasp", ["close_right.regulated", "reach_can.regulated"])
+def test_grasps_while_the_hand_moves_match_central_differences(can_grasp):
     """The grasp offsets depend on q(tR), and tR moves with x (implicit function theorem).
 
     Without that term this check fails by up to 0.26 (tried), with it every entry agrees.
+    The can is grasped as the gripper closes (a joint task) or as the reach that targets
+    it converges (a task whose error reads the object being grasped).
     """
-    problem = build_problem(_carry_mission())
+    problem = build_problem(_carry_mission(can_grasp))
     x = problem.x0.copy()
     names = problem.variable_names
     for name, value in {  # overlaps, no event on a grid point or on another event

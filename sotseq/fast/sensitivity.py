@@ -947,6 +947,20 @@ def _hinge_gradient(objs, place, jac, zoff, OG, OT, o, gap, g):  # type: ignore[
     g[z + 2] = -e2 / d
 
 
+@internal
+def _first_of_event(grasps, gi, n):  # type: ignore[no-untyped-def]
+    """Whether row ``gi`` is the first grasp of its (task, event) at point ``n``."""
+    for g in range(gi):
+        if (
+            int(grasps[g, 0]) == n
+            and grasps[g, 1] == grasps[gi, 1]
+            and grasps[g, 3] == grasps[gi, 3]
+            and grasps[g, 4] == grasps[gi, 4]
+        ):
+            return False
+    return True
+
+
 @njit(cache=True)
 def tangent_kernel(  # type: ignore[no-untyped-def]
     tree,
@@ -969,6 +983,7 @@ def tangent_kernel(  # type: ignore[no-untyped-def]
     zoff,
     nz,
     grasps,
+    grasp_fix,
     corr_ptr,
     corr_col,
     corr_vec,
@@ -994,8 +1009,9 @@ def tangent_kernel(  # type: ignore[no-untyped-def]
     point, mode, s, task, event, object, frame-cache entry) the grasps of the run, fired
     at the start of their point (mode 1, at q_n) or inside the step before it (mode 0,
     at q_{n−1} + s q̇_{n−1}, the regulation instant moving by the implicit function
-    theorem). ``corr_ptr``, ``corr_col``, ``corr_vec``: switching terms added to column
-    ``corr_col`` of Q_n at point n (CSR over the points). ``req_ptr``, ``req_kind``,
+    theorem); ``grasp_fix`` (G × nv × n_x) moves a grasp at a point where events meet to
+    its event's own sub-point. ``corr_ptr``, ``corr_col``, ``corr_vec``: switching terms
+    added to column ``corr_col`` of Q_n at point n (CSR over the points). ``req_ptr``, ``req_kind``,
     ``req_index``, ``req_coef``, ``req_row``, ``req_vec``, ``req_geo``: requests at each
     point (CSR), ``out[row] += coef · (derivative of kind, index)``; ``out`` (n_rows ×
     n_x) accumulates them and ``req_g`` (n_req × (nv + nz)) gets the gradient (in y) of
@@ -1017,7 +1033,7 @@ def tangent_kernel(  # type: ignore[no-untyped-def]
     A = np.zeros((nv, ny))
     Bm = np.zeros((nv, nx))
     dV = np.zeros((nv, nx))
-    D = np.zeros((nv, nx))
+    DG = np.zeros((max(grasps.shape[0], 1), nv, nx))
     LX = np.zeros((nt + 1, mmax, ny))
     LJ = np.zeros((nt, mmax, nv))
     LA = np.zeros((nt, mmax, nv))
@@ -1065,11 +1081,17 @@ def tangent_kernel(  # type: ignore[no-untyped-def]
                 Q[c, col] += corr_vec[i, c]
         q = q_log[n]
         update_frame_cache(tree, used_fids, q, C.oR, C.op, C.place, C.jac, yes)
-        for gi in range(n_grasp):  # grasps at q_n
+        for gi in range(n_grasp):  # grasps at q_n, at their event's own sub-point
             if int(grasps[gi, 0]) == n and int(grasps[gi, 1]) == 1:
-                o = int(grasps[gi, 5])
-                _grasp_seed(objs, C.place, C.jac, o, int(grasps[gi, 6]), zoff, Q[:nv], Q)
-                fire(T.events, objs, C.place, int(grasps[gi, 3]), int(grasps[gi, 4]))
+                D = DG[gi]
+                for c in range(nv):
+                    for x in range(nx):
+                        D[c, x] = Q[c, x] + grasp_fix[gi, c, x]
+                _grasp_seed(
+                    objs, C.place, C.jac, int(grasps[gi, 5]), int(grasps[gi, 6]), zoff, D, Q
+                )
+                if _first_of_event(grasps, gi, n):
+                    fire(T.events, objs, C.place, int(grasps[gi, 3]), int(grasps[gi, 4]))
         for k in range(nt):
             W.active[k] = act_log[n, k]
         st, _ = _compute_all(T, objs, C, W, q)
@@ -1276,7 +1298,8 @@ def tangent_kernel(  # type: ignore[no-untyped-def]
                 if gc != 0.0:
                     for x in range(nx):
                         out[row, x] += gc * Q[c, x]
-        # -- grasps inside the coming step, at q(tR) on its line ----------------------------
+        # -- grasps inside the coming step, at q(tR) on its line: every ∂q(tR)/∂x with the
+        # objects as they are (the simulator finds every root of the step first), then fire
         for gi in range(n_grasp):
             if int(grasps[gi, 0]) != n + 1 or int(grasps[gi, 1]) != 0:
                 continue
@@ -1287,6 +1310,7 @@ def tangent_kernel(  # type: ignore[no-untyped-def]
             for c in range(nv):
                 qR[c] = q[c] + s * qd[c]
             update_frame_cache(tree, used_fids, qR, C2.oR, C2.op, C2.place, C2.jac, yes)
+            D = DG[gi]
             for c in range(nv):
                 for x in range(nx):
                     D[c, x] = Q[c, x] + s * dV[c, x]
@@ -1309,7 +1333,7 @@ def tangent_kernel(  # type: ignore[no-untyped-def]
             gv = 0.0
             for c in range(nv):
                 gv += gy[c] * qd[c]
-            if abs(gv) > 1e-12:
+            if abs(gv) > 1e-12:  # else the error is tangent to ε there: no derivative
                 for x in range(nx):
                     s_ = 0.0
                     for c in range(nv):
@@ -1319,9 +1343,19 @@ def tangent_kernel(  # type: ignore[no-untyped-def]
                     alpha = -s_ / gv
                     for c in range(nv):
                         D[c, x] += alpha * qd[c]
-            o = int(grasps[gi, 5])
-            _grasp_seed(objs, C2.place, C2.jac, o, int(grasps[gi, 6]), zoff, D, Q)
-            fire(T.events, objs, C2.place, kk, int(grasps[gi, 4]))
+        for gi in range(n_grasp):
+            if int(grasps[gi, 0]) != n + 1 or int(grasps[gi, 1]) != 0:
+                continue
+            qd = qd_log[n]
+            qR = W.q_probe
+            for c in range(nv):
+                qR[c] = q[c] + grasps[gi, 2] * qd[c]
+            update_frame_cache(tree, used_fids, qR, C2.oR, C2.op, C2.place, C2.jac, yes)
+            _grasp_seed(
+                objs, C2.place, C2.jac, int(grasps[gi, 5]), int(grasps[gi, 6]), zoff, DG[gi], Q
+            )
+            if _first_of_event(grasps, gi, n + 1):
+                fire(T.events, objs, C2.place, int(grasps[gi, 3]), int(grasps[gi, 4]))
         # -- the step -----------------------------------------------------------------------
         if n < N - 1:
             h = t[n + 1] - t[n]
