@@ -59,9 +59,7 @@ def show(label: str, s: dict) -> None:
 
 
 def main() -> None:
-    from sotseq.mission import load_mission
     from sotseq.scenes.fridge import fridge_mission_path
-    from sotseq.sensitivity import exact_gradient_support
 
     print(
         f"machine: {platform.machine()} {platform.processor() or ''}, {os.cpu_count()} cores,"
@@ -77,27 +75,21 @@ def main() -> None:
         search = run(path, "fast", 40)
         show(f"{label}, search", search)
         if "--skip-slsqp" not in sys.argv:
-            missing = exact_gradient_support(load_mission(path))
-            exact = None
-            if not missing:
-                exact = run(path, "fast", 40, method="slsqp", gradient="exact")
-                show(f"{label}, SLSQP + exact gradients", exact)
-            sqp = run(path, "fast", 40, method="slsqp")
+            exact = run(path, "fast", 40, method="slsqp", gradient="exact")
+            show(f"{label}, SLSQP + exact gradients", exact)
+            sqp = run(path, "fast", 40, method="slsqp", gradient="fd")
             show(f"{label}, SLSQP + differences", sqp)
             print(
                 f"{'':42s} search / SLSQP + differences: duration "
                 f"{search['optimized_duration'] / sqp['optimized_duration']:.3f}, wall time "
                 f"{search['optimization_wall_time'] / sqp['optimization_wall_time']:.3f}"
             )
-            if exact is None:
-                print(f"{'':42s} exact gradients do not cover {', '.join(missing[:3])}...")
-            else:
-                print(
-                    f"{'':42s} SLSQP exact / differences: duration "
-                    f"{exact['optimized_duration'] / sqp['optimized_duration']:.3f}, wall time "
-                    f"{exact['optimization_wall_time'] / sqp['optimization_wall_time']:.3f}, "
-                    f"gradient time {exact['gradient_time']:.1f} s vs {sqp['gradient_time']:.1f} s"
-                )
+            print(
+                f"{'':42s} SLSQP exact / differences: duration "
+                f"{exact['optimized_duration'] / sqp['optimized_duration']:.3f}, wall time "
+                f"{exact['optimization_wall_time'] / sqp['optimization_wall_time']:.3f}, "
+                f"gradient time {exact['gradient_time']:.1f} s vs {sqp['gradient_time']:.1f} s"
+            )
         if path == missions[0][1] and "--skip-reference" not in sys.argv:
             ref = run(path, "reference", 40)
             show(f"{label}, search, reference simulator", ref)

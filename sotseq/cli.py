@@ -102,13 +102,11 @@ def _optimization_options(p: argparse.ArgumentParser, demo: bool = False) -> Non
         )
     p.add_argument(
         "--gradient",
-        choices=("auto", "exact", "fd"),
-        default="auto",
+        choices=("exact", "fd"),
+        default="exact",
         help="constraint Jacobian of the SQP methods: exact forward sensitivities of the "
-        "compiled simulation (every task type, held and hinged objects such as the "
-        "fridge's; not a gaze at a moving frame, nor an object released before the end), "
-        "or finite differences in parallel processes (the paper's method); "
-        "auto: exact where the mission allows it, else fd (default: auto)",
+        "compiled simulation (every task type, held, hinged and released objects), or "
+        "finite differences in parallel processes (the paper's method; default: exact)",
     )
     p.add_argument(
         "--fd-scheme",

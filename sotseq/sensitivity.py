@@ -55,9 +55,6 @@ from sotseq.fast.encode import (
     EVENT_ENTRY,
     EVENT_REGULATED,
     EVENT_REMOVAL,
-    FRAME_OBJECT,
-    FRAME_ROBOT,
-    TASK_GAZE,
 )
 from sotseq.fast.sensitivity import (
     REQUEST_ANGLE,
@@ -78,33 +75,7 @@ from sotseq.schedule import Schedule, _relative_order, predecessors
 from sotseq.simulator import MERGE_TOLERANCE, SimulationResult
 from sotseq.stack import RANK_THRESHOLD
 
-__all__ = ["ExactGradient", "exact_gradient_support", "schedule_slopes", "state_sensitivity"]
-
-
-def exact_gradient_support(mission: Mission) -> list[str]:
-    """What in ``mission`` exact gradients do not cover (empty: everything is covered)."""
-    model = fast_model(mission)
-    tables = model.encoded.tables
-    objects = model.encoded.objects
-    moving = _moving_roots(mission)
-
-    def still(slot: int) -> bool:  # a fixed frame, or on an object that nobody moves
-        fr = tables.frames[slot]
-        if int(fr["kind"]) == FRAME_ROBOT:
-            return False
-        return int(fr["kind"]) != FRAME_OBJECT or int(objects[int(fr["obj"])]["root"]) not in moving
-
-    problems = []
-    for k, rec in enumerate(tables.tasks):
-        if int(rec["type"]) != TASK_GAZE:
-            continue
-        robot_frame = int(tables.frames[int(rec["frame"])]["kind"]) == FRAME_ROBOT
-        if not robot_frame or (int(rec["look"]) >= 0 and not still(int(rec["look"]))):
-            problems.append(f"task '{mission.tasks[k].name}' (gaze at or from a frame that moves)")
-    for obj in mission.objects:
-        if obj.attach is not None and obj.attach.end is not None:
-            problems.append(f"object '{obj.name}' (released before the end)")
-    return problems
+__all__ = ["ExactGradient", "schedule_slopes", "state_sensitivity"]
 
 
 def _moving_roots(mission: Mission) -> set[int]:
@@ -121,9 +92,10 @@ def _grasp_offsets(mission: Mission, nv: int) -> tuple[np.ndarray, int]:
 
 
 def _grasps(mission: Mission, result: SimulationResult) -> np.ndarray:
-    """The grasps of a run as the kernel fires them, sorted by point.
+    """The grasps and releases of a run as the kernel fires them, sorted by point.
 
-    Rows (G × 7): point, mode, s, task, event, object, frame-cache entry.
+    Rows (G × 8): point, mode, s, task, event, object, frame-cache entry, 1 (grasp) or 0
+    (release).
     Mode 1: at q_n of the point (at an entry or a removal, or a regulation found at a point);
     mode 0: at q_{n−1} + s q̇_{n−1}, a regulation inside the step before (the simulator's
     Brent root, whose instant moves with x).
@@ -133,8 +105,6 @@ def _grasps(mission: Mission, result: SimulationResult) -> np.ndarray:
     N = t.size
     rows = []
     for ev in events:
-        if not bool(ev["attach"]):
-            continue
         k, kind = int(ev["task"]), int(ev["event"])
         s = 0.0
         if kind == EVENT_REGULATED:
@@ -154,9 +124,9 @@ def _grasps(mission: Mission, result: SimulationResult) -> np.ndarray:
             mode = 1
         if n >= N:
             continue
-        rows.append((n, mode, s, k, kind, int(ev["obj"]), int(ev["u"])))
+        rows.append((n, mode, s, k, kind, int(ev["obj"]), int(ev["u"]), float(ev["attach"])))
     rows.sort(key=lambda r: (r[0], r[1]))
-    return np.array(rows, dtype=float).reshape(-1, 7)
+    return np.array(rows, dtype=float).reshape(-1, 8)
 
 
 def schedule_slopes(
@@ -269,7 +239,6 @@ class ExactGradient:
         self.evaluator = ParallelEvaluator(workers)
         self.calls = 0
         self.time = 0.0
-        self._checked: Mission | None = None
 
     @property
     def simulations(self) -> int:
@@ -279,17 +248,6 @@ class ExactGradient:
     def close(self) -> None:
         """Shut the search's worker processes down."""
         self.evaluator.close()
-
-    @staticmethod
-    def check(mission: Mission) -> None:
-        """Raise SotseqError naming what exact gradients do not cover in ``mission``."""
-        missing = exact_gradient_support(mission)
-        if missing:
-            raise SotseqError(
-                "exact gradients do not cover "
-                + ", ".join(missing)
-                + "; use --gradient fd for this mission"
-            )
 
     def __call__(self, problem: Problem, x: np.ndarray) -> np.ndarray:
         """∂g/∂x at x (scaled constraints, margins constant)."""
@@ -301,9 +259,6 @@ class ExactGradient:
 
     def raw(self, problem: Problem, x: np.ndarray) -> np.ndarray:
         """∂(constraint values)/∂x at x, unscaled, rows in ``problem.constraint_names``."""
-        if problem.mission is not self._checked:
-            self.check(problem.mission)
-            self._checked = problem.mission
         x = np.clip(np.array(x, dtype=float), problem.lower, problem.upper)
         ev = problem.evaluate(x)
         return _jacobian(problem, ev.schedule, ev.result, ev.constraints)
@@ -711,7 +666,7 @@ def _grasp_fixes(grasps: np.ndarray, sw: _Switching, nv: int, nx: int) -> np.nda
     """
     fix = np.zeros((len(grasps), nv, nx))
     names = {EVENT_ENTRY: "entry", EVENT_REMOVAL: "removal", EVENT_REGULATED: "entry"}
-    for g, (n, mode, s, task, event, _, _) in enumerate(grasps.tolist()):
+    for g, (n, mode, s, task, event, *_) in enumerate(grasps.tolist()):
         if mode != 1:
             continue
         n, task, event = int(n), int(task), int(event)
@@ -729,7 +684,6 @@ def state_sensitivity(problem: Problem, x: np.ndarray, points: np.ndarray) -> np
 
     At a point where events meet, the state of its last sub-point (see :func:`_switching`).
     """
-    ExactGradient.check(problem.mission)
     ev = problem.evaluate(np.clip(np.array(x, dtype=float), problem.lower, problem.upper))
     sched, result = ev.schedule, ev.result
     S_entry, S_removal, S_end, gain_cols = schedule_slopes(problem, sched)

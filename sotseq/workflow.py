@@ -28,11 +28,11 @@ from sotseq.optimize import (
 )
 from sotseq.outputs import write_run
 from sotseq.schedule import Schedule
-from sotseq.sensitivity import ExactGradient, exact_gradient_support
+from sotseq.sensitivity import ExactGradient
 from sotseq.simulator import get_simulator
 from sotseq.verify import verify
 
-GRADIENTS = ("auto", "exact", "fd")
+GRADIENTS = ("exact", "fd")
 #: Re-optimizations with tightened margins when the dt/5 verification fails.
 REFINEMENTS = 2
 
@@ -72,7 +72,7 @@ def optimize_mission(
     mission: Mission,
     out: str | os.PathLike[str],
     *,
-    gradient: str = "auto",
+    gradient: str = "exact",
     fd_scheme: str = "forward",
     max_iter: int = 60,
     start: Schedule | None = None,
@@ -97,10 +97,6 @@ def optimize_mission(
     """
     if gradient not in GRADIENTS:
         raise SotseqError(f"unknown gradient '{gradient}'; valid: {', '.join(GRADIENTS)}")
-    if gradient == "auto":
-        gradient = "fd" if exact_gradient_support(mission) else "exact"
-    if gradient == "exact":
-        ExactGradient.check(mission)
     if max_iter < 1 or starts < 1:
         raise SotseqError("--max-iter and --starts must be >= 1")
     t0 = time.perf_counter()

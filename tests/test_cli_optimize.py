@@ -125,39 +125,13 @@ def test_an_infeasible_mission_exits_3_and_names_the_violations(tmp_path, capsys
 
 def test_bad_options_exit_2_without_traceback(tmp_path, capsys):
     path = write(tmp_path, MISSION)
-    hold = {  # a gaze at a robot frame: exact gradients do not cover it
-        "name": "watch_tool",
-        "type": "gaze",
-        "frame": "base_link",
-        "target": {"frame": "tool0"},
-        "tolerance": 0.01,
-        "gain": {"lambda_i": 1.0, "lambda_f": 2.0, "beta": 5.0},
-    }
-    uncovered = write(tmp_path, {**MISSION, "tasks": [*MISSION["tasks"], hold]}, "hold.yaml")
-    argv = ["optimize", str(uncovered), "--out", str(tmp_path / "o"), "--gradient", "exact"]
-    assert main(argv) == 2
+    argv = ["optimize", str(path), "--out", str(tmp_path / "o"), "--max-iter", "0"]
+    assert main([*argv, "--simulator", "reference"]) == 2
     err = capsys.readouterr().err
-    assert (
-        "exact gradients do not cover task 'watch_tool' (gaze at or from a frame that moves)" in err
-    )
+    assert "--max-iter and --starts must be >= 1" in err
     assert "Traceback" not in err
     assert len(err.strip().splitlines()) == 1
     assert not (tmp_path / "o").exists()
-    assert (
-        main(
-            [
-                "optimize",
-                str(path),
-                "--out",
-                str(tmp_path / "o"),
-                "--max-iter",
-                "0",
-                "--simulator",
-                "reference",
-            ]
-        )
-        == 2
-    )
 
 
 def test_sigint_stops_cleanly_and_writes_the_best_schedule(tmp_path):
@@ -211,6 +185,6 @@ def test_slsqp_with_exact_gradients_from_the_command_line(tmp_path, capsys):
     assert report["verification"]["passed"] and report["optimization"]["ratio"] < 0.8
     printed = capsys.readouterr().out
     assert "gradients" in printed and "exact" in printed
-    # auto picks the exact gradients for this mission
+    # exact gradients are the default
     assert main([*argv, "--workers", "1"]) == 0
     assert json.loads((out / "optimization.json").read_text())["gradient"] == "exact"

@@ -7,11 +7,10 @@ import pinocchio as pin
 import pytest
 import yaml
 
-from sotseq.errors import SotseqError
 from sotseq.fast.sensitivity import frame_hessian_column
 from sotseq.mission import load_mission, mission_from_dict
 from sotseq.optimize import build_problem, solve
-from sotseq.sensitivity import ExactGradient, exact_gradient_support, state_sensitivity
+from sotseq.sensitivity import ExactGradient, state_sensitivity
 
 TWO_HANDS = "examples/talos_two_hands.yaml"
 FRIDGE = "sotseq/scenes/fridge/mission.yaml"
@@ -419,13 +418,50 @@ def test_grasps_while_the_hand_moves_match_central_differences(can_grasp):
     )
 
 
+def test_releases_and_gazes_at_moving_frames_match_central_differences():
+    """The fast simulator's every-task mission: a door grasped, turned and released (its
+    handle then a still target whose pose depends on the run), a marker carried by the
+    torso between two events, a gaze at the carried can, grasps at entries, regulations
+    and removals."""
+    from test_fast_simulator import _all_tasks
+
+    mission, sched = _all_tasks()
+    problem = build_problem(mission, start=sched)
+    x = problem.x0.copy()
+    for k, name in enumerate(problem.variable_names):  # no two events, no grid point, meet
+        if name.startswith(("dtI", "dtF")) and x[k] > 0:
+            x[k] += 0.0123 * np.sqrt(k + 2)
+        elif name == "t_end":
+            x[k] += 0.05
+        elif not name.startswith(("dtI", "dtF")):
+            x[k] *= 1 + 0.0037 * k
+    for name, shift in (("dtI:open_right", 0.0173), ("dtI:posture", 0.0213)):
+        x[problem.variable_names.index(name)] += shift
+    x[problem.variable_names.index("dtI:reach_handle")] += 0.0317
+    run = problem.evaluate(x).result
+    door = [o.name for o in mission.objects].index("door")
+    turn = mission.task_names.index("turn_door")
+    released = run.removal_index[turn]
+    assert np.ptp(run.hinge_angles[:, 0]) > 0.1
+    assert np.allclose(run.object_poses[released:, door], run.object_poses[released, door])
+    J = ExactGradient(workers=1).raw(problem, x)
+    # a velocity limit has a kink within 1e-6 of this point (left and right differences
+    # agree with J only below it): hence the third step size
+    best = _max_relative_error(problem, x, J, (1e-6, 1e-5, 1e-7))
+    worst = np.unravel_index(np.argmax(best), best.shape)
+    assert best.max() <= 1e-4, (
+        problem.constraint_names[worst[0]],
+        problem.variable_names[worst[1]],
+        best.max(),
+    )
+
+
 def test_held_and_hinged_objects_match_central_differences():
     """The fridge: a hinged door turned by hinge tasks through the hand that holds it, a
     can carried by the other hand (pose tasks on its frame), reaching tasks relative to
     the handle and the can (frames that move once grasped), collisions with the moving
     door, its hinge range and grasp gap; grasps at regulation instants."""
     problem = build_problem(load_mission(FRIDGE))
-    assert exact_gradient_support(problem.mission) == []
     x = _smooth_point(problem)
     run = problem.evaluate(x)
     assert run.max_violation <= 0
@@ -440,28 +476,3 @@ def test_held_and_hinged_objects_match_central_differences():
         problem.variable_names[worst[1]],
         best.max(),
     )
-
-
-def test_uncovered_missions_are_refused_by_name():
-    data = yaml.safe_load(open(FRIDGE))
-    can = next(o for o in data["objects"] if o["name"] == "can")
-    can["attach"]["until"] = "take_can_out.removal"
-    data["tasks"].append(
-        {
-            "name": "watch_can",
-            "type": "gaze",
-            "frame": "rgbd_link",
-            "target": {"frame": "can"},
-            "tolerance": 0.02,
-            "gain": {"lambda_i": 0.5, "lambda_f": 1.0, "beta": 2.0},
-        }
-    )
-    mission = mission_from_dict(data)
-    missing = exact_gradient_support(mission)
-    assert missing == [
-        "task 'watch_can' (gaze at or from a frame that moves)",
-        "object 'can' (released before the end)",
-    ]
-    with pytest.raises(SotseqError, match="use --gradient fd"):
-        ExactGradient.check(mission)
-    assert exact_gradient_support(load_mission(TWO_HANDS)) == []

@@ -73,6 +73,7 @@ from sotseq.fast.tasks import (
     fire,
     hinge_angle,
     jlog3_t,
+    root_pose,
     slot_pose,
     task_error,
     update_frame_cache,
@@ -91,6 +92,10 @@ __all__ = [
     "tangent_kernel",
     "velocity_at",
 ]
+
+#: ``g_u`` of a root object released during the tangent pass (its frozen pose moves with
+#: the release: z rows of its own).
+RELEASED = -2
 
 #: Request kinds: ``coef · Q_n[j]``, ``coef · (∂q̇_n/∂x)[j]``, ``coef · ∂‖e_k(q_n)‖/∂x``,
 #: ``coef · vecᵀ Q_n``, ``coef · nᵀ ∂p/∂x`` of a point p fixed to an object (``req_geo``
@@ -140,14 +145,15 @@ def frame_hessian_column(Jf, j, dJf):  # type: ignore[no-untyped-def]
 
 
 @internal
-def _gaze_setup(tk, place, u, Jf, pt, X, Y, DV, geo):  # type: ignore[no-untyped-def]
-    """Gaze quantities at q: X = Rᵀ Jv, Y = Rᵀ Jω, DV = ∂v/∂q (v = Rᵀ (p* − p)).
+def _gaze_setup(tk, P, Jf, pt, Jt, has_t, X, Y, DV, TT, geo, LX):  # type: ignore[no-untyped-def]
+    """Gaze quantities at q (``_gaze_task``), every column of the extended Jacobians.
 
-    ``pt`` is the (fixed) target point p*; ``geo``: [v (3), u (3), dist, M (2 × 3,
-    row-major)].
+    X = Rᵀ Jv, Y = Rᵀ Jω of the frame (pose ``P``, Jacobian ``Jf``), TT = Rᵀ Jv of the
+    target point p* (``Jt``; ``has_t`` false: a fixed point), DV = ∂v/∂y = −X + [v]× Y +
+    TT with v = Rᵀ (p* − p); LX = M DV, M = B (I − u uᵀ) / ‖v‖. ``geo``: [v (3), u (3),
+    ‖v‖, M (2 × 3, row-major)].
     """
-    P = place[u]  # R = P[0:9] row-major, p = P[9:12]
-    nv = Jf.shape[1]
+    nz = DV.shape[1]
     v0, v1, v2 = _mtv(P, (pt[0] - P[9], pt[1] - P[10], pt[2] - P[11]))
     dist = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
     u0, u1, u2 = v0 / dist, v1 / dist, v2 / dist
@@ -163,26 +169,36 @@ def _gaze_setup(tk, place, u, Jf, pt, X, Y, DV, geo):  # type: ignore[no-untyped
     geo[10] = (B[1, 0] - e1 * u0) / dist
     geo[11] = (B[1, 1] - e1 * u1) / dist
     geo[12] = (B[1, 2] - e1 * u2) / dist
-    for c in range(nv):
+    for c in range(nz):
         X[0, c], X[1, c], X[2, c] = _mtv(P, (Jf[0, c], Jf[1, c], Jf[2, c]))
         Y[0, c], Y[1, c], Y[2, c] = _mtv(P, (Jf[3, c], Jf[4, c], Jf[5, c]))
+        t0 = t1 = t2 = 0.0
+        if has_t:
+            t0, t1, t2 = _mtv(P, (Jt[0, c], Jt[1, c], Jt[2, c]))
+        TT[0, c], TT[1, c], TT[2, c] = t0, t1, t2
         c0, c1, c2 = _cross(v0, v1, v2, Y[0, c], Y[1, c], Y[2, c])
-        DV[0, c] = -X[0, c] + c0
-        DV[1, c] = -X[1, c] + c1
-        DV[2, c] = -X[2, c] + c2
+        DV[0, c] = -X[0, c] + c0 + t0
+        DV[1, c] = -X[1, c] + c1 + t1
+        DV[2, c] = -X[2, c] + c2 + t2
+        for r in range(2):
+            LX[r, c] = (
+                geo[7 + 3 * r] * DV[0, c] + geo[8 + 3 * r] * DV[1, c] + geo[9 + 3 * r] * DV[2, c]
+            )
 
 
 @internal
-def _gaze_dJ(tk, place, u, j, X, Y, DV, geo, dJf, dJ):  # type: ignore[no-untyped-def]
-    """∂J/∂q_j of a gaze task (2 × nv) into ``dJ``; ``dJf`` holds ∂J_frame/∂q_j."""
-    P = place[u]
-    nv = X.shape[1]
+def _gaze_dJ(tk, P, j, X, Y, DV, TT, geo, dJf, dJt, has_t, dJ):  # type: ignore[no-untyped-def]
+    """∂J/∂y_j of a gaze task (2 × nv) into ``dJ``.
+
+    ``dJf``, ``dJt``: ∂J/∂y_j of the frame and of the target point.
+    """
+    nv = dJ.shape[1]
     B = tk.basis
     v0, v1, v2 = geo[0], geo[1], geo[2]
     u0, u1, u2 = geo[3], geo[4], geo[5]
     dist = geo[6]
     dv0, dv1, dv2 = DV[0, j], DV[1, j], DV[2, j]
-    yj0, yj1, yj2 = Y[0, j], Y[1, j], Y[2, j]
+    yj0, yj1, yj2 = Y[0, j], Y[1, j], Y[2, j]  # the frame's rotation along y_j
     ud = u0 * dv0 + u1 * dv1 + u2 * dv2  # δ‖v‖
     du0 = (dv0 - u0 * ud) / dist
     du1 = (dv1 - u1 * ud) / dist
@@ -204,12 +220,18 @@ def _gaze_dJ(tk, place, u, j, X, Y, DV, geo, dJf, dJ):  # type: ignore[no-untype
         ry = _mtv(P, (dJf[3, c], dJf[4, c], dJf[5, c]))
         dx0, dx1, dx2 = -a0 + rx[0], -a1 + rx[1], -a2 + rx[2]
         dy0, dy1, dy2 = -b0 + ry[0], -b1 + ry[1], -b2 + ry[2]
-        # δ(dv_c) = −δx_c + δv × y_c + v × δy_c
+        # δ(dv_c) = −δx_c + δv × y_c + v × δy_c (+ δ(Rᵀ Jt_c) = −y_j × t_c + Rᵀ δJt_c)
         p0, p1, p2 = _cross(dv0, dv1, dv2, Y[0, c], Y[1, c], Y[2, c])
         s0, s1, s2 = _cross(v0, v1, v2, dy0, dy1, dy2)
         g0 = -dx0 + p0 + s0
         g1 = -dx1 + p1 + s1
         g2 = -dx2 + p2 + s2
+        if has_t:
+            k0, k1, k2 = _cross(yj0, yj1, yj2, TT[0, c], TT[1, c], TT[2, c])
+            rt = _mtv(P, (dJt[0, c], dJt[1, c], dJt[2, c]))
+            g0 += rt[0] - k0
+            g1 += rt[1] - k1
+            g2 += rt[2] - k2
         for r in range(2):
             dJ[r, c] = (
                 dM[r, 0] * DV[0, c]
@@ -344,9 +366,26 @@ def _point_jacobian(objs, place, jac, zoff, o, p, OT, J):  # type: ignore[no-unt
             J[r, c] = 0.0
     root = objs[o].root
     ob = objs[root]
-    if not ob.held:
-        return
     z = zoff[root]
+    if not ob.held:
+        if ob.g_u != RELEASED:
+            return
+        if ob.hinged:  # frozen at θ + δθ: s = (a × (p − c), a) per radian
+            a = ob.axis
+            c = ob.point
+            s0, s1, s2 = _cross(a[0], a[1], a[2], p[0] - c[0], p[1] - c[1], p[2] - c[2])
+            J[0, z], J[1, z], J[2, z] = s0, s1, s2
+            J[3, z], J[4, z], J[5, z] = a[0], a[1], a[2]
+            return
+        pr = ob.pose_pos  # frozen pose moved by the twist (v at its origin, ω)
+        d0, d1, d2 = p[0] - pr[0], p[1] - pr[1], p[2] - pr[2]
+        for k in range(3):
+            J[k, z + k] = 1.0
+            J[3 + k, z + 3 + k] = 1.0
+        J[0, z + 4], J[0, z + 5] = d2, -d1
+        J[1, z + 3], J[1, z + 5] = -d2, d0
+        J[2, z + 3], J[2, z + 4] = d1, -d0
+        return
     if not ob.hinged:
         Jh = jac[ob.g_u]
         P = place[ob.g_u]
@@ -594,6 +633,8 @@ def _hinge_setup(tk, objs, place, jac, zoff, OG, OT, e, LX, Y, geo):  # type: ig
     o = tk.obj
     ob = objs[o]
     if not ob.held:
+        if ob.g_u == RELEASED:  # the angle frozen at the release moves with it
+            LX[0, zoff[o]] = 1.0
         return
     z = zoff[o]
     a = ob.axis
@@ -719,9 +760,60 @@ def _grasp_seed(objs, place, jac, o, u, zoff, D, Q):  # type: ignore[no-untyped-
             Q[z + 3 + k, x] = bw[k]
 
 
+@internal
+def _release_seed(objs, place, jac, o, zoff, OG, OT, D, Q, Jx, Xi):  # type: ignore[no-untyped-def]
+    """Z rows of root ``o`` released at q_R, ∂q_R/∂x = ``D``: its frozen pose's motion.
+
+    Rigid: the twist (v at the root's origin, ω) of the pose at the release; hinged: the
+    frozen angle's δθ. Read from the root's extended Jacobian (through the grasp, its
+    z rows included) before they are overwritten. ``Jx``, ``Xi`` are workspace.
+    """
+    ob = objs[o]
+    _held_setup(objs, place, jac, o, OG, OT)
+    _, p = root_pose(objs, place, o)
+    _point_jacobian(objs, place, jac, zoff, o, p, OT, Jx)
+    nv = D.shape[0]
+    nx = D.shape[1]
+    ny = Q.shape[0]
+    for r in range(6):
+        for x in range(nx):
+            acc = 0.0
+            for c in range(nv):
+                acc += Jx[r, c] * D[c, x]
+            for c in range(nv, ny):
+                acc += Jx[r, c] * Q[c, x]
+            Xi[r, x] = acc
+    z = zoff[o]
+    a = ob.axis
+    for x in range(nx):
+        if ob.hinged:  # δθ = aᵀ ω
+            Q[z, x] = a[0] * Xi[3, x] + a[1] * Xi[4, x] + a[2] * Xi[5, x]
+            for r in range(1, 6):
+                Q[z + r, x] = 0.0
+        else:
+            for r in range(6):
+                Q[z + r, x] = Xi[r, x]
+
+
+@internal
+def _event_seeds(objs, place, jac, zoff, OG, OT, grasps, n, mode, DG, Q, Jx, Xi):  # type: ignore[no-untyped-def]
+    """Seed the Z rows of every grasp and release of point ``n`` fired in ``mode``.
+
+    The seeds read the objects as they are: the caller fires the events afterwards.
+    """
+    for gi in range(grasps.shape[0]):
+        if int(grasps[gi, 0]) != n or int(grasps[gi, 1]) != mode:
+            continue
+        o = int(grasps[gi, 5])
+        if grasps[gi, 7] > 0.0:
+            _grasp_seed(objs, place, jac, o, int(grasps[gi, 6]), zoff, DG[gi], Q)
+        else:
+            _release_seed(objs, place, jac, o, zoff, OG, OT, DG[gi], Q, Jx, Xi)
+
+
 @njit(cache=True)
 def attach_at(tree, used_fids, C, events, objs, task, event, q):  # type: ignore[no-untyped-def]
-    """Fire ``task``'s ``event`` (its grasps) with the robot at ``q``."""
+    """Fire ``task``'s ``event`` (its grasps and releases) with the robot at ``q``."""
     update_frame_cache(tree, used_fids, q, C.oR, C.op, C.place, C.jac, np.bool_(False))
     fire(events, objs, C.place, task, event)
 
@@ -874,16 +966,15 @@ def velocity_at(tree, used_fids, T, objs, C, W, V, q, active, li, lf, beta, thre
 
 
 @internal
-def _task_ext(T, objs, place, jac, zoff, OG, OT, SP, SJ, W, k, LX, Y, geo):  # type: ignore[no-untyped-def]
+def _task_ext(T, objs, place, jac, zoff, OG, OT, SP, SJ, W, k, LX, GXw, Y, GDVw, GTw, geo):  # type: ignore[no-untyped-def]
     """Extended Jacobian ∂e_k/∂(q, z) into ``LX`` (with the geometry its derivative uses).
 
-    ``W.E[k]`` must hold the error at the configuration of ``place``; a gaze task reads
-    its Jacobian from ``W.JJ[k]``.
+    ``W.E[k]`` must hold the error at the configuration of ``place``; ``GXw``, ``Y``,
+    ``GDVw``, ``GTw``, ``geo`` get the geometry of a frame, hinge or gaze task.
     """
     tasks = T.tasks
     tk = tasks[k]
     m = tk.dim
-    nv = jac.shape[2]
     for a in range(m):
         for c in range(LX.shape[1]):
             LX[a, c] = 0.0
@@ -897,10 +988,16 @@ def _task_ext(T, objs, place, jac, zoff, OG, OT, SP, SJ, W, k, LX, Y, geo):  # t
         _frame_setup(tk, W.E[k], SP, SJ, LX, Y, geo)
     elif tk.type == TASK_HINGE:
         _hinge_setup(tk, objs, place, jac, zoff, OG, OT, W.E[k], LX, Y, geo)
-    else:  # a gaze from a robot frame at a still point: no z columns
-        for a in range(m):
-            for c in range(nv):
-                LX[a, c] = W.JJ[k, a, c]
+    else:  # gaze: a frame slot at a point, or at another slot
+        _slot_setup(T.frames, objs, place, jac, zoff, tk.frame, OT, SP, SJ)
+        pt = (tk.pos[0], tk.pos[1], tk.pos[2])
+        look = max(tk.look, 0)
+        if tk.look >= 0:
+            _slot_setup(T.frames, objs, place, jac, zoff, tk.look, OT, SP, SJ)
+            pt = (SP[look, 9], SP[look, 10], SP[look, 11])
+        _gaze_setup(
+            tk, SP[tk.frame], SJ[tk.frame], pt, SJ[look], tk.look >= 0, GXw, Y, GDVw, GTw, geo, LX
+        )
 
 
 @internal
@@ -923,6 +1020,8 @@ def _hinge_gradient(objs, place, jac, zoff, OG, OT, o, gap, g):  # type: ignore[
         g[c] = 0.0
     ob = objs[o]
     if not ob.held:
+        if ob.g_u == RELEASED and not gap:
+            g[zoff[o]] = 1.0
         return
     nv = jac.shape[2]
     z = zoff[o]
@@ -959,6 +1058,25 @@ def _first_of_event(grasps, gi, n):  # type: ignore[no-untyped-def]
         ):
             return False
     return True
+
+
+@internal
+def _fire_one(events, objs, place, grasps, gi):  # type: ignore[no-untyped-def]
+    """Fire the task event of row ``gi``; a released root is marked ``RELEASED``."""
+    task, event = int(grasps[gi, 3]), int(grasps[gi, 4])
+    fire(events, objs, place, task, event)
+    for g in range(grasps.shape[0]):
+        if int(grasps[g, 3]) == task and int(grasps[g, 4]) == event and grasps[g, 7] <= 0.0:
+            objs[int(grasps[g, 5])].g_u = RELEASED
+
+
+@internal
+def _fire_events(events, objs, place, grasps, n, mode):  # type: ignore[no-untyped-def]
+    """Fire the task events of point ``n`` in ``mode``, each once."""
+    for gi in range(grasps.shape[0]):
+        if int(grasps[gi, 0]) == n and int(grasps[gi, 1]) == mode:
+            if _first_of_event(grasps, gi, n):
+                _fire_one(events, objs, place, grasps, gi)
 
 
 @njit(cache=True)
@@ -1005,8 +1123,10 @@ def tangent_kernel(  # type: ignore[no-untyped-def]
     ``beta`` the gains, ``threshold`` the rank threshold of the exact inverse;
     ``gain_cols`` (nt × 3) the column of λI, λF, β of each task in x (−1: fixed);
     ``slopes`` T_n = ∂t_n/∂x (N × n_x). ``zoff`` (per object) the first of the six z rows
-    of a grasped root object (−1: none), ``nz`` their number; ``grasps`` (G × 7 floats:
-    point, mode, s, task, event, object, frame-cache entry) the grasps of the run, fired
+    of a grasped root object (−1: none), ``nz`` their number; ``grasps`` (G × 8 floats:
+    point, mode, s, task, event, object, frame-cache entry, 1 for a grasp or 0 for a
+    release) the grasps and releases of the run (a released object keeps its z rows: they
+    become the motion of its frozen pose), fired
     at the start of their point (mode 1, at q_n) or inside the step before it (mode 0,
     at q_{n−1} + s q̇_{n−1}, the regulation instant moving by the implicit function
     theorem); ``grasp_fix`` (G × nv × n_x) moves a grasp at a point where events meet to
@@ -1034,6 +1154,7 @@ def tangent_kernel(  # type: ignore[no-untyped-def]
     Bm = np.zeros((nv, nx))
     dV = np.zeros((nv, nx))
     DG = np.zeros((max(grasps.shape[0], 1), nv, nx))
+    Xi = np.zeros((6, nx))
     LX = np.zeros((nt + 1, mmax, ny))
     LJ = np.zeros((nt, mmax, nv))
     LA = np.zeros((nt, mmax, nv))
@@ -1055,11 +1176,11 @@ def tangent_kernel(  # type: ignore[no-untyped-def]
     Bw = np.zeros((max(mmax, 1), nv))
     G = np.zeros((max(mmax, 1), max(mmax, 1)))
     wk = np.zeros((8, max(mmax, 1), max(nv, mmax)))
-    dJf = np.zeros((6, nv))
     DW = np.zeros((3, nv))
-    GX = np.zeros((nt, 3, nv))
+    GX = np.zeros((nt + 1, 3, ny))
     GY = np.zeros((nt + 1, 3, ny))
-    GDV = np.zeros((nt, 3, nv))
+    GDV = np.zeros((nt + 1, 3, ny))
+    GT = np.zeros((nt + 1, 3, ny))
     geo = np.zeros((nt + 1, 13))
     SP = np.zeros((n_slot, 12))
     SJ = np.zeros((n_slot, 6, ny))
@@ -1081,17 +1202,13 @@ def tangent_kernel(  # type: ignore[no-untyped-def]
                 Q[c, col] += corr_vec[i, c]
         q = q_log[n]
         update_frame_cache(tree, used_fids, q, C.oR, C.op, C.place, C.jac, yes)
-        for gi in range(n_grasp):  # grasps at q_n, at their event's own sub-point
+        for gi in range(n_grasp):  # grasps and releases at q_n, at their own sub-point
             if int(grasps[gi, 0]) == n and int(grasps[gi, 1]) == 1:
-                D = DG[gi]
                 for c in range(nv):
                     for x in range(nx):
-                        D[c, x] = Q[c, x] + grasp_fix[gi, c, x]
-                _grasp_seed(
-                    objs, C.place, C.jac, int(grasps[gi, 5]), int(grasps[gi, 6]), zoff, D, Q
-                )
-                if _first_of_event(grasps, gi, n):
-                    fire(T.events, objs, C.place, int(grasps[gi, 3]), int(grasps[gi, 4]))
+                        DG[gi, c, x] = Q[c, x] + grasp_fix[gi, c, x]
+        _event_seeds(objs, C.place, C.jac, zoff, OG, OT, grasps, n, 1, DG, Q, Jpt, Xi)
+        _fire_events(T.events, objs, C.place, grasps, n, 1)
         for k in range(nt):
             W.active[k] = act_log[n, k]
         st, _ = _compute_all(T, objs, C, W, q)
@@ -1100,11 +1217,10 @@ def tangent_kernel(  # type: ignore[no-untyped-def]
         for c in range(ny):
             depends[c] = False
         for o in range(n_obj):
-            if objs[o].held and objs[o].root == o:
+            if objs[o].root == o and (objs[o].held or objs[o].g_u == RELEASED):
                 _held_setup(objs, C.place, C.jac, o, OG, OT)
-                if zoff[o] >= 0:
-                    for c in range(6):
-                        depends[zoff[o] + c] = True
+                for c in range(6):
+                    depends[zoff[o] + c] = True
         # -- the stack's levels and the primal solve --------------------------------------
         L = 0
         for k in range(nt):
@@ -1118,18 +1234,30 @@ def tangent_kernel(  # type: ignore[no-untyped-def]
             k = Lk[i]
             tk = tasks[k]
             m = dims[i]
-            _task_ext(T, objs, C.place, C.jac, zoff, OG, OT, SP, SJ, W, k, LX[i], GY[i], geo[i])
+            _task_ext(
+                T,
+                objs,
+                C.place,
+                C.jac,
+                zoff,
+                OG,
+                OT,
+                SP,
+                SJ,
+                W,
+                k,
+                LX[i],
+                GX[i],
+                GY[i],
+                GDV[i],
+                GT[i],
+                geo[i],
+            )
             for a in range(m):
                 for c in range(nv):
                     LJ[i, a, c] = LX[i, a, c]
                     if LX[i, a, c] != 0.0:
                         depends[c] = True
-            if tk.type == TASK_GAZE:  # at a point, or at a frame that does not move
-                u = T.frames[tk.frame].u
-                pt = (tk.pos[0], tk.pos[1], tk.pos[2])
-                if tk.look >= 0:
-                    _, pt = slot_pose(T.frames, objs, C.place, tk.look)
-                _gaze_setup(tk, C.place, u, C.jac[u], pt, GX[i], GY[i], GDV[i], geo[i])
             lm, dln, dli, dlf, dlb = _gain(li[k], lf[k], beta[k], W.norms[k])
             lam[i, 0] = lm
             lam[i, 1] = dln
@@ -1203,10 +1331,25 @@ def tangent_kernel(  # type: ignore[no-untyped-def]
                     _frame_dJ(tk, SP, SJ, SdJ, LX[i], GY[i], geo[i], j, DW, dJ[i])
                 elif tk.type == TASK_HINGE:
                     _hinge_dJ(tk, objs, C.place, C.jac, OG, HdJ, Hth, GY[i], geo[i], j, DW, dJ[i])
-                elif j < nv:
-                    u = T.frames[tk.frame].u
-                    frame_hessian_column(C.jac[u], j, dJf)
-                    _gaze_dJ(tk, C.place, u, j, GX[i], GY[i], GDV[i], geo[i], dJf, dJ[i])
+                elif tk.type == TASK_GAZE:
+                    _slot_dJ(T.frames, objs, zoff, tk.frame, j, SP, SJ, OT, HdJ, Hth, SdJ[tk.frame])
+                    look = max(tk.look, 0)
+                    if tk.look >= 0:
+                        _slot_dJ(T.frames, objs, zoff, look, j, SP, SJ, OT, HdJ, Hth, SdJ[look])
+                    _gaze_dJ(
+                        tk,
+                        SP[tk.frame],
+                        j,
+                        GX[i],
+                        GY[i],
+                        GDV[i],
+                        GT[i],
+                        geo[i],
+                        SdJ[tk.frame],
+                        SdJ[look],
+                        tk.look >= 0,
+                        dJ[i],
+                    )
                 else:
                     for a in range(m):
                         for c in range(nv):
@@ -1273,12 +1416,24 @@ def tangent_kernel(  # type: ignore[no-untyped-def]
                 continue
             if kind == REQUEST_ERROR:
                 k = idx
-                if tasks[k].type == TASK_GAZE:  # its Jacobian, also out of the stack
-                    st = task_error(tasks, T.frames, objs, C.place, C.jac, k, yes, W.E, W.JJ, W.Jw)
-                    if st != STATUS_OK:
-                        return st, n
                 _task_ext(
-                    T, objs, C.place, C.jac, zoff, OG, OT, SP, SJ, W, k, LX[nt], GY[nt], geo[nt]
+                    T,
+                    objs,
+                    C.place,
+                    C.jac,
+                    zoff,
+                    OG,
+                    OT,
+                    SP,
+                    SJ,
+                    W,
+                    k,
+                    LX[nt],
+                    GX[nt],
+                    GY[nt],
+                    GDV[nt],
+                    GT[nt],
+                    geo[nt],
                 )
                 _norm_gradient(W.E[k], LX[nt], tasks[k].dim, W.norms[k], g)
             elif kind == REQUEST_OBJECT:
@@ -1327,7 +1482,23 @@ def tangent_kernel(  # type: ignore[no-untyped-def]
                     return st, n
             nk = _norm(W.E[kk], tk.dim)
             _task_ext(
-                T, objs, C2.place, C2.jac, zoff, OG, OT, SP, SJ, W, kk, LX[nt], GY[nt], geo[nt]
+                T,
+                objs,
+                C2.place,
+                C2.jac,
+                zoff,
+                OG,
+                OT,
+                SP,
+                SJ,
+                W,
+                kk,
+                LX[nt],
+                GX[nt],
+                GY[nt],
+                GDV[nt],
+                GT[nt],
+                geo[nt],
             )
             _norm_gradient(W.E[kk], LX[nt], tk.dim, nk, gy)
             gv = 0.0
@@ -1343,7 +1514,7 @@ def tangent_kernel(  # type: ignore[no-untyped-def]
                     alpha = -s_ / gv
                     for c in range(nv):
                         D[c, x] += alpha * qd[c]
-        for gi in range(n_grasp):
+        for gi in range(n_grasp):  # seeds, each at its own q(tR), then the events
             if int(grasps[gi, 0]) != n + 1 or int(grasps[gi, 1]) != 0:
                 continue
             qd = qd_log[n]
@@ -1351,11 +1522,21 @@ def tangent_kernel(  # type: ignore[no-untyped-def]
             for c in range(nv):
                 qR[c] = q[c] + grasps[gi, 2] * qd[c]
             update_frame_cache(tree, used_fids, qR, C2.oR, C2.op, C2.place, C2.jac, yes)
-            _grasp_seed(
-                objs, C2.place, C2.jac, int(grasps[gi, 5]), int(grasps[gi, 6]), zoff, DG[gi], Q
-            )
+            o = int(grasps[gi, 5])
+            if grasps[gi, 7] > 0.0:
+                _grasp_seed(objs, C2.place, C2.jac, o, int(grasps[gi, 6]), zoff, DG[gi], Q)
+            else:
+                _release_seed(objs, C2.place, C2.jac, o, zoff, OG, OT, DG[gi], Q, Jpt, Xi)
+        for gi in range(n_grasp):
+            if int(grasps[gi, 0]) != n + 1 or int(grasps[gi, 1]) != 0:
+                continue
             if _first_of_event(grasps, gi, n + 1):
-                fire(T.events, objs, C2.place, int(grasps[gi, 3]), int(grasps[gi, 4]))
+                qd = qd_log[n]
+                qR = W.q_probe
+                for c in range(nv):
+                    qR[c] = q[c] + grasps[gi, 2] * qd[c]
+                update_frame_cache(tree, used_fids, qR, C2.oR, C2.op, C2.place, C2.jac, yes)
+                _fire_one(T.events, objs, C2.place, grasps, gi)
         # -- the step -----------------------------------------------------------------------
         if n < N - 1:
             h = t[n + 1] - t[n]
