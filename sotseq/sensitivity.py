@@ -33,12 +33,9 @@ a point in or out of the task's stack time). A maximum tied between two points o
 takes the first. With a rank-deficient level, the derivative is that of the inverse at
 constant rank (singular values below the threshold are treated as zero).
 
-Covered missions: joint, position, orientation, pose, relative and hinge tasks on any
-frames (robot frames, fixed frames, object frames, held or hinged, the fridge's), and gaze
-tasks from a robot frame at a point or at a frame that does not move; objects grasped at an
-entry, a regulation or a removal and held until the end. Others (a gaze at or from a
-frame that moves, an object released before the end) raise
-:class:`~sotseq.errors.SotseqError` naming what is not covered (use finite differences).
+Every mission is covered: every task type on any frame (robot frames, fixed frames, object
+frames, held, hinged or released), objects grasped and released at entries, regulations
+and removals, collisions with them, hinge ranges and grasp gaps.
 """
 
 from __future__ import annotations

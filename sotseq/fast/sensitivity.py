@@ -34,10 +34,9 @@ rank (Golub and Pereyra):
 with A = J_i P_{i−1}, P_{i−1} = I − Σ_{l<i} A_l⁺ A_l, so that only m_i × nv products are
 needed per level and direction.
 
-Covered: joint, position, orientation, pose and relative tasks on any frames (robot, fixed,
-object frames, held or hinged), hinge tasks, and gaze tasks from a robot frame at a point
-or at a frame that does not move. :mod:`sotseq.sensitivity` refuses the rest (a gaze at
-or from a frame that moves, an object released before the end).
+A released object keeps its z rows: at the release they become the motion of its frozen
+pose (a twist; for a hinged object, its angle), so that frames on it stay differentiable.
+Every task type is covered, on any frame: robot, fixed, object (held, hinged, released).
 """
 
 from __future__ import annotations
