@@ -570,7 +570,10 @@ def _switching(
             moves = []  # (σ_{g+1} − σ_g) q̇^(g), g = 0 .. K−2
             for g in range(levels.size - 1):
                 active = _active_after(result, n, src, group, g)
-                moves.append((levels[g + 1] - levels[g]) * work.velocity(n, active))
+                fired = frozenset(
+                    (s[0], s[1]) for s, grp in zip(src, group, strict=True) if grp <= g
+                )
+                moves.append((levels[g + 1] - levels[g]) * work.velocity(n, active, fired))
             span = levels[-1] - levels[0]
             corrections.append((n, c, np.sum(moves, axis=0) - span * v_prev))
             # from the last sub-point back to each group's
@@ -777,7 +780,11 @@ def _collision_requests(
 
 
 class _VelocityWork:
-    """q̇ at a point of a run with another stack (the sub-steps of a switching point)."""
+    """q̇ at a point of a run with another stack (the sub-steps of a switching point).
+
+    The objects are those of the sub-step: every grasp and release before the point, and
+    those of the point's events already applied in it (``fired``).
+    """
 
     def __init__(self, problem: Problem, sched: Schedule, result: SimulationResult) -> None:
         self.model = fast_model(problem.mission)
@@ -785,41 +792,61 @@ class _VelocityWork:
         self.enc = enc
         self.C = _frame_cache(enc, self.model.nv)
         self.W, self.V = _new_work(enc, self.model.nv)
-        self.objs = enc.objects.copy()
+        self.base = enc.objects.copy()  # after the events before the point being asked
         self.sched = sched
         self.result = result
-        self._cache: dict[tuple[int, bytes], np.ndarray] = {}
-        self._grasps = _grasps(problem.mission, result).tolist()  # replayed in point order
+        self._cache: dict[tuple[int, bytes, frozenset[tuple[str, int]]], np.ndarray] = {}
+        self._rows = _grasps(problem.mission, result).tolist()  # replayed in point order
 
-    def velocity(self, n: int, active: np.ndarray) -> np.ndarray:
-        """q̇ at point n with the stack ``active`` (cached)."""
-        key = (n, active.tobytes())
+    def velocity(
+        self, n: int, active: np.ndarray, fired: frozenset[tuple[str, int]] = frozenset()
+    ) -> np.ndarray:
+        """q̇ at point n with the stack ``active`` (cached).
+
+        ``fired``: the events of point n already applied, (kind, task) with kind "entry"
+        or "removal"; their grasps and releases hold, the others' do not yet.
+        """
+        key = (n, active.tobytes(), fired)
         if key not in self._cache:
-            self._cache[key] = self._velocity(n, active)
+            self._cache[key] = self._velocity(n, active, fired)
         return self._cache[key]
 
-    def _velocity(self, n: int, active: np.ndarray) -> np.ndarray:
+    def _fire(self, objs: np.ndarray, row: list[float]) -> None:
         enc = self.enc
         q, qd = self.result.q, self.result.qd
-        while self._grasps and self._grasps[0][0] <= n:  # the objects held at point n
-            g = self._grasps.pop(0)
-            point, mode, task, event = int(g[0]), int(g[1]), int(g[3]), int(g[4])
-            qR = q[point] if mode == 1 else q[point - 1] + g[2] * qd[point - 1]
-            attach_at(
-                enc.tree,
-                enc.used_fids,
-                self.C,
-                enc.tables.events,
-                self.objs,
-                task,
-                event,
-                np.ascontiguousarray(qR),
-            )
+        point, mode, task, event = int(row[0]), int(row[1]), int(row[3]), int(row[4])
+        qR = q[point] if mode == 1 else q[point - 1] + row[2] * qd[point - 1]
+        attach_at(
+            enc.tree,
+            enc.used_fids,
+            self.C,
+            enc.tables.events,
+            objs,
+            task,
+            event,
+            np.ascontiguousarray(qR),
+        )
+
+    def _velocity(
+        self, n: int, active: np.ndarray, fired: frozenset[tuple[str, int]]
+    ) -> np.ndarray:
+        enc = self.enc
+        while self._rows and self._rows[0][0] < n:  # every event before point n
+            self._fire(self.base, self._rows.pop(0))
+        objs = self.base.copy()
+        names = {EVENT_ENTRY: "entry", EVENT_REMOVAL: "removal", EVENT_REGULATED: "entry"}
+        for row in self._rows:
+            if int(row[0]) != n:
+                break
+            # found on the previous step (before the point's events), or an event of n
+            first = int(row[1]) == 0 or (int(row[4]) == EVENT_REGULATED and row[2] > 0.0)
+            if first or (names[int(row[4])], int(row[3])) in fired:
+                self._fire(objs, row)
         st = velocity_at(
             enc.tree,
             enc.used_fids,
             enc.tables,
-            self.objs,
+            objs,
             self.C,
             self.W,
             self.V,

@@ -418,11 +418,8 @@ def test_grasps_while_the_hand_moves_match_central_differences(can_grasp):
     )
 
 
-def test_releases_and_gazes_at_moving_frames_match_central_differences():
-    """The fast simulator's every-task mission: a door grasped, turned and released (its
-    handle then a still target whose pose depends on the run), a marker carried by the
-    torso between two events, a gaze at the carried can, grasps at entries, regulations
-    and removals."""
+def _every_task_point():
+    """The fast simulator's every-task mission at a point where no events meet."""
     from test_fast_simulator import _all_tasks
 
     mission, sched = _all_tasks()
@@ -438,6 +435,16 @@ def test_releases_and_gazes_at_moving_frames_match_central_differences():
     for name, shift in (("dtI:open_right", 0.0173), ("dtI:posture", 0.0213)):
         x[problem.variable_names.index(name)] += shift
     x[problem.variable_names.index("dtI:reach_handle")] += 0.0317
+    return problem, x
+
+
+def test_releases_and_gazes_at_moving_frames_match_central_differences():
+    """The fast simulator's every-task mission: a door grasped, turned and released (its
+    handle then a still target whose pose depends on the run), a marker carried by the
+    torso between two events, a gaze at the carried can, grasps at entries, regulations
+    and removals."""
+    problem, x = _every_task_point()
+    mission = problem.mission
     run = problem.evaluate(x).result
     door = [o.name for o in mission.objects].index("door")
     turn = mission.task_names.index("turn_door")
@@ -454,6 +461,41 @@ def test_releases_and_gazes_at_moving_frames_match_central_differences():
         problem.variable_names[worst[1]],
         best.max(),
     )
+
+
+def test_a_release_on_a_grid_point_has_the_derivative_towards_later_times():
+    """The door's release at turn_door's removal, moved onto a grid point: a kink. The
+    sub-step that opens when the removal is later still holds the door."""
+    problem, x = _every_task_point()
+    turn = problem.mission.task_names.index("turn_door")
+    k = problem.variable_names.index("dtF:turn_door")
+    run = problem.evaluate(x).result
+    t = run.t[run.removal_index[turn]]
+    x[k] += round(t / problem.dt) * problem.dt - t
+    run = problem.evaluate(x).result
+    n = int(run.removal_index[turn])
+    assert abs(run.t[n] - round(run.t[n] / problem.dt) * problem.dt) < 1e-12
+    J = ExactGradient(workers=1).raw(problem, x)
+
+    def values(z):
+        return np.array([c.value for c in problem.evaluate(z).constraints])
+
+    h = 1e-7
+    e = np.zeros_like(x)
+    e[k] = h
+    v0 = values(x)
+    right, left = (values(x + e) - v0) / h, (v0 - values(x - e)) / h
+    keep = np.array(["@" not in c and "velocity" not in c for c in problem.constraint_names])
+    scale = np.abs(J).max(axis=1) + 1e-9
+    assert np.max(np.abs(right - left)[keep] / np.maximum(np.abs(right), scale)[keep]) > 1e-2
+    err = np.abs(right - J[:, k]) / np.maximum(np.abs(right), scale)
+    assert err[keep].max() <= 1e-4
+    points = np.array([n + 30, run.t.size - 1])
+    S = state_sensitivity(problem, x, points)[:, :, k]
+    later = problem.evaluate(x + e).result
+    idx = np.array([np.searchsorted(later.t, run.t[n + 30] - 1e-12), later.t.size - 1])
+    fd = (later.q[idx] - run.q[points]) / h
+    assert np.abs(S - fd).max() <= 1e-5 * np.abs(fd).max()
 
 
 def test_held_and_hinged_objects_match_central_differences():

@@ -1061,12 +1061,17 @@ def _first_of_event(grasps, gi, n):  # type: ignore[no-untyped-def]
 
 @internal
 def _fire_one(events, objs, place, grasps, gi):  # type: ignore[no-untyped-def]
-    """Fire the task event of row ``gi``; a released root is marked ``RELEASED``."""
+    """Fire the task event of row ``gi``; a root it releases is marked ``RELEASED``."""
     task, event = int(grasps[gi, 3]), int(grasps[gi, 4])
+    held = np.zeros(objs.shape[0], dtype=np.bool_)  # a release of what nobody holds: no-op
+    for o in range(objs.shape[0]):
+        held[o] = objs[o].held
     fire(events, objs, place, task, event)
     for g in range(grasps.shape[0]):
         if int(grasps[g, 3]) == task and int(grasps[g, 4]) == event and grasps[g, 7] <= 0.0:
-            objs[int(grasps[g, 5])].g_u = RELEASED
+            o = int(grasps[g, 5])
+            if held[o] and not objs[o].held:
+                objs[o].g_u = RELEASED
 
 
 @internal
