@@ -801,13 +801,26 @@ def _event_seeds(objs, place, jac, zoff, OG, OT, grasps, n, mode, DG, Q, Jx, Xi)
     The seeds read the objects as they are: the caller fires the events afterwards.
     """
     for gi in range(grasps.shape[0]):
-        if int(grasps[gi, 0]) != n or int(grasps[gi, 1]) != mode:
-            continue
-        o = int(grasps[gi, 5])
-        if grasps[gi, 7] > 0.0:
-            _grasp_seed(objs, place, jac, o, int(grasps[gi, 6]), zoff, DG[gi], Q)
-        else:
-            _release_seed(objs, place, jac, o, zoff, OG, OT, DG[gi], Q, Jx, Xi)
+        if int(grasps[gi, 0]) == n and int(grasps[gi, 1]) == mode:
+            _seed_row(objs, place, jac, zoff, OG, OT, grasps, gi, DG, Q, Jx, Xi)
+
+
+@internal
+def _seed_row(objs, place, jac, zoff, OG, OT, grasps, gi, DG, Q, Jx, Xi):  # type: ignore[no-untyped-def]
+    """Seed the Z rows of grasp or release ``gi`` (robot at ``place``), ∂q/∂x = ``DG[gi]``."""
+    o = int(grasps[gi, 5])
+    if grasps[gi, 7] > 0.0:
+        _grasp_seed(objs, place, jac, o, int(grasps[gi, 6]), zoff, DG[gi], Q)
+    else:
+        _release_seed(objs, place, jac, o, zoff, OG, OT, DG[gi], Q, Jx, Xi)
+
+
+@internal
+def _probe_at(tree, used_fids, C2, qR, q, qd, s):  # type: ignore[no-untyped-def]
+    """``C2`` (with Jacobians) at qR = q + s q̇, a point on a step's line."""
+    for c in range(q.shape[0]):
+        qR[c] = q[c] + s * qd[c]
+    update_frame_cache(tree, used_fids, qR, C2.oR, C2.op, C2.place, C2.jac, np.bool_(True))
 
 
 @njit(cache=True)
@@ -1010,6 +1023,15 @@ def _norm_gradient(E, LX, m, nk, g):  # type: ignore[no-untyped-def]
             if f != 0.0:
                 for c in range(g.shape[0]):
                     g[c] += f * LX[a, c]
+
+
+@internal
+def _error_gradient(  # type: ignore[no-untyped-def]
+    T, objs, place, jac, zoff, OG, OT, SP, SJ, W, k, nk, LX, GX, GY, GDV, GT, geo, g
+):
+    """∂‖e_k‖/∂y into ``g`` (norm ``nk``, ``W.E[k]`` at ``place``); the rest is workspace."""
+    _task_ext(T, objs, place, jac, zoff, OG, OT, SP, SJ, W, k, LX, GX, GY, GDV, GT, geo)
+    _norm_gradient(W.E[k], LX, T.tasks[k].dim, nk, g)
 
 
 @internal
@@ -1419,8 +1441,7 @@ def tangent_kernel(  # type: ignore[no-untyped-def]
                     out[row, x] += coef * dV[idx, x]
                 continue
             if kind == REQUEST_ERROR:
-                k = idx
-                _task_ext(
+                _error_gradient(
                     T,
                     objs,
                     C.place,
@@ -1431,15 +1452,16 @@ def tangent_kernel(  # type: ignore[no-untyped-def]
                     SP,
                     SJ,
                     W,
-                    k,
+                    idx,
+                    W.norms[idx],
                     LX[nt],
                     GX[nt],
                     GY[nt],
                     GDV[nt],
                     GT[nt],
                     geo[nt],
+                    g,
                 )
-                _norm_gradient(W.E[k], LX[nt], tasks[k].dim, W.norms[k], g)
             elif kind == REQUEST_OBJECT:
                 geo_r = req_geo[idx]
                 _point_jacobian(objs, C.place, C.jac, zoff, int(geo_r[0]), geo_r[4:7], OT, Jpt)
@@ -1459,16 +1481,14 @@ def tangent_kernel(  # type: ignore[no-untyped-def]
                         out[row, x] += gc * Q[c, x]
         # -- grasps inside the coming step, at q(tR) on its line: every ∂q(tR)/∂x with the
         # objects as they are (the simulator finds every root of the step first), then fire
+        qd = qd_log[n]
         for gi in range(n_grasp):
             if int(grasps[gi, 0]) != n + 1 or int(grasps[gi, 1]) != 0:
                 continue
             s = grasps[gi, 2]
             kk = int(grasps[gi, 3])
-            qd = qd_log[n]
             qR = W.q_probe
-            for c in range(nv):
-                qR[c] = q[c] + s * qd[c]
-            update_frame_cache(tree, used_fids, qR, C2.oR, C2.op, C2.place, C2.jac, yes)
+            _probe_at(tree, used_fids, C2, qR, q, qd, s)
             D = DG[gi]
             for c in range(nv):
                 for x in range(nx):
@@ -1484,8 +1504,7 @@ def tangent_kernel(  # type: ignore[no-untyped-def]
                 st = task_error(tasks, T.frames, objs, C2.place, C2.jac, kk, yes, W.E, W.JJ, W.Jw)
                 if st != STATUS_OK:
                     return st, n
-            nk = _norm(W.E[kk], tk.dim)
-            _task_ext(
+            _error_gradient(
                 T,
                 objs,
                 C2.place,
@@ -1497,14 +1516,15 @@ def tangent_kernel(  # type: ignore[no-untyped-def]
                 SJ,
                 W,
                 kk,
+                _norm(W.E[kk], tk.dim),
                 LX[nt],
                 GX[nt],
                 GY[nt],
                 GDV[nt],
                 GT[nt],
                 geo[nt],
+                gy,
             )
-            _norm_gradient(W.E[kk], LX[nt], tk.dim, nk, gy)
             gv = 0.0
             for c in range(nv):
                 gv += gy[c] * qd[c]
@@ -1519,28 +1539,14 @@ def tangent_kernel(  # type: ignore[no-untyped-def]
                     for c in range(nv):
                         D[c, x] += alpha * qd[c]
         for gi in range(n_grasp):  # seeds, each at its own q(tR), then the events
-            if int(grasps[gi, 0]) != n + 1 or int(grasps[gi, 1]) != 0:
-                continue
-            qd = qd_log[n]
-            qR = W.q_probe
-            for c in range(nv):
-                qR[c] = q[c] + grasps[gi, 2] * qd[c]
-            update_frame_cache(tree, used_fids, qR, C2.oR, C2.op, C2.place, C2.jac, yes)
-            o = int(grasps[gi, 5])
-            if grasps[gi, 7] > 0.0:
-                _grasp_seed(objs, C2.place, C2.jac, o, int(grasps[gi, 6]), zoff, DG[gi], Q)
-            else:
-                _release_seed(objs, C2.place, C2.jac, o, zoff, OG, OT, DG[gi], Q, Jpt, Xi)
+            if int(grasps[gi, 0]) == n + 1 and int(grasps[gi, 1]) == 0:
+                _probe_at(tree, used_fids, C2, W.q_probe, q, qd, grasps[gi, 2])
+                _seed_row(objs, C2.place, C2.jac, zoff, OG, OT, grasps, gi, DG, Q, Jpt, Xi)
         for gi in range(n_grasp):
-            if int(grasps[gi, 0]) != n + 1 or int(grasps[gi, 1]) != 0:
-                continue
-            if _first_of_event(grasps, gi, n + 1):
-                qd = qd_log[n]
-                qR = W.q_probe
-                for c in range(nv):
-                    qR[c] = q[c] + grasps[gi, 2] * qd[c]
-                update_frame_cache(tree, used_fids, qR, C2.oR, C2.op, C2.place, C2.jac, yes)
-                _fire_one(T.events, objs, C2.place, grasps, gi)
+            if int(grasps[gi, 0]) == n + 1 and int(grasps[gi, 1]) == 0:
+                if _first_of_event(grasps, gi, n + 1):
+                    _probe_at(tree, used_fids, C2, W.q_probe, q, qd, grasps[gi, 2])
+                    _fire_one(T.events, objs, C2.place, grasps, gi)
         # -- the step -----------------------------------------------------------------------
         if n < N - 1:
             h = t[n + 1] - t[n]
