@@ -178,30 +178,7 @@ def test_exact_constraint_jacobian_matches_central_differences(case, request):
     J = grad.raw(problem, x)
     assert J.shape == (problem.n_constraints, problem.n_variables)
     np.testing.assert_allclose(grad(problem, x), J / problem.scale[:, None])
-
-    def values(z):
-        return np.array([c.value for c in problem.evaluate(z).constraints])
-
-    v0 = values(x)
-    row_scale = np.abs(J).max(axis=1, keepdims=True) + 1e-12
-    best = np.full(J.shape, np.inf)
-    for h in (1e-5, 1e-6):  # several step sizes: below a step the objective is rough
-        for k, name in enumerate(problem.variable_names):
-            step = h * max(1.0, abs(x[k])) if name.startswith(("lambda", "beta")) else h
-            e = np.zeros_like(x)
-            e[k] = step
-            if x[k] - step < problem.lower[k]:  # at a bound (an entry at t = 0): one-sided
-                fd = (values(x + e) - v0) / step
-            else:
-                fd = (values(x + e) - values(x - e)) / (2 * step)
-            err = np.abs(fd - J[:, k]) / np.maximum(np.abs(fd), row_scale[:, 0])
-            best[:, k] = np.minimum(best[:, k], err)
-    worst = np.unravel_index(np.argmax(best), best.shape)
-    assert best.max() <= 1e-4, (
-        problem.constraint_names[worst[0]],
-        problem.variable_names[worst[1]],
-        best.max(),
-    )
+    _assert_matches_central_differences(problem, x, J, (1e-5, 1e-6), floor=1e-12)
 
 
 def test_at_meeting_events_the_derivative_is_the_one_towards_later_times():
@@ -253,17 +230,21 @@ def test_slsqp_with_exact_gradients_beats_the_baseline():
     assert result.schedule.duration < 0.6 * problem.x0[problem.end_index]
 
 
-def _max_relative_error(problem, x, J, steps):
-    """Per entry, the smallest relative error of J against central differences."""
+def _assert_matches_central_differences(problem, x, J, steps, floor=1e-6):
+    """Every entry of J agrees to 1e-4 with central differences at one of ``steps``.
+
+    Relative to the entry, or to its row's largest derivative, at least ``floor`` (rows
+    whose derivative is zero: round-off of the differences is not an error). At a bound
+    (an entry at t = 0) the difference is one-sided.
+    """
 
     def values(z):
         return np.array([c.value for c in problem.evaluate(z).constraints])
 
     v0 = values(x)
-    # rows whose derivative is zero: round-off of the differences is not an error
-    row_scale = np.maximum(np.abs(J).max(axis=1), 1e-6)
+    row_scale = np.maximum(np.abs(J).max(axis=1), floor)
     best = np.full(J.shape, np.inf)
-    for h in steps:
+    for h in steps:  # several step sizes: below a step the objective is rough
         for k, name in enumerate(problem.variable_names):
             if np.all(best[:, k] <= 1e-4):
                 continue  # an earlier step size already agrees
@@ -276,7 +257,12 @@ def _max_relative_error(problem, x, J, steps):
                 fd = (values(x + e) - values(x - e)) / (2 * step)
             err = np.abs(fd - J[:, k]) / np.maximum(np.abs(fd), row_scale)
             best[:, k] = np.minimum(best[:, k], err)
-    return best
+    worst = np.unravel_index(np.argmax(best), best.shape)
+    assert best.max() <= 1e-4, (
+        problem.constraint_names[worst[0]],
+        problem.variable_names[worst[1]],
+        best.max(),
+    )
 
 
 def _carry_mission(can_grasp="close_right.regulated"):
@@ -409,13 +395,7 @@ def test_grasps_while_the_hand_moves_match_central_differences(can_grasp):
     assert run.t[run.entry_index[reach]] < tR < run.t[run.removal_index[reach]]
     assert np.ptp(run.hinge_angles[:, 0]) > 0.2  # the door turns
     J = ExactGradient(workers=1).raw(problem, x)
-    best = _max_relative_error(problem, x, J, (1e-6, 1e-5))
-    worst = np.unravel_index(np.argmax(best), best.shape)
-    assert best.max() <= 1e-4, (
-        problem.constraint_names[worst[0]],
-        problem.variable_names[worst[1]],
-        best.max(),
-    )
+    _assert_matches_central_differences(problem, x, J, (1e-6, 1e-5))
 
 
 def _every_task_point():
@@ -454,13 +434,7 @@ def test_releases_and_gazes_at_moving_frames_match_central_differences():
     J = ExactGradient(workers=1).raw(problem, x)
     # a velocity limit has a kink within 1e-6 of this point (left and right differences
     # agree with J only below it): hence the third step size
-    best = _max_relative_error(problem, x, J, (1e-6, 1e-5, 1e-7))
-    worst = np.unravel_index(np.argmax(best), best.shape)
-    assert best.max() <= 1e-4, (
-        problem.constraint_names[worst[0]],
-        problem.variable_names[worst[1]],
-        best.max(),
-    )
+    _assert_matches_central_differences(problem, x, J, (1e-6, 1e-5, 1e-7))
 
 
 def test_a_release_on_a_grid_point_has_the_derivative_towards_later_times():
@@ -511,10 +485,4 @@ def test_held_and_hinged_objects_match_central_differences():
     can = [o.name for o in problem.mission.objects].index("can")
     assert np.ptp(run.result.object_poses[:, can, 2, 3]) > 0.04  # the can is lifted
     J = ExactGradient(workers=1).raw(problem, x)
-    best = _max_relative_error(problem, x, J, (1e-6, 1e-5))
-    worst = np.unravel_index(np.argmax(best), best.shape)
-    assert best.max() <= 1e-4, (
-        problem.constraint_names[worst[0]],
-        problem.variable_names[worst[1]],
-        best.max(),
-    )
+    _assert_matches_central_differences(problem, x, J, (1e-6, 1e-5))
