@@ -75,6 +75,11 @@ from sotseq.stack import RANK_THRESHOLD
 __all__ = ["ExactGradient", "schedule_slopes", "state_sensitivity"]
 
 
+#: The point event a grasp or release of each task event belongs to, as ``_switching``
+#: names them (a regulation fired at a point is one found at the task's entry).
+_EVENT_KIND = {EVENT_ENTRY: "entry", EVENT_REMOVAL: "removal", EVENT_REGULATED: "entry"}
+
+
 def _moving_roots(mission: Mission) -> set[int]:
     """Objects (indices) that a hand grasps: the roots whose pose depends on q."""
     return {o for o, obj in enumerate(mission.objects) if obj.attach is not None}
@@ -83,9 +88,10 @@ def _moving_roots(mission: Mission) -> set[int]:
 def _grasp_offsets(mission: Mission, nv: int) -> tuple[np.ndarray, int]:
     """First z row of each grasped root (−1: none) in y = (q, z), and the number of z rows."""
     zoff = np.full(len(mission.objects), -1, dtype=np.int64)
-    for i, o in enumerate(sorted(_moving_roots(mission))):
+    roots = sorted(_moving_roots(mission))
+    for i, o in enumerate(roots):
         zoff[o] = nv + 6 * i
-    return zoff, 6 * len(_moving_roots(mission))
+    return zoff, 6 * len(roots)
 
 
 def _grasps(mission: Mission, result: SimulationResult) -> np.ndarray:
@@ -495,6 +501,7 @@ class _Switching:
         stage: Per event ``(point, kind, task)`` and column, the correction from the last
             sub-point back to the event's own.
         subpoints: Per point and column, that correction for every sub-point, first to last.
+        grasps: The grasps and releases of the run (:func:`_grasps`).
     """
 
     slopes: np.ndarray
@@ -502,6 +509,7 @@ class _Switching:
     corrections: list[tuple[int, int, np.ndarray]]
     stage: dict[tuple[int, str, int], dict[int, np.ndarray]]
     subpoints: dict[int, dict[int, list[np.ndarray]]]
+    grasps: np.ndarray
 
 
 def _switching(
@@ -544,7 +552,8 @@ def _switching(
     corrections: list[tuple[int, int, np.ndarray]] = []
     stage: dict[tuple[int, str, int], dict[int, np.ndarray]] = {}
     subpoints: dict[int, dict[int, list[np.ndarray]]] = {}
-    work = _VelocityWork(problem, sched, result)
+    grasps = _grasps(problem.mission, result)
+    work = _VelocityWork(problem, sched, result, grasps)
     dt = result.dt
     for n, src in sorted(sources.items()):
         anchored = n < N - 1 and abs(round(t[n] / dt) * dt - t[n]) <= MERGE_TOLERANCE
@@ -582,7 +591,7 @@ def _switching(
             for s, g in zip(src, group, strict=True):
                 if g < levels.size - 1:
                     stage.setdefault((n, s[0], s[1]), {})[c] = back[g]
-    return _Switching(slopes, first, corrections, stage, subpoints)
+    return _Switching(slopes, first, corrections, stage, subpoints, grasps)
 
 
 def _run(
@@ -604,7 +613,6 @@ def _run(
     N = result.t.size
     nv = result.q.shape[1]
     zoff, nz = _grasp_offsets(problem.mission, nv)
-    grasps = _grasps(problem.mission, result)
     ptr, kind_a, index_a, coef_a, row_a, vec_a, geo_a, order = req.arrays(N, nv + nz)
     position = np.empty(len(order), dtype=np.int64)
     position[order] = np.arange(len(order))
@@ -637,8 +645,8 @@ def _run(
         sw.slopes,
         zoff,
         nz,
-        grasps,
-        _grasp_fixes(grasps, sw, nv, problem.n_variables),
+        sw.grasps,
+        _grasp_fixes(sw, nv, problem.n_variables),
         corr_ptr,
         corr_col,
         corr_vec,
@@ -657,16 +665,15 @@ def _run(
     return out, req_g, position
 
 
-def _grasp_fixes(grasps: np.ndarray, sw: _Switching, nv: int, nx: int) -> np.ndarray:
+def _grasp_fixes(sw: _Switching, nv: int, nx: int) -> np.ndarray:
     """Per grasp at a point (mode 1), the correction back to its own sub-point (G × nv × n_x).
 
     The kernel holds the state of the point's last sub-point; a grasp fired by an event
     of an earlier group of slopes, or by a regulation found on the previous step (before
     the point's events), sees an earlier one.
     """
-    fix = np.zeros((len(grasps), nv, nx))
-    names = {EVENT_ENTRY: "entry", EVENT_REMOVAL: "removal", EVENT_REGULATED: "entry"}
-    for g, (n, mode, s, task, event, *_) in enumerate(grasps.tolist()):
+    fix = np.zeros((len(sw.grasps), nv, nx))
+    for g, (n, mode, s, task, event, *_) in enumerate(sw.grasps.tolist()):
         if mode != 1:
             continue
         n, task, event = int(n), int(task), int(event)
@@ -674,7 +681,7 @@ def _grasp_fixes(grasps: np.ndarray, sw: _Switching, nv: int, nx: int) -> np.nda
             for c, fixes in sw.subpoints.get(n, {}).items():
                 fix[g, :, c] = fixes[0]
             continue
-        for c, vec in sw.stage.get((n, names[event], task), {}).items():
+        for c, vec in sw.stage.get((n, _EVENT_KIND[event], task), {}).items():
             fix[g, :, c] = vec
     return fix
 
@@ -786,7 +793,9 @@ class _VelocityWork:
     those of the point's events already applied in it (``fired``).
     """
 
-    def __init__(self, problem: Problem, sched: Schedule, result: SimulationResult) -> None:
+    def __init__(
+        self, problem: Problem, sched: Schedule, result: SimulationResult, grasps: np.ndarray
+    ) -> None:
         self.model = fast_model(problem.mission)
         enc = self.model.encoded
         self.enc = enc
@@ -796,7 +805,7 @@ class _VelocityWork:
         self.sched = sched
         self.result = result
         self._cache: dict[tuple[int, bytes, frozenset[tuple[str, int]]], np.ndarray] = {}
-        self._rows = _grasps(problem.mission, result).tolist()  # replayed in point order
+        self._rows = grasps.tolist()  # replayed in point order
 
     def velocity(
         self, n: int, active: np.ndarray, fired: frozenset[tuple[str, int]] = frozenset()
@@ -834,13 +843,12 @@ class _VelocityWork:
         while self._rows and self._rows[0][0] < n:  # every event before point n
             self._fire(self.base, self._rows.pop(0))
         objs = self.base.copy()
-        names = {EVENT_ENTRY: "entry", EVENT_REMOVAL: "removal", EVENT_REGULATED: "entry"}
         for row in self._rows:
             if int(row[0]) != n:
                 break
             # found on the previous step (before the point's events), or an event of n
             first = int(row[1]) == 0 or (int(row[4]) == EVENT_REGULATED and row[2] > 0.0)
-            if first or (names[int(row[4])], int(row[3])) in fired:
+            if first or (_EVENT_KIND[int(row[4])], int(row[3])) in fired:
                 self._fire(objs, row)
         st = velocity_at(
             enc.tree,
