@@ -87,6 +87,26 @@ def get_argument_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--max-iter", type=int, default=40, help="search iterations at most")
     p.add_argument("--workers", type=int, help="processes for simulations in parallel")
+
+    p = sub.add_parser(
+        "export",
+        help="write a run as a ROS 2 bag, a JointTrajectory (YAML) or a CSV",
+        description="Export the run folder written by simulate, baseline, optimize or demo. "
+        "rosbag2: a bag folder (MCAP storage) with /joint_states (sensor_msgs/JointState, "
+        "free and locked joints), /tf (every object's pose in 'world'), /tf_static (the "
+        "robot's root link) and /sotseq/events (std_msgs/String, one JSON line per entry, "
+        "regulation, removal, grasp, release). trajectory: one "
+        "trajectory_msgs/JointTrajectory as YAML, as 'ros2 topic pub' takes it (default "
+        "100 Hz). csv: time, then each joint's position, then each one's velocity. "
+        "Without --rate every simulated point is written; with it, the Euler motion is "
+        "sampled exactly at k/rate (and at the last instant).",
+    )
+    p.add_argument("run", type=Path, help="run folder (trajectory.npz, schedule.json, report.json)")
+    p.add_argument("--format", required=True, metavar="FORMAT", help="rosbag2, trajectory or csv")
+    p.add_argument(
+        "--out", type=Path, required=True, help="output: a bag folder, or a .yaml / .csv file"
+    )
+    p.add_argument("--rate", metavar="HZ", help="sampling rate [Hz] (default: every point)")
     return parser
 
 
@@ -224,7 +244,29 @@ def _run_and_write(
     return EXIT_OK
 
 
+def _export(args: argparse.Namespace) -> int:
+    from sotseq.export import ExportError, export_run
+
+    rate = None
+    if args.rate is not None:
+        try:
+            rate = float(args.rate)
+        except ValueError:
+            raise ExportError(f"--rate must be a number of Hz, got '{args.rate}'") from None
+    t0 = time.perf_counter()
+    written = export_run(args.run, args.format, args.out, rate)
+    what = (
+        ", ".join(f"{topic} {n}" for topic, n in written.items())
+        if isinstance(written, dict)
+        else f"{written} points"
+    )
+    print(f"wrote {args.out} ({args.format}: {what}) in {time.perf_counter() - t0:.2f} s")
+    return EXIT_OK
+
+
 def _dispatch(args: argparse.Namespace) -> int:
+    if args.command == "export":  # --out is a file or a bag folder
+        return _export(args)
     out = getattr(args, "out", None)
     if out is not None and out.exists() and not out.is_dir():
         raise SotseqError(f"--out {out} exists and is not a folder")

@@ -35,6 +35,38 @@ def robot_record(mission: Mission) -> dict[str, Any]:
     }
 
 
+def object_events(mission: Mission, result: SimulationResult) -> list[dict[str, Any]]:
+    """Every grasp and release of the run, in time order (``report.json``'s ``object_events``).
+
+    An object is grasped or released at a task's entry, regulation or removal (the
+    mission's ``attach``); one tied to a regulation that never came is not listed.
+    """
+    sched = result.schedule
+    times = {"entry": sched.entry, "regulated": result.regulation, "removal": sched.removal}
+    events = []
+    for obj in mission.objects:
+        if obj.attach is None:
+            continue
+        ends = [("grasp", obj.attach.start), ("release", obj.attach.end)]
+        for what, ev in ends:
+            if ev is None:
+                continue
+            k = mission.task_index(ev[0])
+            t = float(times[ev[1]][k])
+            if np.isfinite(t):
+                events.append(
+                    {
+                        "time": t,
+                        "event": what,
+                        "object": obj.name,
+                        "frame": obj.attach.frame,
+                        "task": ev[0],
+                        "at": ev[1],
+                    }
+                )
+    return sorted(events, key=lambda e: e["time"])
+
+
 def constraints_record(constraints: Sequence[Constraint]) -> dict[str, Any]:
     """Constraint values with whether they hold, and the names of those that do not."""
     return {
@@ -148,6 +180,7 @@ def write_run(
             for k, t in enumerate(mission.tasks)
         },
         "constraints": constraints_record(constraints),
+        "object_events": object_events(mission, result),
     }
     report.update(report_extra or {})
     write_json(out / "report.json", report)

@@ -1,0 +1,593 @@
+"""A run folder out to ROS 2: a rosbag2 (MCAP), a JointTrajectory (YAML), or a CSV.
+
+A run folder is what ``simulate``, ``baseline``, ``optimize`` and ``demo`` write:
+``trajectory.npz`` (t, q, q̇, object poses), ``schedule.json`` (the task times and the
+gains of eq. (5)) and ``report.json`` (the robot model record, the grasps and releases).
+
+The simulated motion is Algorithm 1's explicit Euler: q̇_n is constant on [t_n, t_{n+1}]
+and q is linear there. Resampling at ``rate`` is therefore exact for q (interpolation on
+the step's line) and q̇ (the step's value); object poses are interpolated on SE(3)
+(translation linearly, rotation along the geodesic), which is exact for a pose that does
+not move within a step and of second order otherwise.
+
+The bag is written with ``rosbags`` (pure Python, no ROS installation) with MCAP storage
+(rosbag2 metadata version 8); message definitions are those of ROS 2 Humble, unchanged in
+later distributions for the types used here.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import shutil
+import tempfile
+import xml.etree.ElementTree as ET
+import zipfile
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from sotseq._io import atomic_path, write_text
+from sotseq.errors import SotseqError
+
+#: ``sotseq export --format`` choices.
+FORMATS = ("rosbag2", "trajectory", "csv")
+#: Sampling rate of ``--format trajectory`` when no ``--rate`` is given [Hz].
+TRAJECTORY_RATE = 100.0
+#: Highest ``--rate`` accepted [Hz].
+MAX_RATE = 10_000.0
+#: The world frame of ``/tf``.
+WORLD_FRAME = "world"
+_ARRAYS = ("t", "q", "qd", "joint_names", "object_names", "object_poses")
+
+
+class ExportError(SotseqError):
+    """A run folder that cannot be read, or an export that cannot be written."""
+
+
+@dataclass(frozen=True)
+class RunData:
+    """What an export needs from a run folder.
+
+    Attributes:
+        folder: The run folder.
+        t: Integration points [s], (N,).
+        q: Configuration of the free joints, (N, nq).
+        qd: Velocity applied on [t_n, t_{n+1}] (last row zero), (N, nq).
+        joint_names: The free joints, in q's order.
+        locked_joints: Locked joint -> value (constant in the run).
+        object_names: The world objects.
+        object_poses: World pose of every object at every point, (N, n_objects, 4, 4).
+        base_placement: Pose of the robot's root link in the world, (4, 4).
+        urdf: The robot's URDF path (may not exist on this machine).
+        schedule: ``schedule.json``.
+        report: ``report.json``.
+    """
+
+    folder: Path
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    joint_names: list[str]
+    locked_joints: dict[str, float]
+    object_names: list[str]
+    object_poses: np.ndarray
+    base_placement: np.ndarray
+    urdf: str
+    schedule: dict[str, Any]
+    report: dict[str, Any]
+
+
+def _read_json(path: Path) -> dict[str, Any]:
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError as exc:
+        raise ExportError(f"{path} is missing: not a run folder of sotseq") from exc
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ExportError(f"{path}: cannot read: {exc}") from exc
+    except json.JSONDecodeError as exc:
+        raise ExportError(f"{path}: malformed JSON at line {exc.lineno}: {exc.msg}") from exc
+    if not isinstance(data, dict):
+        raise ExportError(f"{path}: expected a JSON object")
+    return data
+
+
+def load_run(folder: str | os.PathLike[str]) -> RunData:
+    """Read a run folder.
+
+    Raises:
+        ExportError: Missing folder or file, corrupt or inconsistent content.
+    """
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise ExportError(f"run folder {folder} does not exist or is not a folder")
+    path = folder / "trajectory.npz"
+    try:
+        with np.load(path, allow_pickle=False) as npz:
+            missing = [k for k in _ARRAYS if k not in npz.files]
+            if missing:
+                raise ExportError(f"{path}: no {', '.join(missing)}")
+            arrays = {k: npz[k] for k in _ARRAYS}
+    except FileNotFoundError as exc:
+        raise ExportError(f"{path} is missing: not a run folder of sotseq") from exc
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+        raise ExportError(f"{path}: corrupt or unreadable ({exc})") from exc
+    schedule = _read_json(folder / "schedule.json")
+    report = _read_json(folder / "report.json")
+    robot = report.get("robot")
+    if not isinstance(robot, dict) or "base_placement" not in robot:
+        raise ExportError(f"{folder / 'report.json'}: no robot record")
+    t, q, qd, poses = arrays["t"], arrays["q"], arrays["qd"], arrays["object_poses"]
+    names = [str(n) for n in arrays["joint_names"]]
+    objects = [str(n) for n in arrays["object_names"]]
+    n = t.size
+    if (
+        t.ndim != 1
+        or n < 2
+        or np.any(np.diff(t) < 0)
+        or q.shape != (n, len(names))
+        or qd.shape != q.shape
+        or poses.shape != (n, len(objects), 4, 4)
+    ):
+        raise ExportError(
+            f"{path}: inconsistent arrays (t {t.shape}, q {q.shape}, q̇ {qd.shape}, "
+            f"{len(names)} joints, object poses {poses.shape}): one value per free joint "
+            "(1-DOF joints) is needed"
+        )
+    return RunData(
+        folder=folder,
+        t=t,
+        q=q,
+        qd=qd,
+        joint_names=names,
+        locked_joints={str(k): float(v) for k, v in robot.get("locked_joints", {}).items()},
+        object_names=objects,
+        object_poses=poses,
+        base_placement=np.asarray(robot["base_placement"], dtype=float),
+        urdf=str(robot.get("urdf", "")),
+        schedule=schedule,
+        report=report,
+    )
+
+
+def check_rate(rate: float | None) -> None:
+    """Raise :class:`ExportError` unless ``rate`` is None or in (0, MAX_RATE] Hz."""
+    if rate is not None and not (math.isfinite(rate) and 0 < rate <= MAX_RATE):
+        raise ExportError(f"--rate must be in (0, {MAX_RATE:g}] Hz, got {rate}")
+
+
+def sample_times(duration: float, rate: float) -> np.ndarray:
+    """Instants k / rate up to ``duration``, and ``duration`` itself (the last point)."""
+    ts = np.arange(math.floor(duration * rate + 1e-9) + 1) / rate
+    ts = ts[ts < duration - 1e-12]
+    return np.append(ts, duration)
+
+
+def step_index(t: np.ndarray, ts: np.ndarray) -> np.ndarray:
+    """The step [t_n, t_{n+1}) that holds each sample (the last point for t ≥ t_{N−1})."""
+    return np.searchsorted(t, ts, side="right") - 1
+
+
+def resample(run: RunData, ts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Configuration and velocity at the instants ``ts``, exact for the Euler motion.
+
+    q(ts) = q_n + (ts − t_n) q̇_n on the step that holds ts (linear interpolation between
+    q_n and q_{n+1}, which lie on that line); q̇(ts) = q̇_n, zero at the last point.
+    """
+    n = step_index(run.t, ts)
+    i = np.clip(n, 0, run.t.size - 2)
+    h = run.t[i + 1] - run.t[i]
+    a = np.divide(ts - run.t[i], h, out=np.zeros_like(ts), where=h > 0)[:, None]
+    return (1.0 - a) * run.q[i] + a * run.q[i + 1], run.qd[n]
+
+
+def resample_poses(run: RunData, ts: np.ndarray) -> np.ndarray:
+    """Object poses at ``ts`` on SE(3): translation linearly, rotation on the geodesic.
+
+    R(ts) = R_n exp3(a log3(R_nᵀ R_{n+1})), with a the fraction of the step.
+    """
+    import pinocchio as pin
+
+    i = np.clip(step_index(run.t, ts), 0, run.t.size - 2)
+    h = run.t[i + 1] - run.t[i]
+    a = np.divide(ts - run.t[i], h, out=np.zeros_like(ts), where=h > 0)
+    p0, p1 = run.object_poses[i], run.object_poses[i + 1]  # (S, n_obj, 4, 4)
+    out = p0.copy()
+    out[..., :3, 3] += a[:, None, None] * (p1[..., :3, 3] - p0[..., :3, 3])
+    rel = np.swapaxes(p0[..., :3, :3], -1, -2) @ p1[..., :3, :3]
+    for s_, j in np.argwhere(np.abs(rel - np.eye(3)).max(axis=(-1, -2)) > 0):
+        turn = pin.exp3(a[s_] * pin.log3(rel[s_, j]))
+        out[s_, j, :3, :3] = p0[s_, j, :3, :3] @ turn
+    return out
+
+
+def events(run: RunData) -> list[dict[str, Any]]:
+    """Every event of the run, in time order: a JSON-able dict with ``time``, ``event``.
+
+    Task entries (with their gains of eq. (5) and priority), regulations, removals, and
+    the grasps and releases that ``report.json`` lists.
+    """
+    out: list[dict[str, Any]] = []
+    for task in run.schedule.get("tasks", []):
+        name = task["name"]
+        gains = {k: task[k] for k in ("lambda_i", "lambda_f", "beta", "priority") if k in task}
+        out.append({"time": task["entry"], "event": "entry", "task": name, **gains})
+        if task.get("regulation") is not None:
+            out.append({"time": task["regulation"], "event": "regulation", "task": name})
+        out.append({"time": task["removal"], "event": "removal", "task": name})
+    out += run.report.get("object_events", [])
+    order = {"entry": 0, "grasp": 1, "regulation": 2, "release": 3, "removal": 4}
+    return sorted(out, key=lambda e: (float(e["time"]), order.get(e["event"], 5)))
+
+
+def urdf_root_link(urdf: str) -> str | None:
+    """The URDF's root link (the one no joint has as child), or None if unreadable."""
+    try:
+        root = ET.parse(urdf).getroot()
+    except (OSError, ET.ParseError):
+        return None
+    children = {c.get("link") for c in root.iter("child")}
+    links = [link.get("name") for link in root.findall("link")]
+    return next((name for name in links if name not in children and name), None)
+
+
+# -- the three formats ------------------------------------------------------------------
+
+
+def _samples(run: RunData, rate: float | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    if rate is None:
+        return run.t, run.q, run.qd
+    ts = sample_times(float(run.t[-1]), rate)
+    q, qd = resample(run, ts)
+    return ts, q, qd
+
+
+def write_csv(run: RunData, out: Path, rate: float | None = None) -> int:
+    """time, then each free joint's position, then each one's velocity; one row a sample.
+
+    Returns:
+        The number of rows.
+    """
+    ts, q, qd = _samples(run, rate)
+    header = (
+        ["time"]
+        + [f"{n}.position" for n in run.joint_names]
+        + [f"{n}.velocity" for n in run.joint_names]
+    )
+    with atomic_path(out) as tmp, tmp.open("w", newline="", encoding="utf-8") as f:
+        w = csv.writer(f)
+        w.writerow(header)
+        w.writerows(np.column_stack([ts, q, qd]).tolist())  # repr: every digit
+    return int(ts.size)
+
+
+def _duration(seconds: float) -> dict[str, int]:
+    ns = round(seconds * 1e9)
+    return {"sec": ns // 1_000_000_000, "nanosec": ns % 1_000_000_000}
+
+
+def joint_trajectory(run: RunData, rate: float = TRAJECTORY_RATE) -> dict[str, Any]:
+    """One ``trajectory_msgs/msg/JointTrajectory`` (as a dict) sampled at ``rate``.
+
+    The free joints only (a locked joint is not commanded), positions and velocities at
+    each sample, ``time_from_start`` from the start of the run; a zero header stamp, which
+    a joint trajectory controller reads as "start now".
+    """
+    ts, q, qd = _samples(run, rate)
+    return {
+        "header": {"stamp": {"sec": 0, "nanosec": 0}, "frame_id": ""},
+        "joint_names": list(run.joint_names),
+        "points": [
+            {
+                "positions": q[k].tolist(),
+                "velocities": qd[k].tolist(),
+                "accelerations": [],
+                "effort": [],
+                "time_from_start": _duration(float(ts[k])),
+            }
+            for k in range(ts.size)
+        ],
+    }
+
+
+def _yaml_floats(values: np.ndarray) -> str:
+    """A flow sequence of floats that YAML 1.1 (PyYAML) reads back as floats, exactly."""
+    text = []
+    for x in values.tolist():
+        r = repr(float(x))
+        text.append(r.replace("e", ".0e") if "e" in r and "." not in r else r)
+    return "[" + ", ".join(text) + "]"
+
+
+def write_trajectory(run: RunData, out: Path, rate: float | None = None) -> int:
+    """The JointTrajectory as YAML, the form ``ros2 topic pub`` accepts.
+
+    The header and names go through PyYAML; the points, tens of thousands of floats, are
+    written as flow sequences of each float's shortest exact repr.
+
+    Returns:
+        The number of points.
+    """
+    msg = joint_trajectory(run, rate or TRAJECTORY_RATE)
+    points = msg.pop("points")
+    head = yaml.safe_dump(msg, sort_keys=False, default_flow_style=None, width=10**6)
+    lines = [head.rstrip("\n"), "points:"]
+    for p in points:
+        tfs = p["time_from_start"]
+        lines += [
+            f"- positions: {_yaml_floats(np.asarray(p['positions']))}",
+            f"  velocities: {_yaml_floats(np.asarray(p['velocities']))}",
+            "  accelerations: []",
+            "  effort: []",
+            f"  time_from_start: {{sec: {tfs['sec']}, nanosec: {tfs['nanosec']}}}",
+        ]
+    write_text(out, "\n".join(lines) + "\n")
+    return len(points)
+
+
+def _stamp_ns(seconds: np.ndarray) -> np.ndarray:
+    return np.round(np.asarray(seconds, dtype=float) * 1e9).astype(np.int64)
+
+
+class _Layout:
+    """The CDR bytes of a message whose size does not change (its names are fixed).
+
+    The offsets of its stamps and numeric fields are found by serializing markers once.
+    Messages are then built for every sample at once with NumPy; the bytes are identical
+    to ``rosbags``' own serialization (tested message by message).
+    """
+
+    def __init__(self, store: Any, msgtype: str, msg: Any, markers: dict[str, np.ndarray]):
+        raw = bytes(store.serialize_cdr(msg, msgtype, little_endian=True))
+        self.template = np.frombuffer(raw, dtype=np.uint8)
+        self.offsets: dict[str, int] = {}
+        for key, marker in markers.items():
+            b = marker.tobytes()
+            i = raw.find(b)
+            if i < 0 or raw.find(b, i + 1) >= 0:  # cannot happen with the markers below
+                raise RuntimeError(f"{msgtype}: field '{key}' not found once in its bytes")
+            self.offsets[key] = i
+
+    def build(self, values: dict[str, np.ndarray]) -> np.ndarray:
+        """Rows of message bytes, (S, size); ``values[key]`` is (S, ...) of the marker's dtype."""
+        n = next(iter(values.values())).shape[0]
+        rows = np.tile(self.template, (n, 1))
+        for key, v in values.items():
+            b = np.ascontiguousarray(v).view(np.uint8).reshape(n, -1)
+            off = self.offsets[key]
+            rows[:, off : off + b.shape[1]] = b
+        return rows
+
+
+def _time_marker(j: int) -> np.ndarray:
+    """An unlikely (sec, nanosec) pair, as the 8 bytes that CDR writes for a Time."""
+    return np.array([(0x5A5A5A00 + j, 0x3C3C3C00 + j)], dtype=[("s", "<i4"), ("ns", "<u4")])
+
+
+def _stamps(ns: np.ndarray) -> np.ndarray:
+    out = np.empty(ns.size, dtype=[("s", "<i4"), ("ns", "<u4")])
+    out["s"], out["ns"] = ns // 1_000_000_000, ns % 1_000_000_000
+    return out
+
+
+def quaternions(rotations: np.ndarray) -> np.ndarray:
+    """(x, y, z, w) of rotation matrices (..., 3, 3), by Pinocchio."""
+    import pinocchio as pin
+
+    flat = rotations.reshape(-1, 3, 3)
+    out = np.array([pin.Quaternion(r).coeffs() for r in flat]).reshape(-1, 4)
+    return out.reshape(*rotations.shape[:-2], 4)
+
+
+def write_rosbag2(run: RunData, out: Path, rate: float | None = None) -> dict[str, int]:
+    """A rosbag2 folder (MCAP storage) of the run, four topics.
+
+    ``/joint_states`` carries the free joints and the locked ones at their value (so that
+    ``robot_state_publisher`` places every link), at every point or at ``rate``;
+    ``/tf`` every object's pose in ``world`` at the same instants; ``/tf_static`` the
+    robot's root link in ``world`` once (transient local); ``/sotseq/events`` one JSON
+    line per event (:func:`events`). Stamps are the run's time from 0.
+
+    Returns:
+        The number of messages on each topic.
+    """
+    from rosbags.interfaces import (
+        Qos,
+        QosDurability,
+        QosHistory,
+        QosLiveliness,
+        QosReliability,
+        QosTime,
+    )
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.ROS2_HUMBLE)
+    T = store.types
+    ts, q, qd = _samples(run, rate)
+    poses = run.object_poses if rate is None else resample_poses(run, ts)
+    stamps = _stamp_ns(ts)
+    names = run.joint_names + list(run.locked_joints)
+    nq, n_locked, n_obj = q.shape[1], len(run.locked_joints), len(run.object_names)
+
+    def header(stamp: np.ndarray, frame: str) -> Any:
+        sec, ns = int(stamp["s"][0]), int(stamp["ns"][0])
+        return T["std_msgs/msg/Header"](
+            stamp=T["builtin_interfaces/msg/Time"](sec=sec, nanosec=ns), frame_id=frame
+        )
+
+    def transform(stamp: np.ndarray, child: str, values: np.ndarray) -> Any:
+        x, y, z, qx, qy, qz, qw = values.tolist()
+        return T["geometry_msgs/msg/TransformStamped"](
+            header=header(stamp, WORLD_FRAME),
+            child_frame_id=child,
+            transform=T["geometry_msgs/msg/Transform"](
+                translation=T["geometry_msgs/msg/Vector3"](x=x, y=y, z=z),
+                rotation=T["geometry_msgs/msg/Quaternion"](x=qx, y=qy, z=qz, w=qw),
+            ),
+        )
+
+    # /joint_states: positions and velocities of the free joints, the locked ones fixed
+    pos_marker = np.arange(nq, dtype="<f8") + 7.1e12
+    vel_marker = np.arange(nq, dtype="<f8") + 7.2e12
+    locked = np.array(list(run.locked_joints.values()), dtype=float)
+    js_layout = _Layout(
+        store,
+        "sensor_msgs/msg/JointState",
+        T["sensor_msgs/msg/JointState"](
+            header=header(_time_marker(0), ""),
+            name=names,
+            position=np.concatenate([pos_marker, locked]),
+            velocity=np.concatenate([vel_marker, np.zeros(n_locked)]),
+            effort=np.zeros(0),
+        ),
+        {"stamp": _time_marker(0), "q": pos_marker, "qd": vel_marker},
+    )
+    js_rows = js_layout.build(
+        {"stamp": _stamps(stamps), "q": q.astype("<f8"), "qd": qd.astype("<f8")}
+    )
+    # /tf: every object's pose in the world
+    tf_rows = None
+    if n_obj:
+        pose7 = np.concatenate([poses[..., :3, 3], quaternions(poses[..., :3, :3])], axis=-1)
+        markers = [np.arange(7, dtype="<f8") + 7.3e12 + 8 * j for j in range(n_obj)]
+        tf_layout = _Layout(
+            store,
+            "tf2_msgs/msg/TFMessage",
+            T["tf2_msgs/msg/TFMessage"](
+                transforms=[
+                    transform(_time_marker(j), name, markers[j])
+                    for j, name in enumerate(run.object_names)
+                ]
+            ),
+            {f"stamp{j}": _time_marker(j) for j in range(n_obj)}
+            | {f"pose{j}": markers[j] for j in range(n_obj)},
+        )
+        st = _stamps(stamps)
+        tf_rows = tf_layout.build(
+            {f"stamp{j}": st for j in range(n_obj)}
+            | {f"pose{j}": pose7[:, j].astype("<f8") for j in range(n_obj)}
+        )
+
+    no_time = QosTime(0, 0)
+    latched = Qos(
+        QosHistory.KEEP_LAST,
+        1,
+        QosReliability.RELIABLE,
+        QosDurability.TRANSIENT_LOCAL,
+        no_time,
+        no_time,
+        QosLiveliness.AUTOMATIC,
+        no_time,
+        False,
+    )
+    counts = {"/joint_states": 0, "/tf": 0, "/tf_static": 0, "/sotseq/events": 0}
+
+    def write(bag: Path) -> None:
+        with Writer(bag, version=8, storage_plugin=StoragePlugin.MCAP) as w:
+            conn = {
+                "/joint_states": w.add_connection(
+                    "/joint_states", "sensor_msgs/msg/JointState", typestore=store
+                ),
+                "/tf": w.add_connection("/tf", "tf2_msgs/msg/TFMessage", typestore=store),
+                "/tf_static": w.add_connection(
+                    "/tf_static",
+                    "tf2_msgs/msg/TFMessage",
+                    typestore=store,
+                    offered_qos_profiles=[latched],
+                ),
+                "/sotseq/events": w.add_connection(
+                    "/sotseq/events", "std_msgs/msg/String", typestore=store
+                ),
+            }
+
+            def put(topic: str, ns: int, data: bytes | memoryview) -> None:
+                w.write(conn[topic], int(ns), data)
+                counts[topic] += 1
+
+            root = urdf_root_link(run.urdf)
+            if root is not None:
+                base = run.base_placement
+                pose = np.concatenate([base[:3, 3], quaternions(base[:3, :3])])
+                static = T["tf2_msgs/msg/TFMessage"](
+                    transforms=[transform(_stamps(stamps[:1]), root, pose)]
+                )
+                put("/tf_static", stamps[0], store.serialize_cdr(static, static.__msgtype__))
+            for k, ns in enumerate(stamps.tolist()):
+                put("/joint_states", ns, js_rows[k].tobytes())
+                if tf_rows is not None:
+                    put("/tf", ns, tf_rows[k].tobytes())
+            for ev in events(run):
+                msg = T["std_msgs/msg/String"](data=json.dumps(ev))
+                ns = int(_stamp_ns(np.array([float(ev["time"])]))[0])
+                put("/sotseq/events", ns, store.serialize_cdr(msg, msg.__msgtype__))
+
+    atomic_folder(out, write, marker="metadata.yaml")
+    return counts
+
+
+def atomic_folder(out: Path, write: Callable[[Path], None], marker: str) -> None:
+    """Write a folder with ``write(path)`` beside ``out``, then rename it onto ``out``.
+
+    An existing ``out`` is replaced only if it holds ``marker`` (an earlier export);
+    on an exception nothing is left behind and ``out`` is untouched.
+
+    Raises:
+        ExportError: ``out`` exists and is not such a folder.
+    """
+    if out.exists() and not (out.is_dir() and (out / marker).is_file()):
+        raise ExportError(
+            f"--out {out} exists and is not a bag folder: remove it or choose another"
+        )
+    out.parent.mkdir(parents=True, exist_ok=True)
+    work = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    try:
+        write(work / out.name)
+        old = work / ".replaced"
+        if out.exists():
+            os.replace(out, old)
+        try:
+            os.replace(work / out.name, out)
+        except OSError:
+            if old.exists():
+                os.replace(old, out)
+            raise
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+
+
+WRITERS: dict[str, Callable[[RunData, Path, float | None], Any]] = {
+    "rosbag2": write_rosbag2,
+    "trajectory": write_trajectory,
+    "csv": write_csv,
+}
+
+
+def export_run(
+    folder: str | os.PathLike[str], fmt: str, out: str | os.PathLike[str], rate: float | None = None
+) -> Any:
+    """Export the run in ``folder`` as ``fmt`` (one of :data:`FORMATS`) into ``out``.
+
+    Returns:
+        What the writer returns (message counts, or the number of points).
+
+    Raises:
+        ExportError: Unknown format, bad rate, bad run folder, or ``out`` not writable.
+    """
+    if fmt not in WRITERS:
+        raise ExportError(f"unknown export format '{fmt}'; valid: {', '.join(FORMATS)}")
+    check_rate(rate)
+    run = load_run(folder)
+    out = Path(out)
+    if fmt != "rosbag2" and out.is_dir():
+        raise ExportError(f"--out {out} is a folder; give a file name")
+    try:
+        return WRITERS[fmt](run, out, rate)
+    except OSError as exc:
+        raise ExportError(f"cannot write --out {out}: {exc.strerror or exc}") from exc
