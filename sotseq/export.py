@@ -42,6 +42,8 @@ FORMATS = ("rosbag2", "trajectory", "csv")
 TRAJECTORY_RATE = 100.0
 #: Highest ``--rate`` accepted [Hz].
 MAX_RATE = 10_000.0
+#: Distance [s] under which a sample instant is taken as the integration point.
+SNAP = 1e-9
 #: The world frame of ``/tf``.
 WORLD_FRAME = "world"
 _ARRAYS = ("t", "q", "qd", "joint_names", "object_names", "object_poses")
@@ -170,8 +172,12 @@ def sample_times(duration: float, rate: float) -> np.ndarray:
 
 
 def step_index(t: np.ndarray, ts: np.ndarray) -> np.ndarray:
-    """The step [t_n, t_{n+1}) that holds each sample (the last point for t ≥ t_{N−1})."""
-    return np.searchsorted(t, ts, side="right") - 1
+    """The step [t_n, t_{n+1}) that holds each sample (the last point for t ≥ t_{N−1}).
+
+    A sample within :data:`SNAP` of a point is at that point: k / rate and the grid k·dt
+    differ by round-off where they meet, and q̇ jumps there.
+    """
+    return np.searchsorted(t, ts + SNAP, side="right") - 1
 
 
 def resample(run: RunData, ts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
