@@ -383,11 +383,21 @@ def _stamps(ns: np.ndarray) -> np.ndarray:
 
 
 def quaternions(rotations: np.ndarray) -> np.ndarray:
-    """(x, y, z, w) of rotation matrices (..., 3, 3), by Pinocchio."""
+    """Quaternions (x, y, z, w) of rotation matrices (S, ..., 3, 3), by Pinocchio.
+
+    One conversion per change along the first axis: an object at rest keeps its own.
+    """
     import pinocchio as pin
 
-    flat = rotations.reshape(-1, 3, 3)
-    out = np.array([pin.Quaternion(r).coeffs() for r in flat]).reshape(-1, 4)
+    flat = rotations.reshape(rotations.shape[0], -1, 3, 3)
+    out = np.empty((*flat.shape[:2], 4))
+    for j in range(flat.shape[1]):
+        r = flat[:, j]
+        moved = np.ones(len(r), dtype=bool)
+        moved[1:] = np.any(r[1:] != r[:-1], axis=(-1, -2))
+        rows = np.flatnonzero(moved)
+        coeffs = np.array([pin.Quaternion(r[k]).coeffs() for k in rows]).reshape(-1, 4)
+        out[:, j] = coeffs[np.cumsum(moved) - 1]
     return out.reshape(*rotations.shape[:-2], 4)
 
 
@@ -520,7 +530,7 @@ def write_rosbag2(run: RunData, out: Path, rate: float | None = None) -> dict[st
             root = urdf_root_link(run.urdf)
             if root is not None:
                 base = run.base_placement
-                pose = np.concatenate([base[:3, 3], quaternions(base[:3, :3])])
+                pose = np.concatenate([base[:3, 3], quaternions(base[None, :3, :3])[0]])
                 static = T["tf2_msgs/msg/TFMessage"](
                     transforms=[transform(_stamps(stamps[:1]), root, pose)]
                 )
