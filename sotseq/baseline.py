@@ -7,6 +7,8 @@ the optimizer must beat, and the feasible starting point of the optimization.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 from sotseq.errors import ScheduleError
@@ -23,10 +25,13 @@ def sequential_baseline(
     dt: float | None = None,
     max_task_time: float = MAX_TASK_TIME,
     simulator: str = "reference",
+    progress: Callable[[int, int, str], None] | None = None,
 ) -> Schedule:
     """Build the sequential baseline by simulating the tasks one after the other.
 
     ``simulator`` is ``reference`` or ``fast`` (the same schedule, to round-off).
+    ``progress(k, n, name)`` is called as the k-th of n tasks (from 0) starts, and with
+    ``(n, n, "")`` at the end.
 
     Raises:
         ScheduleError: A task never reaches its tolerance alone within ``max_task_time``.
@@ -40,7 +45,9 @@ def sequential_baseline(
     removal = np.zeros(n)
     t = 0.0
     done: list[int] = []
-    for k in order:
+    for count, k in enumerate(order):
+        if progress is not None:
+            progress(count, n, mission.tasks[k].name)
         horizon = t + max_task_time
         ent = np.full(n, horizon)
         rem = np.full(n, horizon + 1.0)
@@ -68,6 +75,8 @@ def sequential_baseline(
         entry[k], removal[k] = t, max(float(t_reg), t + 1e-6)
         t = removal[k]
         done.append(k)
+    if progress is not None:
+        progress(n, n, "")
     return Schedule(entry, removal, li, lf, beta, float(t))
 
 

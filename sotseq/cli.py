@@ -13,6 +13,7 @@ from pathlib import Path
 
 from sotseq.errors import MissionError, SotseqError
 from sotseq.mission import Mission, load_mission
+from sotseq.progress import configure, progress
 
 EXIT_OK, EXIT_BAD_INPUT, EXIT_INFEASIBLE = 0, 2, 3
 
@@ -47,6 +48,7 @@ def get_argument_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--dt", type=float, help="Euler step [s] (default: the mission's)")
     p.add_argument("--out", type=Path, required=True, help="output folder")
+    _quiet_option(p)
 
     p = sub.add_parser(
         "baseline",
@@ -58,6 +60,7 @@ def get_argument_parser() -> argparse.ArgumentParser:
     p.add_argument("mission", type=Path, help="mission YAML file")
     p.add_argument("--dt", type=float, help="Euler step [s] (default: the mission's)")
     p.add_argument("--out", type=Path, required=True, help="output folder")
+    _quiet_option(p)
 
     p = sub.add_parser(
         "optimize",
@@ -71,6 +74,7 @@ def get_argument_parser() -> argparse.ArgumentParser:
         "stops cleanly and writes the best feasible schedule found so far.",
     )
     _optimization_options(p)
+    _quiet_option(p)
 
     p = sub.add_parser(
         "demo",
@@ -87,6 +91,7 @@ def get_argument_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--max-iter", type=int, default=40, help="search iterations at most")
     p.add_argument("--workers", type=int, help="processes for simulations in parallel")
+    _quiet_option(p)
 
     p = sub.add_parser(
         "export",
@@ -107,7 +112,17 @@ def get_argument_parser() -> argparse.ArgumentParser:
         "--out", type=Path, required=True, help="output: a bag folder, or a .yaml / .csv file"
     )
     p.add_argument("--rate", metavar="HZ", help="sampling rate [Hz] (default: every point)")
+    _quiet_option(p)
     return parser
+
+
+def _quiet_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--quiet",
+        action="store_true",
+        help="no progress (a bar with ETA on a terminal, plain lines otherwise); results "
+        "and warnings are still printed",
+    )
 
 
 def _optimization_options(p: argparse.ArgumentParser, demo: bool = False) -> None:
@@ -217,21 +232,26 @@ def _run_and_write(
 
     assert isinstance(schedule, Schedule)
     t0 = time.perf_counter()
-    result = simulate(mission, schedule, dt)
+    with progress(schedule.duration, "simulate", "s") as bar:
+        result = simulate(
+            mission, schedule, dt, progress=lambda t: bar.update(t, status=f"t = {t:.2f} s")
+        )
     wall = time.perf_counter() - t0
-    constraints = evaluate_constraints(mission, result, FastCollisionModel(mission))
-    write_run(
-        out,
-        mission,
-        result,
-        constraints,
-        title=f"{mission.name} ({label})",
-        report_extra={
-            "simulator": "reference",
-            "simulation_wall_time": wall,
-            "schedule_kind": label,
-        },
-    )
+    with progress(None, "constraints"):
+        constraints = evaluate_constraints(mission, result, FastCollisionModel(mission))
+    with progress(None, "writing files"):
+        write_run(
+            out,
+            mission,
+            result,
+            constraints,
+            title=f"{mission.name} ({label})",
+            report_extra={
+                "simulator": "reference",
+                "simulation_wall_time": wall,
+                "schedule_kind": label,
+            },
+        )
     violated = [c.name for c in constraints if not c.holds]
     print(
         f"{label}: duration {result.duration:.3f} s, {result.t.size} points, simulated in "
@@ -285,7 +305,8 @@ def _dispatch(args: argparse.Namespace) -> int:
         mission = load_mission(args.mission)
         print(_summary(mission))
         return EXIT_OK
-    mission = load_mission(args.mission)
+    with progress(None, "loading the mission"):
+        mission = load_mission(args.mission)
     if getattr(args, "dt", None) is not None and args.dt <= 0:
         raise SotseqError(f"--dt must be > 0, got {args.dt}")
     if args.command == "simulate":
@@ -296,10 +317,10 @@ def _dispatch(args: argparse.Namespace) -> int:
         )
         return _run_and_write(mission, schedule, args.dt, args.out, "simulate")
     if args.command == "baseline":
-        from sotseq.baseline import sequential_baseline
+        from sotseq.workflow import baseline_with_progress
 
         return _run_and_write(
-            mission, sequential_baseline(mission, args.dt), args.dt, args.out, "baseline"
+            mission, baseline_with_progress(mission, args.dt), args.dt, args.out, "baseline"
         )
     if args.command == "optimize":
         from sotseq.schedule import load_schedule
@@ -332,8 +353,12 @@ def _dispatch(args: argparse.Namespace) -> int:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``sotseq`` command; returns the exit status."""
     args = get_argument_parser().parse_args(argv)
+    configure("quiet" if getattr(args, "quiet", False) else "auto")
     try:
-        return _dispatch(args)
+        if args.command == "validate":
+            return _dispatch(args)
+        with progress(None, f"sotseq {args.command}"):  # never silent on a terminal
+            return _dispatch(args)
     except MissionError as exc:
         for line in exc.problems:
             print(f"sotseq: error: {line}", file=sys.stderr)

@@ -127,10 +127,12 @@ class Progress:
 
     def _amount(self, eta: bool) -> str:
         unit = f" {self.unit}" if self.unit else ""
+        whole = float(self.completed).is_integer() and float(self.total or 0).is_integer()
+        fmt = "{:g}" if whole else "{:.1f}"
         if self.total is None:
-            done = f"{self.completed:g}{unit}" if self.completed else ""
+            done = fmt.format(self.completed) + unit if self.completed else ""
         else:
-            done = f"{self.completed:g}/{self.total:g}{unit}"
+            done = f"{fmt.format(self.completed)}/{fmt.format(self.total)}{unit}"
             if eta and 0 < self.completed < self.total:
                 rest = (self._clock() - self._start) * (self.total / self.completed - 1)
                 done += f", ETA {rest:.0f} s"

@@ -207,6 +207,7 @@ def simulate(
     schedule: Schedule,
     dt: float | None = None,
     stop: Callable[[int, np.ndarray], bool] | None = None,
+    progress: Callable[[float], None] | None = None,
 ) -> SimulationResult:
     """Run a schedule with the Stack of Tasks and explicit Euler, Algorithm 1.
 
@@ -216,6 +217,8 @@ def simulate(
         dt: Euler step [s] (default: the mission's).
         stop: Optional early stop, called after each point n with the regulation times
             so far; used by the sequential baseline.
+        progress: Optional callback, called after each point with its time t_n [s] (the
+            command line's progress bar; the run does not depend on it).
     """
     dt = float(dt if dt is not None else mission.dt)
     if dt <= 0:
@@ -293,6 +296,8 @@ def simulate(
             qd = hierarchical_solve(jac, refs)
         q_log[n], qd_log[n], err_log[n], act_log[n] = q, qd, norms, active
         pose_log[n], hinge_log[n], gap_log[n] = run.snapshot()
+        if progress is not None:
+            progress(float(t[n]))
         if stop is not None and stop(n, regulation):
             last = n + 1
             break

@@ -6,6 +6,7 @@ import os
 import sys
 import time
 from collections.abc import Callable
+from contextlib import ExitStack
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -27,6 +28,8 @@ from sotseq.optimize import (
     solve,
 )
 from sotseq.outputs import write_run
+from sotseq.progress import current_mode
+from sotseq.progress import progress as progress_bar
 from sotseq.schedule import Schedule
 from sotseq.sensitivity import ExactGradient
 from sotseq.simulator import get_simulator
@@ -68,6 +71,24 @@ def _print_progress(rec: IterationRecord) -> None:
     )
 
 
+def _status(rec: IterationRecord) -> str:
+    """The bar's status: iteration, duration, best feasible duration."""
+    best = f"{rec.best_feasible:.3f} s" if rec.best_feasible is not None else "none"
+    return f"iter {rec.iteration}: {rec.objective:.3f} s, best feasible {best}"
+
+
+def baseline_with_progress(
+    mission: Mission, dt: float | None = None, simulator: str = "reference"
+) -> Schedule:
+    """:func:`~sotseq.baseline.sequential_baseline` with a bar: task k of n."""
+    with progress_bar(len(mission.tasks), "baseline", "tasks") as bar:
+
+        def report(k: int, n: int, name: str) -> None:
+            bar.update(k, status=f"task {min(k + 1, n)} of {n}: {name}" if name else "")
+
+        return sequential_baseline(mission, dt, simulator=simulator, progress=report)
+
+
 def optimize_mission(
     mission: Mission,
     out: str | os.PathLike[str],
@@ -90,7 +111,9 @@ def optimize_mission(
     """Baseline, optimization, verification at dt/5, and every output file in ``out``.
 
     ``baseline`` skips building the sequential baseline; ``baseline_out`` also writes the
-    baseline's own files there.
+    baseline's own files there. ``progress`` is called after each solver iteration; the
+    default prints a line per iteration, replaced on a terminal by a bar (iteration and
+    best duration, :mod:`sotseq.progress`) and silenced by its quiet mode.
 
     Raises:
         SotseqError: Bad options (unknown gradient, timing, simulator...).
@@ -102,28 +125,31 @@ def optimize_mission(
     t0 = time.perf_counter()
     out = Path(out)
     if baseline is None:
-        baseline = sequential_baseline(mission, simulator=simulator)
-    base_run = get_simulator(simulator)(mission, baseline)
-    collisions = FastCollisionModel(mission)  # exact values, few coal queries
-    base_cons = evaluate_constraints(mission, base_run, collisions)
+        baseline = baseline_with_progress(mission, simulator=simulator)
+    with progress_bar(None, "baseline run and constraints"):
+        base_run = get_simulator(simulator)(mission, baseline)
+        collisions = FastCollisionModel(mission)  # exact values, few coal queries
+        base_cons = evaluate_constraints(mission, base_run, collisions)
     base_bad = [c.name for c in base_cons if not c.holds]
     if baseline_out is not None:
-        write_run(
-            baseline_out,
-            mission,
-            base_run,
-            base_cons,
-            title=f"{mission.name} (sequential baseline)",
-        )
+        with progress_bar(None, "writing the baseline's files"):
+            write_run(
+                baseline_out,
+                mission,
+                base_run,
+                base_cons,
+                title=f"{mission.name} (sequential baseline)",
+            )
     if base_bad and start is None:
         log(
             f"warning: the sequential baseline is not feasible ({', '.join(base_bad)}); the "
             "optimizer starts from an infeasible point"
         )
     log(f"baseline: {baseline.duration:.3f} s")
-    problem = build_problem(
-        mission, timing=timing, simulator=simulator, start=start or baseline, margin=margin
-    )
+    with progress_bar(None, "problem (7)"):
+        problem = build_problem(
+            mission, timing=timing, simulator=simulator, start=start or baseline, margin=margin
+        )
     log(
         f"problem: {problem.n_variables} parameters, {problem.n_constraints} constraints "
         f"({timing} timing, {simulator} simulator, "
@@ -136,9 +162,19 @@ def optimize_mission(
 
     def checked(r: Result) -> dict[str, Any]:
         t = time.perf_counter()
-        out = verify(mission, r.schedule, problem.dt, coarse=r.evaluation.result)
+        with progress_bar(None, "verification at dt/5"):
+            out = verify(mission, r.schedule, problem.dt, coarse=r.evaluation.result)
         timed["verify"] += time.perf_counter() - t
         return out
+
+    mode = current_mode()
+    bars = ExitStack()
+    bar = bars.enter_context(progress_bar(max_iter * starts, "optimize", "iterations"))
+
+    def report(rec: IterationRecord) -> None:
+        bar.update(advance=1, status=_status(rec))
+        if progress is not None and (progress is not _print_progress or mode == "plain"):
+            progress(rec)
 
     try:
         result = solve(
@@ -146,7 +182,7 @@ def optimize_mission(
             gradient=grad,
             max_iter=max_iter,
             starts=starts,
-            progress=progress,
+            progress=report,
             method=method,
         )
         timed["solve"] += result.wall_time
@@ -191,7 +227,7 @@ def optimize_mission(
                     problem,
                     gradient=grad,
                     max_iter=max(10, max_iter // 3),
-                    progress=progress,
+                    progress=report,
                     x_start=x_start,
                     method=solver,
                 )
@@ -207,6 +243,7 @@ def optimize_mission(
             check = checked(result)
     finally:
         grad.close()
+        bars.close()
     check.pop("constraints")
     run = result.evaluation.result
     all_cons = evaluate_constraints(mission, run, collisions)
@@ -233,19 +270,20 @@ def optimize_mission(
         "verified": bool(check["passed"]),
         "interrupted": result.status == "interrupted",
     }
-    write_run(
-        out,
-        mission,
-        run,
-        all_cons,
-        title=f"{mission.name} (optimized)",
-        report_extra={"simulator": simulator, "optimization": summary, "verification": check},
-        schedule_extra={
-            "baseline_duration": baseline.duration,
-            "ratio": ratio,
-            "interrupted": result.status == "interrupted",
-        },
-    )
+    with progress_bar(None, "writing files"):
+        write_run(
+            out,
+            mission,
+            run,
+            all_cons,
+            title=f"{mission.name} (optimized)",
+            report_extra={"simulator": simulator, "optimization": summary, "verification": check},
+            schedule_extra={
+                "baseline_duration": baseline.duration,
+                "ratio": ratio,
+                "interrupted": result.status == "interrupted",
+            },
+        )
     write_json(
         out / "optimization.json",
         {
@@ -337,12 +375,13 @@ def run_demo(
     outcome = optimize_mission(
         mission, out, max_iter=max_iter, workers=workers, baseline_out=out / "baseline"
     )
-    write_replay_html(
-        out / "replay.html",
-        mission,
-        outcome.result.evaluation.result,
-        title=f"{mission.name}: optimized, {outcome.result.schedule.duration:.1f} s",
-        camera=([-0.6, -1.7, 1.9], [0.55, 0.0, 1.0]),  # behind the right shoulder
-    )
+    with progress_bar(None, "writing replay.html"):
+        write_replay_html(
+            out / "replay.html",
+            mission,
+            outcome.result.evaluation.result,
+            title=f"{mission.name}: optimized, {outcome.result.schedule.duration:.1f} s",
+            camera=([-0.6, -1.7, 1.9], [0.55, 0.0, 1.0]),  # behind the right shoulder
+        )
     outcome.summary["demo_wall_time"] = time.perf_counter() - t0
     return outcome

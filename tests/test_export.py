@@ -86,7 +86,7 @@ def run_dir(tmp_path_factory) -> Path:
     root = tmp_path_factory.mktemp("export")
     mission = root / "mission.yaml"
     mission.write_text(yaml.safe_dump(mission_dict(), sort_keys=False))
-    code, _, err = run_cli("simulate", mission, "--out", root / "run")
+    code, _, err = run_cli("simulate", mission, "--out", root / "run", "--quiet")
     assert code == EXIT_OK, err
     return root / "run"
 
