@@ -61,3 +61,25 @@ def gain_value(lambda_i: float, lambda_f: float, beta: float, error_norm: float)
     if span <= 0.0:
         return lambda_i
     return span * math.exp(-error_norm * beta / span) + lambda_i
+
+
+def sot_core_gain_adaptive(lambda_i: float, lambda_f: float, beta: float) -> dict[str, float]:
+    """Eq. (5) as sot-core's ``GainAdaptive``, λ(x) = a exp(−b x) + c.
+
+    sot-core's ``set(valueAt0, valueAtInfty, tanAt0)`` takes the gain at zero λF, the
+    gain at infinity λI and the slope at zero β (λ'(0) = −β), and computes
+    a = λF − λI, b = β / (λF − λI) (0 when a = 0), c = λI: eq. (5) term by term.
+
+    Returns:
+        ``valueAt0``, ``valueAtInfty``, ``tanAt0`` (the ``set`` arguments) and ``a``,
+        ``b``, ``c``.
+    """
+    a = lambda_f - lambda_i
+    return {
+        "valueAt0": lambda_f,
+        "valueAtInfty": lambda_i,
+        "tanAt0": beta,
+        "a": a,
+        "b": beta / a if a != 0 else 0.0,
+        "c": lambda_i,
+    }
