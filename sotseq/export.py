@@ -232,6 +232,72 @@ def events(run: RunData) -> list[dict[str, Any]]:
     return sorted(out, key=lambda e: (float(e["time"]), order.get(e["event"], 5)))
 
 
+def object_markers(store: Any, objects: list[dict[str, Any]], stamp: np.ndarray) -> Any:
+    """A ``visualization_msgs/msg/MarkerArray`` of every object's shape.
+
+    Each marker is in the object's own frame with ``frame_locked`` (it follows ``/tf``);
+    a capsule is a cylinder and two spheres.
+    """
+    T = store.types
+    M = T["visualization_msgs/msg/Marker"]
+    sec, ns = int(stamp["s"][0]), int(stamp["ns"][0])
+
+    def marker(k: int, obj: dict[str, Any], kind: int, scale: list[float], z: float) -> Any:
+        r, g, b, a = (float(c) for c in obj.get("color", (0.7, 0.7, 0.75, 1.0)))
+        return M(
+            header=T["std_msgs/msg/Header"](
+                stamp=T["builtin_interfaces/msg/Time"](sec=sec, nanosec=ns),
+                frame_id=obj["name"],
+            ),
+            ns="sotseq",
+            id=k,
+            type=kind,
+            action=M.ADD,
+            pose=T["geometry_msgs/msg/Pose"](
+                position=T["geometry_msgs/msg/Point"](x=0.0, y=0.0, z=z),
+                orientation=T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0),
+            ),
+            scale=T["geometry_msgs/msg/Vector3"](x=scale[0], y=scale[1], z=scale[2]),
+            color=T["std_msgs/msg/ColorRGBA"](r=r, g=g, b=b, a=a),
+            lifetime=T["builtin_interfaces/msg/Duration"](sec=0, nanosec=0),
+            frame_locked=True,
+            points=[],
+            colors=[],
+            texture_resource="",
+            texture=T["sensor_msgs/msg/CompressedImage"](
+                header=T["std_msgs/msg/Header"](
+                    stamp=T["builtin_interfaces/msg/Time"](sec=0, nanosec=0), frame_id=""
+                ),
+                format="",
+                data=np.zeros(0, dtype=np.uint8),
+            ),
+            uv_coordinates=[],
+            text="",
+            mesh_resource="",
+            mesh_file=T["visualization_msgs/msg/MeshFile"](
+                filename="", data=np.zeros(0, dtype=np.uint8)
+            ),
+            mesh_use_embedded_materials=False,
+        )
+
+    markers: list[Any] = []
+    for obj in objects:
+        size = [float(s) for s in obj["size"]]
+        shape = obj["shape"]
+        if shape == "box":
+            parts = [(M.CUBE, size, 0.0)]
+        elif shape == "sphere":
+            parts = [(M.SPHERE, [2 * size[0]] * 3, 0.0)]
+        else:  # cylinder or capsule: radius, length along z
+            d, length = 2 * size[0], size[1]
+            parts = [(M.CYLINDER, [d, d, length], 0.0)]
+            if shape == "capsule":
+                parts += [(M.SPHERE, [d] * 3, z) for z in (-length / 2, length / 2)]
+        for kind, scale, z in parts:
+            markers.append(marker(len(markers), obj, kind, scale, z))
+    return T["visualization_msgs/msg/MarkerArray"](markers=markers)
+
+
 def urdf_root_link(urdf: str) -> str | None:
     """The URDF's root link (the one no joint has as child), or None if unreadable."""
     try:
@@ -407,8 +473,9 @@ def write_rosbag2(run: RunData, out: Path, rate: float | None = None) -> dict[st
     ``/joint_states`` carries the free joints and the locked ones at their value (so that
     ``robot_state_publisher`` places every link), at every point or at ``rate``;
     ``/tf`` every object's pose in ``world`` at the same instants; ``/tf_static`` the
-    robot's root link in ``world`` once (transient local); ``/sotseq/events`` one JSON
-    line per event (:func:`events`). Stamps are the run's time from 0.
+    robot's root link in ``world`` once (transient local); ``/sotseq/objects`` every
+    object's shape once (transient local, :func:`object_markers`); ``/sotseq/events`` one
+    JSON line per event (:func:`events`). Stamps are the run's time from 0.
 
     Returns:
         The number of messages on each topic.
@@ -503,7 +570,13 @@ def write_rosbag2(run: RunData, out: Path, rate: float | None = None) -> dict[st
         no_time,
         False,
     )
-    counts = {"/joint_states": 0, "/tf": 0, "/tf_static": 0, "/sotseq/events": 0}
+    counts = {
+        "/joint_states": 0,
+        "/tf": 0,
+        "/tf_static": 0,
+        "/sotseq/objects": 0,
+        "/sotseq/events": 0,
+    }
 
     def write(bag: Path) -> None:
         with Writer(bag, version=8, storage_plugin=StoragePlugin.MCAP) as w:
@@ -515,6 +588,12 @@ def write_rosbag2(run: RunData, out: Path, rate: float | None = None) -> dict[st
                 "/tf_static": w.add_connection(
                     "/tf_static",
                     "tf2_msgs/msg/TFMessage",
+                    typestore=store,
+                    offered_qos_profiles=[latched],
+                ),
+                "/sotseq/objects": w.add_connection(
+                    "/sotseq/objects",
+                    "visualization_msgs/msg/MarkerArray",
                     typestore=store,
                     offered_qos_profiles=[latched],
                 ),
@@ -535,6 +614,10 @@ def write_rosbag2(run: RunData, out: Path, rate: float | None = None) -> dict[st
                     transforms=[transform(_stamps(stamps[:1]), root, pose)]
                 )
                 put("/tf_static", stamps[0], store.serialize_cdr(static, static.__msgtype__))
+            shapes = run.report.get("objects")
+            if shapes:
+                msg = object_markers(store, shapes, _stamps(stamps[:1]))
+                put("/sotseq/objects", stamps[0], store.serialize_cdr(msg, msg.__msgtype__))
             for k, ns in enumerate(stamps.tolist()):
                 put("/joint_states", ns, js_rows[k].tobytes())
                 if tf_rows is not None:

@@ -35,6 +35,17 @@ def robot_record(mission: Mission) -> dict[str, Any]:
     }
 
 
+def objects_record(mission: Mission) -> list[dict[str, Any]]:
+    """Every object's shape and RGBA color, for viewers of an exported run.
+
+    Sizes [m]: box sides, sphere radius, capsule or cylinder radius and length along z.
+    """
+    return [
+        {"name": o.name, "shape": o.shape, "size": list(o.size), "color": list(o.color)}
+        for o in mission.objects
+    ]
+
+
 def object_events(mission: Mission, result: SimulationResult) -> list[dict[str, Any]]:
     """Every grasp and release of the run, in time order (``report.json``'s ``object_events``).
 
@@ -181,6 +192,7 @@ def write_run(
         },
         "constraints": constraints_record(constraints),
         "object_events": object_events(mission, result),
+        "objects": objects_record(mission),
     }
     report.update(report_extra or {})
     write_json(out / "report.json", report)

@@ -198,6 +198,14 @@ def test_the_bag_holds_every_point_of_the_run(run_dir, npz, tmp_path):
     p = x.transform.translation
     np.testing.assert_allclose([p.x, p.y, p.z], base[:3, 3], atol=1e-12)
 
+    ((_, shapes, _),) = topics["/sotseq/objects"]
+    table, cylinder = shapes.markers
+    assert (table.header.frame_id, table.type) == ("table", table.CUBE)
+    assert [table.scale.x, table.scale.y, table.scale.z] == [0.6, 1.2, 0.05]
+    assert (cylinder.header.frame_id, cylinder.type) == ("can", cylinder.CYLINDER)
+    assert [cylinder.scale.x, cylinder.scale.y, cylinder.scale.z] == [0.06, 0.06, 0.1]
+    assert table.frame_locked and cylinder.frame_locked  # they follow /tf
+
     events = [(stamp, json.loads(msg.data)) for stamp, msg, _ in topics["/sotseq/events"]]
     sched = json.loads((run_dir / "schedule.json").read_text())
     expected = {("grasp", "reach"), ("release", "lift")}
