@@ -158,16 +158,21 @@ def _columns() -> list[Any]:
         TimeElapsedColumn,
         TimeRemainingColumn,
     )
+    from rich.table import Column
+
+    def text(template: str, width: int | None = None, ratio: int | None = None) -> Any:
+        column = Column(width=width, ratio=ratio, no_wrap=True, overflow="ellipsis")
+        return TextColumn(template, table_column=column)
 
     return [
         SpinnerColumn(finished_text="[green]✓"),
-        TextColumn("{task.description}"),
-        BarColumn(bar_width=24),
-        TextColumn("{task.fields[amount]}"),
+        text("{task.description}", width=20),
+        BarColumn(bar_width=10),
+        text("{task.fields[amount]}", width=14),
         TimeElapsedColumn(),
         TextColumn("ETA"),
         TimeRemainingColumn(),
-        TextColumn("{task.fields[status]}"),
+        text("{task.fields[status]}", ratio=1),
     ]
 
 
@@ -200,7 +205,15 @@ def progress(
             from rich.console import Console
             from rich.progress import Progress as RichProgress
 
-            _live = RichProgress(*_columns(), console=Console(file=stream), refresh_per_second=10)
+            # stdout printed meanwhile goes above the bars; stderr is left alone, so that
+            # a forked worker process never writes through the display's lock
+            _live = RichProgress(
+                *_columns(),
+                console=Console(file=stream),
+                refresh_per_second=10,
+                redirect_stderr=False,
+                expand=True,  # the status takes what the fixed columns leave
+            )
             _live.start()
             owner = True
         bar._task = _live.add_task(description, total=total, status="", amount="")
@@ -211,7 +224,8 @@ def progress(
             if bar.total is None:  # a spinner: show it as done
                 _live.update(bar._task, total=1, completed=1)
             else:
-                _live.update(bar._task, completed=max(bar.completed, bar.total))
+                bar.completed = max(bar.completed, bar.total)
+                _live.update(bar._task, completed=bar.completed, amount=bar._amount(eta=False))
             if owner:
                 _live.stop()
                 _live = None

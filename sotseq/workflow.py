@@ -169,7 +169,7 @@ def optimize_mission(
 
     mode = current_mode()
     bars = ExitStack()
-    bar = bars.enter_context(progress_bar(max_iter * starts, "optimize", "iterations"))
+    bar = bars.enter_context(progress_bar((max_iter + 1) * starts, "optimize", "iterations"))
 
     def report(rec: IterationRecord) -> None:
         bar.update(advance=1, status=_status(rec))
