@@ -78,7 +78,7 @@ def test_a_terminal_gets_one_live_bar_for_nested_progress():
     assert prog._live is None  # stopped by the outer one
     text = out.getvalue()
     assert "sotseq baseline" in text and "baseline" in text and "ETA" in text
-    assert "task 3 of 4: reach" in text
+    assert "task 3 of" in text  # the status, cut to the 80 columns of a StringIO console
 
 
 def test_an_unknown_mode_is_refused():
