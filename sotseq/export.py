@@ -142,20 +142,32 @@ def load_run(folder: str | os.PathLike[str]) -> RunData:
             f"{len(names)} joints, object poses {poses.shape}): one value per free joint "
             "(1-DOF joints) is needed"
         )
-    return RunData(
+    try:
+        locked = {str(k): float(v) for k, v in robot.get("locked_joints", {}).items()}
+        base = np.asarray(robot["base_placement"], dtype=float).reshape(4, 4)
+    except (AttributeError, TypeError, ValueError) as exc:
+        raise ExportError(f"{folder / 'report.json'}: malformed robot record ({exc})") from exc
+    run = RunData(
         folder=folder,
         t=t,
         q=q,
         qd=qd,
         joint_names=names,
-        locked_joints={str(k): float(v) for k, v in robot.get("locked_joints", {}).items()},
+        locked_joints=locked,
         object_names=objects,
         object_poses=poses,
-        base_placement=np.asarray(robot["base_placement"], dtype=float),
+        base_placement=base,
         urdf=str(robot.get("urdf", "")),
         schedule=schedule,
         report=report,
     )
+    try:
+        events(run)
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ExportError(
+            f"{folder}: malformed task or object events in schedule.json / report.json ({exc})"
+        ) from exc
+    return run
 
 
 def check_rate(rate: float | None) -> None:

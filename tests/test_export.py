@@ -346,7 +346,14 @@ def bad_runs(run_dir: Path, root: Path) -> dict[str, Path]:
     for name in ("report.json", "trajectory.npz"):
         (bad_json / name).write_bytes((run_dir / name).read_bytes())
     (bad_json / "schedule.json").write_text("{not json")
-    return {"corrupt": corrupt, "no_report": no_report, "bad_json": bad_json}
+    no_times = root / "no_times"
+    no_times.mkdir()
+    for name in ("report.json", "trajectory.npz"):
+        (no_times / name).write_bytes((run_dir / name).read_bytes())
+    sched = json.loads((run_dir / "schedule.json").read_text())
+    del sched["tasks"][0]["entry"]
+    (no_times / "schedule.json").write_text(json.dumps(sched))
+    return {"corrupt": corrupt, "no_report": no_report, "bad_json": bad_json, "no_times": no_times}
 
 
 @pytest.mark.parametrize(
@@ -356,6 +363,7 @@ def bad_runs(run_dir: Path, root: Path) -> dict[str, Path]:
         ("corrupt", ["--format", "csv"], "corrupt"),
         ("no_report", ["--format", "rosbag2"], "report.json is missing"),
         ("bad_json", ["--format", "trajectory"], "malformed JSON"),
+        ("no_times", ["--format", "rosbag2"], "malformed task or object events"),
         ("ok", ["--format", "ros1bag"], "valid: rosbag2, trajectory, csv"),
         ("ok", ["--format", "csv", "--rate", "0"], "--rate must be in"),
         ("ok", ["--format", "csv", "--rate", "-5"], "--rate must be in"),
