@@ -234,9 +234,7 @@ def _run_and_write(
     assert isinstance(schedule, Schedule)
     t0 = time.perf_counter()
     with progress(schedule.duration, "simulate", "s") as bar:
-        result = simulate(
-            mission, schedule, dt, progress=lambda t: bar.update(t, status=f"t = {t:.2f} s")
-        )
+        result = simulate(mission, schedule, dt, progress=lambda t: bar.update(t))
     wall = time.perf_counter() - t0
     with progress(None, "constraints"):
         constraints = evaluate_constraints(mission, result, FastCollisionModel(mission))
