@@ -15,8 +15,9 @@ callback (``progress=...``) and the command line turns its calls into
 (a rich bar when stdout is a terminal, else plain lines), ``bar``, ``plain`` or
 ``quiet``. On a terminal every open :func:`progress` redraws its elapsed time ten
 times a second, so a command wrapped in one is never silent; nested calls add lines to
-the same display. Plain lines carry no carriage return: one when a bar starts, then at
-most one every :data:`PLAIN_INTERVAL` seconds, and one when it ends.
+the same display. Plain lines carry no carriage return: at most one every
+:data:`PLAIN_INTERVAL` seconds (or a tenth of the elapsed time) while a bar is updated,
+and one when it ends.
 """
 
 from __future__ import annotations
@@ -29,7 +30,8 @@ from typing import Any, TextIO
 
 #: Modes of :func:`configure`.
 MODES = ("auto", "bar", "plain", "quiet")
-#: Shortest interval between two plain lines of one progress [s].
+#: Shortest interval between two plain lines of one progress [s] (or a tenth of the
+#: time elapsed, whichever is longer: a log gets a few dozen lines, however long the run).
 PLAIN_INTERVAL = 5.0
 
 _mode = "auto"
@@ -112,7 +114,7 @@ class Progress:
             )
         elif self._mode == "plain":
             now = self._clock()
-            if now - self._last_line >= PLAIN_INTERVAL:
+            if now - self._last_line >= max(PLAIN_INTERVAL, 0.1 * (now - self._start)):
                 self._line(self._amount(eta=True))
                 self._last_line = now
 

@@ -131,3 +131,17 @@ def test_quiet_keeps_the_results_and_drops_the_progress(mission_file, tmp_path):
     assert code == EXIT_OK, err
     assert "baseline: duration" in out
     assert "done" not in out and "tasks" not in out
+
+
+def test_plain_lines_thin_out_on_long_runs():
+    out, clock = io.StringIO(), Clock()
+    with progress(1000.0, "simulate", "s", stream=out, clock=clock) as bar:
+        for k in range(1, 301):  # one update a second for 300 s
+            clock.now += 1.0
+            bar.update(float(k))
+    lines = out.getvalue().splitlines()
+    # at most one line every max(5 s, elapsed / 10): 5, 10, ..., 55, 61, 68, ...
+    assert 20 <= len(lines) <= 40
+    stamps = [float(line.rsplit("[", 1)[1].rstrip(" s]")) for line in lines[:-1]]
+    gaps = [b - a for a, b in zip([0.0, *stamps], stamps, strict=False)]
+    assert all(g >= max(5.0, 0.1 * s) - 1e-9 for g, s in zip(gaps, stamps, strict=True))
