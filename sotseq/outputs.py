@@ -1,4 +1,4 @@
-"""The files a run writes: schedule.json, trajectory.npz, report.json and figures.
+"""The files a run writes: schedule.json, trajectory.npz, report.json, figures, report.html.
 
 Every file is written atomically (temporary file, then rename). ``report.json`` holds
 enough to rebuild the robot model and check the run with Pinocchio alone.
@@ -9,7 +9,7 @@ from __future__ import annotations
 import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -19,6 +19,9 @@ from sotseq.constraints import Constraint
 from sotseq.mission import Mission
 from sotseq.schedule import schedule_to_dict
 from sotseq.simulator import SimulationResult
+
+if TYPE_CHECKING:
+    from sotseq.replay import ReplayObject
 
 
 def robot_record(mission: Mission) -> dict[str, Any]:
@@ -152,7 +155,41 @@ def write_run(
     report.update(report_extra or {})
     write_json(out / "report.json", report)
     write_figures(out, mission, result, title or mission.name)
+    write_report(out, mission, result, constraints, report, title or mission.name)
     return out
+
+
+def write_report(
+    out: Path,
+    mission: Mission,
+    result: SimulationResult,
+    constraints: Sequence[Constraint],
+    report: Mapping[str, Any],
+    title: str,
+) -> Path:
+    """``report.html``: charts, tables and the embedded 3D replay (:mod:`sotseq.report`)."""
+    from sotseq.replay import replay_page
+    from sotseq.report import write_report_html
+
+    replay = replay_page(
+        mission.robot, result.t, result.q, replay_objects(mission, result), title=title
+    )
+    return write_report_html(out, mission, result, constraints, report, title=title, replay=replay)
+
+
+def replay_objects(mission: Mission, result: SimulationResult) -> list[ReplayObject]:
+    """The mission's objects as drawn in a replay, with their poses along the run."""
+    from sotseq.replay import ReplayObject
+
+    return [
+        ReplayObject(
+            o.name,
+            {o.shape: list(o.size) if len(o.size) > 1 else o.size[0]},
+            result.object_poses[:, k],
+            o.color,
+        )
+        for k, o in enumerate(mission.objects)
+    ]
 
 
 def write_replay_html(
@@ -166,23 +203,14 @@ def write_replay_html(
 
     ``camera`` is (position, target) in the world [m]; default: framed automatically.
     """
-    from sotseq.replay import ReplayObject, write_replay
+    from sotseq.replay import write_replay
 
-    objects = [
-        ReplayObject(
-            o.name,
-            {o.shape: list(o.size) if len(o.size) > 1 else o.size[0]},
-            result.object_poses[:, k],
-            o.color,
-        )
-        for k, o in enumerate(mission.objects)
-    ]
     return write_replay(
         path,
         mission.robot,
         result.t,
         result.q,
-        objects,
+        replay_objects(mission, result),
         title=title or mission.name,
         camera_position=camera[0] if camera else None,
         camera_target=camera[1] if camera else None,

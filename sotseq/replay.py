@@ -39,7 +39,7 @@ from sotseq.errors import SotseqError
 if TYPE_CHECKING:
     from sotseq.robot import RobotModel
 
-__all__ = ["ReplayObject", "write_replay"]
+__all__ = ["ReplayObject", "replay_page", "write_replay"]
 
 #: Colour of the robot's links (RGBA).
 ROBOT_COLOR = (0.72, 0.74, 0.78, 1.0)
@@ -308,6 +308,40 @@ _CONTROLS_JS = """
         }
         return out;
     }
+    const embedded = window.parent !== window;
+    let loaded = false;
+    let pending = null;
+    function showGui(show) {
+        if (!show) { viewer.gui.domElement.style.display = "none"; return; }
+        viewer.gui.domElement.style.display = "";
+        viewer.gui.open();
+        if (viewer.gui.__folders.Scene) { viewer.gui.__folders.Scene.close(); }
+    }
+    function seek(value) {
+        const animator = viewer.animator;
+        const t = Math.max(0, Math.min(animator.duration, Number(value)));
+        animator.play();
+        animator.pause();
+        animator.seek(t);
+        animator.display_progress(t);
+        viewer.set_dirty();
+        return t;
+    }
+    // a request from the page this replay is embedded in: {sotseq: "seek", t, gui}
+    function request(message) {
+        if (message.gui !== undefined) { showGui(Boolean(message.gui)); }
+        const t = seek(message.t);
+        requestAnimationFrame(function () {
+            requestAnimationFrame(function () {
+                window.parent.postMessage({sotseq: "seeked", t: t}, "*");
+            });
+        });
+    }
+    window.addEventListener("message", function (event) {
+        const message = event.data;
+        if (!message || message.sotseq !== "seek" || !isFinite(Number(message.t))) { return; }
+        if (loaded) { request(message); } else { pending = message; }
+    });
     function apply(tries) {
         const animator = viewer.animator;
         if (!animator || animator.actions.length === 0) {
@@ -315,21 +349,15 @@ _CONTROLS_JS = """
             return;
         }
         const p = params();
-        if (p.gui === "0") { viewer.gui.domElement.style.display = "none"; }
-        else {
-            viewer.gui.domElement.style.display = "";
-            viewer.gui.open();
-            if (viewer.gui.__folders.Scene) { viewer.gui.__folders.Scene.close(); }
-        }
-        if (p.t !== undefined && p.t !== "" && isFinite(Number(p.t))) {
-            const t = Math.max(0, Math.min(animator.duration, Number(p.t)));
-            animator.play();
-            animator.pause();
-            animator.seek(t);
-            animator.display_progress(t);
-        }
+        showGui(p.gui !== "0");
+        if (p.t !== undefined && p.t !== "" && isFinite(Number(p.t))) { seek(p.t); }
         viewer.set_dirty();
         document.body.setAttribute("data-sotseq-ready", "1");
+        if (!loaded && embedded) {
+            window.parent.postMessage({sotseq: "ready", duration: animator.duration}, "*");
+        }
+        loaded = true;
+        if (pending !== null) { request(pending); pending = null; }
     }
     window.addEventListener("hashchange", function () { apply(0); });
     apply(200);
@@ -452,7 +480,53 @@ def write_replay(
     camera_position: Sequence[float] | None = None,
     camera_target: Sequence[float] | None = None,
 ) -> Path:
-    """Write a self-contained HTML replay of a robot motion with some objects.
+    """Write the self-contained HTML replay of :func:`replay_page` to ``path``.
+
+    The page opens offline; append ``#t=<seconds>`` to its URL to open it paused at that
+    time, ``&gui=0`` to hide the controls. ``path`` is written atomically; the other
+    arguments are those of :func:`replay_page`.
+
+    Returns:
+        The path written.
+
+    Raises:
+        SotseqError: Inconsistent sizes, non-finite values, an unknown shape or duplicate
+            object names.
+    """
+    page = replay_page(
+        robot,
+        times,
+        qs,
+        objects,
+        fps=fps,
+        title=title,
+        camera_position=camera_position,
+        camera_target=camera_target,
+    )
+    dest = Path(path)
+    with atomic_path(dest) as tmp:
+        tmp.write_text(page, encoding="utf-8")
+    return dest
+
+
+def replay_page(
+    robot: RobotModel,
+    times: np.ndarray,
+    qs: np.ndarray,
+    objects: Sequence[ReplayObject] = (),
+    *,
+    fps: float = 25.0,
+    title: str = "sotseq replay",
+    camera_position: Sequence[float] | None = None,
+    camera_target: Sequence[float] | None = None,
+) -> str:
+    """The HTML text of the replay that :func:`write_replay` writes (same arguments).
+
+    Embedded in another page (e.g. an ``<iframe srcdoc>``), the replay obeys
+    ``postMessage`` requests ``{"sotseq": "seek", "t": seconds, "gui": false}`` (pause at
+    ``t``, optionally hide the controls) and tells its parent ``{"sotseq": "ready",
+    "duration": seconds}`` once loaded and ``{"sotseq": "seeked", "t": seconds}`` once
+    a requested time is drawn.
 
     The motion is resampled to ``fps`` frames per second (joint positions and object
     poses interpolated linearly, rotations by normalised quaternion interpolation); the
@@ -461,7 +535,6 @@ def write_replay(
     controls.
 
     Args:
-        path: Destination ``.html`` file (written atomically).
         robot: The robot whose configurations ``qs`` are.
         times: ``(N,)`` non-decreasing sample times [s].
         qs: ``(N, nq)`` configurations, one per sample.
@@ -472,9 +545,6 @@ def write_replay(
             looks from the front-left so that the robot and the objects fill the view.
         camera_target: Point the camera looks at and orbits around [m]; defaults to the
             centre of the scene.
-
-    Returns:
-        The path written.
 
     Raises:
         SotseqError: Inconsistent sizes, non-finite values, an unknown shape or duplicate
@@ -577,8 +647,4 @@ def write_replay(
         if animation.clips:
             vis.set_animation(animation, play=True, repetitions=1)
         page = vis.static_html()
-
-    dest = Path(path)
-    with atomic_path(dest) as tmp:
-        tmp.write_text(_finish_html(page, title), encoding="utf-8")
-    return dest
+    return _finish_html(page, title)
