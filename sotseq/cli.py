@@ -220,7 +220,10 @@ def _run_and_write(
     )
     if violated:
         print(f"violated: {', '.join(violated)}")
-    print(f"wrote {out}/schedule.json, trajectory.npz, report.json, gantt.png, errors.png")
+    print(
+        f"wrote {out}/schedule.json, trajectory.npz, report.json, gantt.png, errors.png, "
+        "report.html"
+    )
     return EXIT_OK
 
 
@@ -236,7 +239,7 @@ def _dispatch(args: argparse.Namespace) -> int:
         print(f"  {'whole demo':<24}  {outcome.summary['demo_wall_time']:.1f} s")
         print(
             f"wrote {args.out}/: schedule.json, trajectory.npz, report.json, gantt.png, "
-            "errors.png, optimization.json, replay.html, baseline/"
+            "errors.png, report.html, optimization.json, replay.html, baseline/"
         )
         return outcome.exit_code
     if args.command == "validate":
@@ -281,7 +284,7 @@ def _dispatch(args: argparse.Namespace) -> int:
         print_summary(outcome)
         print(
             f"wrote {args.out}/schedule.json, trajectory.npz, report.json, gantt.png, "
-            "errors.png, optimization.json"
+            "errors.png, report.html, optimization.json"
         )
         return outcome.exit_code
     raise SotseqError(f"unknown command {args.command}")  # argparse prevents this

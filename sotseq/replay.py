@@ -337,9 +337,13 @@ _CONTROLS_JS = """
             });
         });
     }
+    // MeshCat's bundle includes gif.js's worker script, whose ``self.onmessage`` runs in
+    // this window: it would GIF-encode every message and post it back to this window
+    if (embedded) { window.onmessage = null; }
     window.addEventListener("message", function (event) {
         const message = event.data;
-        if (!message || message.sotseq !== "seek" || !isFinite(Number(message.t))) { return; }
+        if (event.source !== window.parent || !message || message.sotseq !== "seek") { return; }
+        if (!isFinite(Number(message.t))) { return; }
         if (loaded) { request(message); } else { pending = message; }
     });
     function apply(tries) {

@@ -1,10 +1,13 @@
-"""Shared fixtures: robots are loaded once per test session."""
+"""Shared fixtures: robots are loaded once per test session; the headless browser."""
 
 from __future__ import annotations
+
+import os
 
 import numpy as np
 import pytest
 
+from sotseq.browser import find_chromium
 from sotseq.robot import RobotModel, load_robot
 
 
@@ -25,3 +28,15 @@ def panda() -> RobotModel:
 def rng() -> np.random.Generator:
     """A seeded generator: every test is reproducible."""
     return np.random.default_rng(20261213)
+
+
+@pytest.fixture(scope="session")
+def chromium() -> str:
+    """The Chromium binary; skips without one, unless ``SOTSEQ_REQUIRE_BROWSER=1``."""
+    exe = find_chromium()
+    if exe is None:
+        message = "Chromium not found (Debian/Ubuntu: apt-get install -y chromium)"
+        if os.environ.get("SOTSEQ_REQUIRE_BROWSER") == "1":
+            pytest.fail(f"SOTSEQ_REQUIRE_BROWSER=1 but {message}", pytrace=False)
+        pytest.skip(message)
+    return exe

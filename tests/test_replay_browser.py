@@ -7,7 +7,6 @@ Needs Chromium (Debian: ``apt-get install -y chromium``); skipped without it unl
 
 from __future__ import annotations
 
-import os
 import shutil
 import subprocess
 from pathlib import Path
@@ -16,55 +15,14 @@ import numpy as np
 import pytest
 from matplotlib.image import imread
 
+from sotseq.browser import FLAGS as BROWSER_FLAGS
 from sotseq.replay import ReplayObject, write_replay
 from sotseq.robot import load_robot
 
 WIDTH, HEIGHT = 800, 600
 DURATION = 1.2
 
-FLAGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-quic",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--disable-extensions",
-    "--mute-audio",
-    # WebGL through the SwiftShader software renderer.
-    "--use-gl=angle",
-    "--use-angle=swiftshader",
-    "--enable-unsafe-swiftshader",
-    # Offline: every host name fails to resolve.
-    "--host-resolver-rules=MAP * ~NOTFOUND",
-    f"--window-size={WIDTH},{HEIGHT}",
-    "--hide-scrollbars",
-    "--virtual-time-budget=10000",
-]
-
-
-def _find_chromium() -> str | None:
-    env = os.environ.get("SOTSEQ_CHROMIUM")
-    if env:
-        return shutil.which(env)
-    for name in ("chromium", "chromium-browser", "google-chrome", "google-chrome-stable"):
-        found = shutil.which(name)
-        if found:
-            return found
-    return None
-
-
-@pytest.fixture(scope="module")
-def chromium() -> str:
-    exe = _find_chromium()
-    if exe is None:
-        message = "Chromium not found (Debian/Ubuntu: apt-get install -y chromium)"
-        if os.environ.get("SOTSEQ_REQUIRE_BROWSER") == "1":
-            pytest.fail(f"SOTSEQ_REQUIRE_BROWSER=1 but {message}", pytrace=False)
-        pytest.skip(message)
-    return exe
+FLAGS = [*BROWSER_FLAGS, f"--window-size={WIDTH},{HEIGHT}", "--virtual-time-budget=10000"]
 
 
 @pytest.fixture(scope="module")
