@@ -23,6 +23,9 @@ from sotseq.simulator import SimulationResult
 if TYPE_CHECKING:
     from sotseq.replay import ReplayObject
 
+#: Camera of a 3D replay: position and look-at point in the world [m].
+Camera = tuple[Sequence[float], Sequence[float]]
+
 
 def robot_record(mission: Mission) -> dict[str, Any]:
     """How to rebuild the model: URDF, locked joints with values, base, joint order."""
@@ -128,8 +131,13 @@ def write_run(
     title: str = "",
     report_extra: Mapping[str, Any] | None = None,
     schedule_extra: Mapping[str, Any] | None = None,
+    camera: Camera | None = None,
 ) -> Path:
-    """Write every file of a run into ``out`` and return it."""
+    """Write every file of a run into ``out`` and return it.
+
+    ``camera`` is the (position, target) [m] of report.html's 3D replay; default: the
+    scene framed automatically.
+    """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     write_json(
@@ -155,7 +163,7 @@ def write_run(
     report.update(report_extra or {})
     write_json(out / "report.json", report)
     write_figures(out, mission, result, title or mission.name)
-    write_report(out, mission, result, constraints, report, title or mission.name)
+    write_report(out, mission, result, constraints, report, title or mission.name, camera)
     return out
 
 
@@ -166,13 +174,20 @@ def write_report(
     constraints: Sequence[Constraint],
     report: Mapping[str, Any],
     title: str,
+    camera: Camera | None = None,
 ) -> Path:
     """``report.html``: charts, tables and the embedded 3D replay (:mod:`sotseq.report`)."""
     from sotseq.replay import replay_page
     from sotseq.report import write_report_html
 
     replay = replay_page(
-        mission.robot, result.t, result.q, replay_objects(mission, result), title=title
+        mission.robot,
+        result.t,
+        result.q,
+        replay_objects(mission, result),
+        title=title,
+        camera_position=camera[0] if camera else None,
+        camera_target=camera[1] if camera else None,
     )
     return write_report_html(out, mission, result, constraints, report, title=title, replay=replay)
 
@@ -197,7 +212,7 @@ def write_replay_html(
     mission: Mission,
     result: SimulationResult,
     title: str = "",
-    camera: tuple[Sequence[float], Sequence[float]] | None = None,
+    camera: Camera | None = None,
 ) -> Path:
     """``replay.html``: the robot and every object, animated (MeshCat, offline).
 

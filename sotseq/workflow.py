@@ -26,7 +26,7 @@ from sotseq.optimize import (
     build_problem,
     solve,
 )
-from sotseq.outputs import write_run
+from sotseq.outputs import Camera, write_run
 from sotseq.schedule import Schedule
 from sotseq.sensitivity import ExactGradient
 from sotseq.simulator import get_simulator
@@ -35,6 +35,8 @@ from sotseq.verify import verify
 GRADIENTS = ("exact", "fd")
 #: Re-optimizations with tightened margins when the dt/5 verification fails.
 REFINEMENTS = 2
+#: Camera of the demo's replays: behind Talos's right shoulder, looking into the fridge.
+FRIDGE_CAMERA: Camera = ([-0.6, -1.7, 1.9], [0.55, 0.0, 1.0])
 
 
 @dataclass
@@ -86,11 +88,12 @@ def optimize_mission(
     baseline_out: Path | None = None,
     progress: Callable[[IterationRecord], None] | None = _print_progress,
     log: Callable[[str], None] = print,
+    camera: Camera | None = None,
 ) -> Outcome:
     """Baseline, optimization, verification at dt/5, and every output file in ``out``.
 
     ``baseline`` skips building the sequential baseline; ``baseline_out`` also writes the
-    baseline's own files there.
+    baseline's own files there. ``camera``: that of the report.html replays.
 
     Raises:
         SotseqError: Bad options (unknown gradient, timing, simulator...).
@@ -114,6 +117,7 @@ def optimize_mission(
             base_run,
             base_cons,
             title=f"{mission.name} (sequential baseline)",
+            camera=camera,
         )
     if base_bad and start is None:
         log(
@@ -245,6 +249,7 @@ def optimize_mission(
             "ratio": ratio,
             "interrupted": result.status == "interrupted",
         },
+        camera=camera,
     )
     write_json(
         out / "optimization.json",
@@ -335,14 +340,19 @@ def run_demo(
         f"relations, {mission.robot.nv} DOF"
     )
     outcome = optimize_mission(
-        mission, out, max_iter=max_iter, workers=workers, baseline_out=out / "baseline"
+        mission,
+        out,
+        max_iter=max_iter,
+        workers=workers,
+        baseline_out=out / "baseline",
+        camera=FRIDGE_CAMERA,
     )
     write_replay_html(
         out / "replay.html",
         mission,
         outcome.result.evaluation.result,
         title=f"{mission.name}: optimized, {outcome.result.schedule.duration:.1f} s",
-        camera=([-0.6, -1.7, 1.9], [0.55, 0.0, 1.0]),  # behind the right shoulder
+        camera=FRIDGE_CAMERA,
     )
     outcome.summary["demo_wall_time"] = time.perf_counter() - t0
     return outcome
