@@ -109,3 +109,18 @@ def test_curves_are_decimated_keeping_events():
     assert np.all(np.diff(keep) > 0)
     for p in (7_001, 7_000, 13_333, 13_332, 9_999, 15_002, 15_001, 0, n - 1):
         assert p in keep
+
+
+def test_page_without_mission_file_or_replay(run, tmp_path):
+    from dataclasses import replace
+
+    from sotseq.report import write_report_html
+
+    mission = replace(run.mission, source=None)
+    report = json.loads((run.out / "report.json").read_text())
+    page = write_report_html(tmp_path, mission, run.result, run.constraints, report)
+    text = page.read_text(encoding="utf-8")
+    assert page == tmp_path / "report.html"
+    assert page_data(text)["mission_file"] is None
+    assert "<iframe" not in text and "no 3D replay for this run" in text
+    assert [p.name for p in tmp_path.iterdir()] == ["report.html"]  # no temporary file
