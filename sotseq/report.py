@@ -128,13 +128,15 @@ def _number(value: float, digits: int = 5) -> float | None:
     return float(f"{value:.{digits}g}")
 
 
-def _summary_rows(report: Mapping[str, Any], constraints: Sequence[Constraint]) -> list[list[str]]:
+def _summary_rows(
+    result: SimulationResult, report: Mapping[str, Any], constraints: Sequence[Constraint]
+) -> list[list[str]]:
     """The run's numbers as (label, text) rows."""
     held = sum(c.holds for c in constraints)
     rows = [
-        ["duration", f"{report['duration']:.3f} s"],
-        ["step dt", f"{report['dt']:g} s"],
-        ["points", str(report["steps"])],
+        ["duration", f"{result.duration:.3f} s"],
+        ["step dt", f"{result.dt:g} s"],
+        ["points", str(result.t.size)],
         ["constraints holding", f"{held} / {len(constraints)}"],
     ]
     violated = [c.name for c in constraints if not c.holds]
@@ -238,7 +240,7 @@ def report_data(
             }
             for c in constraints
         ],
-        "summary": _summary_rows(report, constraints),
+        "summary": _summary_rows(result, report, constraints),
     }
 
 
@@ -309,8 +311,8 @@ def write_report_html(
         mission: The mission that was run.
         result: The run.
         constraints: Its constraint values (the table of report.json).
-        report: The content of report.json (duration, dt, steps, and the optimization
-            summary when there is one).
+        report: The content of report.json: its optimization summary, simulator and
+            wall times, when there are some, join the summary table.
         title: Title of the page (default: the mission's name).
         replay: HTML of the 3D replay (:func:`sotseq.replay.replay_page`) to embed, or
             None for none.
