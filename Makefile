@@ -27,6 +27,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/bench_stack.py
 	$(BIN)/python bench/bench_core.py
 	$(BIN)/python bench/bench_optimize.py
+	$(BIN)/python bench/bench_report.py
 
 clean:
 	rm -rf $(VENV) sotseq-demo .pytest_cache .mypy_cache .ruff_cache

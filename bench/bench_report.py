@@ -77,8 +77,7 @@ def measure(path: Path, repeat: int) -> list[dict]:
     from sotseq.browser import Chromium, find_chromium
 
     exe = find_chromium()
-    if exe is None:
-        raise SystemExit("Chromium not found (Debian/Ubuntu: apt-get install -y chromium)")
+    assert exe is not None
     out = []
     for _ in range(repeat):
         with Chromium(exe, width=1400, height=1000, timeout=180) as page:
@@ -96,6 +95,11 @@ def main() -> None:
     parser.add_argument("runs", nargs="*", type=Path, help="run folders (default: see above)")
     parser.add_argument("--repeat", type=int, default=3, help="page loads per run (default 3)")
     args = parser.parse_args()
+    from sotseq.browser import find_chromium
+
+    if find_chromium() is None:
+        print("bench_report: skipped, Chromium not found (Debian/Ubuntu: apt-get install chromium)")
+        return
     print(
         f"{platform.node()}: {platform.processor() or platform.machine()}, Python "
         f"{platform.python_version()}"
