@@ -1,4 +1,4 @@
-"""The files a run writes: schedule.json, trajectory.npz, report.json and figures.
+"""The files a run writes: schedule.json, trajectory.npz, report.json, figures, report.html.
 
 Every file is written atomically (temporary file, then rename). ``report.json`` holds
 enough to rebuild the robot model and check the run with Pinocchio alone.
@@ -9,7 +9,7 @@ from __future__ import annotations
 import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -19,6 +19,12 @@ from sotseq.constraints import Constraint
 from sotseq.mission import Mission
 from sotseq.schedule import schedule_to_dict
 from sotseq.simulator import SimulationResult
+
+if TYPE_CHECKING:
+    from sotseq.replay import ReplayObject
+
+#: Camera of a 3D replay: position and look-at point in the world [m].
+Camera = tuple[Sequence[float], Sequence[float]]
 
 
 def robot_record(mission: Mission) -> dict[str, Any]:
@@ -168,8 +174,13 @@ def write_run(
     title: str = "",
     report_extra: Mapping[str, Any] | None = None,
     schedule_extra: Mapping[str, Any] | None = None,
+    camera: Camera | None = None,
 ) -> Path:
-    """Write every file of a run into ``out`` and return it."""
+    """Write every file of a run into ``out`` and return it.
+
+    ``camera`` is the (position, target) [m] of report.html's 3D replay; default: the
+    scene framed automatically.
+    """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     write_json(
@@ -197,23 +208,40 @@ def write_run(
     report.update(report_extra or {})
     write_json(out / "report.json", report)
     write_figures(out, mission, result, title or mission.name)
+    write_report(out, mission, result, constraints, report, title or mission.name, camera)
     return out
 
 
-def write_replay_html(
-    path: str | os.PathLike[str],
+def write_report(
+    out: Path,
     mission: Mission,
     result: SimulationResult,
-    title: str = "",
-    camera: tuple[Sequence[float], Sequence[float]] | None = None,
+    constraints: Sequence[Constraint],
+    report: Mapping[str, Any],
+    title: str,
+    camera: Camera | None = None,
 ) -> Path:
-    """``replay.html``: the robot and every object, animated (MeshCat, offline).
+    """``report.html``: charts, tables and the embedded 3D replay (:mod:`sotseq.report`)."""
+    from sotseq.replay import replay_page
+    from sotseq.report import write_report_html
 
-    ``camera`` is (position, target) in the world [m]; default: framed automatically.
-    """
-    from sotseq.replay import ReplayObject, write_replay
+    replay = replay_page(
+        mission.robot,
+        result.t,
+        result.q,
+        replay_objects(mission, result),
+        title=title,
+        camera_position=camera[0] if camera else None,
+        camera_target=camera[1] if camera else None,
+    )
+    return write_report_html(out, mission, result, constraints, report, title=title, replay=replay)
 
-    objects = [
+
+def replay_objects(mission: Mission, result: SimulationResult) -> list[ReplayObject]:
+    """The mission's objects as drawn in a replay, with their poses along the run."""
+    from sotseq.replay import ReplayObject
+
+    return [
         ReplayObject(
             o.name,
             {o.shape: list(o.size) if len(o.size) > 1 else o.size[0]},
@@ -222,12 +250,27 @@ def write_replay_html(
         )
         for k, o in enumerate(mission.objects)
     ]
+
+
+def write_replay_html(
+    path: str | os.PathLike[str],
+    mission: Mission,
+    result: SimulationResult,
+    title: str = "",
+    camera: Camera | None = None,
+) -> Path:
+    """``replay.html``: the robot and every object, animated (MeshCat, offline).
+
+    ``camera`` is (position, target) in the world [m]; default: framed automatically.
+    """
+    from sotseq.replay import write_replay
+
     return write_replay(
         path,
         mission.robot,
         result.t,
         result.q,
-        objects,
+        replay_objects(mission, result),
         title=title or mission.name,
         camera_position=camera[0] if camera else None,
         camera_target=camera[1] if camera else None,
