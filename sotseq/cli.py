@@ -6,6 +6,7 @@ Library errors become one readable line on stderr and exit status 2, never a tra
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import time
 from collections.abc import Sequence
@@ -177,10 +178,18 @@ def _summary(mission: Mission) -> str:
         f"constraints: joint limits {'on' if c.joint_limits else 'off'}, velocity "
         f"limits {vel}, {len(c.collisions)} collision sets"
     )
+    for label, bound in (("acceleration", c.acceleration_limits), ("torque", c.torque_limits)):
+        if bound is not None:
+            finite = [b for b in bound if math.isfinite(b)]
+            span = f"{min(finite):g} to {max(finite):g}" if finite else "none"
+            lines.append(f"  {label} limits: {len(finite)} of {len(bound)} joints, {span}")
     for col in c.collisions:
         lines.append(
             f"  {', '.join(col.links)} <-> {', '.join(col.objects)} (margin {col.margin} m)"
         )
+    massive = [f"{o.name} {o.mass:g} kg" for o in mission.objects if o.mass > 0]
+    if massive:
+        lines.append(f"  masses: {', '.join(massive)}")
     lines.append(f"objects: {', '.join(o.name for o in mission.objects) or 'none'}")
     lines.append(f"parameters: {mission.parameter_count} (5 per task minus fixed, plus tEnd)")
     return "\n".join(lines)

@@ -5,7 +5,9 @@ Sequencing: relations (6a), (6d), (6e) on times; (6b) and (6c) in their reformul
 main tasks; time coherence (8a) and tF ≤ tEnd (7e); gain consistency (8c).
 
 Robot, eq. (11): joint limits, velocity limits, collision distances (coal), plus the
-grasp gap and the hinge range of held hinged objects. Each is a semi-infinite constraint
+grasp gap and the hinge range of held hinged objects, and the dynamics the paper leaves
+out: acceleration limits (q̈ from the Euler steps) and torque limits (RNEA with the held
+objects' loads), :mod:`sotseq.dynamics`. Each is a semi-infinite constraint
 c(t) ≤ 0, reduced to one value c_V as in the paper's "Technical aspects": the largest
 value of c when it always holds, otherwise the time-weighted sum of its violations. Each
 is reduced over the whole run and, per task, over the time that task is in the stack.
@@ -145,11 +147,13 @@ def robot_signals(
     result: SimulationResult,
     collisions: CollisionModel | None = None,
     with_collisions: bool = True,
+    with_dynamics: bool = True,
 ) -> dict[str, tuple[np.ndarray, str]]:
     """Every semi-infinite robot constraint signal c(t) ≤ 0, with its unit.
 
     ``with_collisions=False`` leaves the collision signals out (a culling model such as
-    :class:`sotseq.fast.collisions.FastCollisionModel` reduces them without sampling).
+    :class:`sotseq.fast.collisions.FastCollisionModel` reduces them without sampling),
+    ``with_dynamics=False`` the acceleration and torque limits.
     """
     robot = mission.robot
     cons = mission.constraints
@@ -160,6 +164,8 @@ def robot_signals(
     if cons.velocity_scale is not None:
         vmax = cons.velocity_scale * robot.velocity_limits
         out["velocity_limits"] = (np.max(np.abs(result.qd) / vmax, axis=1) - 1.0, "ratio")
+    if with_dynamics:
+        out.update(dynamics_signals(mission, result))
     for k, name in enumerate(_hinged(mission)):
         obj = mission.object(name)
         assert obj.hinge is not None
@@ -172,6 +178,27 @@ def robot_signals(
         model = collisions or CollisionModel(mission)
         for label, sig in model.signals(result).items():
             out[label] = (sig, "m")
+    return out
+
+
+def dynamics_signals(
+    mission: Mission, result: SimulationResult
+) -> dict[str, tuple[np.ndarray, str]]:
+    """c(t) = max_j |q̈_j| / q̈max_j − 1 and max_j |τ_j| / τmax_j − 1 (those switched on)."""
+    cons = mission.constraints
+    out: dict[str, tuple[np.ndarray, str]] = {}
+    if cons.acceleration_limits is None and cons.torque_limits is None:
+        return out
+    from sotseq.dynamics import RobotDynamics, accelerations
+
+    qdd = accelerations(result)
+    if cons.acceleration_limits is not None:
+        amax = np.asarray(cons.acceleration_limits)
+        out["acceleration_limits"] = (np.max(np.abs(qdd) / amax, axis=1) - 1.0, "ratio")
+    if cons.torque_limits is not None:
+        tmax = np.asarray(cons.torque_limits)
+        tau = RobotDynamics(mission).torques(result, qdd)
+        out["torque_limits"] = (np.max(np.abs(tau) / tmax, axis=1) - 1.0, "ratio")
     return out
 
 

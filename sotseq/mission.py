@@ -87,6 +87,11 @@ class ObjectSpec:
         attach: Robot frame that carries it between two events.
         parent: Object this one is rigidly fixed to (a handle on a door).
         color: RGBA for figures and replays.
+        mass: Mass [kg] (default 0: massless). A rigidly held object loads the joint of
+            the frame that holds it (torque limits); a hinged one is carried by its hinge.
+        inertia: Rotational inertia about the object's origin, in its axes, 3 × 3
+            [kg m²]; None: that of a solid body of the shape with ``mass``
+            (:func:`sotseq.dynamics.shape_inertia`).
     """
 
     name: str
@@ -98,6 +103,8 @@ class ObjectSpec:
     attach: Attachment | None = None
     parent: str | None = None
     color: tuple[float, float, float, float] = (0.7, 0.7, 0.75, 1.0)
+    mass: float = 0.0
+    inertia: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -165,12 +172,18 @@ class ConstraintSpec:
         collisions: Link/object distance constraints.
         grasp_gap: Largest distance between a hinged object's grasp point and the hand
             that holds it [m].
+        acceleration_limits: |q̈| bound of every free joint [rad/s² or m/s²] (inf: none),
+            or None (off).
+        torque_limits: |τ| bound of every free joint [N m or N] (inf: none), or None
+            (off).
     """
 
     joint_limits: bool = True
     velocity_scale: float | None = 1.0
     collisions: tuple[CollisionSpec, ...] = ()
     grasp_gap: float = 0.01
+    acceleration_limits: tuple[float, ...] | None = None
+    torque_limits: tuple[float, ...] | None = None
 
 
 @dataclass(frozen=True)
@@ -238,7 +251,18 @@ class Mission:
 
 _TOP = {"name", "robot", "dt", "objects", "tasks", "relations", "constraints", "end", "description"}
 _ROBOT = {"model", "urdf", "package_dirs", "locked_joints", "initial", "base"}
-_OBJECT = {"name", "shape", "pose", "frames", "hinge", "attach", "parent", "color"}
+_OBJECT = {
+    "name",
+    "shape",
+    "pose",
+    "frames",
+    "hinge",
+    "attach",
+    "parent",
+    "color",
+    "mass",
+    "inertia",
+}
 _TASK_COMMON = {
     "name",
     "type",
@@ -320,6 +344,21 @@ def _vector(p: _Problems, where: str, value: Any, size: int | None) -> np.ndarra
         p.add(where, f"must have {size} numbers, got {len(value)}")
         return None
     return np.asarray(value, dtype=float)
+
+
+def _inertia(p: _Problems, where: str, value: Any) -> np.ndarray | None:
+    """An object's ``inertia:``: [Ixx, Iyy, Izz] (principal, in its axes) or a 3 × 3 list."""
+    if value is None:
+        return None
+    rows = value if isinstance(value, list) and value and isinstance(value[0], list) else None
+    vec = _vector(p, where, [v for r in rows for v in r] if rows else value, 9 if rows else 3)
+    if vec is None:
+        return None
+    inertia = vec.reshape(3, 3) if rows else np.diag(vec)
+    if not np.allclose(inertia, inertia.T) or np.any(np.linalg.eigvalsh(inertia) < 0):
+        p.add(where, "must be symmetric positive semi-definite [kg m^2]")
+        return None
+    return inertia
 
 
 def _pose(p: _Problems, where: str, value: Any) -> pin.SE3 | None:
@@ -584,6 +623,8 @@ def _parse_objects(p: _Problems, raw: Any, robot: RobotModel | None) -> list[Obj
                     attach = Attachment(str(a.get("frame")), start, end)
         color = obj.get("color", (0.7, 0.7, 0.75, 1.0))
         col = _vector(p, f"{where}.color", color, 4)
+        mass = _number(p, f"{where}.mass", obj.get("mass", 0.0), nonnegative=True) or 0.0
+        inertia = _inertia(p, f"{where}.inertia", obj.get("inertia"))
         if kind in SHAPES and size is not None and pose is not None:
             out.append(
                 ObjectSpec(
@@ -596,6 +637,8 @@ def _parse_objects(p: _Problems, raw: Any, robot: RobotModel | None) -> list[Obj
                     attach=attach,
                     parent=obj.get("parent"),
                     color=tuple(col) if col is not None else (0.7, 0.7, 0.75, 1.0),
+                    mass=mass,
+                    inertia=inertia,
                 )
             )
     known = {o.name for o in out}
@@ -929,7 +972,18 @@ def _parse_constraints(
     if not isinstance(raw, Mapping):
         p.add("constraints", "must be a mapping")
         return ConstraintSpec()
-    p.keys("constraints", raw, {"joint_limits", "velocity_limits", "collisions", "grasp_gap"})
+    p.keys(
+        "constraints",
+        raw,
+        {
+            "joint_limits",
+            "velocity_limits",
+            "acceleration_limits",
+            "torque_limits",
+            "collisions",
+            "grasp_gap",
+        },
+    )
     jl = raw.get("joint_limits", True)
     if not isinstance(jl, bool):
         p.add("constraints.joint_limits", "must be true or false")
@@ -979,4 +1033,52 @@ def _parse_constraints(
         collisions.append(
             CollisionSpec(tuple(map(str, links)), tuple(map(str, objs)), margin or 0.0)
         )
-    return ConstraintSpec(bool(jl), scale, tuple(collisions), gap or 0.01)
+    accel = _joint_bounds(
+        p, "constraints.acceleration_limits", raw.get("acceleration_limits"), robot
+    )
+    torque = _joint_bounds(p, "constraints.torque_limits", raw.get("torque_limits"), robot, True)
+    return ConstraintSpec(bool(jl), scale, tuple(collisions), gap or 0.01, accel, torque)
+
+
+def _joint_bounds(
+    p: _Problems, where: str, value: Any, robot: RobotModel | None, effort: bool = False
+) -> tuple[float, ...] | None:
+    """A bound per free joint (inf: none) from one value or a mapping joint -> value.
+
+    ``effort``: one value is a fraction in (0, 1] of the URDF effort limits (``true``:
+    1), and a joint without an effort limit in the URDF (0 or inf) has no bound.
+    """
+    if value is None or value is False:
+        return None
+    if robot is None:
+        return None
+    names = robot.joint_names
+    nv = robot.nv
+    if isinstance(value, Mapping):
+        out = np.full(nv, np.inf)
+        for joint, v in value.items():
+            if str(joint) not in names:
+                p.add(where, str(NotFoundError("joint", str(joint), names)))
+                continue
+            b = _number(p, f"{where}.{joint}", v, positive=True)
+            if b is not None:
+                out[robot.joint_index(str(joint))] = b
+        return tuple(float(b) for b in out)
+    if effort:
+        if value is True:
+            value = 1.0
+        if isinstance(value, bool) or not isinstance(value, int | float) or not 0 < value <= 1:
+            p.add(
+                where,
+                "must be a fraction in (0, 1] of the URDF effort limits or a mapping "
+                f"joint: N m, got {value!r}",
+            )
+            return None
+        limits = np.asarray(robot.model.effortLimit, dtype=float)
+        usable = np.isfinite(limits) & (limits > 0)
+        bounds = np.where(usable, value * limits, np.inf)
+        return tuple(float(b) for b in bounds)
+    b = _number(p, where, value, positive=True)
+    if b is None:
+        return None
+    return tuple(float(b) for _ in range(nv))

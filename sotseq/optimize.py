@@ -343,7 +343,9 @@ class _SampledCollisions:
 
 def _step_sensitive(c: Constraint) -> bool:
     """Whether a constraint's value moves with the Euler step (it gets the margin)."""
-    return c.unit == "error" or c.name.startswith(("velocity_limits", "collision:", "grasp_gap:"))
+    return c.unit == "error" or c.name.startswith(
+        ("velocity_limits", "acceleration_limits", "torque_limits", "collision:", "grasp_gap:")
+    )
 
 
 def _simulate_and_scale(problem: Problem, x: np.ndarray) -> Evaluation:

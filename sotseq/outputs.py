@@ -1,5 +1,7 @@
 """The files a run writes: schedule.json, trajectory.npz, report.json and figures.
 
+Figures: gantt.png, errors.png, dynamics.png.
+
 Every file is written atomically (temporary file, then rename). ``report.json`` holds
 enough to rebuild the robot model and check the run with Pinocchio alone.
 """
@@ -16,6 +18,7 @@ import numpy as np
 from sotseq import plots
 from sotseq._io import atomic_path, write_json
 from sotseq.constraints import Constraint
+from sotseq.dynamics import RobotDynamics, accelerations, dynamics_record, effort_limits
 from sotseq.mission import Mission
 from sotseq.schedule import schedule_to_dict
 from sotseq.simulator import SimulationResult
@@ -55,16 +58,25 @@ def constraints_record(constraints: Sequence[Constraint]) -> dict[str, Any]:
 
 
 def write_trajectory(
-    path: str | os.PathLike[str], mission: Mission, result: SimulationResult
+    path: str | os.PathLike[str],
+    mission: Mission,
+    result: SimulationResult,
+    dynamics: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> None:
-    """``trajectory.npz``: t, q, qd, names, error norms, activity and object states."""
+    """``trajectory.npz``: t, q, qd, qdd, tau, names, errors, activity, object states.
+
+    qdd and tau as :mod:`sotseq.dynamics` computes them (``dynamics``, or computed here).
+    """
     hinged = [o.name for o in mission.objects if o.hinge is not None]
+    qdd, tau = dynamics if dynamics is not None else run_dynamics(mission, result)
     with atomic_path(path) as tmp:
         np.savez_compressed(
             tmp,
             t=result.t,
             q=result.q,
             qd=result.qd,
+            qdd=qdd,
+            tau=tau,
             joint_names=np.array(mission.robot.joint_names),
             task_names=np.array(mission.task_names),
             errors=result.errors,
@@ -86,8 +98,20 @@ def task_groups(mission: Mission) -> dict[str, list[str]]:
     return groups
 
 
-def write_figures(out: Path, mission: Mission, result: SimulationResult, title: str = "") -> None:
-    """``gantt.png`` (Fig. 3) and ``errors.png`` (Fig. 4, one panel per group)."""
+def write_figures(
+    out: Path,
+    mission: Mission,
+    result: SimulationResult,
+    title: str = "",
+    dyn: tuple[np.ndarray, np.ndarray] | None = None,
+) -> None:
+    """``gantt.png`` (Fig. 3), ``errors.png`` (Fig. 4) and ``dynamics.png``.
+
+    ``dynamics.png``: velocities, accelerations and torques against their limits.
+    """
+    write_dynamics_figure(
+        out / "dynamics.png", mission, result, dyn or run_dynamics(mission, result), title
+    )
     sched = result.schedule
     rows = [
         plots.GanttRow(
@@ -135,7 +159,8 @@ def write_run(
             mission, result.schedule, result.regulation, result.dt, **(schedule_extra or {})
         ),
     )
-    write_trajectory(out / "trajectory.npz", mission, result)
+    dyn = run_dynamics(mission, result)
+    write_trajectory(out / "trajectory.npz", mission, result, dyn)
     report = {
         "mission": mission.name,
         "source": str(mission.source) if mission.source else None,
@@ -148,11 +173,46 @@ def write_run(
             for k, t in enumerate(mission.tasks)
         },
         "constraints": constraints_record(constraints),
+        "dynamics": dynamics_record(mission, result, *dyn),
     }
     report.update(report_extra or {})
     write_json(out / "report.json", report)
-    write_figures(out, mission, result, title or mission.name)
+    write_figures(out, mission, result, title or mission.name, dyn)
     return out
+
+
+def run_dynamics(mission: Mission, result: SimulationResult) -> tuple[np.ndarray, np.ndarray]:
+    """q̈ and τ at every point of a run (:mod:`sotseq.dynamics`)."""
+    qdd = accelerations(result)
+    return qdd, RobotDynamics(mission).torques(result, qdd)
+
+
+def write_dynamics_figure(
+    path: Path,
+    mission: Mission,
+    result: SimulationResult,
+    dyn: tuple[np.ndarray, np.ndarray],
+    title: str = "",
+    joints: int = 4,
+) -> None:
+    """``dynamics.png``: q̇, q̈, τ of the ``joints`` most loaded joints (largest |τ|/limit)."""
+    qdd, tau = dyn
+    cons = mission.constraints
+    tmax = effort_limits(mission)
+    load = np.max(np.abs(tau), axis=0) / tmax
+    order = [int(j) for j in np.argsort(-load)[:joints]]
+    vmax = (
+        None if cons.velocity_scale is None else cons.velocity_scale * mission.robot.velocity_limits
+    )
+    amax = None if cons.acceleration_limits is None else np.asarray(cons.acceleration_limits)
+    plots.plot_dynamics(
+        path,
+        result.t,
+        [("q̇", "rad/s", result.qd, vmax), ("q̈", "rad/s²", qdd, amax), ("τ", "N m", tau, tmax)],
+        mission.robot.joint_names,
+        order,
+        title=title,
+    )
 
 
 def write_replay_html(

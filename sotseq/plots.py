@@ -4,7 +4,8 @@
 [tI, tR] in a dark colour and its presence in the Stack of Tasks [tR, tF] in a light
 one, with the temporal relations of eq. (6) drawn as arrows between event instants.
 :func:`plot_errors` draws the error norm ‖e_i(t)‖ of every task while it is in the
-stack, one panel per group of tasks, with its tolerance ε_i.
+stack, one panel per group of tasks, with its tolerance ε_i. :func:`plot_dynamics` draws the
+velocity, acceleration and torque of the most loaded joints against their limits.
 
 Both build a :class:`matplotlib.figure.Figure` directly on the Agg canvas (no pyplot,
 so no global state survives a call) and write the file atomically.
@@ -30,7 +31,7 @@ from matplotlib.patches import FancyArrowPatch, Patch
 from sotseq._io import atomic_path
 from sotseq.errors import SotseqError, _choices
 
-__all__ = ["RELATION_TYPES", "GanttRow", "plot_errors", "plot_gantt"]
+__all__ = ["RELATION_TYPES", "GanttRow", "plot_dynamics", "plot_errors", "plot_gantt"]
 
 #: Temporal relation types of eq. (6): name → (event of ``before``, event of ``after``),
 #: events being "I" (entry tI), "R" (regulation tR) and "F" (removal tF). A relation
@@ -581,6 +582,65 @@ def plot_errors(
         ax.set_ylabel("‖e‖")
         if gname:
             ax.set_title(gname, fontsize=10, loc="left")
+        ax.grid(color="#e0e0e0", linewidth=0.6)
+        ax.legend(
+            loc="upper left",
+            bbox_to_anchor=(1.01, 1.0),
+            fontsize=8,
+            frameon=False,
+            borderaxespad=0.0,
+        )
+    axes[-1].set_xlabel("time [s]")
+    axes[-1].set_xlim(float(tt[0]), float(tt[-1]) if tt[-1] > tt[0] else float(tt[0]) + 1.0)
+    if title:
+        fig.suptitle(title)
+    return _save(fig, path, dpi)
+
+
+def plot_dynamics(
+    path: str | os.PathLike[str],
+    t: npt.ArrayLike,
+    signals: Sequence[tuple[str, str, npt.ArrayLike, npt.ArrayLike | None]],
+    joint_names: Sequence[str],
+    order: Sequence[int],
+    *,
+    title: str = "",
+    dpi: int = 120,
+) -> Path:
+    """Velocity, acceleration and torque of some joints against their limits.
+
+    Args:
+        path: Output file (PNG).
+        t: Time of each point (N,).
+        signals: Per panel (name, unit, values (N, nv), limits (nv,) or None).
+        joint_names: Names of the nv joints.
+        order: The joints to draw (the most loaded first).
+        title: Figure title.
+        dpi: Resolution.
+
+    A panel whose values exceed 20× their limit uses a symmetric log axis, linear within
+    the limit, so that spikes and the limit both stay readable.
+    """
+    tt = _as_float_array(t, "t")
+    fig = Figure(figsize=(11.0, 0.9 + 2.6 * len(signals)), layout="constrained")
+    axes = fig.subplots(len(signals), 1, sharex=True, squeeze=False)[:, 0]
+    colours = _colours("tab10", len(order))
+    for ax, (name, unit, values, limits) in zip(axes, signals, strict=True):
+        vals = np.asarray(values, dtype=float)
+        lim = None if limits is None else np.asarray(limits, dtype=float)
+        for colour, j in zip(colours, order, strict=True):
+            bound = None if lim is None or not np.isfinite(lim[j]) else float(lim[j])
+            label = joint_names[j] + (f"  (limit {bound:.3g})" if bound is not None else "")
+            ax.plot(tt, vals[:, j], color=colour, linewidth=1.2, label=label)
+            if bound is not None:
+                ax.hlines(
+                    [bound, -bound], tt[0], tt[-1], colors=[colour], linestyles="--", linewidth=0.8
+                )
+        shown = [float(lim[j]) for j in order if lim is not None and np.isfinite(lim[j])]
+        peak = float(np.max(np.abs(vals[:, list(order)]))) if len(order) else 0.0
+        if shown and peak > 20.0 * min(shown):
+            ax.set_yscale("symlog", linthresh=min(shown))
+        ax.set_ylabel(f"{name} [{unit}]")
         ax.grid(color="#e0e0e0", linewidth=0.6)
         ax.legend(
             loc="upper left",

@@ -280,6 +280,7 @@ def _jacobian(
     err_requests = _error_requests(problem.mission, result, rows, req)
     terms = _Terms()
     _limit_requests(problem.mission, result, sw, rows, req, J, terms)
+    _dynamics_requests(problem.mission, result, sw, rows, req, J)
     _collision_requests(problem, result, sw, rows, req, J, terms)
     out, req_g, position = _run(problem, sched, result, gain_cols, sw, req, len(cons))
     J += out
@@ -430,7 +431,7 @@ def _limit_requests(
     weights = step_weights(result)
     dweights = _weight_slopes(sw.first, sw.slopes)
     robot = mission.robot
-    values = robot_signals(mission, result, with_collisions=False)  # c(t), as evaluated
+    values = robot_signals(mission, result, with_collisions=False, with_dynamics=False)
     signals: list[tuple[str, np.ndarray, np.ndarray, np.ndarray, int]] = []
     if "joint_limits" in values:  # the joint and side that set c(t)
         over = np.stack([result.q - robot.upper_limits, robot.lower_limits - result.q])
@@ -488,6 +489,102 @@ def _limit_requests(
                     violated,
                     (weights[n], c[n], dweights[n], left),
                 )
+
+
+def _dynamics_requests(
+    mission: Mission,
+    result: SimulationResult,
+    sw: _Switching,
+    rows: dict[str, int],
+    req: _Requests,
+    J: np.ndarray,
+) -> None:
+    """Requests of the acceleration and torque limits (:mod:`sotseq.dynamics`).
+
+    q̈_n = (q̇_n − q̇_m)/Δ_n: ∂q̈_n = (∂q̇_n − ∂q̇_m)/Δ_n − q̈_n (T_n − T_m)/Δ_n, from the
+    kernel's ∂q̇ at both points and the points' time slopes. τ_n = RNEA(q_n, q̇_n, q̈_n):
+    ∂τ = ∂τ/∂q Q_n + ∂τ/∂ζ Z (held objects' grasp states) + ∂τ/∂q̇ ∂q̇_n + M ∂q̈_n, with
+    Pinocchio's RNEA derivatives at the points the reduction needs. Like a velocity
+    limit, at a point where events meet the value of its last sub-point.
+    """
+    cons = mission.constraints
+    if cons.acceleration_limits is None and cons.torque_limits is None:
+        return
+    from sotseq.dynamics import RobotDynamics, acceleration_window, accelerations
+
+    N = result.t.size
+    nv = result.q.shape[1]
+    weights = step_weights(result)
+    dweights = _weight_slopes(sw.first, sw.slopes)
+    qdd = accelerations(result)
+    m_of, delta = acceleration_window(result)
+
+    def slope_change(n: int) -> np.ndarray:  # (T_n − T_m)/Δ_n
+        m = int(m_of[n])
+        return (sw.slopes[n] - (sw.slopes[m] if m >= 0 else 0.0)) / delta[n]
+
+    def chosen(label: str, c: np.ndarray) -> list[tuple[int, list[int], bool]]:
+        """(row, points, violated) of every reduction set of a signal."""
+        out = []
+        for suffix, mask in _reduction_sets(mission, result.active):
+            row = rows.get(label + suffix)
+            pts = np.arange(N) if mask is None else np.flatnonzero(mask)
+            if row is None or pts.size == 0:
+                continue
+            cm = c[pts]
+            violated = not np.all(cm <= 0.0)
+            sel = pts[cm > 0.0].tolist() if violated else [int(pts[int(np.argmax(cm))])]
+            out.append((row, sel, violated))
+        return out
+
+    def add_dqdd(n: int, j: int, coef: float, row: int) -> None:
+        """Add coef · ∂q̈_n[j]/∂x into ``row`` (the last point's q̈ is 0)."""
+        if n == N - 1 or coef == 0.0:
+            return
+        req.add(n, REQUEST_DV, j, coef / delta[n], row)
+        if m_of[n] >= 0:
+            req.add(int(m_of[n]), REQUEST_DV, j, -coef / delta[n], row)
+        J[row] -= coef * qdd[n, j] * slope_change(n)
+
+    if cons.acceleration_limits is not None:
+        amax = np.asarray(cons.acceleration_limits)
+        ratio = np.abs(qdd) / amax
+        c = np.max(ratio, axis=1) - 1.0
+        j_arg = np.argmax(ratio, axis=1)
+        for row, pts, violated in chosen("acceleration_limits", c):
+            for n in pts:
+                j = int(j_arg[n])
+                coef = (weights[n] if violated else 1.0) * np.sign(qdd[n, j]) / amax[j]
+                add_dqdd(n, j, float(coef), row)
+                if violated:
+                    J[row] += c[n] * dweights[n]
+    if cons.torque_limits is None:
+        return
+    tmax = np.asarray(cons.torque_limits)
+    dyn = RobotDynamics(mission)
+    tau = dyn.torques(result, qdd)
+    ratio = np.abs(tau) / tmax
+    c = np.max(ratio, axis=1) - 1.0
+    j_arg = np.argmax(ratio, axis=1)
+    sets = chosen("torque_limits", c)
+    derivs = dyn.derivatives(result, sorted({n for _, pts, _ in sets for n in pts}), qdd)
+    zoff, nz = _grasp_offsets(mission, nv)
+    for row, pts, violated in sets:
+        for n in pts:
+            j = int(j_arg[n])
+            coef = float((weights[n] if violated else 1.0) * np.sign(tau[n, j]) / tmax[j])
+            dq, dv, M, dz = derivs[n]
+            vec = np.zeros(nv + nz)
+            vec[:nv] = dq[j]
+            for o, d in dz.items():
+                vec[zoff[o] : zoff[o] + 6] = d[j]
+            req.vector(n, vec, coef, row)
+            for i in range(nv):
+                if n < N - 1 and dv[j, i] != 0.0:
+                    req.add(n, REQUEST_DV, i, coef * dv[j, i], row)
+                add_dqdd(n, i, coef * M[j, i], row)
+            if violated:
+                J[row] += c[n] * dweights[n]
 
 
 @dataclass

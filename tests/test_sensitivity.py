@@ -272,6 +272,11 @@ def _carry_mission(can_grasp="close_right.regulated"):
 
     ``can_grasp``: the event at which the right hand grasps the can.
     """
+    return mission_from_dict(_carry_dict(can_grasp))
+
+
+def _carry_dict(can_grasp="close_right.regulated"):
+    """The mission of :func:`_carry_mission`, as a dictionary."""
     g = {"lambda_i": 0.5, "lambda_f": 3.0, "beta": 20.0}
     data = {
         "name": "carry",
@@ -367,7 +372,7 @@ def _carry_mission(can_grasp="close_right.regulated"):
             ],
         },
     }
-    return mission_from_dict(data)
+    return data
 
 
 @pytest.mark.parametrize("can_grasp", ["close_right.regulated", "reach_can.regulated"])
