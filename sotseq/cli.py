@@ -40,7 +40,7 @@ def get_argument_parser() -> argparse.ArgumentParser:
         help="simulate a schedule and write its files",
         description="Simulate the mission's own schedule (or --schedule) with "
         "the reference simulator and write schedule.json, "
-        "trajectory.npz, report.json, gantt.png, errors.png.",
+        "trajectory.npz, report.json, gantt.png, errors.png, dynamics.png.",
     )
     p.add_argument("mission", type=Path, help="mission YAML file")
     p.add_argument(
@@ -199,8 +199,9 @@ def _run_and_write(
     mission: Mission, schedule: object, dt: float | None, out: Path, label: str
 ) -> int:
     from sotseq.constraints import evaluate_constraints
+    from sotseq.dynamics import dynamics_record
     from sotseq.fast.collisions import FastCollisionModel
-    from sotseq.outputs import write_run
+    from sotseq.outputs import run_dynamics, write_run
     from sotseq.schedule import Schedule
     from sotseq.simulator import simulate
 
@@ -209,6 +210,7 @@ def _run_and_write(
     result = simulate(mission, schedule, dt)
     wall = time.perf_counter() - t0
     constraints = evaluate_constraints(mission, result, FastCollisionModel(mission))
+    dyn = run_dynamics(mission, result)
     write_run(
         out,
         mission,
@@ -220,6 +222,7 @@ def _run_and_write(
             "simulation_wall_time": wall,
             "schedule_kind": label,
         },
+        dynamics=dyn,
     )
     violated = [c.name for c in constraints if not c.holds]
     print(
@@ -229,7 +232,16 @@ def _run_and_write(
     )
     if violated:
         print(f"violated: {', '.join(violated)}")
-    print(f"wrote {out}/schedule.json, trajectory.npz, report.json, gantt.png, errors.png")
+    rec = dynamics_record(mission, result, *dyn)
+    print(
+        f"dynamics: largest |q̈| {rec['max_acceleration']:.1f} rad/s² "
+        f"({rec['max_acceleration_joint']}), largest |τ|/effort {rec['torque_ratio']:.2f} "
+        f"({rec['torque_ratio_joint']})"
+    )
+    print(
+        f"wrote {out}/schedule.json, trajectory.npz, report.json, gantt.png, errors.png, "
+        "dynamics.png"
+    )
     return EXIT_OK
 
 
@@ -245,7 +257,7 @@ def _dispatch(args: argparse.Namespace) -> int:
         print(f"  {'whole demo':<24}  {outcome.summary['demo_wall_time']:.1f} s")
         print(
             f"wrote {args.out}/: schedule.json, trajectory.npz, report.json, gantt.png, "
-            "errors.png, optimization.json, replay.html, baseline/"
+            "errors.png, dynamics.png, optimization.json, replay.html, baseline/"
         )
         return outcome.exit_code
     if args.command == "validate":
@@ -290,7 +302,7 @@ def _dispatch(args: argparse.Namespace) -> int:
         print_summary(outcome)
         print(
             f"wrote {args.out}/schedule.json, trajectory.npz, report.json, gantt.png, "
-            "errors.png, optimization.json"
+            "errors.png, dynamics.png, optimization.json"
         )
         return outcome.exit_code
     raise SotseqError(f"unknown command {args.command}")  # argparse prevents this

@@ -149,8 +149,12 @@ def write_run(
     title: str = "",
     report_extra: Mapping[str, Any] | None = None,
     schedule_extra: Mapping[str, Any] | None = None,
+    dynamics: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> Path:
-    """Write every file of a run into ``out`` and return it."""
+    """Write every file of a run into ``out`` and return it.
+
+    ``dynamics``: q̈ and τ of the run (:func:`run_dynamics`), if already computed.
+    """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     write_json(
@@ -159,7 +163,7 @@ def write_run(
             mission, result.schedule, result.regulation, result.dt, **(schedule_extra or {})
         ),
     )
-    dyn = run_dynamics(mission, result)
+    dyn = dynamics if dynamics is not None else run_dynamics(mission, result)
     write_trajectory(out / "trajectory.npz", mission, result, dyn)
     report = {
         "mission": mission.name,

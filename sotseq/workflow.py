@@ -15,6 +15,7 @@ import numpy as np
 from sotseq._io import write_json
 from sotseq.baseline import sequential_baseline
 from sotseq.constraints import evaluate_constraints
+from sotseq.dynamics import dynamics_record
 from sotseq.errors import SotseqError
 from sotseq.fast.collisions import FastCollisionModel
 from sotseq.mission import Mission
@@ -26,7 +27,7 @@ from sotseq.optimize import (
     build_problem,
     solve,
 )
-from sotseq.outputs import write_run
+from sotseq.outputs import run_dynamics, write_run
 from sotseq.schedule import Schedule
 from sotseq.sensitivity import ExactGradient
 from sotseq.simulator import get_simulator
@@ -233,6 +234,12 @@ def optimize_mission(
         "verified": bool(check["passed"]),
         "interrupted": result.status == "interrupted",
     }
+    dyn = run_dynamics(mission, run)
+    record = dynamics_record(mission, run, *dyn)
+    summary.update(
+        {k: record[k] for k in ("max_acceleration", "max_acceleration_joint", "torque_ratio")}
+    )
+    summary["torque_ratio_joint"] = record["torque_ratio_joint"]
     write_run(
         out,
         mission,
@@ -245,6 +252,7 @@ def optimize_mission(
             "ratio": ratio,
             "interrupted": result.status == "interrupted",
         },
+        dynamics=dyn,
     )
     write_json(
         out / "optimization.json",
@@ -304,6 +312,11 @@ def print_summary(outcome: Outcome, stream: Any = None) -> None:
         ("solver status", f"{s['status']} ({s['method']})"),
         ("verification at dt/5", "passed" if s["verified"] else "FAILED"),
     ]
+    if "max_acceleration" in s:
+        rows.append(
+            ("largest |q̈|", f"{s['max_acceleration']:.1f} rad/s² ({s['max_acceleration_joint']})")
+        )
+        rows.append(("largest |τ|/effort", f"{s['torque_ratio']:.2f} ({s['torque_ratio_joint']})"))
     if s["method"] != "search":  # the search needs no gradient
         rows.insert(6, ("gradients", f"{s['gradient']}, {s['gradient_time']:.1f} s"))
     width = max(len(r[0]) for r in rows)

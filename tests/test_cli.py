@@ -18,7 +18,14 @@ import yaml
 from sotseq.cli import EXIT_BAD_INPUT, EXIT_OK, main
 
 LEGS = [f"leg_{side}_{i}_joint" for side in ("left", "right") for i in range(1, 7)]
-OUTPUTS = {"schedule.json", "trajectory.npz", "report.json", "gantt.png", "errors.png"}
+OUTPUTS = {
+    "schedule.json",
+    "trajectory.npz",
+    "report.json",
+    "gantt.png",
+    "errors.png",
+    "dynamics.png",
+}
 GRIP_TARGET, REACH_TARGET = -0.5, [0.2, 0.5, 0.85]
 
 

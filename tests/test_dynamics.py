@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import coal
 import numpy as np
 import pinocchio as pin
@@ -167,9 +169,7 @@ def test_torques_match_pinocchio_rnea_on_the_exported_trajectory(carry_run):
 
 
 def test_report_and_figure_carry_the_dynamics(carry_run):
-    mission, result, out = carry_run
-    import json
-
+    _, result, out = carry_run
     report = json.loads((out / "report.json").read_text())
     dyn = report["dynamics"]
     qdd = accelerations(result)
@@ -186,7 +186,8 @@ def test_report_and_figure_carry_the_dynamics(carry_run):
 def _carry_point(problem):
     x = problem.x0.copy()
     names = problem.variable_names
-    for name, value in {  # overlaps, no event on a grid point or on another event
+    for name, value in {  # overlaps, no event on a grid point, another event or t = 0
+        "dtI:reach_can": 0.0213,
         "dtI:close_right": 0.6137,
         "dtF:reach_can": 2.6071,
         "dtI:reach_handle": 0.0313,
@@ -199,12 +200,20 @@ def _carry_point(problem):
 
 @pytest.mark.parametrize(
     ("accel", "torque", "violated"),
-    [(400.0, 1.0, False), (3.0, 0.02, True)],
+    [
+        (400.0, {"arm_right_2_joint": 50.0, "arm_right_4_joint": 50.0}, False),
+        (30.0, 0.5, True),
+    ],
     ids=["hold", "violated"],
 )
 def test_acceleration_and_torque_limits_match_central_differences(accel, torque, violated):
     """Largest value (the limits hold) and time-weighted violations (they do not), with
-    the can's load in the right hand after its grasp (its grasp offset moves with x)."""
+    the can's load in the right hand after its grasp (its grasp offset moves with x).
+
+    Interior point: with the paper's hard switches, an entry at t = 0 against its bound
+    has no derivative (moving it changes the velocity that the next grid point's q̈ is
+    taken from: a jump of 2e-3 in the torque ratio, tried).
+    """
     problem = build_problem(
         mission_from_dict(_carry_data(acceleration_limits=accel, torque_limits=torque))
     )

@@ -1,0 +1,66 @@
+"""Accelerations and torques of a schedule: what a torque-limited robot would have to do.
+
+Run: ``python bench/bench_dynamics.py MISSION SCHEDULE.json [--dt DT]``. Simulates the
+schedule with the reference simulator and prints, for q̈ from the Euler steps, the
+largest value and the 99th percentile over the points (of the largest joint at each
+point), by the rule of :mod:`sotseq.dynamics` (over at least one step dt) and by the
+plain difference of consecutive points (np.diff(qd) / np.diff(t)); and the largest
+|τ| / URDF effort by RNEA, with the mission's object masses and without any payload.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+
+def main() -> None:
+    """Print the dynamics figures of one schedule."""
+    from sotseq.dynamics import RobotDynamics, accelerations
+    from sotseq.mission import load_mission
+    from sotseq.schedule import load_schedule
+    from sotseq.simulator import simulate
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("mission")
+    parser.add_argument("schedule")
+    parser.add_argument("--dt", type=float, default=None)
+    args = parser.parse_args()
+    mission = load_mission(args.mission)
+    t0 = time.perf_counter()
+    run = simulate(mission, load_schedule(mission, args.schedule), args.dt)
+    names = mission.robot.joint_names
+    print(f"{mission.name}: {run.duration:.3f} s, {run.t.size} points, dt {run.dt:g} s")
+    qdd = accelerations(run)
+    plain = np.zeros_like(run.qd)
+    plain[1:-1] = np.diff(run.qd[:-1], axis=0) / np.diff(run.t[:-1])[:, None]
+    for label, a in (("sotseq rule (window >= dt)", qdd), ("consecutive points", plain)):
+        peak = np.abs(a).max(axis=1)
+        n, j = np.unravel_index(int(np.argmax(np.abs(a))), a.shape)
+        print(
+            f"  max |q̈| {label:<27} {peak.max():9.1f} rad/s² ({names[j]}, t = {run.t[n]:.3f} s)"
+            f", 99th percentile {np.percentile(peak, 99):.1f}"
+        )
+    effort = np.asarray(mission.robot.model.effortLimit, dtype=float)
+    effort = np.where(effort > 0, effort, np.inf)
+    for label, m in (("with the objects' masses", mission), ("no payload", _massless(mission))):
+        tau = RobotDynamics(m).torques(run, qdd)
+        ratio = np.abs(tau) / effort
+        n, j = np.unravel_index(int(np.argmax(ratio)), ratio.shape)
+        print(
+            f"  max |τ|/effort {label:<25} {ratio.max():7.2f} ({names[j]}, t = {run.t[n]:.3f} s)"
+            f", 99th percentile {np.percentile(ratio.max(axis=1), 99):.2f}"
+        )
+    print(f"  wall time {time.perf_counter() - t0:.1f} s")
+
+
+def _massless(mission):  # type: ignore[no-untyped-def]
+    from dataclasses import replace
+
+    return replace(mission, objects=tuple(replace(o, mass=0.0) for o in mission.objects))
+
+
+if __name__ == "__main__":
+    main()
