@@ -187,7 +187,7 @@ def _carry_point(problem):
     x = problem.x0.copy()
     names = problem.variable_names
     for name, value in {  # overlaps, no event on a grid point, another event or t = 0
-        "dtI:reach_can": 0.0213,
+        "dtI:reach_can": 0.0247,  # not dt before another event (the q̈ window)
         "dtI:close_right": 0.6137,
         "dtF:reach_can": 2.6071,
         "dtI:reach_handle": 0.0313,
