@@ -100,6 +100,7 @@ objects:
       # holds it: fingers pointing 35 deg to the right of +x and 20 deg down.
       grasp: {position: [0, 0, 0.02], rpy: [0.0, -1.22173, -0.610865]}
     attach: {frame: gripper_left_base_link, from: close_left_gripper.regulated, until: end}
+    mass: 0.35                       # a full 33 cl can [kg]; a solid cylinder's inertia
     color: [0.80, 0.10, 0.10, 1.0]
 
 # Tasks in the paper's order e0-e10; `priority` sets the stack order (0 = highest).
@@ -220,6 +221,11 @@ constraints:
   joint_limits: true
   velocity_limits: true              # 100 % of the URDF velocity limits
   grasp_gap: 0.01                    # the right hand stays within 1 cm of the handle
+  # Dynamics (issue 13): with the paper's hard task switches every task entry steps the
+  # joint velocity, so the baseline itself reaches 368 rad/s² and 4.7x the URDF effort
+  # (docs/fridge.md); switched on once task transitions are smooth:
+  # acceleration_limits: 10.0          # [rad/s²], every free joint
+  # torque_limits: 0.8                 # 80 % of the URDF effort limits
   collisions:
     - robot: [arm_left_4_link, arm_left_5_link, arm_left_6_link, arm_left_7_link,
               wrist_left_ft_link, gripper_left_base_link, gripper_left_motor_double_link,
