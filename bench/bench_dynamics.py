@@ -6,6 +6,10 @@ largest value and the 99th percentile over the points (of the largest joint at e
 point), by the rule of :mod:`sotseq.dynamics` (over at least one step dt) and by the
 plain difference of consecutive points (np.diff(qd) / np.diff(t)); and the largest
 |τ| / URDF effort by RNEA, with the mission's object masses and without any payload.
+
+``python bench/bench_dynamics.py MISSION --jacobian`` times the exact constraint
+Jacobian at the problem's start (the sequential baseline) with the mission's
+acceleration and torque limits and without them (mean of two calls after a warm-up).
 """
 
 from __future__ import annotations
@@ -25,10 +29,14 @@ def main() -> None:
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("mission")
-    parser.add_argument("schedule")
+    parser.add_argument("schedule", nargs="?")
     parser.add_argument("--dt", type=float, default=None)
+    parser.add_argument("--jacobian", action="store_true")
     args = parser.parse_args()
     mission = load_mission(args.mission)
+    if args.jacobian:
+        _time_jacobians(mission)
+        return
     t0 = time.perf_counter()
     run = simulate(mission, load_schedule(mission, args.schedule), args.dt)
     names = mission.robot.joint_names
@@ -54,6 +62,27 @@ def main() -> None:
             f", 99th percentile {np.percentile(ratio.max(axis=1), 99):.2f}"
         )
     print(f"  wall time {time.perf_counter() - t0:.1f} s")
+
+
+def _time_jacobians(mission):  # type: ignore[no-untyped-def]
+    from dataclasses import replace
+
+    from sotseq.optimize import build_problem
+    from sotseq.sensitivity import ExactGradient
+
+    off = replace(
+        mission,
+        constraints=replace(mission.constraints, acceleration_limits=None, torque_limits=None),
+    )
+    for label, m in (("without the dynamics limits", off), ("with them", mission)):
+        problem = build_problem(m)
+        grad = ExactGradient(workers=1)
+        grad.raw(problem, problem.x0)
+        t0 = time.perf_counter()
+        for _ in range(2):
+            grad.raw(problem, problem.x0)
+        wall = (time.perf_counter() - t0) / 2
+        print(f"  exact Jacobian {label}: {problem.n_constraints} x {problem.n_variables}, {wall:.2f} s")
 
 
 def _massless(mission):  # type: ignore[no-untyped-def]

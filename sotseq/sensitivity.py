@@ -13,6 +13,10 @@ constraint:
   sum of the violated points and of their time weights. Collision distances are
   differentiated at coal's witness points, on the link and, for a held or hinged object,
   on the object.
+- acceleration and torque limits (:mod:`sotseq.dynamics`): q̈ from the kernel's ∂q̇ at
+  the two points of its window and their time slopes, τ from Pinocchio's RNEA
+  derivatives (and its joint-torque regressor for a held object's grasp offset) at the
+  points the reduction needs, chained with ∂q_n/∂x and ∂q̇_n/∂x.
 
 Event instants move with x; grid points do not. Where events with different slopes meet
 at one point (a task entering as its predecessor leaves, with a zero delay), moving x
