@@ -82,7 +82,8 @@ def _time_jacobians(mission):  # type: ignore[no-untyped-def]
         for _ in range(2):
             grad.raw(problem, problem.x0)
         wall = (time.perf_counter() - t0) / 2
-        print(f"  exact Jacobian {label}: {problem.n_constraints} x {problem.n_variables}, {wall:.2f} s")
+        size = f"{problem.n_constraints} x {problem.n_variables}"
+        print(f"  exact Jacobian {label}: {size}, {wall:.2f} s")
 
 
 def _massless(mission):  # type: ignore[no-untyped-def]
