@@ -212,7 +212,11 @@ def test_simulate_and_baseline_write_every_output_file(runs, command):
     folder = runs["root"] / ("sim" if command == "simulate" else "base")
     assert {p.name for p in folder.iterdir()} == OUTPUTS  # and no temporary files left
     assert f"{command}: duration" in out
-    for png in ("gantt.png", "errors.png"):
+    report = json.loads((folder / "report.json").read_text())
+    dyn = report["dynamics"]
+    assert f"dynamics: largest |q̈| {dyn['max_acceleration']:.1f} rad/s²" in out
+    assert f"largest |τ|/effort {dyn['torque_ratio']:.2f}" in out
+    for png in ("gantt.png", "errors.png", "dynamics.png"):
         assert (folder / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     sched = json.loads((folder / "schedule.json").read_text())
     assert sched["mission"] == "cli-test" and sched["dt"] == 0.01
@@ -237,6 +241,7 @@ def test_simulate_and_baseline_write_every_output_file(runs, command):
     traj = np.load(folder / "trajectory.npz")
     n = traj["t"].size
     assert traj["q"].shape == (n, 20) and traj["errors"].shape == (n, 2)
+    assert traj["qdd"].shape == (n, 20) and traj["tau"].shape == (n, 20)
     assert traj["active"].shape == (n, 2) and traj["active"].dtype == bool
     assert list(traj["joint_names"]) == report["robot"]["joint_names"]
     assert list(traj["task_names"]) == ["grip", "reach"]

@@ -70,6 +70,7 @@ def test_optimize_writes_every_file_and_beats_the_baseline(tmp_path, capsys):
         "report.json",
         "gantt.png",
         "errors.png",
+        "dynamics.png",
         "optimization.json",
     ):
         assert (out / name).is_file(), name
@@ -81,6 +82,9 @@ def test_optimize_writes_every_file_and_beats_the_baseline(tmp_path, capsys):
     assert sched["baseline_duration"] > sched["duration"]
     printed = capsys.readouterr().out
     assert "iter" in printed and "ratio" in printed
+    dyn = report["dynamics"]
+    assert f"{dyn['max_acceleration']:.1f} rad/s² ({dyn['max_acceleration_joint']})" in printed
+    assert f"largest |τ|/effort  {dyn['torque_ratio']:.2f}" in printed
     # --from resumes from a schedule.json
     code = main(
         [
