@@ -84,7 +84,8 @@ def test_optimize_writes_every_file_and_beats_the_baseline(tmp_path, capsys):
     assert "iter" in printed and "ratio" in printed
     dyn = report["dynamics"]
     assert f"{dyn['max_acceleration']:.1f} rad/s² ({dyn['max_acceleration_joint']})" in printed
-    assert f"largest |τ|/effort  {dyn['torque_ratio']:.2f}" in printed
+    assert "largest |τ|/effort" in printed
+    assert f"{dyn['torque_ratio']:.2f} ({dyn['torque_ratio_joint']})" in printed
     # --from resumes from a schedule.json
     code = main(
         [
