@@ -6,6 +6,7 @@ Library errors become one readable line on stderr and exit status 2, never a tra
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import time
 from collections.abc import Sequence
@@ -40,7 +41,7 @@ def get_argument_parser() -> argparse.ArgumentParser:
         help="simulate a schedule and write its files",
         description="Simulate the mission's own schedule (or --schedule) with "
         "the reference simulator and write schedule.json, "
-        "trajectory.npz, report.json, gantt.png, errors.png.",
+        "trajectory.npz, report.json, gantt.png, errors.png, dynamics.png.",
     )
     p.add_argument("mission", type=Path, help="mission YAML file")
     p.add_argument(
@@ -213,10 +214,18 @@ def _summary(mission: Mission) -> str:
         f"constraints: joint limits {'on' if c.joint_limits else 'off'}, velocity "
         f"limits {vel}, {len(c.collisions)} collision sets"
     )
+    for label, bound in (("acceleration", c.acceleration_limits), ("torque", c.torque_limits)):
+        if bound is not None:
+            finite = [b for b in bound if math.isfinite(b)]
+            span = f"{min(finite):g} to {max(finite):g}" if finite else "none"
+            lines.append(f"  {label} limits: {len(finite)} of {len(bound)} joints, {span}")
     for col in c.collisions:
         lines.append(
             f"  {', '.join(col.links)} <-> {', '.join(col.objects)} (margin {col.margin} m)"
         )
+    massive = [f"{o.name} {o.mass:g} kg" for o in mission.objects if o.mass > 0]
+    if massive:
+        lines.append(f"  masses: {', '.join(massive)}")
     lines.append(f"objects: {', '.join(o.name for o in mission.objects) or 'none'}")
     lines.append(f"parameters: {mission.parameter_count} (5 per task minus fixed, plus tEnd)")
     return "\n".join(lines)
@@ -226,8 +235,9 @@ def _run_and_write(
     mission: Mission, schedule: object, dt: float | None, out: Path, label: str
 ) -> int:
     from sotseq.constraints import evaluate_constraints
+    from sotseq.dynamics import dynamics_record
     from sotseq.fast.collisions import FastCollisionModel
-    from sotseq.outputs import write_run
+    from sotseq.outputs import run_dynamics, write_run
     from sotseq.schedule import Schedule
     from sotseq.simulator import simulate
 
@@ -238,6 +248,7 @@ def _run_and_write(
     wall = time.perf_counter() - t0
     with progress(None, "constraints"):
         constraints = evaluate_constraints(mission, result, FastCollisionModel(mission))
+        dyn = run_dynamics(mission, result)
     with progress(None, "writing files"):
         write_run(
             out,
@@ -250,6 +261,7 @@ def _run_and_write(
                 "simulation_wall_time": wall,
                 "schedule_kind": label,
             },
+            dynamics=dyn,
         )
     violated = [c.name for c in constraints if not c.holds]
     print(
@@ -259,9 +271,15 @@ def _run_and_write(
     )
     if violated:
         print(f"violated: {', '.join(violated)}")
+    rec = dynamics_record(mission, result, *dyn)
+    print(
+        f"dynamics: largest |q̈| {rec['max_acceleration']:.1f} rad/s² "
+        f"({rec['max_acceleration_joint']}), largest |τ|/effort {rec['torque_ratio']:.2f} "
+        f"({rec['torque_ratio_joint']})"
+    )
     print(
         f"wrote {out}/schedule.json, trajectory.npz, report.json, gantt.png, errors.png, "
-        "report.html"
+        "dynamics.png, report.html"
     )
     return EXIT_OK
 
@@ -300,7 +318,7 @@ def _dispatch(args: argparse.Namespace) -> int:
         print(f"  {'whole demo':<24}  {outcome.summary['demo_wall_time']:.1f} s")
         print(
             f"wrote {args.out}/: schedule.json, trajectory.npz, report.json, gantt.png, "
-            "errors.png, report.html, optimization.json, replay.html, baseline/"
+            "errors.png, dynamics.png, report.html, optimization.json, replay.html, baseline/"
         )
         return outcome.exit_code
     if args.command == "validate":
@@ -346,7 +364,7 @@ def _dispatch(args: argparse.Namespace) -> int:
         print_summary(outcome)
         print(
             f"wrote {args.out}/schedule.json, trajectory.npz, report.json, gantt.png, "
-            "errors.png, report.html, optimization.json"
+            "errors.png, dynamics.png, report.html, optimization.json"
         )
         return outcome.exit_code
     raise SotseqError(f"unknown command {args.command}")  # argparse prevents this
