@@ -346,6 +346,19 @@ def _snapshot(hinged, objs, place, n, pose_log, hinge_log, gap_log):  # type: ig
         gap_log[n, i] = math.hypot(rho - ob.g_rho0, z - ob.g_z0) if ob.held else 0.0
 
 
+@internal
+def _saturate(qd, vmax):  # type: ignore[no-untyped-def]
+    """Scale q̇ uniformly so that every |q̇_i| ≤ vmax_i (its direction is kept)."""
+    s = 1.0
+    for i in range(qd.shape[0]):
+        r = abs(qd[i]) / vmax[i]
+        if r > s:
+            s = r
+    if s > 1.0:
+        for i in range(qd.shape[0]):
+            qd[i] = qd[i] / s
+
+
 @njit(cache=True)
 def _simulate_kernel(  # type: ignore[no-untyped-def]
     tree,
@@ -373,8 +386,12 @@ def _simulate_kernel(  # type: ignore[no-untyped-def]
     hinge_log,
     gap_log,
     regulation,
+    vmax,
 ):
     """Algorithm 1, statement for statement like ``sotseq.simulator.simulate``.
+
+    ``vmax`` (one bound per joint, or empty for none) saturates the controller's q̇ by
+    uniform scaling (:func:`_saturate`) after each solve.
 
     Returns:
         (number of points run, status, task of the error).
@@ -452,6 +469,8 @@ def _simulate_kernel(  # type: ignore[no-untyped-def]
             if st != STATUS_OK:
                 return n, st, bad
         _solve(T.tasks, T.jidx, W.active, W.norms, W.E, W.JJ, V, li, lf, beta, threshold)
+        if vmax.shape[0] > 0:
+            _saturate(V.qd, vmax)
         for i in range(nv):
             q_log[n, i] = q[i]
             qd_log[n, i] = V.qd[i]
@@ -502,6 +521,7 @@ class FastModel:
         dt: float | None = None,
         *,
         stop_on_regulation: int | None = None,
+        velocity_limits: np.ndarray | None = None,
     ) -> SimulationResult:
         """Run a schedule, like :func:`sotseq.simulator.simulate`.
 
@@ -510,6 +530,10 @@ class FastModel:
             dt: Euler step [s] (default: the mission's).
             stop_on_regulation: Stop after the point at which this task (index) is found
                 regulated, as the reference does with ``stop=lambda n, reg: isfinite(reg[k])``.
+            velocity_limits: Joint velocity bounds (one per joint, > 0) that the
+                controller keeps by scaling q̇ uniformly when a joint would exceed its
+                bound (the direction of q̇ kept; see :mod:`sotseq.execute`). Default: no
+                saturation, the run of the reference simulator.
 
         Raises:
             SotseqError: A non-positive ``dt`` or gain, or a schedule of the wrong size.
@@ -535,6 +559,11 @@ class FastModel:
             stop_task = int(stop_on_regulation)
             if not 0 <= stop_task < n:
                 raise SotseqError(f"stop_on_regulation must be a task index in [0, {n})")
+        vmax = np.zeros(0)
+        if velocity_limits is not None:
+            vmax = np.array(velocity_limits, dtype=np.float64).reshape(-1)
+            if vmax.shape != (self.nv,) or not np.all(vmax > 0):
+                raise SotseqError(f"velocity_limits must be {self.nv} positive values")
         t, entry_idx, removal_idx = integration_points(schedule, dt)
         N = t.size
         q_log = np.zeros((N, mission.robot.nq))
@@ -573,6 +602,7 @@ class FastModel:
             hinge_log,
             gap_log,
             regulation,
+            vmax,
         )
         if status != STATUS_OK:
             self._raise(status, int(bad), float(t[min(int(last), N - 1)]))
