@@ -87,6 +87,10 @@ def get_argument_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--max-iter", type=int, default=40, help="search iterations at most")
     p.add_argument("--workers", type=int, help="processes for simulations in parallel")
+
+    from sotseq.cli_execute import add_parsers
+
+    add_parsers(sub)  # execute, robustness
     return parser
 
 
@@ -284,6 +288,10 @@ def _dispatch(args: argparse.Namespace) -> int:
             "errors.png, optimization.json"
         )
         return outcome.exit_code
+    from sotseq.cli_execute import COMMANDS, dispatch
+
+    if args.command in COMMANDS:
+        return dispatch(args, mission)
     raise SotseqError(f"unknown command {args.command}")  # argparse prevents this
 
 
