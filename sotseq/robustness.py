@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import logging
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
@@ -193,7 +194,11 @@ def run_robustness(
 
         nw = workers or os.cpu_count() or 1
         cluster = LocalCluster(
-            n_workers=nw, threads_per_worker=1, processes=True, dashboard_address=None
+            n_workers=nw,
+            threads_per_worker=1,
+            processes=True,
+            dashboard_address=None,
+            silence_logs=logging.ERROR,
         )
         client = Client(cluster)
         where = "local"
