@@ -55,12 +55,11 @@ from sotseq.perturb import World, apply_world
 from sotseq.schedule import Schedule
 from sotseq.simulator import SimulationResult
 
-__all__ = ["MODES", "Execution", "Failure", "Plan", "execute"]
+__all__ = ["MODES", "Execution", "Failure", "Plan", "execute", "execute_both"]
 
 MODES = ("events", "time")
 #: Events mode stops when no instant moved by more than this between passes [s].
 FIXED_POINT_TOLERANCE = 1e-6
-FIRST_GUESS = "timeout"
 #: A removal point within this fraction of the value counts as its crossing (the error
 #: between points is interpolated linearly; at an inserted point it is computed).
 CROSSING_SLACK = 1e-3
@@ -218,21 +217,6 @@ class Plan:
         return max(vals, default=0.0)
 
     # -- events mode ------------------------------------------------------------------------
-    def first_guess(self) -> Schedule:
-        """The first schedule of the events-mode iteration.
-
-        The optimized entries, every removal at its timeout (so that each task's crossing
-        is seen in the first run), tasks kept to the end after all of them.
-        """
-        s = self.schedule
-        removal = np.array([self.timeout(k, float(s.entry[k])) for k in range(s.entry.size)])
-        if FIRST_GUESS == "nominal":
-            return s
-        others = removal[~self.to_end]
-        end = (float(np.max(others)) if others.size else float(np.max(removal))) + self.end_gap
-        removal[self.to_end] = end
-        return s.with_times(s.entry, removal, float(np.max(removal)))
-
     def timeout(self, k: int, entry: float) -> float:
         """When task ``k`` that entered at ``entry`` is removed at the latest [s]."""
         return entry + self.timeout_factor * self.reach[k] + 1.0
@@ -485,8 +469,17 @@ def outcome(
     return failures, grasps
 
 
-def execute(plan: Plan, world: World, mode: str = "events") -> Execution:
+def execute(
+    plan: Plan, world: World, mode: str = "events", first: SimulationResult | None = None
+) -> Execution:
     """Run ``plan`` in ``world``, supervised by time or by events.
+
+    Args:
+        plan: The optimized schedule and its nominal run.
+        world: The world it runs in.
+        mode: ``events`` or ``time``.
+        first: The time-mode run in this world, if already simulated: the first pass of
+            the events-mode iteration (which starts from the optimized instants).
 
     Raises:
         SotseqError: An unknown mode.
@@ -500,7 +493,7 @@ def execute(plan: Plan, world: World, mode: str = "events") -> Execution:
     extra: list[Failure] = []
     result: SimulationResult | None = None
     try:
-        result = plan.run(sensed, plan.first_guess() if mode == "events" else sched, world)
+        result = first if first is not None else plan.run(sensed, sched, world)
         passes = 1
         if mode == "events":
             converged = False
@@ -537,6 +530,12 @@ def execute(plan: Plan, world: World, mode: str = "events") -> Execution:
     failures, grasps = outcome(plan, true, result, world)
     failures = sorted(extra + failures, key=lambda f: f.time)
     return Execution(mode, result, tuple(failures), tuple(grasps), passes, world)
+
+
+def execute_both(plan: Plan, world: World) -> dict[str, Execution]:
+    """Both modes in one world; the time-mode run is the events mode's first pass."""
+    t = execute(plan, world, "time")
+    return {"events": execute(plan, world, "events", first=t.result), "time": t}
 
 
 def _moved(a: Schedule, b: Schedule) -> float:

@@ -19,6 +19,7 @@ import hashlib
 import json
 import logging
 import math
+import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from sotseq.execute import MODES, Plan, execute
+from sotseq.execute import MODES, Plan, execute_both
 from sotseq.mission import Mission, load_mission
 from sotseq.perturb import PerturbationSpec, draw_world, parse_perturbation
 from sotseq.schedule import Schedule, schedule_from_dict, schedule_to_dict
@@ -76,8 +77,9 @@ def run_scene(
     spec = parse_perturbation(spec_text, plan.mission)
     world = draw_world(spec, plan.mission, scene_seeds(seed, n)[index])
     rec: dict[str, Any] = {"index": index, "world": world.to_dict(), "size": world.size}
+    runs = execute_both(plan, world)
     for mode in MODES:
-        ex = execute(plan, world, mode)
+        ex = runs[mode]
         f = ex.failure
         rec[mode] = {
             "success": ex.success,
@@ -86,6 +88,13 @@ def run_scene(
             "failure": f.to_dict() if f else None,
         }
     return rec
+
+
+def _timed_scene(*args: Any) -> tuple[dict[str, Any], float]:
+    """:func:`run_scene` and the CPU seconds it took in its worker."""
+    t0 = time.process_time()
+    rec = run_scene(*args)
+    return rec, time.process_time() - t0
 
 
 @dataclass(frozen=True)
@@ -101,6 +110,8 @@ class RobustnessReport:
             by cause (see :func:`summarize`).
         wall_time: Seconds for the whole batch (cluster start excluded).
         where: ``local`` or the scheduler's address.
+        cpu_time: CPU seconds of the scenes in their workers (the plan of each worker
+            included once), summed.
     """
 
     scenes: tuple[Mapping[str, Any], ...]
@@ -110,6 +121,7 @@ class RobustnessReport:
     summary: Mapping[str, Any]
     wall_time: float
     where: str
+    cpu_time: float = math.nan
 
     def to_dict(self) -> dict[str, Any]:
         """The content of robustness.json."""
@@ -120,6 +132,7 @@ class RobustnessReport:
             "nominal_duration": self.nominal,
             "summary": dict(self.summary),
             "wall_time": self.wall_time,
+            "cpu_time": self.cpu_time,
             "cluster": self.where,
             "scenes": [dict(s) for s in self.scenes],
         }
@@ -174,8 +187,6 @@ def run_robustness(
         workers: Processes of the local cluster (default: the machine's cores).
         progress: Called with (scenes done, n) as results arrive.
     """
-    import time
-
     from distributed import Client, LocalCluster, as_completed
 
     from sotseq.errors import SotseqError
@@ -213,7 +224,7 @@ def run_robustness(
         tag = hashlib.sha1(f"{path}|{sched_json}|{text}|{seed}|{n}".encode()).hexdigest()[:12]
         futures = [
             client.submit(
-                run_scene,
+                _timed_scene,
                 path,
                 sched_json,
                 text,
@@ -227,9 +238,11 @@ def run_robustness(
             for i in range(n)
         ]
         results: dict[int, dict[str, Any]] = {}
+        cpu = 0.0
         for done, fut in enumerate(as_completed(futures), start=1):
-            rec = fut.result()
+            rec, used = fut.result()
             results[int(rec["index"])] = rec
+            cpu += used
             if progress is not None:
                 progress(done, n)
         wall = time.perf_counter() - t0
@@ -265,7 +278,10 @@ def format_table(report: RobustnessReport) -> str:
             f"{mode:<8} {s['successes']:>4}/{len(report.scenes):<4} {s['duration_median']:>11.3f} "
             f"{s['duration_p95']:>9.3f} {s['median_over_nominal']:>11.3f}  {causes}"
         )
-    lines.append(f"wall time {report.wall_time:.1f} s ({report.where})")
+    lines.append(
+        f"wall time {report.wall_time:.1f} s ({report.where}); CPU time of the scenes "
+        f"{report.cpu_time:.1f} s"
+    )
     return "\n".join(lines)
 
 

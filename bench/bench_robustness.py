@@ -1,0 +1,84 @@
+"""Robustness of the fridge demo's optimized schedule, in both execution modes.
+
+Run: ``python bench/bench_robustness.py [--schedule S] [--scenarios 100] [--workers 2]``.
+Without ``--schedule`` the fridge mission is optimized first (``sotseq optimize``, about
+1-3 minutes) and its schedule.json is used. The scenes are the issue's: the can moved
+uniformly by ±2 cm in x and y, the whole fridge (body, door, handle) by ±1 cm in x and y
+(``can.position=0.02,fridge_back+door.position=0.01``), 100 scenes, seed 0. Prints the
+table of ``sotseq robustness`` and the targets, and the wall time of the batch on a local
+Dask cluster (its start and each worker's first plan included in ``total``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import tempfile
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+FRIDGE = HERE.parent / "sotseq" / "scenes" / "fridge" / "mission.yaml"
+SPEC = "can.position=0.02,fridge_back+door.position=0.01"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--schedule", type=Path, help="schedule.json of the fridge (default: optimize)")
+    ap.add_argument("--scenarios", type=int, default=100)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--perturb", default=SPEC)
+    ap.add_argument("--out", type=Path, help="also write robustness.json and .png here")
+    args = ap.parse_args()
+
+    from sotseq.mission import load_mission
+    from sotseq.robustness import format_table, plot_robustness, run_robustness
+    from sotseq.schedule import load_schedule
+
+    mission = load_mission(FRIDGE)
+    sched_path = args.schedule
+    if sched_path is None:
+        from sotseq.workflow import optimize_mission
+
+        tmp = Path(tempfile.mkdtemp(prefix="bench-robustness-"))
+        t0 = time.perf_counter()
+        optimize_mission(mission, tmp, progress=None, log=lambda _m: None)
+        print(f"optimized the fridge in {time.perf_counter() - t0:.1f} s -> {tmp}")
+        sched_path = tmp / "schedule.json"
+    schedule = load_schedule(mission, sched_path)
+    print(
+        f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores; "
+        f"{args.workers} Dask workers"
+    )
+    t0 = time.perf_counter()
+    report = run_robustness(
+        mission, schedule, args.perturb, args.scenarios, seed=args.seed, workers=args.workers
+    )
+    total = time.perf_counter() - t0
+    print(format_table(report))
+    s = report.summary
+    nom = report.nominal
+    print(f"total {total:.1f} s (cluster start and workers' first plans included)")
+    print("targets:")
+    print(f"  events success      {100 * s['events']['success_rate']:5.1f} %  (>= 95 %)")
+    print(
+        f"  events median       {s['events']['median_over_nominal']:.3f} x nominal {nom:.3f} s"
+        "  (<= 1.15)"
+    )
+    print(f"  time success        {100 * s['time']['success_rate']:5.1f} %  (measured)")
+    print(
+        f"  {args.scenarios} scenes x 2 modes  {report.wall_time:.1f} s batch, {total:.1f} s "
+        "total  (<= 60 s)"
+    )
+    print(f"  events passes (max) {s['events']['passes_max']}")
+    if args.out is not None:
+        args.out.mkdir(parents=True, exist_ok=True)
+        (args.out / "robustness.json").write_text(json.dumps(report.to_dict(), indent=1))
+        plot_robustness(args.out / "robustness.png", report)
+
+
+if __name__ == "__main__":
+    main()
