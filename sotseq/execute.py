@@ -205,9 +205,12 @@ class Plan:
         scale = self.mission.constraints.velocity_scale or 1.0
         return self.mission.robot.velocity_limits * scale * (world.saturation or 1.0)
 
-    def run(self, mission: Mission, schedule: Schedule, world: World) -> SimulationResult:
+    def run(
+        self, mission: Mission | FastModel, schedule: Schedule, world: World
+    ) -> SimulationResult:
         """The compiled simulation of ``schedule`` in ``mission`` with saturated q̇."""
-        return FastModel(mission).simulate(schedule, velocity_limits=self.velocity_limits(world))
+        model = mission if isinstance(mission, FastModel) else FastModel(mission)
+        return model.simulate(schedule, velocity_limits=self.velocity_limits(world))
 
     def _start(
         self, k: int, entry: np.ndarray, removal: np.ndarray, regulation: np.ndarray
@@ -493,7 +496,8 @@ def execute(
     extra: list[Failure] = []
     result: SimulationResult | None = None
     try:
-        result = first if first is not None else plan.run(sensed, sched, world)
+        model = FastModel(sensed)  # encoded once for every pass
+        result = first if first is not None else plan.run(model, sched, world)
         passes = 1
         if mode == "events":
             converged = False
@@ -504,7 +508,7 @@ def execute(
                 if moved <= FIXED_POINT_TOLERANCE:
                     converged = True
                     break
-                result = plan.run(sensed, new, world)
+                result = plan.run(model, new, world)
                 passes += 1
             if not converged:
                 extra.append(
