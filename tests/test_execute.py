@@ -229,3 +229,14 @@ def test_cli_execute_writes_the_files(tmp_path, pick, plan, capsys):
     )
     assert rc == 3
     assert "first failure at t =" in capsys.readouterr().out
+    # the same world written out: the same executed run
+    world = tmp_path / "world.yaml"
+    world.write_text(json.dumps(rep["execution"]["world"]))  # JSON is YAML
+    out2 = tmp_path / "run2"
+    rc = main(
+        ["execute", str(PICK), "--schedule", str(sched), "--out", str(out2)]
+        + ["--world", str(world)]
+    )
+    assert rc == 0
+    rep2 = json.loads((out2 / "report.json").read_text())
+    assert rep2["execution"]["duration"] == rep["execution"]["duration"]
