@@ -259,6 +259,7 @@ def run_robustness(
         summarize(scenes, schedule.duration),
         wall,
         where,
+        cpu,
     )
 
 
