@@ -74,6 +74,24 @@ def main() -> None:
         "total  (<= 60 s)"
     )
     print(f"  events passes (max) {s['events']['passes_max']}")
+    # the same scenes in time mode without the controller's velocity saturation (what
+    # the plain simulation of the plan gives), in this process
+    from sotseq.execute import Plan, execute
+    from sotseq.perturb import draw_world, parse_perturbation
+    from sotseq.robustness import scene_seeds
+
+    plain = Plan(mission, schedule, saturate=False)
+    spec = parse_perturbation(args.perturb, mission)
+    causes: dict[str, int] = {}
+    ok = 0
+    for seq in scene_seeds(args.seed, args.scenarios):
+        ex = execute(plain, draw_world(spec, mission, seq), "time")
+        ok += ex.success
+        if ex.failure is not None:
+            causes[ex.failure.cause] = causes.get(ex.failure.cause, 0) + 1
+    print(
+        f"  time success without velocity saturation {ok}/{args.scenarios}; first failures {causes}"
+    )
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)
         (args.out / "robustness.json").write_text(json.dumps(report.to_dict(), indent=1))

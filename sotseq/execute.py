@@ -144,6 +144,8 @@ class Plan:
         timeout_factor: A task times out after this × its nominal time to its removal
             value, plus 1 s.
         max_passes: Cap of the events-mode fixed-point iteration.
+        saturate: Whether the controller keeps the velocity limits (False: the plain
+            simulation, whose velocities may break them, for comparison).
     """
 
     def __init__(
@@ -153,11 +155,13 @@ class Plan:
         *,
         timeout_factor: float = 2.0,
         max_passes: int | None = None,
+        saturate: bool = True,
     ) -> None:
         if timeout_factor < 1:
             raise SotseqError("timeout_factor must be >= 1")
         self.mission = mission
         self.schedule = schedule
+        self.saturate = bool(saturate)
         n = len(mission.tasks)
         self.max_passes = int(max_passes) if max_passes is not None else 2 * n + 2
         self.timeout_factor = float(timeout_factor)
@@ -210,7 +214,8 @@ class Plan:
     ) -> SimulationResult:
         """The compiled simulation of ``schedule`` in ``mission`` with saturated q̇."""
         model = mission if isinstance(mission, FastModel) else FastModel(mission)
-        return model.simulate(schedule, velocity_limits=self.velocity_limits(world))
+        limits = self.velocity_limits(world) if self.saturate else None
+        return model.simulate(schedule, velocity_limits=limits)
 
     def _start(
         self, k: int, entry: np.ndarray, removal: np.ndarray, regulation: np.ndarray
