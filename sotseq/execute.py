@@ -197,8 +197,10 @@ class Plan:
             self.hold[k] = float(schedule.removal[k] - cross)
             self.reach[k] = float(cross - schedule.entry[k])
         last = schedule.duration
-        # kept to the end: removed at the end although done (regulated) before it
-        to_end = (schedule.removal >= last - 1e-9) & (self.hold > 1e-9)
+        # kept to the end: removed at the end although done (regulated) before another
+        # task is done; the task done last ends the mission by its own rule
+        done = schedule.entry + self.reach
+        to_end = (schedule.removal >= last - 1e-9) & (done < np.max(done) - 1e-9)
         self.to_end = to_end if not np.all(to_end) else np.zeros(n, dtype=bool)
         others = schedule.removal[~self.to_end]
         self.end_gap = float(last - (np.max(others) if others.size else last))
