@@ -7,13 +7,14 @@ run; :func:`execute` runs it in a :class:`~sotseq.perturb.World` in one of two m
 - ``events``: the paper's closing proposal, supervision by the tasks' errors. A task
   enters when the events its relations name have happened in this run, plus its
   optimized delay (eqs. 12–13: begin-begin waits for the predecessor's entry, end-begin
-  for its removal, regulated-begin for its ‖e‖ ≤ ε). It is removed when its error first
-  reaches the value it had at its optimized removal (≤ ε for a main task, constraint
-  (8b)), plus the time the nominal run kept it after that; regulated-end and end-end
-  relations delay a removal to the predecessor's event. Tasks that the plan keeps to the
-  end of the mission stay until the others are done (plus the plan's final gap). A task
-  that does not reach its value within ``timeout_factor`` × its nominal time to it (+1 s)
-  is removed then, and the run fails with a ``timeout``.
+  for its removal, regulated-begin for its ‖e‖ ≤ ε). A main task is removed at its
+  regulation (its optimized removal error is ≤ ε, constraint (8b)) plus the time the plan
+  kept it after its regulation; an optional task when its error first reaches the value
+  it had at its optimized removal. Regulated-end and end-end relations delay a removal to
+  the predecessor's event. Tasks that the plan keeps to the end of the mission although
+  done before the task done last stay until the others are removed (plus the plan's
+  final gap). A task that does not get there within ``timeout_factor`` × its nominal
+  time to it (+1 s) is removed then, and the run fails with a ``timeout``.
 
 Events mode runs the unchanged compiled kernel as a fixed-point iteration: simulate the
 current guess, read the realized instants (regulations, error crossings) from the run,
@@ -22,8 +23,8 @@ than :data:`FIXED_POINT_TOLERANCE`. Every realized instant depends only on the r
 it (the relations form a DAG and a removal on the task's own past), so a pass whose
 guess is right up to some instant reproduces the true run up to there, and the first
 wrong instant after it is corrected: the iteration ends after at most one pass per event
-(in practice 3–6 passes; ``passes`` is reported); it stops with a ``no_fixed_point``
-failure after :attr:`Plan.max_passes`.
+(8 passes on the fridge's scenes; ``passes`` is reported); it stops with a
+``no_fixed_point`` failure after :attr:`Plan.max_passes`.
 
 The controller keeps joint velocities within bounds as a real one does: after each
 solve, q̇ is scaled uniformly by max_i |q̇_i| / v_i when that exceeds 1 (its direction
