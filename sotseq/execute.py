@@ -52,7 +52,7 @@ from sotseq.errors import SotseqError
 from sotseq.fast.collisions import FastCollisionModel
 from sotseq.fast.simulator import FastModel
 from sotseq.mission import Mission
-from sotseq.perturb import World, apply_world
+from sotseq.perturb import World, apply_world, fixed_to
 from sotseq.schedule import Schedule
 from sotseq.simulator import SimulationResult
 
@@ -337,9 +337,7 @@ def _true_result(result: SimulationResult, mission: Mission, world: World) -> Si
     """The run with the true object poses (the robot moved towards the sensed ones)."""
     if not world.sensed:
         return result
-    from sotseq.perturb import _descendants
-
-    owner = _descendants(mission, list(world.sensed))
+    owner = fixed_to(mission, list(world.sensed))
     poses = result.object_poses.copy()
     for k, obj in enumerate(mission.objects):
         root = owner.get(obj.name)

@@ -47,6 +47,7 @@ __all__ = [
     "World",
     "apply_world",
     "draw_world",
+    "fixed_to",
     "load_world",
     "parse_perturbation",
 ]
@@ -347,7 +348,7 @@ def _vector(value: Any, size: int, where: str) -> np.ndarray:
 # -- applying a world -----------------------------------------------------------------------
 
 
-def _descendants(mission: Mission, roots: Sequence[str]) -> dict[str, str]:
+def fixed_to(mission: Mission, roots: Sequence[str]) -> dict[str, str]:
     """Every object -> the root of ``roots`` it is fixed to (itself or via ``parent``)."""
     out: dict[str, str] = {}
     for obj in mission.objects:
@@ -383,8 +384,8 @@ def apply_world(mission: Mission, world: World, *, sensed: bool = False) -> Miss
     if sensed:
         for name, v in world.sensed.items():
             moves[name] = moves.get(name, np.zeros(3)) + v
-    owner = _descendants(mission, list(moves))
-    tilt_owner = _descendants(mission, list(world.tilts))
+    owner = fixed_to(mission, list(moves))
+    tilt_owner = fixed_to(mission, list(world.tilts))
     objects = []
     for obj in mission.objects:
         pose = obj.pose
