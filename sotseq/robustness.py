@@ -300,12 +300,19 @@ def plot_robustness(path: str | Path, report: RobustnessReport) -> None:
     edges = np.linspace(0.0, max(float(size.max()) if size.size else 0.0, 1e-6), 6)
     mids = 0.5 * (edges[1:] + edges[:-1]) * 1000
     which = np.clip(np.digitize(size, edges[1:-1]), 0, edges.size - 2)
+    every = np.array(
+        [s[m]["duration"] for s in report.scenes for m in MODES] + [report.nominal], dtype=float
+    )
+    every = every[np.isfinite(every)]
+    lo, hi = float(every.min()), float(every.max())
+    pad = max(0.05 * (hi - lo), 1e-3 * max(abs(hi), 1.0))
+    bins = np.linspace(lo - pad, hi + pad, 31)  # the same bins for both modes
     for mode, color in zip(MODES, ("tab:blue", "tab:orange"), strict=True):
         ok = np.array([s[mode]["success"] for s in report.scenes], dtype=float)
         rate = [ok[which == b].mean() if np.any(which == b) else np.nan for b in range(mids.size)]
         ax1.plot(mids, rate, "o-", color=color, label=mode)
         dur = np.array([s[mode]["duration"] for s in report.scenes], dtype=float)
-        ax2.hist(dur[np.isfinite(dur)], bins=20, alpha=0.6, color=color, label=mode)
+        ax2.hist(dur[np.isfinite(dur)], bins=bins, alpha=0.6, color=color, label=mode)
     ax1.set_xlabel("largest object displacement [mm]")
     ax1.set_ylabel("success rate")
     ax1.set_ylim(-0.05, 1.05)
