@@ -66,6 +66,11 @@ FIXED_POINT_TOLERANCE = 1e-6
 CROSSING_SLACK = 1e-3
 
 
+def _finite(x: float) -> float | None:
+    """``x``, or None for NaN (strict JSON has no NaN)."""
+    return None if math.isnan(x) else float(x)
+
+
 @dataclass(frozen=True)
 class Failure:
     """Why a run failed.
@@ -84,7 +89,7 @@ class Failure:
 
     def to_dict(self) -> dict[str, Any]:
         """As in report.json."""
-        return {"cause": self.cause, "time": self.time, "detail": self.detail}
+        return {"cause": self.cause, "time": _finite(self.time), "detail": self.detail}
 
 
 @dataclass(frozen=True)
@@ -127,7 +132,7 @@ class Execution:
         return {
             "mode": self.mode,
             "success": self.success,
-            "duration": self.duration,
+            "duration": _finite(self.duration),
             "passes": self.passes,
             "failure": self.failure.to_dict() if self.failure else None,
             "failures": [f.to_dict() for f in self.failures],

@@ -83,7 +83,7 @@ def run_scene(
         f = ex.failure
         rec[mode] = {
             "success": ex.success,
-            "duration": ex.duration,
+            "duration": None if math.isnan(ex.duration) else ex.duration,
             "passes": ex.passes,
             "failure": f.to_dict() if f else None,
         }
@@ -143,7 +143,7 @@ def summarize(scenes: Sequence[Mapping[str, Any]], nominal: float) -> dict[str, 
     out: dict[str, Any] = {}
     for mode in MODES:
         recs = [s[mode] for s in scenes]
-        dur = np.array([r["duration"] for r in recs], dtype=float)
+        dur = np.array([np.nan if r["duration"] is None else r["duration"] for r in recs])
         dur = dur[np.isfinite(dur)]
         causes: dict[str, int] = {}
         for r in recs:
@@ -301,7 +301,8 @@ def plot_robustness(path: str | Path, report: RobustnessReport) -> None:
     mids = 0.5 * (edges[1:] + edges[:-1]) * 1000
     which = np.clip(np.digitize(size, edges[1:-1]), 0, edges.size - 2)
     every = np.array(
-        [s[m]["duration"] for s in report.scenes for m in MODES] + [report.nominal], dtype=float
+        [s[m]["duration"] or np.nan for s in report.scenes for m in MODES] + [report.nominal],
+        dtype=float,
     )
     every = every[np.isfinite(every)]
     lo, hi = float(every.min()), float(every.max())
@@ -311,7 +312,7 @@ def plot_robustness(path: str | Path, report: RobustnessReport) -> None:
         ok = np.array([s[mode]["success"] for s in report.scenes], dtype=float)
         rate = [ok[which == b].mean() if np.any(which == b) else np.nan for b in range(mids.size)]
         ax1.plot(mids, rate, "o-", color=color, label=mode)
-        dur = np.array([s[mode]["duration"] for s in report.scenes], dtype=float)
+        dur = np.array([s[mode]["duration"] or np.nan for s in report.scenes], dtype=float)
         ax2.hist(dur[np.isfinite(dur)], bins=bins, alpha=0.6, color=color, label=mode)
     ax1.set_xlabel("largest object displacement [mm]")
     ax1.set_ylabel("success rate")
