@@ -115,6 +115,10 @@ def get_argument_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--rate", metavar="HZ", help="sampling rate [Hz] (default: every point)")
     _quiet_option(p)
+
+    from sotseq.cli_execute import add_parsers
+
+    add_parsers(sub)  # execute, robustness
     return parser
 
 
@@ -367,6 +371,10 @@ def _dispatch(args: argparse.Namespace) -> int:
             "errors.png, dynamics.png, report.html, optimization.json"
         )
         return outcome.exit_code
+    from sotseq.cli_execute import COMMANDS, dispatch
+
+    if args.command in COMMANDS:
+        return dispatch(args, mission)
     raise SotseqError(f"unknown command {args.command}")  # argparse prevents this
 
 
