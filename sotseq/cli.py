@@ -14,7 +14,7 @@ from pathlib import Path
 
 from sotseq.errors import MissionError, SotseqError
 from sotseq.mission import Mission, load_mission
-from sotseq.progress import configure, progress
+from sotseq.progress import add_quiet_option, configure, progress
 
 EXIT_OK, EXIT_BAD_INPUT, EXIT_INFEASIBLE = 0, 2, 3
 
@@ -49,7 +49,7 @@ def get_argument_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--dt", type=float, help="Euler step [s] (default: the mission's)")
     p.add_argument("--out", type=Path, required=True, help="output folder")
-    _quiet_option(p)
+    add_quiet_option(p)
 
     p = sub.add_parser(
         "baseline",
@@ -61,7 +61,7 @@ def get_argument_parser() -> argparse.ArgumentParser:
     p.add_argument("mission", type=Path, help="mission YAML file")
     p.add_argument("--dt", type=float, help="Euler step [s] (default: the mission's)")
     p.add_argument("--out", type=Path, required=True, help="output folder")
-    _quiet_option(p)
+    add_quiet_option(p)
 
     p = sub.add_parser(
         "optimize",
@@ -75,7 +75,7 @@ def get_argument_parser() -> argparse.ArgumentParser:
         "stops cleanly and writes the best feasible schedule found so far.",
     )
     _optimization_options(p)
-    _quiet_option(p)
+    add_quiet_option(p)
 
     p = sub.add_parser(
         "demo",
@@ -92,7 +92,7 @@ def get_argument_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--max-iter", type=int, default=40, help="search iterations at most")
     p.add_argument("--workers", type=int, help="processes for simulations in parallel")
-    _quiet_option(p)
+    add_quiet_option(p)
 
     p = sub.add_parser(
         "export",
@@ -114,21 +114,12 @@ def get_argument_parser() -> argparse.ArgumentParser:
         "--out", type=Path, required=True, help="output: a bag folder, or a .yaml / .csv file"
     )
     p.add_argument("--rate", metavar="HZ", help="sampling rate [Hz] (default: every point)")
-    _quiet_option(p)
+    add_quiet_option(p)
 
     from sotseq.cli_execute import add_parsers
 
     add_parsers(sub)  # execute, robustness
     return parser
-
-
-def _quiet_option(p: argparse.ArgumentParser) -> None:
-    p.add_argument(
-        "--quiet",
-        action="store_true",
-        help="no progress (a bar with ETA on a terminal, plain lines otherwise); results "
-        "and warnings are still printed",
-    )
 
 
 def _optimization_options(p: argparse.ArgumentParser, demo: bool = False) -> None:

@@ -7,13 +7,13 @@ Kept apart from :mod:`sotseq.cli`, which adds them to its parser and dispatches 
 from __future__ import annotations
 
 import argparse
-import sys
 import time
 from pathlib import Path
 from typing import Any
 
 from sotseq.errors import SotseqError
 from sotseq.mission import Mission
+from sotseq.progress import add_quiet_option, progress
 
 EXIT_OK, EXIT_FAILED = 0, 3
 COMMANDS = ("execute", "robustness")
@@ -47,6 +47,7 @@ def add_parsers(sub: Any) -> None:
     )
     p.add_argument("--seed", type=int, default=0, help="seed of the --perturb draw (default 0)")
     p.add_argument("--replay", action="store_true", help="also write replay.html")
+    add_quiet_option(p)
 
     p = sub.add_parser(
         "robustness",
@@ -67,6 +68,7 @@ def add_parsers(sub: Any) -> None:
         "--scheduler", help="address of a running Dask scheduler (default: a local cluster)"
     )
     p.add_argument("--workers", type=int, help="processes of the local cluster (default: cores)")
+    add_quiet_option(p)
 
 
 def _world(args: argparse.Namespace, mission: Mission) -> Any:
@@ -90,7 +92,8 @@ def _execute(args: argparse.Namespace, mission: Mission) -> int:
     schedule = load_schedule(mission, args.schedule)
     t0 = time.perf_counter()
     plan = Plan(mission, schedule)
-    ex = execute(plan, world, args.mode)
+    with progress(None, f"execute ({args.mode} mode)"):
+        ex = execute(plan, world, args.mode)
     wall = time.perf_counter() - t0
     if ex.result is None:
         assert ex.failure is not None
@@ -110,7 +113,8 @@ def _execute(args: argparse.Namespace, mission: Mission) -> int:
         },
         schedule_extra={"executed": args.mode, "nominal_duration": schedule.duration},
     )
-    files = "schedule.json, trajectory.npz, report.json, gantt.png, errors.png"
+    files = "schedule.json, trajectory.npz, report.json, gantt.png, errors.png, dynamics.png, "
+    files += "report.html"
     if args.replay:
         write_replay_html(args.out / "replay.html", true, ex.result)
         files += ", replay.html"
@@ -138,22 +142,17 @@ def _robustness(args: argparse.Namespace, mission: Mission) -> int:
         raise SotseqError(f"--scenarios must be >= 1, got {args.scenarios}")
     if args.workers is not None and args.workers < 1:
         raise SotseqError(f"--workers must be >= 1, got {args.workers}")
-    step = max(1, args.scenarios // 10)
-
-    def progress(done: int, total: int) -> None:
-        if done % step == 0 or done == total:
-            print(f"  {done}/{total} scenes", file=sys.stderr, flush=True)
-
-    report = run_robustness(
-        mission,
-        schedule,
-        spec,
-        args.scenarios,
-        seed=args.seed,
-        scheduler=args.scheduler,
-        workers=args.workers,
-        progress=progress,
-    )
+    with progress(args.scenarios, "robustness", unit="scenes") as bar:
+        report = run_robustness(
+            mission,
+            schedule,
+            spec,
+            args.scenarios,
+            seed=args.seed,
+            scheduler=args.scheduler,
+            workers=args.workers,
+            progress=lambda done, total: bar.update(completed=done, status=f"{done}/{total}"),
+        )
     args.out.mkdir(parents=True, exist_ok=True)
     write_json(args.out / "robustness.json", report.to_dict())
     plot_robustness(args.out / "robustness.png", report)

@@ -38,6 +38,16 @@ _mode = "auto"
 _live: Any = None  # the rich Progress shared by nested bars on a terminal
 
 
+def add_quiet_option(parser: Any) -> None:
+    """Give a command line parser the ``--quiet`` flag that :func:`configure` reads."""
+    parser.add_argument(
+        "--quiet",
+        action="store_true",
+        help="no progress (a bar with ETA on a terminal, plain lines otherwise); results "
+        "and warnings are still printed",
+    )
+
+
 def configure(mode: str = "auto") -> None:
     """Choose how :func:`progress` reports for the rest of the process.
 
