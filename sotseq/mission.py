@@ -117,6 +117,8 @@ class TaskSpec:
             ``lambda_i``, ``lambda_f``, ``beta``).
         params: Type-specific fields (frame, target, joints, object...).
         group: Body-part label for figures ("right arm", "grippers"...).
+        transition: Duration τ [s] of the task's activation ramps at entry and removal
+            (``sotseq.transition``); 0 is the paper's hard switch.
     """
 
     name: str
@@ -130,6 +132,7 @@ class TaskSpec:
     fixed: tuple[str, ...]
     params: Mapping[str, Any]
     group: str
+    transition: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -236,7 +239,20 @@ class Mission:
 # Loading and validation
 # ---------------------------------------------------------------------------------------
 
-_TOP = {"name", "robot", "dt", "objects", "tasks", "relations", "constraints", "end", "description"}
+_TOP = {
+    "name",
+    "robot",
+    "dt",
+    "transition",
+    "objects",
+    "tasks",
+    "relations",
+    "constraints",
+    "end",
+    "description",
+}
+#: Mission-wide default of the tasks' ``transition`` [s] (0: the paper's hard switch).
+DEFAULT_TRANSITION = 0.0
 _ROBOT = {"model", "urdf", "package_dirs", "locked_joints", "initial", "base"}
 _OBJECT = {"name", "shape", "pose", "frames", "hinge", "attach", "parent", "color"}
 _TASK_COMMON = {
@@ -249,6 +265,7 @@ _TASK_COMMON = {
     "schedule",
     "fixed",
     "group",
+    "transition",
 }
 _TASK_FIELDS: dict[str, set[str]] = {
     "joints": {"joints", "target"},
@@ -657,6 +674,9 @@ def mission_from_dict(data: Any, base_dir: Path = Path("."), source: Path | None
         p.add("mission.name", "must be a non-empty string")
     robot = _load_robot(p, data.get("robot"), base_dir) if "robot" in data else None
     dt = _number(p, "mission.dt", data.get("dt", 0.005), positive=True) or 0.005
+    transition = _number(
+        p, "mission.transition", data.get("transition", DEFAULT_TRANSITION), nonnegative=True
+    )
     end = data.get("end")
     end_value = _number(p, "mission.end", end, positive=True) if end is not None else None
 
@@ -741,6 +761,8 @@ def mission_from_dict(data: Any, base_dir: Path = Path("."), source: Path | None
             p.add(f"{where}.fixed", f"must be a list among: {', '.join(valid_fixed)}")
             fixed = []
         group = raw.get("group", _default_group(ttype, params))
+        tau = raw.get("transition", transition)
+        tau = _number(p, f"{where}.transition", tau, nonnegative=True) if tau is not None else 0.0
         tasks.append(
             TaskSpec(
                 name=tname,
@@ -754,6 +776,7 @@ def mission_from_dict(data: Any, base_dir: Path = Path("."), source: Path | None
                 fixed=tuple(fixed),
                 params=params,
                 group=str(group),
+                transition=tau or 0.0,
             )
         )
     prios = [t.priority for t in tasks]

@@ -69,8 +69,9 @@ from sotseq.fast.simulator import _frame_cache, _new_work, fast_model
 from sotseq.mission import Mission
 from sotseq.optimize import ParallelEvaluator, Problem
 from sotseq.schedule import Schedule, _relative_order, predecessors
-from sotseq.simulator import MERGE_TOLERANCE, SimulationResult
+from sotseq.simulator import MERGE_TOLERANCE, SimulationResult, transitions
 from sotseq.stack import RANK_THRESHOLD
+from sotseq.transition import activation
 
 __all__ = ["ExactGradient", "schedule_slopes", "state_sensitivity"]
 
@@ -502,6 +503,9 @@ class _Switching:
             sub-point back to the event's own.
         subpoints: Per point and column, that correction for every sub-point, first to last.
         grasps: The grasps and releases of the run (:func:`_grasps`).
+        activation: h, ∂h/∂tI, ∂h/∂tF of every task at every point
+            (:func:`sotseq.transition.activation`).
+        entry_slopes, removal_slopes: ∂tI/∂x and ∂tF/∂x (n × n_x).
     """
 
     slopes: np.ndarray
@@ -510,6 +514,9 @@ class _Switching:
     stage: dict[tuple[int, str, int], dict[int, np.ndarray]]
     subpoints: dict[int, dict[int, list[np.ndarray]]]
     grasps: np.ndarray
+    activation: tuple[np.ndarray, np.ndarray, np.ndarray]
+    entry_slopes: np.ndarray
+    removal_slopes: np.ndarray
 
 
 def _switching(
@@ -553,7 +560,9 @@ def _switching(
     stage: dict[tuple[int, str, int], dict[int, np.ndarray]] = {}
     subpoints: dict[int, dict[int, list[np.ndarray]]] = {}
     grasps = _grasps(problem.mission, result)
-    work = _VelocityWork(problem, sched, result, grasps)
+    tau = transitions(problem.mission)
+    act = activation(t, result.entry_index, result.removal_index, sched.entry, sched.removal, tau)
+    work = _VelocityWork(problem, sched, result, grasps, act[0], tau)
     dt = result.dt
     for n, src in sorted(sources.items()):
         anchored = n < N - 1 and abs(round(t[n] / dt) * dt - t[n]) <= MERGE_TOLERANCE
@@ -591,7 +600,7 @@ def _switching(
             for s, g in zip(src, group, strict=True):
                 if g < levels.size - 1:
                     stage.setdefault((n, s[0], s[1]), {})[c] = back[g]
-    return _Switching(slopes, first, corrections, stage, subpoints, grasps)
+    return _Switching(slopes, first, corrections, stage, subpoints, grasps, act, S_entry, S_removal)
 
 
 def _run(
@@ -636,7 +645,9 @@ def _run(
         np.ascontiguousarray(result.t),
         np.ascontiguousarray(result.q),
         np.ascontiguousarray(result.qd),
-        np.ascontiguousarray(result.active),
+        *(np.ascontiguousarray(a, dtype=float) for a in sw.activation),
+        np.ascontiguousarray(sw.entry_slopes, dtype=float),
+        np.ascontiguousarray(sw.removal_slopes, dtype=float),
         np.asarray(sched.lambda_i, dtype=float),
         np.asarray(sched.lambda_f, dtype=float),
         np.asarray(sched.beta, dtype=float),
@@ -794,7 +805,13 @@ class _VelocityWork:
     """
 
     def __init__(
-        self, problem: Problem, sched: Schedule, result: SimulationResult, grasps: np.ndarray
+        self,
+        problem: Problem,
+        sched: Schedule,
+        result: SimulationResult,
+        grasps: np.ndarray,
+        h: np.ndarray,
+        tau: np.ndarray,
     ) -> None:
         self.model = fast_model(problem.mission)
         enc = self.model.encoded
@@ -806,6 +823,8 @@ class _VelocityWork:
         self.result = result
         self._cache: dict[tuple[int, bytes, frozenset[tuple[str, int]]], np.ndarray] = {}
         self._rows = grasps.tolist()  # replayed in point order
+        self.h = h
+        self.smooth = tau > 0.0
 
     def velocity(
         self, n: int, active: np.ndarray, fired: frozenset[tuple[str, int]] = frozenset()
@@ -813,11 +832,14 @@ class _VelocityWork:
         """q̇ at point n with the stack ``active`` (cached).
 
         ``fired``: the events of point n already applied, (kind, task) with kind "entry"
-        or "removal"; their grasps and releases hold, the others' do not yet.
+        or "removal"; their grasps and releases hold, the others' do not yet. A task with
+        a transition keeps its activation at the point whether its event at n is applied
+        or not: 0 at its entry, 1 at its removal (the velocity does not switch there).
         """
-        key = (n, active.tobytes(), fired)
+        weights = np.where(self.smooth, self.h[n], active.astype(float))
+        key = (n, weights.tobytes(), fired)
         if key not in self._cache:
-            self._cache[key] = self._velocity(n, active, fired)
+            self._cache[key] = self._velocity(n, weights, fired)
         return self._cache[key]
 
     def _fire(self, objs: np.ndarray, row: list[float]) -> None:
@@ -837,7 +859,7 @@ class _VelocityWork:
         )
 
     def _velocity(
-        self, n: int, active: np.ndarray, fired: frozenset[tuple[str, int]]
+        self, n: int, weights: np.ndarray, fired: frozenset[tuple[str, int]]
     ) -> np.ndarray:
         enc = self.enc
         while self._rows and self._rows[0][0] < n:  # every event before point n
@@ -859,7 +881,7 @@ class _VelocityWork:
             self.W,
             self.V,
             np.ascontiguousarray(self.result.q[n]),
-            active,
+            np.ascontiguousarray(weights, dtype=float),
             np.asarray(self.sched.lambda_i, dtype=float),
             np.asarray(self.sched.lambda_f, dtype=float),
             np.asarray(self.sched.beta, dtype=float),

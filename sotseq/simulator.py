@@ -25,8 +25,9 @@ from sotseq.gain import gain_value
 from sotseq.mission import Mission
 from sotseq.scene import Scene, SceneState
 from sotseq.schedule import Schedule
-from sotseq.stack import hierarchical_solve
+from sotseq.stack import continuous_solve
 from sotseq.tasks.base import Task
+from sotseq.transition import activation
 
 #: Event times closer than this to a grid point [s] are merged with it.
 MERGE_TOLERANCE = 1e-10
@@ -43,7 +44,9 @@ class SimulationResult:
         q: Configuration at each point, (N, nq).
         qd: Joint velocity applied on [t_n, t_{n+1}] (last row zero), (N, nv).
         errors: Error norm ‖e_i‖ of every task at every point, (N, n_tasks).
-        active: Whether task i is in the stack on [t_n, t_{n+1}], (N, n_tasks).
+        active: Whether task i is active (entered, not removed) on [t_n, t_{n+1}],
+            (N, n_tasks). A task ramping out after its removal is no longer active,
+            though it still contributes to q̇ (``sotseq.transition``).
         regulation: tR per task [s], NaN if never regulated while in the stack.
         entry_index: Index in ``t`` of each task's entry instant.
         removal_index: Index in ``t`` of each task's removal instant.
@@ -87,6 +90,11 @@ class SimulationResult:
             hinge_angles=self.hinge_angles[points],
             grasp_gap=self.grasp_gap[points],
         )
+
+
+def transitions(mission: Mission) -> np.ndarray:
+    """Transition duration τ of every task [s] (0: the paper's hard switch)."""
+    return np.array([task.transition for task in mission.tasks], dtype=float)
 
 
 def integration_points(schedule: Schedule, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -230,6 +238,9 @@ def simulate(
         raise SotseqError("gains must be > 0 (eq. 5)")
     t, entry_idx, removal_idx = integration_points(schedule, dt)
     N = t.size
+    h_log, _, _ = activation(
+        t, entry_idx, removal_idx, schedule.entry, schedule.removal, transitions(mission)
+    )
     run = Run(mission)
     robot = mission.robot
     q_log = np.zeros((N, robot.nq))
@@ -282,7 +293,8 @@ def simulate(
         if changed:  # a grasp changes what the tasks see
             results = [task.compute(run.conf) for task in run.tasks]
             norms = np.array([np.linalg.norm(e) for e, _ in results])
-        ids = np.flatnonzero(active)
+        # the tasks in the stack: active, or still ramping out (activation h > 0)
+        ids = np.flatnonzero(h_log[n] > 0.0)
         qd = np.zeros(robot.nv)
         if ids.size:
             jac = [results[k][1] for k in ids]
@@ -290,7 +302,7 @@ def simulate(
                 -gain_value(sched_li[k], sched_lf[k], sched_beta[k], norms[k]) * results[k][0]
                 for k in ids
             ]
-            qd = hierarchical_solve(jac, refs)
+            qd = continuous_solve(jac, refs, h_log[n, ids])
         q_log[n], qd_log[n], err_log[n], act_log[n] = q, qd, norms, active
         pose_log[n], hinge_log[n], gap_log[n] = run.snapshot()
         if stop is not None and stop(n, regulation):

@@ -77,6 +77,61 @@ def hierarchical_solve(
     return qd
 
 
+def continuous_solve(
+    jacobians: Sequence[np.ndarray],
+    references: Sequence[np.ndarray],
+    activations: Sequence[float],
+    *,
+    threshold: float = RANK_THRESHOLD,
+) -> np.ndarray:
+    """Eq. (4) with tasks partly in the stack: the continuous inverse, at task level.
+
+    Mansard, Remazeilles and Chaumette ("Continuity of varying-feature-set control laws",
+    IEEE TAC 2009) make the inverse continuous in the activations h ∈ [0, 1] of the
+    features by summing the inverses of every subset P of them, weighted by
+    Π_{i∈P} h_i Π_{i∉P} (1 − h_i). With whole tasks as the features:
+
+        q̇ = Σ_P Π_{i∈P} h_i Π_{i∉P} (1 − h_i) q̇_P,
+
+    q̇_P eq. (4) with the tasks of P, in their priority order. Only tasks in transition
+    (0 < h < 1) span subsets; with every h in {0, 1} this is eq. (4) on the tasks with
+    h = 1, and q̇ is continuous in each h. A task of higher priority than every task in
+    transition is realized exactly by each q̇_P, hence by q̇.
+
+    Args:
+        jacobians: J_i, highest priority first, each (m_i × nv).
+        references: ė*_i, each (m_i,).
+        activations: h_i ∈ [0, 1] of each task.
+        threshold: Rank threshold of the exact inverse.
+    """
+    if not jacobians:
+        raise SotseqError("at least one task is needed")
+    h = [float(a) for a in activations]
+    if len(h) != len(jacobians):
+        raise SotseqError("one activation per Jacobian is needed")
+    on = [i for i, a in enumerate(h) if a > 0.0]
+    moving = [i for i in on if h[i] < 1.0]
+    nv = jacobians[0].shape[1]
+    qd = np.zeros(nv)
+    for sub in range(1 << len(moving)):
+        weight = 1.0
+        keep = set(on)
+        for b, i in enumerate(moving):
+            if (sub >> b) & 1:
+                weight *= h[i]
+            else:
+                weight *= 1.0 - h[i]
+                keep.discard(i)
+        ids = sorted(keep)
+        if weight == 0.0 or not ids:
+            continue
+        v = hierarchical_solve(
+            [jacobians[i] for i in ids], [references[i] for i in ids], threshold=threshold
+        )
+        qd = v if not moving else qd + weight * v
+    return qd
+
+
 @dataclass
 class StackEntry:
     """A task in the stack with its gain."""

@@ -57,7 +57,7 @@ from sotseq.fast.encode import (
 )
 from sotseq.fast.kinematics import _PREC3
 from sotseq.fast.linalg import JACOBI_MAX_ROWS, jacobi_rows
-from sotseq.fast.simulator import _compute_all, _joint_error, _norm, _solve
+from sotseq.fast.simulator import _blend_solve, _compute_all, _joint_error, _norm
 from sotseq.fast.tasks import (
     STATUS_OK,
     _hinge_dtheta,
@@ -964,16 +964,72 @@ def _gain(li, lf, beta, n):  # type: ignore[no-untyped-def]
     return span * E + li, -beta * E, 1.0 - k, k, -n * E
 
 
+@internal
+def _blend_terms(  # type: ignore[no-untyped-def]
+    n,
+    sub,
+    n_mv,
+    moving,
+    fac,
+    w,
+    h_log,
+    dh_entry,
+    dh_removal,
+    s_entry,
+    s_removal,
+    slopes,
+    A,
+    Bm,
+    v,
+    Aacc,
+    Bacc,
+    dw,
+):
+    """Add subset ``sub``'s weighted A, B and the term of its weight's derivative.
+
+    q̇ = Σ_P w_P v_P: ∂q̇/∂y = Σ_P w_P A_P, and ∂q̇/∂x gains Σ_P v_P ∂w_P/∂x, with
+    ∂h_k/∂x = ∂h_k/∂tI (∂tI/∂x − T_n) + ∂h_k/∂tF (∂tF/∂x − T_n) (h depends on t_n − tI and
+    t_n − tF).
+    """
+    nv = A.shape[0]
+    ny = A.shape[1]
+    nx = Bm.shape[1]
+    for c in range(nv):
+        for j in range(ny):
+            Aacc[c, j] += w * A[c, j]
+        for x in range(nx):
+            Bacc[c, x] += w * Bm[c, x]
+    for x in range(nx):
+        dw[x] = 0.0
+    for b in range(n_mv):
+        k = moving[b]
+        d = 1.0 if (sub >> b) & 1 else -1.0
+        for b2 in range(n_mv):
+            if b2 != b:
+                d *= fac[b2]
+        for x in range(nx):
+            dw[x] += d * (
+                dh_entry[n, k] * (s_entry[k, x] - slopes[n, x])
+                + dh_removal[n, k] * (s_removal[k, x] - slopes[n, x])
+            )
+    for c in range(nv):
+        for x in range(nx):
+            Bacc[c, x] += dw[x] * v[c]
+
+
 @njit(cache=True)
-def velocity_at(tree, used_fids, T, objs, C, W, V, q, active, li, lf, beta, threshold):  # type: ignore[no-untyped-def]
-    """q̇ of eq. (4) at ``q`` with the tasks of ``active`` in the stack (into ``V.qd``)."""
+def velocity_at(tree, used_fids, T, objs, C, W, V, q, h, li, lf, beta, threshold):  # type: ignore[no-untyped-def]
+    """q̇ of eq. (4) at ``q`` with the tasks of activation ``h`` > 0 (into ``V.qd``).
+
+    The continuous inverse where some h < 1 (:func:`sotseq.fast.simulator._blend_solve`).
+    """
     update_frame_cache(tree, used_fids, q, C.oR, C.op, C.place, C.jac, np.bool_(True))
-    for k in range(active.shape[0]):
-        W.active[k] = active[k]
+    for k in range(h.shape[0]):
+        W.active[k] = h[k] > 0.0
     st, _ = _compute_all(T, objs, C, W, q)
     if st != STATUS_OK:
         return st
-    _solve(T.tasks, T.jidx, W.active, W.norms, W.E, W.JJ, V, li, lf, beta, threshold)
+    _blend_solve(T.tasks, T.jidx, h, W.active, W.norms, W.E, W.JJ, V, li, lf, beta, threshold)
     return STATUS_OK
 
 
@@ -1117,7 +1173,11 @@ def tangent_kernel(  # type: ignore[no-untyped-def]
     t,
     q_log,
     qd_log,
-    act_log,
+    h_log,
+    dh_entry,
+    dh_removal,
+    s_entry,
+    s_removal,
     li,
     lf,
     beta,
@@ -1221,6 +1281,12 @@ def tangent_kernel(  # type: ignore[no-untyped-def]
     gy = np.zeros(ny)
     yes = np.bool_(True)
     n_grasp = grasps.shape[0]
+    mask = np.zeros(nt, dtype=np.bool_)
+    moving = np.zeros(nt, dtype=np.int64)
+    fac = np.zeros(nt)
+    Aacc = np.zeros((nv, ny))
+    Bacc = np.zeros((nv, nx))
+    dw = np.zeros(nx)
     for n in range(N):
         for i in range(corr_ptr[n], corr_ptr[n + 1]):
             col = corr_col[i]
@@ -1235,8 +1301,8 @@ def tangent_kernel(  # type: ignore[no-untyped-def]
                         DG[gi, c, x] = Q[c, x] + grasp_fix[gi, c, x]
         _event_seeds(objs, C.place, C.jac, zoff, OG, OT, grasps, n, 1, DG, Q, Jpt, Xi)
         _fire_events(T.events, objs, C.place, grasps, n, 1)
-        for k in range(nt):
-            W.active[k] = act_log[n, k]
+        for k in range(nt):  # in the stack: active, or still ramping out
+            W.active[k] = h_log[n, k] > 0.0
         st, _ = _compute_all(T, objs, C, W, q)
         if st != STATUS_OK:
             return st, n
@@ -1247,169 +1313,232 @@ def tangent_kernel(  # type: ignore[no-untyped-def]
                 _held_setup(objs, C.place, C.jac, o, OG, OT)
                 for c in range(6):
                     depends[zoff[o] + c] = True
-        # -- the stack's levels and the primal solve --------------------------------------
-        L = 0
+        # -- the continuous inverse: eq. (4) on each subset of the tasks in transition,
+        # weighted by Π h Π (1 − h); one subset (the stack itself) without transitions
+        n_mv = 0
         for k in range(nt):
-            if W.active[k]:
-                Lk[L] = k
-                dims[L] = tasks[k].dim
-                L += 1
-        for c in range(nv):
-            g[c] = 0.0  # q̇ of the levels so far
-        for i in range(L):
-            k = Lk[i]
-            tk = tasks[k]
-            m = dims[i]
-            _task_ext(
-                T,
-                objs,
-                C.place,
-                C.jac,
-                zoff,
-                OG,
-                OT,
-                SP,
-                SJ,
-                W,
-                k,
-                LX[i],
-                GX[i],
-                GY[i],
-                GDV[i],
-                GT[i],
-                geo[i],
-            )
-            for a in range(m):
-                for c in range(nv):
-                    LJ[i, a, c] = LX[i, a, c]
-                    if LX[i, a, c] != 0.0:
-                        depends[c] = True
-            lm, dln, dli, dlf, dlb = _gain(li[k], lf[k], beta[k], W.norms[k])
-            lam[i, 0] = lm
-            lam[i, 1] = dln
-            lam[i, 2] = dli
-            lam[i, 3] = dlf
-            lam[i, 4] = dlb
-            # A_i = J_i − Σ_l (J_i A_l⁺) A_l ; J_i Ñ_l
-            for a in range(m):
-                for c in range(nv):
-                    LA[i, a, c] = LJ[i, a, c]
-            for lv in range(i):
-                ml = dims[lv]
-                for a in range(m):
-                    for b in range(ml):
-                        s = 0.0
-                        for c in range(nv):
-                            s += LJ[i, a, c] * LAp[lv, c, b]
-                        LJAp[i, lv, a, b] = s
-                    for c in range(nv):
-                        s = 0.0
-                        for b in range(ml):
-                            s += LJAp[i, lv, a, b] * LA[lv, b, c]
-                        LJN[i, lv, a, c] = LJ[i, a, c] - s
-                        LA[i, a, c] -= s
-            _pinv(LA[i], m, nv, threshold, Bw, G, LAp[i])
-            for a in range(m):
-                s = -lm * W.E[k, a]
-                for c in range(nv):
-                    s -= LJ[i, a, c] * g[c]
-                c_[a] = s
+            if W.active[k] and h_log[n, k] < 1.0:
+                moving[n_mv] = k
+                n_mv += 1
+        if n_mv > 0:
             for c in range(nv):
-                Lvp[i, c] = g[c]
-                s = 0.0
-                for a in range(m):
-                    s += LAp[i, c, a] * c_[a]
-                Lu[i, c] = s
-                g[c] += s
-            for a in range(m):
-                s = c_[a]
-                s_ = 0.0
-                for c in range(nv):
-                    s -= LA[i, a, c] * Lu[i, c]
-                    s_ += LAp[i, c, a] * Lu[i, c]
-                Lw[i, a] = s
-                Lz[i, a] = s_
-        # -- A_n = ∂q̇/∂(q, z), one direction at a time ------------------------------------
-        has_dJ = False
-        for i in range(L):
-            if tasks[Lk[i]].type != TASK_JOINTS:
-                has_dJ = True
-        for j in range(ny):
-            if not depends[j] or L == 0:
-                for c in range(nv):
-                    A[c, j] = 0.0
-                continue
-            for o in range(n_obj):
-                if objs[o].held and objs[o].root == o:
-                    _held_dir(objs, C.jac, o, j, OG, HdJ, Hth)
+                for j in range(ny):
+                    Aacc[c, j] = 0.0
+                for x in range(nx):
+                    Bacc[c, x] = 0.0
+        for sub in range(1 << n_mv):
+            w = 1.0
+            for k in range(nt):
+                mask[k] = W.active[k]
+            for b in range(n_mv):
+                k = moving[b]
+                if (sub >> b) & 1:
+                    fac[b] = h_log[n, k]
+                else:
+                    fac[b] = 1.0 - h_log[n, k]
+                    mask[k] = False
+                w *= fac[b]
+            # -- the stack's levels and the primal solve --------------------------------------
+            L = 0
+            for k in range(nt):
+                if mask[k]:
+                    Lk[L] = k
+                    dims[L] = tasks[k].dim
+                    L += 1
+            for c in range(nv):
+                g[c] = 0.0  # q̇ of the levels so far
             for i in range(L):
                 k = Lk[i]
                 tk = tasks[k]
                 m = dims[i]
-                if tk.type == TASK_JOINTS:
-                    for a in range(m):
-                        for c in range(nv):
-                            dJ[i, a, c] = 0.0
-                elif tk.type == TASK_FRAME:
-                    _slot_dJ(T.frames, objs, zoff, tk.frame, j, SP, SJ, OT, HdJ, Hth, SdJ[tk.frame])
-                    if tk.ref >= 0:
-                        _slot_dJ(T.frames, objs, zoff, tk.ref, j, SP, SJ, OT, HdJ, Hth, SdJ[tk.ref])
-                    _frame_dJ(tk, SP, SJ, SdJ, LX[i], GY[i], geo[i], j, DW, dJ[i])
-                elif tk.type == TASK_HINGE:
-                    _hinge_dJ(tk, objs, C.place, C.jac, OG, HdJ, Hth, GY[i], geo[i], j, DW, dJ[i])
-                elif tk.type == TASK_GAZE:
-                    _slot_dJ(T.frames, objs, zoff, tk.frame, j, SP, SJ, OT, HdJ, Hth, SdJ[tk.frame])
-                    look = max(tk.look, 0)
-                    if tk.look >= 0:
-                        _slot_dJ(T.frames, objs, zoff, look, j, SP, SJ, OT, HdJ, Hth, SdJ[look])
-                    _gaze_dJ(
-                        tk,
-                        SP[tk.frame],
-                        j,
-                        GX[i],
-                        GY[i],
-                        GDV[i],
-                        GT[i],
-                        geo[i],
-                        SdJ[tk.frame],
-                        SdJ[look],
-                        tk.look >= 0,
-                        dJ[i],
-                    )
-                else:
-                    for a in range(m):
-                        for c in range(nv):
-                            dJ[i, a, c] = 0.0
-                nk = W.norms[k]
-                dn = 0.0
-                if nk > 0.0:
-                    for a in range(m):
-                        dn += W.E[k, a] * LX[i, a, j]
-                    dn /= nk
-                dl = lam[i, 1] * dn
+                _task_ext(
+                    T,
+                    objs,
+                    C.place,
+                    C.jac,
+                    zoff,
+                    OG,
+                    OT,
+                    SP,
+                    SJ,
+                    W,
+                    k,
+                    LX[i],
+                    GX[i],
+                    GY[i],
+                    GDV[i],
+                    GT[i],
+                    geo[i],
+                )
                 for a in range(m):
-                    db[i, a] = -dl * W.E[k, a] - lam[i, 0] * LX[i, a, j]
-            _jvp(L, dims, LJ, LA, LAp, Lu, Lw, Lz, Lvp, LJAp, LJN, dJ, db, has_dJ, dA, dv, wk)
-            for c in range(nv):
-                A[c, j] = dv[c]
-        # -- B_n = ∂q̇/∂(λI, λF, β) --------------------------------------------------------
-        for c in range(nv):
-            for x in range(nx):
-                Bm[c, x] = 0.0
-        for i in range(L):
-            k = Lk[i]
-            for p in range(3):
-                col = gain_cols[k, p]
-                if col < 0:
-                    continue
-                for i2 in range(L):
-                    for a in range(dims[i2]):
-                        db[i2, a] = 0.0
-                for a in range(dims[i]):
-                    db[i, a] = -lam[i, 2 + p] * W.E[k, a]
-                _jvp(L, dims, LJ, LA, LAp, Lu, Lw, Lz, Lvp, LJAp, LJN, dJ, db, False, dA, dv, wk)
+                    for c in range(nv):
+                        LJ[i, a, c] = LX[i, a, c]
+                        if LX[i, a, c] != 0.0:
+                            depends[c] = True
+                lm, dln, dli, dlf, dlb = _gain(li[k], lf[k], beta[k], W.norms[k])
+                lam[i, 0] = lm
+                lam[i, 1] = dln
+                lam[i, 2] = dli
+                lam[i, 3] = dlf
+                lam[i, 4] = dlb
+                # A_i = J_i − Σ_l (J_i A_l⁺) A_l ; J_i Ñ_l
+                for a in range(m):
+                    for c in range(nv):
+                        LA[i, a, c] = LJ[i, a, c]
+                for lv in range(i):
+                    ml = dims[lv]
+                    for a in range(m):
+                        for b in range(ml):
+                            s = 0.0
+                            for c in range(nv):
+                                s += LJ[i, a, c] * LAp[lv, c, b]
+                            LJAp[i, lv, a, b] = s
+                        for c in range(nv):
+                            s = 0.0
+                            for b in range(ml):
+                                s += LJAp[i, lv, a, b] * LA[lv, b, c]
+                            LJN[i, lv, a, c] = LJ[i, a, c] - s
+                            LA[i, a, c] -= s
+                _pinv(LA[i], m, nv, threshold, Bw, G, LAp[i])
+                for a in range(m):
+                    s = -lm * W.E[k, a]
+                    for c in range(nv):
+                        s -= LJ[i, a, c] * g[c]
+                    c_[a] = s
                 for c in range(nv):
-                    Bm[c, col] += dv[c]
+                    Lvp[i, c] = g[c]
+                    s = 0.0
+                    for a in range(m):
+                        s += LAp[i, c, a] * c_[a]
+                    Lu[i, c] = s
+                    g[c] += s
+                for a in range(m):
+                    s = c_[a]
+                    s_ = 0.0
+                    for c in range(nv):
+                        s -= LA[i, a, c] * Lu[i, c]
+                        s_ += LAp[i, c, a] * Lu[i, c]
+                    Lw[i, a] = s
+                    Lz[i, a] = s_
+            # -- A_n = ∂q̇/∂(q, z), one direction at a time ------------------------------------
+            has_dJ = False
+            for i in range(L):
+                if tasks[Lk[i]].type != TASK_JOINTS:
+                    has_dJ = True
+            for j in range(ny):
+                if not depends[j] or L == 0:
+                    for c in range(nv):
+                        A[c, j] = 0.0
+                    continue
+                for o in range(n_obj):
+                    if objs[o].held and objs[o].root == o:
+                        _held_dir(objs, C.jac, o, j, OG, HdJ, Hth)
+                for i in range(L):
+                    k = Lk[i]
+                    tk = tasks[k]
+                    m = dims[i]
+                    if tk.type == TASK_JOINTS:
+                        for a in range(m):
+                            for c in range(nv):
+                                dJ[i, a, c] = 0.0
+                    elif tk.type == TASK_FRAME:
+                        _slot_dJ(
+                            T.frames, objs, zoff, tk.frame, j, SP, SJ, OT, HdJ, Hth, SdJ[tk.frame]
+                        )
+                        if tk.ref >= 0:
+                            _slot_dJ(
+                                T.frames, objs, zoff, tk.ref, j, SP, SJ, OT, HdJ, Hth, SdJ[tk.ref]
+                            )
+                        _frame_dJ(tk, SP, SJ, SdJ, LX[i], GY[i], geo[i], j, DW, dJ[i])
+                    elif tk.type == TASK_HINGE:
+                        _hinge_dJ(
+                            tk, objs, C.place, C.jac, OG, HdJ, Hth, GY[i], geo[i], j, DW, dJ[i]
+                        )
+                    elif tk.type == TASK_GAZE:
+                        _slot_dJ(
+                            T.frames, objs, zoff, tk.frame, j, SP, SJ, OT, HdJ, Hth, SdJ[tk.frame]
+                        )
+                        look = max(tk.look, 0)
+                        if tk.look >= 0:
+                            _slot_dJ(T.frames, objs, zoff, look, j, SP, SJ, OT, HdJ, Hth, SdJ[look])
+                        _gaze_dJ(
+                            tk,
+                            SP[tk.frame],
+                            j,
+                            GX[i],
+                            GY[i],
+                            GDV[i],
+                            GT[i],
+                            geo[i],
+                            SdJ[tk.frame],
+                            SdJ[look],
+                            tk.look >= 0,
+                            dJ[i],
+                        )
+                    else:
+                        for a in range(m):
+                            for c in range(nv):
+                                dJ[i, a, c] = 0.0
+                    nk = W.norms[k]
+                    dn = 0.0
+                    if nk > 0.0:
+                        for a in range(m):
+                            dn += W.E[k, a] * LX[i, a, j]
+                        dn /= nk
+                    dl = lam[i, 1] * dn
+                    for a in range(m):
+                        db[i, a] = -dl * W.E[k, a] - lam[i, 0] * LX[i, a, j]
+                _jvp(L, dims, LJ, LA, LAp, Lu, Lw, Lz, Lvp, LJAp, LJN, dJ, db, has_dJ, dA, dv, wk)
+                for c in range(nv):
+                    A[c, j] = dv[c]
+            # -- B_n = ∂q̇/∂(λI, λF, β) --------------------------------------------------------
+            for c in range(nv):
+                for x in range(nx):
+                    Bm[c, x] = 0.0
+            for i in range(L):
+                k = Lk[i]
+                for p in range(3):
+                    col = gain_cols[k, p]
+                    if col < 0:
+                        continue
+                    for i2 in range(L):
+                        for a in range(dims[i2]):
+                            db[i2, a] = 0.0
+                    for a in range(dims[i]):
+                        db[i, a] = -lam[i, 2 + p] * W.E[k, a]
+                    _jvp(
+                        L, dims, LJ, LA, LAp, Lu, Lw, Lz, Lvp, LJAp, LJN, dJ, db, False, dA, dv, wk
+                    )
+                    for c in range(nv):
+                        Bm[c, col] += dv[c]
+            if n_mv == 0:
+                break
+            _blend_terms(
+                n,
+                sub,
+                n_mv,
+                moving,
+                fac,
+                w,
+                h_log,
+                dh_entry,
+                dh_removal,
+                s_entry,
+                s_removal,
+                slopes,
+                A,
+                Bm,
+                g,
+                Aacc,
+                Bacc,
+                dw,
+            )
+        if n_mv > 0:
+            for c in range(nv):
+                for j in range(ny):
+                    A[c, j] = Aacc[c, j]
+                for x in range(nx):
+                    Bm[c, x] = Bacc[c, x]
         # dV = A Q + B
         for c in range(nv):
             for x in range(nx):

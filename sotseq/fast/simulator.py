@@ -52,8 +52,15 @@ from sotseq.fast.tasks import (
 )
 from sotseq.mission import Mission
 from sotseq.schedule import Schedule
-from sotseq.simulator import REGULATION_SLACK, SimulationResult, integration_points, simulate
+from sotseq.simulator import (
+    REGULATION_SLACK,
+    SimulationResult,
+    integration_points,
+    simulate,
+    transitions,
+)
 from sotseq.stack import RANK_THRESHOLD
+from sotseq.transition import activation
 
 __all__ = ["FastModel", "fast_model", "simulate_fast"]
 
@@ -105,6 +112,9 @@ class _SolveWork(NamedTuple):
     r: np.ndarray
     G: np.ndarray
     sig2: np.ndarray
+    acc: np.ndarray
+    mask: np.ndarray
+    moving: np.ndarray
 
 
 def _frame_cache(enc: EncodedMission, nv: int) -> FrameCache:
@@ -139,6 +149,9 @@ def _new_work(enc: EncodedMission, nv: int) -> tuple[_Work, _SolveWork]:
         r=np.zeros(mmax),
         G=np.zeros((mmax, mmax)),
         sig2=np.zeros(mmax),
+        acc=np.zeros(nv),
+        mask=np.zeros(nt, dtype=np.bool_),
+        moving=np.zeros(nt, dtype=np.int64),
     )
     return work, solve
 
@@ -328,6 +341,46 @@ def _solve(tasks, jidx, active, norms, E, JJ, V, li, lf, beta, threshold):  # ty
 
 
 @internal
+def _blend_solve(tasks, jidx, h, active, norms, E, JJ, V, li, lf, beta, threshold):  # type: ignore[no-untyped-def]
+    """q̇ of the tasks with activation ``h`` > 0 (``active``) into ``V.qd``.
+
+    The continuous inverse at task level (``sotseq.stack.continuous_solve``, the same
+    subsets in the same order). Without a task in transition, :func:`_solve` itself.
+    """
+    n_mv = 0
+    for k in range(tasks.shape[0]):
+        if active[k] and h[k] < 1.0:
+            V.moving[n_mv] = k
+            n_mv += 1
+    if n_mv == 0:
+        _solve(tasks, jidx, active, norms, E, JJ, V, li, lf, beta, threshold)
+        return
+    nv = V.qd.shape[0]
+    acc = V.acc
+    mask = V.mask
+    for c in range(nv):
+        acc[c] = 0.0
+    for sub in range(1 << n_mv):
+        w = 1.0
+        for k in range(tasks.shape[0]):
+            mask[k] = active[k]
+        for b in range(n_mv):
+            k = V.moving[b]
+            if (sub >> b) & 1:
+                w *= h[k]
+            else:
+                w *= 1.0 - h[k]
+                mask[k] = False
+        if w == 0.0:
+            continue
+        _solve(tasks, jidx, mask, norms, E, JJ, V, li, lf, beta, threshold)
+        for c in range(nv):
+            acc[c] += w * V.qd[c]
+    for c in range(nv):
+        V.qd[c] = acc[c]
+
+
+@internal
 def _snapshot(hinged, objs, place, n, pose_log, hinge_log, gap_log):  # type: ignore[no-untyped-def]
     """Object poses, hinge angles and grasp gaps at point ``n`` (``Run.snapshot``)."""
     for o in range(objs.shape[0]):
@@ -359,6 +412,7 @@ def _simulate_kernel(  # type: ignore[no-untyped-def]
     t,
     entry_idx,
     removal_idx,
+    h_log,
     q0,
     li,
     lf,
@@ -390,8 +444,8 @@ def _simulate_kernel(  # type: ignore[no-untyped-def]
     on_removal = np.int64(EVENT_REMOVAL)
     for n in range(N):
         update_frame_cache(tree, used_fids, q, C.oR, C.op, C.place, C.jac, np.bool_(True))
-        for k in range(nt):
-            W.active[k] = entry_idx[k] <= n and n < removal_idx[k]
+        for k in range(nt):  # in the stack: active, or still ramping out
+            W.active[k] = h_log[n, k] > 0.0
         st, bad = _compute_all(T, objs, C, W, q)
         if st != STATUS_OK:
             return n, st, bad
@@ -451,13 +505,15 @@ def _simulate_kernel(  # type: ignore[no-untyped-def]
             st, bad = _compute_all(T, objs, C, W, q)
             if st != STATUS_OK:
                 return n, st, bad
-        _solve(T.tasks, T.jidx, W.active, W.norms, W.E, W.JJ, V, li, lf, beta, threshold)
+        _blend_solve(
+            T.tasks, T.jidx, h_log[n], W.active, W.norms, W.E, W.JJ, V, li, lf, beta, threshold
+        )
         for i in range(nv):
             q_log[n, i] = q[i]
             qd_log[n, i] = V.qd[i]
         for k in range(nt):
             err_log[n, k] = W.norms[k]
-            act_log[n, k] = W.active[k]
+            act_log[n, k] = entry_idx[k] <= n and n < removal_idx[k]
         _snapshot(T.hinged, objs, C.place, n, pose_log, hinge_log, gap_log)
         if stop_task >= 0 and not math.isnan(regulation[stop_task]):
             last = n + 1
@@ -537,6 +593,9 @@ class FastModel:
                 raise SotseqError(f"stop_on_regulation must be a task index in [0, {n})")
         t, entry_idx, removal_idx = integration_points(schedule, dt)
         N = t.size
+        h_log, _, _ = activation(
+            t, entry_idx, removal_idx, schedule.entry, schedule.removal, transitions(mission)
+        )
         q_log = np.zeros((N, mission.robot.nq))
         qd_log = np.zeros((N, self.nv))
         err_log = np.zeros((N, n))
@@ -559,6 +618,7 @@ class FastModel:
             np.ascontiguousarray(t, dtype=np.float64),
             np.ascontiguousarray(entry_idx, dtype=np.int64),
             np.ascontiguousarray(removal_idx, dtype=np.int64),
+            np.ascontiguousarray(h_log, dtype=np.float64),
             np.array(mission.q0, dtype=np.float64),
             li,
             lf,
