@@ -3,6 +3,10 @@
 Tasks run one at a time, in an order consistent with the relations. Each enters when
 the previous one is removed, and is removed at its regulation time. This is the schedule
 the optimizer must beat, and the feasible starting point of the optimization.
+
+Tasks with a transition (``TaskSpec.transition`` > 0) are simulated with it here too:
+each task ramps in while its predecessor, removed at the same instant, ramps out, so
+that the optimized schedule and the baseline compare like with like.
 """
 
 from __future__ import annotations

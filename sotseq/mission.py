@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -228,6 +228,12 @@ class Mission:
             if o.name == name:
                 return o
         raise NotFoundError("object", name, [o.name for o in self.objects])
+
+    def with_transition(self, tau: float) -> Mission:
+        """The same mission with every task's transition duration set to ``tau`` [s]."""
+        if not (math.isfinite(tau) and tau >= 0.0):
+            raise MissionError([f"mission.transition: must be >= 0, got {tau}"])
+        return replace(self, tasks=tuple(replace(t, transition=float(tau)) for t in self.tasks))
 
     @property
     def parameter_count(self) -> int:

@@ -4,6 +4,11 @@ Explicit Euler at fixed dt. Each entry and removal instant is added as an integr
 point inside the step that contains it (the paper's "Simulation" section), so the
 trajectory is a continuous function of tI and tF. The run lasts max(tEnd, max tF).
 
+A task with a transition duration τ > 0 (``TaskSpec.transition``) enters and leaves the
+stack by activation ramps (:mod:`sotseq.transition`), and the stack is solved by the
+continuous inverse (:func:`sotseq.stack.continuous_solve`); τ = 0 is the paper's hard
+switch.
+
 Within a step q moves on a line (q̇ is constant), so the regulation time tR, the first
 instant with ‖e‖ = ε, is found on that line by root finding: interpolated within the
 step, never snapped to the grid.

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from dataclasses import replace
-
 import numpy as np
 import pytest
 import yaml
@@ -24,10 +22,6 @@ from sotseq.sensitivity import ExactGradient, state_sensitivity
 from sotseq.simulator import simulate
 from sotseq.stack import continuous_solve, hierarchical_solve
 from sotseq.transition import activation, smoothstep
-
-
-def _with_transition(mission: Mission, tau: float) -> Mission:
-    return replace(mission, tasks=tuple(replace(t, transition=tau) for t in mission.tasks))
 
 
 def _two_hands(tau: float, **per_task: float) -> Mission:
@@ -133,7 +127,7 @@ def test_fast_matches_the_reference_with_transitions(tau):
 
 def test_fast_matches_the_reference_on_every_task_type_with_transitions():
     mission, schedule = _all_tasks()
-    mission = _with_transition(mission, 0.25)
+    mission = mission.with_transition(0.25)
     assert_same_run(simulate(mission, schedule), simulate_fast(mission, schedule))
 
 
@@ -207,8 +201,33 @@ def test_exact_jacobian_with_transitions_and_objects_matches_central_differences
     """Grasps, a hinged door, releases and a gaze at a carried can, every task ramping."""
     problem, x = _every_task_point()
     problem = build_problem(
-        _with_transition(problem.mission, 0.2), start=problem.evaluate(x).schedule
+        problem.mission.with_transition(0.2), start=problem.evaluate(x).schedule
     )
     x = problem.x0
     J = ExactGradient(workers=1).raw(problem, x)
     _assert_matches_central_differences(problem, x, J, (1e-6, 1e-5, 1e-7))
+
+
+def test_the_hard_switch_is_bitwise_the_code_before_transitions():
+    """transition: 0 takes the code path of before issue 13: the two-hands baseline run and
+    an exact Jacobian hash to the values stored from that code (same machine, same Numba)."""
+    import hashlib
+
+    def digest(*arrays):
+        h = hashlib.sha256()
+        for a in arrays:
+            h.update(np.ascontiguousarray(a).tobytes())
+        return h.hexdigest()[:16]
+
+    mission = load_mission(TWO_HANDS)
+    base = sequential_baseline(mission, simulator="fast")
+    r = simulate_fast(mission, base)
+    assert digest(r.t, r.q, r.qd, r.errors, r.regulation) == "bc6e2d4e7215c43b"
+    problem = build_problem(mission, start=base)
+    rng = np.random.default_rng(0)
+    x = np.clip(
+        problem.x0 * (1 + 0.05 * rng.standard_normal(problem.x0.size)), problem.lower, problem.upper
+    )
+    assert digest(ExactGradient(1).raw(problem, x)) == "610d33c8495e1df7"
+    run = problem.evaluate(x).result
+    assert digest(run.q, run.qd) == "a1a631922fde1236"

@@ -1,0 +1,88 @@
+"""Task transitions: joint-velocity steps, accelerations and cost, hard switch vs ramps.
+
+Run: ``python bench/bench_transitions.py [--tau 0.3] [--schedule schedule.json]``. On the
+fridge demo's sequential baseline (built with the transitions), and on ``--schedule`` if
+given (an optimized run, e.g. the demo's, re-simulated as is), prints for τ = 0 (the
+paper's hard switch) and for ``--tau``: the largest joint-velocity step between two
+consecutive points, the largest and the 99th-percentile |q̈| = |Δq̇|/Δt, the compiled
+simulator's time per step and the exact Jacobian's time at the baseline.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+from pathlib import Path
+
+import numpy as np
+
+from sotseq.baseline import sequential_baseline
+from sotseq.fast.simulator import simulate_fast
+from sotseq.mission import load_mission
+from sotseq.optimize import build_problem
+from sotseq.schedule import load_schedule
+from sotseq.sensitivity import ExactGradient
+from sotseq.simulator import SimulationResult
+
+FRIDGE = Path(__file__).resolve().parents[1] / "sotseq" / "scenes" / "fridge" / "mission.yaml"
+
+
+def smoothness(run: SimulationResult) -> tuple[float, float, float, float]:
+    """Largest |Δq̇| between consecutive points (the last point, q̇ = 0, excluded), its
+    instant, and the largest and 99th-percentile |Δq̇|/Δt."""
+    dqd = np.abs(np.diff(run.qd[:-1], axis=0))
+    dt = np.diff(run.t[:-1])
+    step = dqd.max(axis=1)
+    acc = step / dt
+    n = int(np.argmax(step))
+    return float(step[n]), float(run.t[n + 1]), float(acc.max()), float(np.percentile(acc, 99))
+
+
+def timed(fn, repeat: int) -> float:  # type: ignore[no-untyped-def]
+    """Median wall time of ``repeat`` calls [s]."""
+    out = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        out.append(time.perf_counter() - t0)
+    return statistics.median(out)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--tau", type=float, default=0.3, help="transition duration [s]")
+    parser.add_argument("--schedule", help="a schedule.json of the fridge mission")
+    parser.add_argument("--repeat", type=int, default=3, help="timing repetitions")
+    args = parser.parse_args()
+    hard = load_mission(FRIDGE).with_transition(0.0)
+    print(f"fridge demo, dt = {hard.dt} s")
+    for tau in (0.0, args.tau):
+        mission = hard.with_transition(tau)
+        base = sequential_baseline(mission, simulator="fast")
+        run = simulate_fast(mission, base)
+        simulate_fast(mission, base)  # compiled and cached
+        per_step = timed(lambda m=mission, b=base: simulate_fast(m, b), args.repeat) / run.t.size
+        problem = build_problem(mission, start=base)
+        grad = ExactGradient(workers=1)
+        grad(problem, problem.x0)  # compiled
+        jac = timed(lambda p=problem, g=grad: g(p, p.x0), args.repeat)
+        grad.close()
+        step, when, amax, a99 = smoothness(run)
+        print(
+            f"tau={tau:.3f} baseline {base.duration:.3f} s, {run.t.size} points: "
+            f"largest qd step {step:.3f} rad/s (t = {when:.3f} s), max |qdd| {amax:.1f}, "
+            f"p99 {a99:.2f} rad/s^2; compiled {1e6 * per_step:.2f} us/step; "
+            f"exact Jacobian {jac:.3f} s"
+        )
+        if args.schedule:
+            sched = load_schedule(mission, args.schedule)
+            step, when, amax, a99 = smoothness(simulate_fast(mission, sched))
+            print(
+                f"tau={tau:.3f} --schedule ({sched.duration:.3f} s): largest qd step "
+                f"{step:.3f} rad/s (t = {when:.3f} s), max |qdd| {amax:.1f}, p99 {a99:.2f}"
+            )
+
+
+if __name__ == "__main__":
+    main()
