@@ -30,11 +30,11 @@ FRIDGE = Path(__file__).resolve().parents[1] / "sotseq" / "scenes" / "fridge" / 
 
 def smoothness(run: SimulationResult) -> tuple[float, float, float, float]:
     """Largest |Δq̇| between consecutive points (the last point, q̇ = 0, excluded), its
-    instant, and the largest and 99th-percentile |Δq̇|/Δt."""
+    instant, and the largest and 99th-percentile |q̈| = |Δq̇|/dt (dt the Euler step: the
+    sub-steps at event instants would make Δt, hence the ratio, arbitrary)."""
     dqd = np.abs(np.diff(run.qd[:-1], axis=0))
-    dt = np.diff(run.t[:-1])
     step = dqd.max(axis=1)
-    acc = step / dt
+    acc = step / run.dt
     n = int(np.argmax(step))
     return float(step[n]), float(run.t[n + 1]), float(acc.max()), float(np.percentile(acc, 99))
 
