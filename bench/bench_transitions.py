@@ -11,7 +11,6 @@ simulator's time per step and the exact Jacobian's time at the baseline.
 from __future__ import annotations
 
 import argparse
-import statistics
 import time
 from pathlib import Path
 
@@ -40,20 +39,20 @@ def smoothness(run: SimulationResult) -> tuple[float, float, float, float]:
 
 
 def timed(fn, repeat: int) -> float:  # type: ignore[no-untyped-def]
-    """Median wall time of ``repeat`` calls [s]."""
+    """Shortest wall time of ``repeat`` calls [s] (the machine is shared: the least loaded)."""
     out = []
     for _ in range(repeat):
         t0 = time.perf_counter()
         fn()
         out.append(time.perf_counter() - t0)
-    return statistics.median(out)
+    return min(out)
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--tau", type=float, default=0.3, help="transition duration [s]")
     parser.add_argument("--schedule", help="a schedule.json of the fridge mission")
-    parser.add_argument("--repeat", type=int, default=3, help="timing repetitions")
+    parser.add_argument("--repeat", type=int, default=5, help="timing repetitions")
     args = parser.parse_args()
     hard = load_mission(FRIDGE).with_transition(0.0)
     print(f"fridge demo, dt = {hard.dt} s")
