@@ -59,27 +59,24 @@ def main() -> None:
     for tau in (0.0, args.tau):
         mission = hard.with_transition(tau)
         base = sequential_baseline(mission, simulator="fast")
-        run = simulate_fast(mission, base)
-        simulate_fast(mission, base)  # compiled and cached
-        per_step = timed(lambda m=mission, b=base: simulate_fast(m, b), args.repeat) / run.t.size
-        problem = build_problem(mission, start=base)
-        grad = ExactGradient(workers=1)
-        grad(problem, problem.x0)  # compiled
-        jac = timed(lambda p=problem, g=grad: g(p, p.x0), args.repeat)
-        grad.close()
-        step, when, amax, a99 = smoothness(run)
-        print(
-            f"tau={tau:.3f} baseline {base.duration:.3f} s, {run.t.size} points: "
-            f"largest qd step {step:.3f} rad/s (t = {when:.3f} s), max |qdd| {amax:.1f}, "
-            f"p99 {a99:.2f} rad/s^2; compiled {1e6 * per_step:.2f} us/step; "
-            f"exact Jacobian {jac:.3f} s"
-        )
+        schedules = [("baseline", base)]
         if args.schedule:
-            sched = load_schedule(mission, args.schedule)
-            step, when, amax, a99 = smoothness(simulate_fast(mission, sched))
+            schedules.append(("--schedule", load_schedule(mission, args.schedule)))
+        for label, sched in schedules:
+            run = simulate_fast(mission, sched)
+            per_step = timed(lambda m=mission, s=sched: simulate_fast(m, s), args.repeat)
+            problem = build_problem(mission, start=sched)
+            grad = ExactGradient(workers=1)
+            grad(problem, problem.x0)  # compiled
+            jac = timed(lambda p=problem, g=grad: g(p, p.x0), args.repeat)
+            grad.close()
+            step, when, amax, a99 = smoothness(run)
             print(
-                f"tau={tau:.3f} --schedule ({sched.duration:.3f} s): largest qd step "
-                f"{step:.3f} rad/s (t = {when:.3f} s), max |qdd| {amax:.1f}, p99 {a99:.2f}"
+                f"tau={tau:.3f} {label} {sched.duration:.3f} s, {run.t.size} points: "
+                f"largest qd step {step:.3f} rad/s (t = {when:.3f} s), max |qdd| {amax:.1f}, "
+                f"p99 {a99:.2f} rad/s^2; compiled {1e6 * per_step / run.t.size:.2f} us/step; "
+                f"exact Jacobian {jac:.3f} s",
+                flush=True,
             )
 
 

@@ -231,3 +231,15 @@ def test_the_hard_switch_is_bitwise_the_code_before_transitions():
     assert digest(ExactGradient(1).raw(problem, x)) == "610d33c8495e1df7"
     run = problem.evaluate(x).result
     assert digest(run.q, run.qd) == "a1a631922fde1236"
+
+
+@pytest.mark.parametrize("value", [-0.2, ".nan"])
+def test_cli_rejects_a_bad_transition_with_one_line_and_exit_2(tmp_path, capsys, value):
+    from sotseq.cli import EXIT_BAD_INPUT, main
+
+    text = open(TWO_HANDS).read() + f"transition: {value}\n"
+    path = tmp_path / "m.yaml"
+    path.write_text(text)
+    assert main(["validate", str(path)]) == EXIT_BAD_INPUT
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("sotseq: error: mission.transition: must be")
