@@ -4,8 +4,9 @@ Run: ``python bench/bench_transitions.py [--tau 0.3] [--schedule schedule.json]`
 fridge demo's sequential baseline (built with the transitions), and on ``--schedule`` if
 given (an optimized run, e.g. the demo's, re-simulated as is), prints for τ = 0 (the
 paper's hard switch) and for ``--tau``: the largest joint-velocity step between two
-consecutive points, the largest and the 99th-percentile |q̈| = |Δq̇|/Δt, the compiled
-simulator's time per step and the exact Jacobian's time at the baseline.
+consecutive points, the largest and the 99th-percentile |q̈| = |Δq̇|/dt, the compiled
+simulator's time per step and the exact Jacobian's time (CPU time, the least of
+``--repeat``) at each schedule.
 """
 
 from __future__ import annotations
@@ -39,12 +40,16 @@ def smoothness(run: SimulationResult) -> tuple[float, float, float, float]:
 
 
 def timed(fn, repeat: int) -> float:  # type: ignore[no-untyped-def]
-    """Shortest wall time of ``repeat`` calls [s] (the machine is shared: the least loaded)."""
+    """Shortest CPU time of this process over ``repeat`` calls [s].
+
+    CPU time, not wall time: on a shared machine the wall time mostly measures the load
+    (the kernels are single-threaded, and the Jacobian runs in this process).
+    """
     out = []
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         fn()
-        out.append(time.perf_counter() - t0)
+        out.append(time.process_time() - t0)
     return min(out)
 
 
