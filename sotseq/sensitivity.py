@@ -14,6 +14,10 @@ constraint:
   differentiated at coal's witness points, on the link and, for a held or hinged object,
   on the object.
 
+Tasks with a transition (``sotseq.transition``) weight the stack by activations h(t_n;
+tI, tF): the kernel sums the subsets' derivatives with their weights and adds
+q̇_P ∂w_P/∂x, ∂h/∂x = ∂h/∂tI (∂tI/∂x − T_n) + ∂h/∂tF (∂tF/∂x − T_n).
+
 Event instants move with x; grid points do not. Where events with different slopes meet
 at one point (a task entering as its predecessor leaves, with a zero delay), moving x
 opens sub-steps between them: their velocities are computed and added as switching terms,
