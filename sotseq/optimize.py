@@ -1236,3 +1236,62 @@ def _perturb(problem: Problem, rng: np.random.Generator, slower: bool = False) -
             x[i] *= factors[task] if kind in GAIN_PARAMETERS else 1.0 / factors[task]
     x[problem.end_index] = problem.x0[problem.end_index] * 1.7
     return np.clip(x, problem.lower, problem.upper)
+
+
+#: Binding constraints: the trial moves, as a fraction of the way to a time's bound and
+#: as a factor on the gains.
+BINDING_TIME_STEP = 0.05
+BINDING_GAIN_FACTOR = 1.1
+
+
+def binding_constraints(
+    problem: Problem, x: np.ndarray, evaluator: ParallelEvaluator | None = None
+) -> dict[str, dict[str, str]]:
+    """What stops each task's entry, removal and gains from moving further, at x.
+
+    For each task, one trial per move: its entry (delay) and its removal (duration) a
+    little earlier (:data:`BINDING_TIME_STEP` of the way to the bound, at least one Euler
+    step), its free gains λI, λF, β together ×:data:`BINDING_GAIN_FACTOR`. The answer
+    is the bound the variable sits on, else the constraint that the trial breaks most
+    (scaled, margins included), else ``free`` (the move holds: the optimizer stopped
+    short). The trials of all tasks run together in the evaluator's workers.
+
+    Returns:
+        ``{task: {"entry": ..., "removal": ..., "gains": ...}}``.
+    """
+    evaluator = evaluator or ParallelEvaluator(1)
+    names = problem.variable_names
+    x = np.asarray(x, dtype=float)
+    trials: list[np.ndarray] = []
+    slots: list[tuple[str, str]] = []
+    out: dict[str, dict[str, str]] = {t: {} for t in problem.mission.task_names}
+    for task in problem.mission.task_names:
+        for move, kinds in (("entry", ("dtI", "tI")), ("removal", ("dtF", "tF"))):
+            i = next((names.index(f"{k}:{task}") for k in kinds if f"{k}:{task}" in names), None)
+            if i is None:
+                out[task][move] = "fixed"
+                continue
+            room = x[i] - problem.lower[i]
+            if room <= max(SEARCH_RESOLUTION, problem.dt) / 2:
+                out[task][move] = f"its bound ({names[i]} ≥ {problem.lower[i]:g})"
+                continue
+            step = min(room, max(BINDING_TIME_STEP * room, problem.dt))
+            trials.append(_with(x, i, x[i] - step))
+            slots.append((task, move))
+        ids = [names.index(f"{g}:{task}") for g in GAIN_PARAMETERS if f"{g}:{task}" in names]
+        trial = x.copy()
+        trial[ids] = np.clip(x[ids] * BINDING_GAIN_FACTOR, problem.lower[ids], problem.upper[ids])
+        if not ids:
+            out[task]["gains"] = "fixed"
+        elif np.array_equal(trial, x):
+            out[task]["gains"] = "the gain bounds (λ·dt ≤ 0.1, β ≤ 1e4)"
+        else:
+            trials.append(trial)
+            slots.append((task, "gains"))
+    gs = evaluator.g(problem, trials) if trials else []
+    for (task, move), g in zip(slots, gs, strict=True):
+        worst = int(np.argmax(g)) if g.size else -1
+        out[task][move] = (
+            problem.constraint_names[worst] if worst >= 0 and g[worst] > FEASIBILITY else "free"
+        )
+    return out

@@ -86,8 +86,14 @@ def task_groups(mission: Mission) -> dict[str, list[str]]:
     return groups
 
 
-def write_figures(out: Path, mission: Mission, result: SimulationResult, title: str = "") -> None:
-    """``gantt.png`` (Fig. 3) and ``errors.png`` (Fig. 4, one panel per group)."""
+def write_figures(
+    out: Path,
+    mission: Mission,
+    result: SimulationResult,
+    title: str = "",
+    lower_bound: float | None = None,
+) -> None:
+    """``gantt.png`` (Fig. 3, with the lower bound on tEnd if given) and ``errors.png``."""
     sched = result.schedule
     rows = [
         plots.GanttRow(
@@ -103,7 +109,14 @@ def write_figures(out: Path, mission: Mission, result: SimulationResult, title: 
         for k, t in enumerate(mission.tasks)
     ]
     relations = [(r.before, r.after, r.type) for r in mission.relations]
-    plots.plot_gantt(out / "gantt.png", rows, relations, title=title, duration=result.duration)
+    plots.plot_gantt(
+        out / "gantt.png",
+        rows,
+        relations,
+        title=title,
+        duration=result.duration,
+        lower_bound=lower_bound,
+    )
     plots.plot_errors(
         out / "errors.png",
         result.t,
@@ -125,8 +138,9 @@ def write_run(
     title: str = "",
     report_extra: Mapping[str, Any] | None = None,
     schedule_extra: Mapping[str, Any] | None = None,
+    lower_bound: float | None = None,
 ) -> Path:
-    """Write every file of a run into ``out`` and return it."""
+    """Write every file of a run into ``out`` and return it (``lower_bound``: on the Gantt)."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     write_json(
@@ -151,7 +165,7 @@ def write_run(
     }
     report.update(report_extra or {})
     write_json(out / "report.json", report)
-    write_figures(out, mission, result, title or mission.name)
+    write_figures(out, mission, result, title or mission.name, lower_bound)
     return out
 
 

@@ -147,6 +147,7 @@ def plot_gantt(
     *,
     title: str = "",
     duration: float | None = None,
+    lower_bound: float | None = None,
     dpi: int = 130,
 ) -> Path:
     """Draw the schedule of a mission as a Gantt chart (Fig. 3 of the paper).
@@ -170,6 +171,8 @@ def plot_gantt(
             (underscores and capitals accepted).
         title: Figure title.
         duration: Mission end time tEnd [s], drawn as a vertical line if given.
+        lower_bound: A lower bound on tEnd [s] (:func:`sotseq.bound.lower_bound`),
+            drawn as a dashed vertical line if given.
         dpi: Resolution of raster output [dots per inch].
 
     Returns:
@@ -203,6 +206,8 @@ def plot_gantt(
         rels.append((before, after, _normalize_relation_type(kind)))
     if duration is not None and not math.isfinite(duration):
         raise SotseqError(f"duration must be a finite time [s], got {duration!r}")
+    if lower_bound is not None and not math.isfinite(lower_bound):
+        raise SotseqError(f"lower_bound must be a finite time [s], got {lower_bound!r}")
 
     n = len(rows)
     t_min = min(0.0, *(r.entry for r in rows))
@@ -341,6 +346,19 @@ def plot_gantt(
             va="bottom",
             ha="center",
             fontsize=8,
+            clip_on=False,
+        )
+
+    if lower_bound is not None:
+        ax.axvline(lower_bound, color="#2a7f2a", linestyle="--", linewidth=1.2, zorder=4)
+        ax.text(
+            lower_bound,
+            n - 0.5,
+            f" lower bound {lower_bound:.3g} s",
+            va="top",
+            ha="left",
+            fontsize=8,
+            color="#2a7f2a",
             clip_on=False,
         )
 

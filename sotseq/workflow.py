@@ -14,6 +14,7 @@ import numpy as np
 
 from sotseq._io import write_json
 from sotseq.baseline import sequential_baseline
+from sotseq.bound import lower_bound
 from sotseq.constraints import evaluate_constraints
 from sotseq.errors import SotseqError
 from sotseq.fast.collisions import FastCollisionModel
@@ -23,6 +24,7 @@ from sotseq.optimize import (
     FiniteDifferences,
     IterationRecord,
     Result,
+    binding_constraints,
     build_problem,
     solve,
 )
@@ -120,7 +122,12 @@ def optimize_mission(
             f"warning: the sequential baseline is not feasible ({', '.join(base_bad)}); the "
             "optimizer starts from an infeasible point"
         )
-    log(f"baseline: {baseline.duration:.3f} s")
+    log(f"baseline: {baseline.duration:.3f} s ({time.perf_counter() - t0:.1f} s)")
+    bound = lower_bound(mission)
+    log(
+        f"lower bound on tEnd: {bound.value:.3f} s (velocity limits through the relations; "
+        f"{bound.any_order:.3f} s without the paper's order of regulated relations)"
+    )
     problem = build_problem(
         mission, timing=timing, simulator=simulator, start=start or baseline, margin=margin
     )
@@ -208,6 +215,15 @@ def optimize_mission(
     finally:
         grad.close()
     check.pop("constraints")
+    t_bind = time.perf_counter()
+    binding = (
+        binding_constraints(problem, result.x, grad.evaluator)
+        if result.feasible and result.status != "interrupted"
+        else {}
+    )
+    timed["binding"] = time.perf_counter() - t_bind
+    grad.close()
+    bound_record = bound.record(mission, result.schedule)
     run = result.evaluation.result
     all_cons = evaluate_constraints(mission, run, collisions)
     ratio = result.schedule.duration / baseline.duration
@@ -232,6 +248,10 @@ def optimize_mission(
         "feasible": result.feasible,
         "verified": bool(check["passed"]),
         "interrupted": result.status == "interrupted",
+        "lower_bound": bound_record["lower_bound"],
+        "gap": bound_record["gap"],
+        "binding": binding,
+        "binding_wall_time": timed["binding"],
     }
     write_run(
         out,
@@ -239,7 +259,14 @@ def optimize_mission(
         run,
         all_cons,
         title=f"{mission.name} (optimized)",
-        report_extra={"simulator": simulator, "optimization": summary, "verification": check},
+        report_extra={
+            "simulator": simulator,
+            "optimization": summary,
+            "verification": check,
+            **bound_record,
+            "binding": binding,
+        },
+        lower_bound=bound_record["lower_bound"],
         schedule_extra={
             "baseline_duration": baseline.duration,
             "ratio": ratio,
@@ -297,6 +324,7 @@ def print_summary(outcome: Outcome, stream: Any = None) -> None:
         ("baseline duration", f"{s['baseline_duration']:.2f} s"),
         ("optimized duration", f"{s['optimized_duration']:.2f} s"),
         ("ratio", f"{s['ratio']:.3f}"),
+        ("lower bound, gap", f"{s['lower_bound']:.2f} s, {_gap(s['gap'])}"),
         ("parameters / constraints", f"{s['parameters']} / {s['constraints']}"),
         ("optimization wall time", f"{s['optimization_wall_time']:.1f} s"),
         ("verification wall time", f"{s['verification_wall_time']:.1f} s"),
@@ -309,6 +337,15 @@ def print_summary(outcome: Outcome, stream: Any = None) -> None:
     width = max(len(r[0]) for r in rows)
     for name, value in rows:
         print(f"  {name:<{width}}  {value}", file=stream)
+    if s.get("binding"):
+        print("  binding constraint of each task (entry / removal / gains):", file=stream)
+        tw = max(len(t) for t in s["binding"])
+        for task, b in s["binding"].items():
+            print(f"    {task:<{tw}}  {b['entry']} / {b['removal']} / {b['gains']}", file=stream)
+
+
+def _gap(gap: float | None) -> str:
+    return f"{gap:.2f}x" if gap is not None else "none (the bound is 0)"
 
 
 def run_demo(
