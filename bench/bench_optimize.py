@@ -1,13 +1,14 @@
-"""Full optimization timings: the two-hand example, the 11-task mission, the fridge.
+"""Full optimization figures: the two-hand example, the 11-task mission, the fridge.
 
-Run: ``python bench/bench_optimize.py`` (or ``make bench``). For each mission: baseline
-duration, optimized duration and their ratio, wall time, iterations and simulations, for
-the solvers side by side on the compiled simulator: the feasible-path search (the
-default), SLSQP with exact gradients (forward sensitivities, where the mission is
-covered) and SLSQP with finite-difference gradients (the paper's method), with the
-exact / differences ratios; on the two-hand example the search on the reference
-simulator too. Verification at dt/5 is part of each run, as in ``sotseq optimize``.
-``--skip-slsqp`` and ``--skip-reference`` shorten it.
+Run: ``python bench/bench_optimize.py`` (or ``make bench``). For each mission and method
+(the feasible-path search alone, the search then its SLSQP polish with exact gradients,
+which is what ``sotseq optimize`` runs, and SLSQP with exact gradients from the
+baseline): the ratio to the sequential baseline, the ratio to the lower bound of
+:func:`sotseq.bound.lower_bound` (its gap), the number of simulations, the wall time
+of the optimization (dt/5 verification excluded), and whether the result verified at
+dt/5. "search" is the search part of the "search + polish" run. ``--skip-slsqp`` leaves
+SLSQP out; ``--fd`` adds SLSQP with finite differences (the paper's method);
+``--only NAME`` runs one mission (``two-hands``, ``11-task``, ``fridge``).
 """
 
 from __future__ import annotations
@@ -23,7 +24,12 @@ HERE = Path(__file__).resolve().parent
 
 
 def run(
-    path: Path, simulator: str, max_iter: int, method: str = "search", gradient: str = "fd"
+    path: Path,
+    simulator: str,
+    max_iter: int,
+    method: str = "search",
+    gradient: str = "exact",
+    polish: bool = True,
 ) -> dict:
     from sotseq.mission import load_mission
     from sotseq.workflow import optimize_mission
@@ -38,6 +44,7 @@ def run(
             max_iter=max_iter,
             method=method,
             gradient=gradient,
+            polish=polish,
             progress=None,
             log=lambda _m: None,
         )
@@ -47,14 +54,14 @@ def run(
     return s
 
 
-def show(label: str, s: dict) -> None:
-    print(
-        f"{label:42s} baseline {s['baseline_duration']:7.2f} s  optimized "
-        f"{s['optimized_duration']:7.2f} s  ratio {s['ratio']:.3f}  solve "
-        f"{s['optimization_wall_time']:7.1f} s  verify {s['verification_wall_time']:5.1f} s  "
-        f"total {s['total_wall_time']:7.1f} s  "
-        f"iterations {s['iterations']:3d}  simulations {s['simulations']:5d}  "
-        f"verified {s['verified']}"
+def line(
+    label: str, duration: float, s: dict, simulations: int, wall: float, verified: bool
+) -> str:
+    bound = s["lower_bound"]
+    gap = f"{duration / bound:5.2f}" if bound > 0 else "  n/a"
+    return (
+        f"{label:34s} {duration:7.2f} s  / baseline {duration / s['baseline_duration']:.3f}  "
+        f"/ bound {gap}  simulations {simulations:5d}  wall {wall:6.1f} s  verified {verified}"
     )
 
 
@@ -63,40 +70,58 @@ def main() -> None:
 
     print(
         f"machine: {platform.machine()} {platform.processor() or ''}, {os.cpu_count()} cores,"
-        f" Python {platform.python_version()}; {os.cpu_count()} worker processes (search "
-        "trials, forward differences)"
+        f" Python {platform.python_version()}; {os.cpu_count()} worker processes"
     )
     missions = [
-        ("two-hands example", HERE.parent / "examples" / "talos_two_hands.yaml"),
-        ("11-task mission", HERE / "talos_11_tasks.yaml"),
-        ("fridge (demo)", fridge_mission_path()),
+        ("two-hands", HERE.parent / "examples" / "talos_two_hands.yaml"),
+        ("11-task", HERE / "talos_11_tasks.yaml"),
+        ("fridge", fridge_mission_path()),
     ]
+    if "--only" in sys.argv:
+        only = sys.argv[sys.argv.index("--only") + 1]
+        missions = [(label, path) for label, path in missions if label == only]
     for label, path in missions:
-        search = run(path, "fast", 40)
-        show(f"{label}, search", search)
+        both = run(path, "fast", 40)
+        polish = both["polish"]
+        print(
+            f"{label}: baseline {both['baseline_duration']:.2f} s, lower bound "
+            f"{both['lower_bound']:.2f} s"
+        )
+        if polish.get("tried"):
+            print(
+                line(
+                    "  search",
+                    polish["start"],
+                    both,
+                    polish["simulations_before"],
+                    both["optimization_wall_time"] - polish["solve_wall_time"],
+                    True,
+                )
+            )
+        print(
+            line(
+                "  search + polish",
+                both["optimized_duration"],
+                both,
+                both["simulations"],
+                both["optimization_wall_time"],
+                both["verified"],
+            )
+            + f"  (polish {'kept' if polish.get('kept') else 'not kept'})"
+        )
         if "--skip-slsqp" not in sys.argv:
-            exact = run(path, "fast", 40, method="slsqp", gradient="exact")
-            show(f"{label}, SLSQP + exact gradients", exact)
-            sqp = run(path, "fast", 40, method="slsqp", gradient="fd")
-            show(f"{label}, SLSQP + differences", sqp)
-            print(
-                f"{'':42s} search / SLSQP + differences: duration "
-                f"{search['optimized_duration'] / sqp['optimized_duration']:.3f}, wall time "
-                f"{search['optimization_wall_time'] / sqp['optimization_wall_time']:.3f}"
-            )
-            print(
-                f"{'':42s} SLSQP exact / differences: duration "
-                f"{exact['optimized_duration'] / sqp['optimized_duration']:.3f}, wall time "
-                f"{exact['optimization_wall_time'] / sqp['optimization_wall_time']:.3f}, "
-                f"gradient time {exact['gradient_time']:.1f} s vs {sqp['gradient_time']:.1f} s"
-            )
-        if path == missions[0][1] and "--skip-reference" not in sys.argv:
-            ref = run(path, "reference", 40)
-            show(f"{label}, search, reference simulator", ref)
-            print(
-                f"{'':42s} wall-time ratio reference / fast: "
-                f"{ref['optimization_wall_time'] / search['optimization_wall_time']:.1f}x"
-            )
+            for gradient in ("exact", "fd") if "--fd" in sys.argv else ("exact",):
+                s = run(path, "fast", 40, method="slsqp", gradient=gradient)
+                print(
+                    line(
+                        f"  SLSQP + {gradient} gradients",
+                        s["optimized_duration"],
+                        s,
+                        s["simulations"],
+                        s["optimization_wall_time"],
+                        s["verified"],
+                    )
+                )
 
 
 if __name__ == "__main__":

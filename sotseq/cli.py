@@ -154,6 +154,12 @@ def _optimization_options(p: argparse.ArgumentParser, demo: bool = False) -> Non
         help="solver: the feasible-path coordinate search (default; derivative-free, "
         "uses --workers), or SciPy's SQP methods with --gradient (slsqp, trust-constr)",
     )
+    p.add_argument(
+        "--no-polish",
+        action="store_true",
+        help="skip the SLSQP polish after the search (by default it runs with --gradient "
+        "from the search's verified result and is kept only if it verifies at dt/5)",
+    )
 
 
 def _summary(mission: Mission) -> str:
@@ -277,6 +283,7 @@ def _dispatch(args: argparse.Namespace) -> int:
             simulator=args.simulator,
             workers=args.workers,
             method=args.method,
+            polish=not args.no_polish,
         )
         print_summary(outcome)
         print(

@@ -928,6 +928,10 @@ SEARCH_SPEEDUPS = (2.0, 1.5, 1.25, 1.1)
 SEARCH_TIGHTENINGS = 4
 #: Search: time factors tried to repair an iterate that the grown margins reject.
 SEARCH_REPAIR_STRETCH = (1.01, 1.02, 1.05, 1.1)
+#: Search: iterations in a row without progress before it stops.
+SEARCH_PATIENCE = 2
+#: Search: the gains move on the schedule slowed down by this fraction (see _search).
+SEARCH_SLACK = 0.05
 #: Search: resolution of the earliest feasible time [s].
 SEARCH_RESOLUTION = 0.01
 #: Search: halvings of the interval between a time's bound and its value.
@@ -985,6 +989,8 @@ def _search(
     passed = [x]  # iterates that hold at dt/5 (the start is taken as it is)
     x = _compress(problem, evaluator, x)
     tightenings, repaired_last = 0, False
+    memory: dict[tuple[str, str], float] = {}  # the gain moves' last factors
+    stale = 0  # iterations in a row that did not shorten the best iterate
     while True:
         if fine_check:
             fine_ok, repaired = _check_step(
@@ -1005,18 +1011,32 @@ def _search(
                     ]
                 x, repaired_last = repaired, True
                 continue  # checked again before it counts
-        before = float(passed[-1][problem.end_index])
+        before = min(float(p[problem.end_index]) for p in passed)
         passed.append(x)
         callback(OptimizeResult(x=x.copy()))
         progress = before - float(x[problem.end_index])
-        if nit > 0 and not repaired_last and progress < max(ftol, SEARCH_RESOLUTION):
-            message, success = "an iteration shortened the mission by less than ftol", True
+        stale = 0 if progress >= max(ftol, SEARCH_RESOLUTION) or repaired_last else stale + 1
+        if nit > 0 and stale >= SEARCH_PATIENCE:
+            message = f"{SEARCH_PATIENCE} iterations shortened the mission by less than ftol"
+            success = True
             break
         if nit >= max_iter:
             break
-        x = _compress(problem, evaluator, _speed_up(problem, evaluator, x))
+        # the gains move on a slightly slower schedule (every time and delay × (1 +
+        # SEARCH_SLACK)): at a compressed point, each removal sits on its termination
+        # (8b) and each entry on its relation (9), which any change of the trajectory
+        # breaks; compress takes the slack back
+        slack = problem.stretched(x, 1.0 + SEARCH_SLACK)
+        if problem.evaluate(slack).max_violation > FEASIBILITY:
+            slack = x
+        x = _compress(problem, evaluator, _speed_up(problem, evaluator, slack, memory))
         nit += 1
         repaired_last = False
+    # the best iterate that held at dt/5 and still holds the margins (an iteration from
+    # the slack may end slower than it started)
+    held = [p for p in passed if problem.evaluate(p).max_violation <= FEASIBILITY]
+    if held:
+        x = min(held, key=lambda p: float(p[problem.end_index]))
     if problem.evaluate(x).max_violation > FEASIBILITY:  # the start, under grown margins
         message, success = f"{message}; the last iterate no longer holds the margins", False
     return OptimizeResult(x=x, nit=nit, success=success, message=message)
@@ -1148,24 +1168,86 @@ def _with(x: np.ndarray, i: int, value: float) -> np.ndarray:
     return out
 
 
-def _speed_up(problem: Problem, evaluator: ParallelEvaluator, x: np.ndarray) -> np.ndarray:
-    """Each task's free gains multiplied by the largest feasible factor (or kept)."""
+#: Search: the gain moves of each task, in the order tried. Eq. (5) in the coordinates
+#: (λI, s = λF − λI, w = s/β): λ(e) = s·exp(−‖e‖/w) + λI, one-to-one with (λI, λF, β)
+#: for λF > λI, so every shape of eq. (5) within the bounds is reached by moving them.
+#: ``scale`` multiplies λI, λF, β together (the law times f, w unchanged); ``far`` λI
+#: (the gain far from the goal); ``near`` s at fixed w (the gain close to it); ``wide``
+#: w (how far the high gain reaches); ``sharp`` s × f and w / f (more gain close to the
+#: goal, less in between: the trade a velocity limit needs). The first four make λ(e)
+#: larger at every ‖e‖.
+GAIN_MOVES = ("scale", "far", "near", "wide", "sharp")
+
+
+def _gain_move(move: str, li: float, lf: float, beta: float, f: float) -> tuple[float, ...]:
+    """(λI, λF, β) after one move of :data:`GAIN_MOVES` by the factor f > 1."""
+    span = lf - li
+    if move == "scale":
+        return li * f, lf * f, beta * f
+    if move == "far":
+        return li * f, max(lf, li * f), beta
+    if move == "near":
+        if span <= 0:  # a constant gain: raise λF, the law becomes adaptive
+            return li, lf * f, beta
+        return li, li + span * f, beta * f
+    if move == "sharp":
+        if span <= 0:
+            return li, lf * f, beta * f
+        return li, li + span * f, beta * f * f
+    return li, lf, beta / f  # wide
+
+
+def _speed_up(
+    problem: Problem,
+    evaluator: ParallelEvaluator,
+    x: np.ndarray,
+    memory: dict[tuple[str, str], float] | None = None,
+) -> np.ndarray:
+    """Each task's gains moved by each of :data:`GAIN_MOVES` as far as feasibility allows.
+
+    A move tries the factors of :data:`SEARCH_SPEEDUPS`, largest first (one round of
+    trials per worker count), and keeps the first that holds. ``memory`` (kept across
+    iterations) remembers each move's last accepted factor: a move that failed is tried
+    next time at the smallest factor only, one that succeeded from its last factor down.
+    """
     names = problem.variable_names
     k = max(1, evaluator.workers)
+    memory = memory if memory is not None else {}
     for task in problem.mission.task_names:
-        ids = [names.index(f"{g}:{task}") for g in GAIN_PARAMETERS if f"{g}:{task}" in names]
-        trials = []
-        for factor in SEARCH_SPEEDUPS if ids else ():
-            trial = x.copy()
-            trial[ids] = np.clip(x[ids] * factor, problem.lower[ids], problem.upper[ids])
-            if not np.array_equal(trial, x):
-                trials.append(trial)
-        for start in range(0, len(trials), k):
-            chunk = trials[start : start + k]
-            ok = _feasible(problem, evaluator, chunk)
-            if any(ok):
-                x = chunk[ok.index(True)]
-                break
+        slots = [f"{g}:{task}" for g in GAIN_PARAMETERS]
+        ids = [names.index(n) if n in names else -1 for n in slots]
+        if all(i < 0 for i in ids):
+            continue
+        free = [i for i in ids if i >= 0]
+        for move in GAIN_MOVES:
+            last = memory.get((task, move))
+            factors = [f for f in SEARCH_SPEEDUPS if last is None or f <= last]
+            factors = factors or [SEARCH_SPEEDUPS[-1]]
+            full = problem.full(x)
+            base = 5 * problem.mission.task_names.index(task)
+            li, lf, beta = (float(v) for v in full[base + 2 : base + 5])
+            trials = []
+            for factor in factors:
+                new = _gain_move(move, li, lf, beta, factor)
+                trial = x.copy()
+                for i, value in zip(ids, new, strict=True):
+                    if i >= 0:
+                        trial[i] = value
+                moves_fixed = any(
+                    i < 0 and abs(v - old) > 0
+                    for i, v, old in zip(ids, new, (li, lf, beta), strict=True)
+                )
+                trial[free] = np.clip(trial[free], problem.lower[free], problem.upper[free])
+                if not moves_fixed and not np.array_equal(trial, x):
+                    trials.append((factor, trial))
+            memory[(task, move)] = 0.0  # failed, unless a trial holds
+            for start in range(0, len(trials), k):
+                chunk = trials[start : start + k]
+                ok = _feasible(problem, evaluator, [t for _, t in chunk])
+                if any(ok):
+                    factor, x = chunk[ok.index(True)]
+                    memory[(task, move)] = factor
+                    break
     return x
 
 

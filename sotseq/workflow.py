@@ -6,7 +6,7 @@ import os
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -23,7 +23,9 @@ from sotseq.optimize import (
     FEASIBILITY,
     FiniteDifferences,
     IterationRecord,
+    Problem,
     Result,
+    _fine_restore,
     binding_constraints,
     build_problem,
     solve,
@@ -84,6 +86,7 @@ def optimize_mission(
     simulator: str = "fast",
     workers: int | None = None,
     method: str = "search",
+    polish: bool = True,
     baseline: Schedule | None = None,
     baseline_out: Path | None = None,
     progress: Callable[[IterationRecord], None] | None = _print_progress,
@@ -92,7 +95,9 @@ def optimize_mission(
     """Baseline, optimization, verification at dt/5, and every output file in ``out``.
 
     ``baseline`` skips building the sequential baseline; ``baseline_out`` also writes the
-    baseline's own files there.
+    baseline's own files there. ``polish`` (with the search): SLSQP with the ``gradient``
+    method from the search's verified result, kept only if it verifies at dt/5
+    (:func:`_polish`).
 
     Raises:
         SotseqError: Bad options (unknown gradient, timing, simulator...).
@@ -212,13 +217,19 @@ def optimize_mission(
                 result, last_method = previous, previous_method
                 break
             check = checked(result)
+        polish_record: dict[str, Any] = {"tried": False}
+        if polish and method == "search" and check["passed"] and result.status != "interrupted":
+            result, check, polish_record = _polish(
+                problem, result, check, grad, checked, progress, log, timed
+            )
+            iterations += int(polish_record.get("iterations", 0))
     finally:
         grad.close()
     check.pop("constraints")
     t_bind = time.perf_counter()
     binding = (
         binding_constraints(problem, result.x, grad.evaluator)
-        if result.feasible and result.status != "interrupted"
+        if result.feasible and result.status != "interrupted" and not problem.stop_requested
         else {}
     )
     timed["binding"] = time.perf_counter() - t_bind
@@ -238,16 +249,18 @@ def optimize_mission(
         "parameters": problem.n_variables,
         "constraints": problem.n_constraints,
         "iterations": iterations,
-        "simulations": result.nfev,
+        "simulations": max(result.nfev, int(polish_record.get("simulations", 0))),
         "optimization_wall_time": timed["solve"],
         "verification_wall_time": timed["verify"],
-        "method": method if last_method == method else f"{method}, then {last_method}",
+        "method": (method if last_method == method else f"{method}, then {last_method}")
+        + (", then SLSQP polish" if polish_record.get("kept") else ""),
+        "polish": polish_record,
         "gradient": gradient,
         "gradient_time": timed["gradient"],
         "status": result.status,
         "feasible": result.feasible,
         "verified": bool(check["passed"]),
-        "interrupted": result.status == "interrupted",
+        "interrupted": result.status == "interrupted" or bool(polish_record.get("interrupted")),
         "lower_bound": bound_record["lower_bound"],
         "gap": bound_record["gap"],
         "binding": binding,
@@ -316,6 +329,91 @@ def optimize_mission(
     return Outcome(exit_code, result, baseline.duration, check, summary)
 
 
+#: Polish: SLSQP iterations from the search's result.
+POLISH_ITERATIONS = 20
+
+
+def _polish(
+    problem: Problem,
+    result: Result,
+    check: dict[str, Any],
+    grad: Any,
+    checked: Callable[[Result], dict[str, Any]],
+    progress: Callable[[IterationRecord], None] | None,
+    log: Callable[[str], None],
+    timed: dict[str, float],
+) -> tuple[Result, dict[str, Any], dict[str, Any]]:
+    """SLSQP from the search's verified result; its schedule only if it verifies at dt/5.
+
+    The search stops where no coordinate move holds; SLSQP, with the constraint Jacobian
+    of ``grad`` (exact forward sensitivities by default), moves every variable at once
+    along the active constraints. Its best point feasible at dt (under the margins the
+    search grew) is previewed at dt/5 (fast simulator); if the preview fails, the
+    furthest point towards it from the search's result that holds is taken. That point
+    replaces the search's result only if it is shorter and passes the dt/5 verification
+    (reference simulator). Ctrl-C during the polish keeps the search's verified result.
+
+    Returns:
+        The result and its verification (the search's, unless the polish is kept), and
+        a record for report.json.
+    """
+    t0 = time.perf_counter()
+    start = result.schedule.duration
+    record: dict[str, Any] = {
+        "tried": True,
+        "kept": False,
+        "start": start,
+        "simulations_before": result.nfev,
+    }
+    log(f"polish: SLSQP from the search's {start:.3f} s")
+    problem.best = None  # a point of the search that failed its dt/5 preview is not a start
+    polished = solve(
+        problem,
+        gradient=grad,
+        max_iter=POLISH_ITERATIONS,
+        progress=progress,
+        x_start=result.x,
+        method="slsqp",
+    )
+    timed["solve"] += polished.wall_time
+    timed["gradient"] += polished.gradient_time
+    record.update(
+        iterations=polished.nit,
+        status=polished.status,
+        end=polished.schedule.duration if polished.feasible else None,
+        simulations=polished.nfev,
+        solve_wall_time=polished.wall_time,
+    )
+    kept = result, check
+    if polished.status == "interrupted":
+        problem.stop_requested = False
+        record["interrupted"] = True
+        log("polish interrupted: the search's verified result stands")
+    elif not polished.feasible or polished.schedule.duration >= start - 0.5 * problem.dt:
+        log("polish: no shorter feasible point; the search's result stands")
+    else:
+        x = polished.x
+        if not problem.holds_finer(x):
+            x = _fine_restore(problem, result.x, x)
+        ev = problem.evaluate(x)
+        if ev.objective < start - 0.5 * problem.dt:
+            candidate = replace(polished, x=x, schedule=ev.schedule, evaluation=ev)
+            verdict = checked(candidate)
+            if verdict["passed"]:
+                kept = candidate, verdict
+                record.update(kept=True, end=ev.objective)
+                log(f"polish: {ev.objective:.3f} s, verified at dt/5")
+            else:
+                log(
+                    f"polish: {ev.objective:.3f} s fails at dt/5 "
+                    f"({', '.join(verdict['violated'])}); the search's result stands"
+                )
+        else:
+            log("polish: no shorter point holds at dt/5; the search's result stands")
+    record["wall_time"] = time.perf_counter() - t0
+    return kept[0], kept[1], record
+
+
 def print_summary(outcome: Outcome, stream: Any = None) -> None:
     """The short table printed after an optimization (default: on stdout)."""
     stream = stream if stream is not None else sys.stdout
@@ -330,6 +428,7 @@ def print_summary(outcome: Outcome, stream: Any = None) -> None:
         ("verification wall time", f"{s['verification_wall_time']:.1f} s"),
         ("iterations / simulations", f"{s['iterations']} / {s['simulations']}"),
         ("solver status", f"{s['status']} ({s['method']})"),
+        ("polish", _polish_line(s.get("polish", {}))),
         ("verification at dt/5", "passed" if s["verified"] else "FAILED"),
     ]
     if s["method"] != "search":  # the search needs no gradient
@@ -342,6 +441,17 @@ def print_summary(outcome: Outcome, stream: Any = None) -> None:
         tw = max(len(t) for t in s["binding"])
         for task, b in s["binding"].items():
             print(f"    {task:<{tw}}  {b['entry']} / {b['removal']} / {b['gains']}", file=stream)
+
+
+def _polish_line(record: dict[str, Any]) -> str:
+    if not record.get("tried"):
+        return "not run"
+    end = record.get("end")
+    found = f"{end:.2f} s" if end is not None else "no feasible point"
+    return (
+        f"{'kept' if record['kept'] else 'not kept'} ({record['start']:.2f} s -> {found}, "
+        f"{record.get('iterations', 0)} iterations, {record.get('wall_time', 0.0):.1f} s)"
+    )
 
 
 def _gap(gap: float | None) -> str:

@@ -1,0 +1,139 @@
+"""The lower bound on tEnd: its value on missions worked by hand, and that no schedule
+found (baseline, search, polish, SLSQP, random feasible points) is shorter."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+from test_optimize import joint_task, mission
+from test_sensitivity import _carry_mission, _pose_mission
+
+from sotseq.baseline import sequential_baseline
+from sotseq.bound import _Kinematics, keeps_order, lower_bound
+from sotseq.mission import load_mission
+from sotseq.optimize import FEASIBILITY, _perturb, build_problem, solve
+from sotseq.scenes.fridge import fridge_mission_path
+from sotseq.sensitivity import ExactGradient
+from sotseq.workflow import optimize_mission
+
+MISSIONS = {
+    "two-hands": lambda: load_mission("examples/talos_two_hands.yaml"),
+    "11-task": lambda: load_mission("bench/talos_11_tasks.yaml"),
+    "fridge": lambda: load_mission(fridge_mission_path()),
+    "poses": _pose_mission,
+    "carry": _carry_mission,
+    "ur5 chain": lambda: mission([{"before": "a", "after": "b", "type": "end-begin"}]),
+}
+
+
+def _travel(m, joint, target):
+    k = m.robot.joint_index(joint)
+    v = m.constraints.velocity_scale * m.robot.velocity_limits[k]
+    return (abs(m.q0[k] - target) - 0.01) / v
+
+
+def test_an_end_begin_chain_needs_both_travels_at_the_velocity_limits():
+    m = mission([{"before": "a", "after": "b", "type": "end-begin"}], velocity=0.3)
+    bound = lower_bound(m)
+    expected = _travel(m, "shoulder_pan_joint", 0.8) + _travel(m, "elbow_joint", 0.6)
+    assert bound.value == pytest.approx(expected, rel=1e-12)
+    assert bound.any_order == pytest.approx(expected, rel=1e-12)  # no regulated relation
+    assert bound.path[-1].startswith("tEnd ≥ tF:b")
+    # without the relation the two tasks overlap: the longer travel alone
+    alone = lower_bound(mission(velocity=0.3))
+    longer = max(_travel(m, "shoulder_pan_joint", 0.8), _travel(m, "elbow_joint", 0.6))
+    assert alone.value == pytest.approx(longer, rel=1e-12)
+
+
+def test_regulated_relations_order_there_and_back_on_one_joint():
+    tasks = [
+        joint_task("there", "shoulder_pan_joint", 0.8),
+        joint_task("mid", "elbow_joint", 0.3),
+        joint_task("back", "shoulder_pan_joint", 0.0),
+    ]
+    rel = [
+        {"before": "there", "after": "mid", "type": "regulated-begin"},
+        {"before": "mid", "after": "back", "type": "regulated-begin"},
+    ]
+    m = mission(rel, tasks=tasks, velocity=0.3)
+    bound = lower_bound(m)
+    k = m.robot.joint_index("shoulder_pan_joint")
+    v = 0.3 * m.robot.velocity_limits[k]
+    there = _travel(m, "shoulder_pan_joint", 0.8)
+    # in the paper's order (6b): q0 → within ε of 0.8, then back to within ε of 0
+    assert bound.value == pytest.approx(there + (0.8 - 0.02) / v, rel=1e-12)
+    # in any order 'back' may come first; still, 'mid' enters once the shoulder is at
+    # 0.8 (9), and the elbow moves only while 'mid' is in the stack (eq. 4)
+    assert m.q0[k] == 0.0
+    assert bound.any_order == pytest.approx(there + _travel(m, "elbow_joint", 0.3), rel=1e-12)
+    assert bound.any_order < bound.value
+    base = sequential_baseline(m, simulator="reference")
+    assert keeps_order(m, base) and base.duration >= bound.value
+    swapped = base.with_times(base.entry[::-1].copy(), base.removal[::-1].copy(), base.end)
+    assert not keeps_order(m, swapped)
+    assert bound.for_schedule(m, swapped) == bound.any_order
+
+
+def test_no_velocity_limits_leave_only_the_orders():
+    m = mission([{"before": "a", "after": "b", "type": "end-begin"}], velocity=False)
+    assert lower_bound(m).value == 0.0
+
+
+@pytest.mark.parametrize("name", ["gripper_left_base_link", "rgbd_link", "arm_right_4_link"])
+def test_frame_speed_bounds_every_jacobian_at_random_configurations(name, rng):
+    m = MISSIONS["11-task"]()
+    kin = _Kinematics(m)
+    fid = m.robot.frame_id(name)
+    linear, angular = kin.frame_speeds(fid)
+    model, data = m.robot.model, m.robot.create_data()
+    worst_v = worst_w = 0.0
+    for _ in range(200):
+        q = rng.uniform(m.robot.lower_limits, m.robot.upper_limits)
+        qd = kin.v * rng.choice([-1.0, 1.0], size=model.nv)
+        J = pin.computeFrameJacobian(model, data, q, fid, pin.LOCAL_WORLD_ALIGNED)
+        worst_v = max(worst_v, float(np.linalg.norm(J[:3] @ qd)))
+        worst_w = max(worst_w, float(np.linalg.norm(J[3:] @ qd)))
+    assert 0 < worst_v <= linear and 0 < worst_w <= angular
+
+
+@pytest.mark.parametrize("name", list(MISSIONS))
+def test_the_baseline_and_random_feasible_points_are_never_shorter(name):
+    m = MISSIONS[name]()
+    bound = lower_bound(m)
+    assert 0.0 <= bound.any_order <= bound.value
+    base = sequential_baseline(m, simulator="fast")
+    assert keeps_order(m, base) and base.duration >= bound.value
+    problem = build_problem(m, start=base)
+    rng = np.random.default_rng(3)
+    feasible = 0
+    for _ in range(12):
+        x = _perturb(problem, rng)
+        x[problem.end_index] = np.max(problem.schedule(x).removal)  # tEnd as short as it may be
+        ev = problem.evaluate(x)
+        if ev.max_violation <= FEASIBILITY:
+            feasible += 1
+            assert ev.schedule.duration >= bound.for_schedule(m, ev.schedule) - 1e-9
+    assert problem.best is not None  # x0 at least
+    assert problem.best.schedule.duration >= bound.for_schedule(m, problem.best.schedule)
+
+
+def test_search_polish_and_slsqp_are_never_shorter_than_the_bound(tmp_path):
+    for name in ("ur5 chain", "two-hands"):
+        m = MISSIONS[name]()
+        bound = lower_bound(m)
+        out = optimize_mission(
+            m, tmp_path / name, max_iter=4, workers=1, progress=None, log=lambda _m: None
+        )
+        s = out.result.schedule
+        assert out.summary["polish"]["tried"]
+        assert s.duration >= bound.for_schedule(m, s)
+        assert out.summary["lower_bound"] == bound.for_schedule(m, s)
+        assert out.summary["gap"] == pytest.approx(s.duration / out.summary["lower_bound"])
+        problem = build_problem(m)
+        grad = ExactGradient(workers=1)
+        try:
+            r = solve(problem, gradient=grad, method="slsqp", max_iter=15)
+        finally:
+            grad.close()
+        assert r.feasible and r.schedule.duration >= bound.for_schedule(m, r.schedule)
