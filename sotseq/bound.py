@@ -170,11 +170,11 @@ class _Kinematics:
         p, eps = spec.params, float(spec.tolerance)
         if spec.type == "joints":
             idx = tuple(self.mission.robot.joint_index(j) for j in p["joints"])
-            target = np.asarray(p["target"], dtype=float)
-            return [_Fact("joints", idx, target, eps, frozenset(idx))]
+            goal = np.asarray(p["target"], dtype=float)
+            return [_Fact("joints", idx, goal, eps, frozenset(idx))]
         if spec.type not in ("position", "orientation", "pose"):
             return []
-        target = p.get("target") or {}
+        target: dict[str, Any] = p.get("target") or {}
         fid = self.frame_id(str(p.get("frame", "")))
         if fid is None or "frame" in target:
             return []

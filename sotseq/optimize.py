@@ -1207,8 +1207,9 @@ def _speed_up(
 
     A move tries the factors of :data:`SEARCH_SPEEDUPS`, largest first (one round of
     trials per worker count), and keeps the first that holds. ``memory`` (kept across
-    iterations) remembers each move's last accepted factor: a move that failed is tried
-    next time at the smallest factor only, one that succeeded from its last factor down.
+    iterations) remembers each move's last accepted factor: a move that failed is skipped
+    in the next iteration and then tried at the smallest factor only; one that succeeded
+    is tried from its last factor down.
     """
     names = problem.variable_names
     k = max(1, evaluator.workers)
@@ -1221,6 +1222,9 @@ def _speed_up(
         free = [i for i in ids if i >= 0]
         for move in GAIN_MOVES:
             last = memory.get((task, move))
+            if last == 0.0:  # failed last iteration: skipped in this one
+                memory[(task, move)] = -1.0
+                continue
             factors = [f for f in SEARCH_SPEEDUPS if last is None or f <= last]
             factors = factors or [SEARCH_SPEEDUPS[-1]]
             full = problem.full(x)

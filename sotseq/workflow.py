@@ -127,15 +127,18 @@ def optimize_mission(
             f"warning: the sequential baseline is not feasible ({', '.join(base_bad)}); the "
             "optimizer starts from an infeasible point"
         )
-    log(f"baseline: {baseline.duration:.3f} s ({time.perf_counter() - t0:.1f} s)")
+    t_baseline = time.perf_counter() - t0
+    log(f"baseline: {baseline.duration:.3f} s ({t_baseline:.1f} s, {simulator} simulator)")
     bound = lower_bound(mission)
     log(
         f"lower bound on tEnd: {bound.value:.3f} s (velocity limits through the relations; "
         f"{bound.any_order:.3f} s without the paper's order of regulated relations)"
     )
+    t_problem = time.perf_counter()
     problem = build_problem(
         mission, timing=timing, simulator=simulator, start=start or baseline, margin=margin
     )
+    t_problem = time.perf_counter() - t_problem
     log(
         f"problem: {problem.n_variables} parameters, {problem.n_constraints} constraints "
         f"({timing} timing, {simulator} simulator, "
@@ -266,6 +269,7 @@ def optimize_mission(
         "binding": binding,
         "binding_wall_time": timed["binding"],
     }
+    t_write = time.perf_counter()
     write_run(
         out,
         mission,
@@ -316,6 +320,15 @@ def optimize_mission(
             "history": [vars(h) for h in result.history],
             "total_wall_time": time.perf_counter() - t0,
         },
+    )
+    polish_time = float(polish_record.get("wall_time", 0.0))
+    polish_solve = float(polish_record.get("solve_wall_time", 0.0))
+    log(
+        f"time: baseline {t_baseline:.1f} s, problem {t_problem:.1f} s, search "
+        f"{timed['solve'] - polish_solve:.1f} s, polish {polish_time:.1f} s (its dt/5 check "
+        f"included), verification at dt/5 {timed['verify']:.1f} s, binding constraints "
+        f"{timed['binding']:.1f} s, "
+        f"files {time.perf_counter() - t_write:.1f} s"
     )
     if not result.feasible:
         ev = result.evaluation

@@ -107,15 +107,21 @@ def test_the_baseline_and_random_feasible_points_are_never_shorter(name):
     problem = build_problem(m, start=base)
     rng = np.random.default_rng(3)
     feasible = 0
-    for _ in range(12):
-        x = _perturb(problem, rng)
-        x[problem.end_index] = np.max(problem.schedule(x).removal)  # tEnd as short as it may be
+    for k in range(8):  # random starts: slower, or the baseline slowed down, gains moved
+        if k % 2:
+            x = _perturb(problem, rng, slower=True)
+        else:
+            x = problem.stretched(problem.x0, rng.uniform(1.0, 1.5))
+            for i, var in enumerate(problem.variable_names):
+                if var.startswith(("lambda", "beta")):
+                    x[i] *= rng.uniform(0.97, 1.03)
+            x[problem.end_index] = np.max(problem.schedule(x).removal)
         ev = problem.evaluate(x)
         if ev.max_violation <= FEASIBILITY:
             feasible += 1
             assert ev.schedule.duration >= bound.for_schedule(m, ev.schedule) - 1e-9
-    assert problem.best is not None  # x0 at least
-    assert problem.best.schedule.duration >= bound.for_schedule(m, problem.best.schedule)
+    # the pose mission's baseline breaks a joint limit: no feasible point to test there
+    assert feasible > 0 or problem.evaluate(problem.x0).max_violation > FEASIBILITY
 
 
 def test_search_polish_and_slsqp_are_never_shorter_than_the_bound(tmp_path):
