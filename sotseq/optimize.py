@@ -958,9 +958,10 @@ def _search(
       then tEnd to the last removal. This is where tasks come to overlap: a task enters
       as soon as its relations, its predecessors' regulation (9)–(10) and the robot
       constraints (collisions, limits) allow;
-    - *speed*: the free gains λI, λF, β of each task are multiplied together by the
-      first factor of :data:`SEARCH_SPEEDUPS` that stays feasible (λ(e) of eq. (5) is
-      then scaled as a whole, until a velocity limit or a collision binds).
+    - *speed*: the free gains λI, λF, β of each task move by each of
+      :data:`GAIN_MOVES` (eq. (5) in the coordinates λI, λF − λI and its width), by the
+      first factor of :data:`SEARCH_SPEEDUPS` that stays feasible, on the iterate slowed
+      down by :data:`SEARCH_SLACK` (until a velocity limit or a collision binds).
 
     It needs no gradient: the constraints are maxima and sums over a simulated time, with
     kinks wherever an event crosses a step or a maximum moves, where linearizations
@@ -973,12 +974,14 @@ def _search(
     (:meth:`Problem.tighten`, at most :data:`SEARCH_TIGHTENINGS` times) and the search
     goes on from x slowed down a little, or from the furthest point towards x, that holds
     the new margins; past that, from the furthest point towards x that holds at dt/5
-    (:func:`_fine_restore`). The result is the last iterate. High gains make the Euler
+    (:func:`_fine_restore`). High gains make the Euler
     regulation early by about λ·dt/2 of a task's duration; this keeps the search off
     schedules that only the coarse step allows.
 
-    Stops when an iteration (not a repair) shortens the mission by less than ``ftol`` (at
-    least :data:`SEARCH_RESOLUTION`), or after ``max_iter`` iterations.
+    Stops when :data:`SEARCH_PATIENCE` iterations in a row (not repairs) shorten the best
+    iterate by less than ``ftol`` (at least :data:`SEARCH_RESOLUTION`), or after
+    ``max_iter`` iterations. The result is the best iterate that held at dt/5 and holds
+    the margins as they are at the end.
     """
     x = np.clip(np.array(x0, dtype=float), problem.lower, problem.upper)
     if problem.evaluate(x).max_violation > FEASIBILITY:
