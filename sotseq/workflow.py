@@ -379,7 +379,9 @@ def _polish(
         "simulations_before": result.nfev,
     }
     log(f"polish: SLSQP from the search's {start:.3f} s")
-    problem.best = None  # a point of the search that failed its dt/5 preview is not a start
+    # the best point so far is the search's result (a point of the search that failed its
+    # dt/5 preview is not one); evaluations are cached, so it is set here
+    problem.best = problem.evaluate(result.x)
     polished = solve(
         problem,
         gradient=grad,

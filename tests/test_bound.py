@@ -132,7 +132,11 @@ def test_search_polish_and_slsqp_are_never_shorter_than_the_bound(tmp_path):
             m, tmp_path / name, max_iter=4, workers=1, progress=None, log=lambda _m: None
         )
         s = out.result.schedule
-        assert out.summary["polish"]["tried"]
+        polish = out.summary["polish"]
+        assert polish["tried"] and out.verification["passed"]
+        # the polish never costs the search's (verified) result
+        assert s.duration <= polish["start"] + 1e-12
+        assert polish["kept"] == (s.duration < polish["start"])
         assert s.duration >= bound.for_schedule(m, s)
         assert out.summary["lower_bound"] == bound.for_schedule(m, s)
         assert out.summary["gap"] == pytest.approx(s.duration / out.summary["lower_bound"])

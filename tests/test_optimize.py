@@ -126,6 +126,12 @@ def test_a_binding_velocity_limit_is_just_met_and_verified(tmp_path):
     assert np.max(np.abs(fine.qd) / (0.3 * m.robot.velocity_limits)) <= 1.0
     _, free = optimize(mission())  # without the limit, the same tasks go faster
     assert outcome.result.schedule.duration > free.schedule.duration
+    # the binding constraints name it: the gains of at least one task stop at it
+    binding = outcome.summary["binding"]
+    assert set(binding) == {"a", "b"}
+    assert any(b["gains"].startswith("velocity_limits") for b in binding.values())
+    for b in binding.values():
+        assert b["entry"].startswith("its bound")  # both enter at t = 0
 
 
 def test_an_infeasible_mission_is_reported_with_its_violated_constraints():

@@ -181,6 +181,8 @@ def test_gantt_bad_inputs_name_the_problem(tmp_path: Path) -> None:
         plot_gantt(tmp_path / "x.png", [])
     with pytest.raises(SotseqError, match="duration"):
         plot_gantt(tmp_path / "x.png", rows, duration=float("nan"))
+    with pytest.raises(SotseqError, match="lower_bound must be a finite time"):
+        plot_gantt(tmp_path / "x.png", rows, lower_bound=float("inf"))
     with pytest.raises(SotseqError, match="must be \\(before, after, type\\)"):
         plot_gantt(tmp_path / "x.png", rows, [(NAMES[0], NAMES[1])])  # type: ignore[list-item]
     assert not (tmp_path / "x.png").exists()
