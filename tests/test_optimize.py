@@ -130,8 +130,8 @@ def test_a_binding_velocity_limit_is_just_met_and_verified(tmp_path):
     binding = outcome.summary["binding"]
     assert set(binding) == {"a", "b"}
     assert any(b["gains"].startswith("velocity_limits") for b in binding.values())
-    for b in binding.values():
-        assert b["entry"].startswith("its bound")  # both enter at t = 0
+    for b in binding.values():  # at t = 0, or kept later by the shared velocity limit
+        assert b["entry"].startswith(("its bound", "velocity_limits")), b
 
 
 def test_an_infeasible_mission_is_reported_with_its_violated_constraints():
