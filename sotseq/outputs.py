@@ -153,10 +153,12 @@ def write_figures(
     result: SimulationResult,
     title: str = "",
     dyn: tuple[np.ndarray, np.ndarray] | None = None,
+    lower_bound: float | None = None,
 ) -> None:
     """``gantt.png`` (Fig. 3), ``errors.png`` (Fig. 4) and ``dynamics.png``.
 
-    ``dynamics.png``: velocities, accelerations and torques against their limits.
+    The Gantt chart draws the lower bound on tEnd if given; ``dynamics.png`` shows the
+    velocities, accelerations and torques against their limits.
     """
     write_dynamics_figure(
         out / "dynamics.png", mission, result, dyn or run_dynamics(mission, result), title
@@ -176,7 +178,14 @@ def write_figures(
         for k, t in enumerate(mission.tasks)
     ]
     relations = [(r.before, r.after, r.type) for r in mission.relations]
-    plots.plot_gantt(out / "gantt.png", rows, relations, title=title, duration=result.duration)
+    plots.plot_gantt(
+        out / "gantt.png",
+        rows,
+        relations,
+        title=title,
+        duration=result.duration,
+        lower_bound=lower_bound,
+    )
     plots.plot_errors(
         out / "errors.png",
         result.t,
@@ -200,12 +209,13 @@ def write_run(
     schedule_extra: Mapping[str, Any] | None = None,
     camera: Camera | None = None,
     dynamics: tuple[np.ndarray, np.ndarray] | None = None,
+    lower_bound: float | None = None,
 ) -> Path:
     """Write every file of a run into ``out`` and return it.
 
     ``camera`` is the (position, target) [m] of report.html's 3D replay; default: the
     scene framed automatically. ``dynamics``: q̈ and τ of the run (:func:`run_dynamics`),
-    if already computed.
+    if already computed. ``lower_bound``: the bound on tEnd drawn on the Gantt chart.
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -235,7 +245,7 @@ def write_run(
     }
     report.update(report_extra or {})
     write_json(out / "report.json", report)
-    write_figures(out, mission, result, title or mission.name, dyn)
+    write_figures(out, mission, result, title or mission.name, dyn, lower_bound)
     write_report(out, mission, result, constraints, report, title or mission.name, camera)
     return out
 

@@ -7,7 +7,7 @@ import sys
 import time
 from collections.abc import Callable
 from contextlib import ExitStack
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -15,6 +15,7 @@ import numpy as np
 
 from sotseq._io import write_json
 from sotseq.baseline import sequential_baseline
+from sotseq.bound import lower_bound
 from sotseq.constraints import evaluate_constraints
 from sotseq.dynamics import dynamics_record
 from sotseq.errors import SotseqError
@@ -24,7 +25,10 @@ from sotseq.optimize import (
     FEASIBILITY,
     FiniteDifferences,
     IterationRecord,
+    Problem,
     Result,
+    _fine_restore,
+    binding_constraints,
     build_problem,
     solve,
 )
@@ -106,6 +110,7 @@ def optimize_mission(
     simulator: str = "fast",
     workers: int | None = None,
     method: str = "search",
+    polish: bool = True,
     baseline: Schedule | None = None,
     baseline_out: Path | None = None,
     progress: Callable[[IterationRecord], None] | None = _print_progress,
@@ -118,7 +123,9 @@ def optimize_mission(
     baseline's own files there. ``camera``: that of the report.html replays. ``progress``
     is called after each solver iteration; the default prints a line per iteration,
     replaced on a terminal by a bar (iteration and best duration, :mod:`sotseq.progress`)
-    and silenced by its quiet mode.
+    and silenced by its quiet mode. ``polish`` (with the search): SLSQP with the
+    ``gradient`` method from the search's verified result, kept only if it verifies at
+    dt/5 (:func:`_polish`).
 
     Raises:
         SotseqError: Bad options (unknown gradient, timing, simulator...).
@@ -151,11 +158,19 @@ def optimize_mission(
             f"warning: the sequential baseline is not feasible ({', '.join(base_bad)}); the "
             "optimizer starts from an infeasible point"
         )
-    log(f"baseline: {baseline.duration:.3f} s")
+    t_baseline = time.perf_counter() - t0
+    log(f"baseline: {baseline.duration:.3f} s ({t_baseline:.1f} s, {simulator} simulator)")
+    bound = lower_bound(mission)
+    log(
+        f"lower bound on tEnd: {bound.value:.3f} s (velocity limits through the relations; "
+        f"{bound.any_order:.3f} s without the paper's order of regulated relations)"
+    )
+    t_problem = time.perf_counter()
     with progress_bar(None, "problem (7)"):
         problem = build_problem(
             mission, timing=timing, simulator=simulator, start=start or baseline, margin=margin
         )
+    t_problem = time.perf_counter() - t_problem
     log(
         f"problem: {problem.n_variables} parameters, {problem.n_constraints} constraints "
         f"({timing} timing, {simulator} simulator, "
@@ -247,10 +262,25 @@ def optimize_mission(
                 result, last_method = previous, previous_method
                 break
             check = checked(result)
+        polish_record: dict[str, Any] = {"tried": False}
+        if polish and method == "search" and check["passed"] and result.status != "interrupted":
+            result, check, polish_record = _polish(
+                problem, result, check, grad, checked, progress, log, timed
+            )
+            iterations += int(polish_record.get("iterations", 0))
     finally:
         grad.close()
         bars.close()
     check.pop("constraints")
+    t_bind = time.perf_counter()
+    binding = (
+        binding_constraints(problem, result.x, grad.evaluator)
+        if result.feasible and result.status != "interrupted" and not problem.stop_requested
+        else {}
+    )
+    timed["binding"] = time.perf_counter() - t_bind
+    grad.close()
+    bound_record = bound.record(mission, result.schedule)
     run = result.evaluation.result
     all_cons = evaluate_constraints(mission, run, collisions)
     ratio = result.schedule.duration / baseline.duration
@@ -265,16 +295,22 @@ def optimize_mission(
         "parameters": problem.n_variables,
         "constraints": problem.n_constraints,
         "iterations": iterations,
-        "simulations": result.nfev,
+        "simulations": max(result.nfev, int(polish_record.get("simulations", 0))),
         "optimization_wall_time": timed["solve"],
         "verification_wall_time": timed["verify"],
-        "method": method if last_method == method else f"{method}, then {last_method}",
+        "method": (method if last_method == method else f"{method}, then {last_method}")
+        + (", then SLSQP polish" if polish_record.get("kept") else ""),
+        "polish": polish_record,
         "gradient": gradient,
         "gradient_time": timed["gradient"],
         "status": result.status,
         "feasible": result.feasible,
         "verified": bool(check["passed"]),
-        "interrupted": result.status == "interrupted",
+        "interrupted": result.status == "interrupted" or bool(polish_record.get("interrupted")),
+        "lower_bound": bound_record["lower_bound"],
+        "gap": bound_record["gap"],
+        "binding": binding,
+        "binding_wall_time": timed["binding"],
     }
     dyn = run_dynamics(mission, run)
     record = dynamics_record(mission, run, *dyn)
@@ -282,6 +318,7 @@ def optimize_mission(
         {k: record[k] for k in ("max_acceleration", "max_acceleration_joint", "torque_ratio")}
     )
     summary["torque_ratio_joint"] = record["torque_ratio_joint"]
+    t_write = time.perf_counter()
     with progress_bar(None, "writing files"):
         write_run(
             out,
@@ -289,7 +326,14 @@ def optimize_mission(
             run,
             all_cons,
             title=f"{mission.name} (optimized)",
-            report_extra={"simulator": simulator, "optimization": summary, "verification": check},
+            report_extra={
+                "simulator": simulator,
+                "optimization": summary,
+                "verification": check,
+                **bound_record,
+                "binding": binding,
+            },
+            lower_bound=bound_record["lower_bound"],
             schedule_extra={
                 "baseline_duration": baseline.duration,
                 "ratio": ratio,
@@ -329,6 +373,15 @@ def optimize_mission(
             "total_wall_time": time.perf_counter() - t0,
         },
     )
+    polish_time = float(polish_record.get("wall_time", 0.0))
+    polish_solve = float(polish_record.get("solve_wall_time", 0.0))
+    log(
+        f"time: baseline {t_baseline:.1f} s, problem {t_problem:.1f} s, search "
+        f"{timed['solve'] - polish_solve:.1f} s, polish {polish_time:.1f} s (its dt/5 check "
+        f"included), verification at dt/5 {timed['verify']:.1f} s, binding constraints "
+        f"{timed['binding']:.1f} s, "
+        f"files {time.perf_counter() - t_write:.1f} s"
+    )
     if not result.feasible:
         ev = result.evaluation
         bad = [n for n, g in zip(problem.constraint_names, ev.g, strict=True) if g > 0]
@@ -341,6 +394,93 @@ def optimize_mission(
     return Outcome(exit_code, result, baseline.duration, check, summary)
 
 
+#: Polish: SLSQP iterations from the search's result.
+POLISH_ITERATIONS = 20
+
+
+def _polish(
+    problem: Problem,
+    result: Result,
+    check: dict[str, Any],
+    grad: Any,
+    checked: Callable[[Result], dict[str, Any]],
+    progress: Callable[[IterationRecord], None] | None,
+    log: Callable[[str], None],
+    timed: dict[str, float],
+) -> tuple[Result, dict[str, Any], dict[str, Any]]:
+    """SLSQP from the search's verified result; its schedule only if it verifies at dt/5.
+
+    The search stops where no coordinate move holds; SLSQP, with the constraint Jacobian
+    of ``grad`` (exact forward sensitivities by default), moves every variable at once
+    along the active constraints. Its best point feasible at dt (under the margins the
+    search grew) is previewed at dt/5 (fast simulator); if the preview fails, the
+    furthest point towards it from the search's result that holds is taken. That point
+    replaces the search's result only if it is shorter and passes the dt/5 verification
+    (reference simulator). Ctrl-C during the polish keeps the search's verified result.
+
+    Returns:
+        The result and its verification (the search's, unless the polish is kept), and
+        a record for report.json.
+    """
+    t0 = time.perf_counter()
+    start = result.schedule.duration
+    record: dict[str, Any] = {
+        "tried": True,
+        "kept": False,
+        "start": start,
+        "simulations_before": result.nfev,
+    }
+    log(f"polish: SLSQP from the search's {start:.3f} s")
+    # the best point so far is the search's result (a point of the search that failed its
+    # dt/5 preview is not one); evaluations are cached, so it is set here
+    problem.best = problem.evaluate(result.x)
+    polished = solve(
+        problem,
+        gradient=grad,
+        max_iter=POLISH_ITERATIONS,
+        progress=progress,
+        x_start=result.x,
+        method="slsqp",
+    )
+    timed["solve"] += polished.wall_time
+    timed["gradient"] += polished.gradient_time
+    record.update(
+        iterations=polished.nit,
+        status=polished.status,
+        end=polished.schedule.duration if polished.feasible else None,
+        simulations=polished.nfev,
+        solve_wall_time=polished.wall_time,
+    )
+    kept = result, check
+    if polished.status == "interrupted":
+        problem.stop_requested = False
+        record["interrupted"] = True
+        log("polish interrupted: the search's verified result stands")
+    elif not polished.feasible or polished.schedule.duration >= start - 0.5 * problem.dt:
+        log("polish: no shorter feasible point; the search's result stands")
+    else:
+        x = polished.x
+        if not problem.holds_finer(x):
+            x = _fine_restore(problem, result.x, x)
+        ev = problem.evaluate(x)
+        if ev.objective < start - 0.5 * problem.dt:
+            candidate = replace(polished, x=x, schedule=ev.schedule, evaluation=ev)
+            verdict = checked(candidate)
+            if verdict["passed"]:
+                kept = candidate, verdict
+                record.update(kept=True, end=ev.objective)
+                log(f"polish: {ev.objective:.3f} s, verified at dt/5")
+            else:
+                log(
+                    f"polish: {ev.objective:.3f} s fails at dt/5 "
+                    f"({', '.join(verdict['violated'])}); the search's result stands"
+                )
+        else:
+            log("polish: no shorter point holds at dt/5; the search's result stands")
+    record["wall_time"] = time.perf_counter() - t0
+    return kept[0], kept[1], record
+
+
 def print_summary(outcome: Outcome, stream: Any = None) -> None:
     """The short table printed after an optimization (default: on stdout)."""
     stream = stream if stream is not None else sys.stdout
@@ -349,11 +489,13 @@ def print_summary(outcome: Outcome, stream: Any = None) -> None:
         ("baseline duration", f"{s['baseline_duration']:.2f} s"),
         ("optimized duration", f"{s['optimized_duration']:.2f} s"),
         ("ratio", f"{s['ratio']:.3f}"),
+        ("lower bound, gap", f"{s['lower_bound']:.2f} s, {_gap(s['gap'])}"),
         ("parameters / constraints", f"{s['parameters']} / {s['constraints']}"),
         ("optimization wall time", f"{s['optimization_wall_time']:.1f} s"),
         ("verification wall time", f"{s['verification_wall_time']:.1f} s"),
         ("iterations / simulations", f"{s['iterations']} / {s['simulations']}"),
         ("solver status", f"{s['status']} ({s['method']})"),
+        ("polish", _polish_line(s.get("polish", {}))),
         ("verification at dt/5", "passed" if s["verified"] else "FAILED"),
     ]
     if "max_acceleration" in s:
@@ -366,6 +508,26 @@ def print_summary(outcome: Outcome, stream: Any = None) -> None:
     width = max(len(r[0]) for r in rows)
     for name, value in rows:
         print(f"  {name:<{width}}  {value}", file=stream)
+    if s.get("binding"):
+        print("  binding constraint of each task (entry / removal / gains):", file=stream)
+        tw = max(len(t) for t in s["binding"])
+        for task, b in s["binding"].items():
+            print(f"    {task:<{tw}}  {b['entry']} / {b['removal']} / {b['gains']}", file=stream)
+
+
+def _polish_line(record: dict[str, Any]) -> str:
+    if not record.get("tried"):
+        return "not run"
+    end = record.get("end")
+    found = f"{end:.2f} s" if end is not None else "no feasible point"
+    return (
+        f"{'kept' if record['kept'] else 'not kept'} ({record['start']:.2f} s -> {found}, "
+        f"{record.get('iterations', 0)} iterations, {record.get('wall_time', 0.0):.1f} s)"
+    )
+
+
+def _gap(gap: float | None) -> str:
+    return f"{gap:.2f}x" if gap is not None else "none (the bound is 0)"
 
 
 def run_demo(
