@@ -1,30 +1,83 @@
 """The ``sotseq`` command line: argument parsing and dispatch only.
 
-Library errors become one readable line on stderr and exit status 2, never a traceback.
+Library errors and bad options become one readable line on stderr and exit status 2,
+never a traceback (one line per problem of a mission file). Exit statuses: 0 done, 2 bad
+input, 3 no verified feasible schedule, 128 + N stopped by signal N before anything was
+written (130 SIGINT, 143 SIGTERM), 141 stdout closed early (``sotseq validate M | head``:
+the output stops quietly, as a tool killed by SIGPIPE).
 """
 
 from __future__ import annotations
 
 import argparse
+import math
+import os
 import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
+from typing import NoReturn
 
-from sotseq.errors import MissionError, SotseqError
+from sotseq.errors import MissionError, SotseqError, library_errors
+from sotseq.interrupts import Stopped, current, guarded
 from sotseq.mission import Mission, load_mission
 
-EXIT_OK, EXIT_BAD_INPUT, EXIT_INFEASIBLE = 0, 2, 3
+EXIT_OK, EXIT_BAD_INPUT, EXIT_INFEASIBLE, EXIT_BROKEN_PIPE = 0, 2, 3, 141
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse, with its errors on one line (no usage block) and exit status 2."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {value}")
+    return value
+
+
+def _step(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number [s], got {text!r}") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0 [s], got {text}")
+    return value
+
+
+def _margin(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number in [0, 1), got {text!r}") from None
+    if not (math.isfinite(value) and 0 <= value < 1):
+        raise argparse.ArgumentTypeError(f"must be a number in [0, 1), got {text}")
+    return value
+
+
+def _folder(text: str) -> Path:
+    if not text.strip():
+        raise argparse.ArgumentTypeError("must name a folder, got an empty string")
+    return Path(text)
 
 
 def get_argument_parser() -> argparse.ArgumentParser:
     """The parser of every subcommand (separate from :func:`main` for testing)."""
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="sotseq",
         description="Time-optimal realization of a robot mission by a Stack of Tasks "
         "(Keith, Mansard, Miossec, Kheddar 2009).",
     )
-    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    sub = parser.add_subparsers(
+        dest="command", required=True, metavar="COMMAND", parser_class=_Parser
+    )
 
     p = sub.add_parser(
         "validate",
@@ -45,8 +98,8 @@ def get_argument_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--schedule", type=Path, help="schedule.json to run instead of the mission's own"
     )
-    p.add_argument("--dt", type=float, help="Euler step [s] (default: the mission's)")
-    p.add_argument("--out", type=Path, required=True, help="output folder")
+    p.add_argument("--dt", type=_step, help="Euler step [s] (default: the mission's)")
+    p.add_argument("--out", type=_folder, required=True, help="output folder")
 
     p = sub.add_parser(
         "baseline",
@@ -56,8 +109,8 @@ def get_argument_parser() -> argparse.ArgumentParser:
         "write the same files as simulate.",
     )
     p.add_argument("mission", type=Path, help="mission YAML file")
-    p.add_argument("--dt", type=float, help="Euler step [s] (default: the mission's)")
-    p.add_argument("--out", type=Path, required=True, help="output folder")
+    p.add_argument("--dt", type=_step, help="Euler step [s] (default: the mission's)")
+    p.add_argument("--out", type=_folder, required=True, help="output folder")
 
     p = sub.add_parser(
         "optimize",
@@ -81,19 +134,21 @@ def get_argument_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--out",
-        type=Path,
+        type=_folder,
         default=Path("sotseq-demo"),
         help="output folder (default: ./sotseq-demo)",
     )
-    p.add_argument("--max-iter", type=int, default=40, help="search iterations at most")
-    p.add_argument("--workers", type=int, help="processes for simulations in parallel")
+    p.add_argument("--max-iter", type=_positive_int, default=40, help="search iterations at most")
+    p.add_argument(
+        "--workers", type=_positive_int, help="processes for simulations in parallel (>= 1)"
+    )
     return parser
 
 
 def _optimization_options(p: argparse.ArgumentParser, demo: bool = False) -> None:
     if not demo:
         p.add_argument("mission", type=Path, help="mission YAML file")
-        p.add_argument("--out", type=Path, required=True, help="output folder")
+        p.add_argument("--out", type=_folder, required=True, help="output folder")
         p.add_argument(
             "--from",
             dest="start",
@@ -116,21 +171,21 @@ def _optimization_options(p: argparse.ArgumentParser, demo: bool = False) -> Non
     )
     p.add_argument(
         "--max-iter",
-        type=int,
+        type=_positive_int,
         default=60,
         help="solver iterations per start (a search iteration: every time and gain once)",
     )
     p.add_argument(
         "--starts",
-        type=int,
+        type=_positive_int,
         default=1,
         help="number of starts: the baseline, then perturbed schedules",
     )
     p.add_argument(
         "--margin",
-        type=float,
+        type=_margin,
         default=0.02,
-        help="safety margin on every scaled constraint (default 0.02)",
+        help="safety margin on every scaled constraint, in [0, 1) (default 0.02)",
     )
     p.add_argument(
         "--timing",
@@ -145,7 +200,9 @@ def _optimization_options(p: argparse.ArgumentParser, demo: bool = False) -> Non
         help="simulator used inside the optimization (default: fast)",
     )
     p.add_argument(
-        "--workers", type=int, help="processes for simulations in parallel (default: every core)"
+        "--workers",
+        type=_positive_int,
+        help="processes for simulations in parallel, >= 1 (default: every core)",
     )
     p.add_argument(
         "--method",
@@ -189,6 +246,7 @@ def _summary(mission: Mission) -> str:
 def _run_and_write(
     mission: Mission, schedule: object, dt: float | None, out: Path, label: str
 ) -> int:
+    from sotseq._io import staged_folder
     from sotseq.constraints import evaluate_constraints
     from sotseq.fast.collisions import FastCollisionModel
     from sotseq.outputs import write_run
@@ -197,21 +255,23 @@ def _run_and_write(
 
     assert isinstance(schedule, Schedule)
     t0 = time.perf_counter()
-    result = simulate(mission, schedule, dt)
+    with library_errors("the simulation"):
+        result = simulate(mission, schedule, dt)
+        constraints = evaluate_constraints(mission, result, FastCollisionModel(mission))
     wall = time.perf_counter() - t0
-    constraints = evaluate_constraints(mission, result, FastCollisionModel(mission))
-    write_run(
-        out,
-        mission,
-        result,
-        constraints,
-        title=f"{mission.name} ({label})",
-        report_extra={
-            "simulator": "reference",
-            "simulation_wall_time": wall,
-            "schedule_kind": label,
-        },
-    )
+    with current().deferred(), staged_folder(out) as stage:  # the old set or the whole new
+        write_run(
+            stage,
+            mission,
+            result,
+            constraints,
+            title=f"{mission.name} ({label})",
+            report_extra={
+                "simulator": "reference",
+                "simulation_wall_time": wall,
+                "schedule_kind": label,
+            },
+        )
     violated = [c.name for c in constraints if not c.holds]
     print(
         f"{label}: duration {result.duration:.3f} s, {result.t.size} points, simulated in "
@@ -244,21 +304,25 @@ def _dispatch(args: argparse.Namespace) -> int:
         print(_summary(mission))
         return EXIT_OK
     mission = load_mission(args.mission)
-    if getattr(args, "dt", None) is not None and args.dt <= 0:
-        raise SotseqError(f"--dt must be > 0, got {args.dt}")
     if args.command == "simulate":
+        from sotseq.limits import check_points
         from sotseq.schedule import load_schedule, mission_schedule
 
         schedule = (
             load_schedule(mission, args.schedule) if args.schedule else mission_schedule(mission)
         )
+        if args.dt is not None:
+            check_points(schedule.duration, args.dt, "--dt")
         return _run_and_write(mission, schedule, args.dt, args.out, "simulate")
     if args.command == "baseline":
-        from sotseq.baseline import sequential_baseline
+        from sotseq.baseline import MAX_TASK_TIME, sequential_baseline
+        from sotseq.limits import check_points
 
-        return _run_and_write(
-            mission, sequential_baseline(mission, args.dt), args.dt, args.out, "baseline"
-        )
+        longest = (MAX_TASK_TIME + 1.0) * len(mission.tasks)  # the trials' length at most
+        check_points(longest, args.dt or mission.dt, "--dt" if args.dt else "mission.dt")
+        with library_errors("the sequential baseline"):
+            baseline = sequential_baseline(mission, args.dt)
+        return _run_and_write(mission, baseline, args.dt, args.out, "baseline")
     if args.command == "optimize":
         from sotseq.schedule import load_schedule
         from sotseq.workflow import optimize_mission, print_summary
@@ -288,10 +352,24 @@ def _dispatch(args: argparse.Namespace) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``sotseq`` command; returns the exit status."""
+    """Entry point of the ``sotseq`` command; returns the exit status.
+
+    SIGINT and SIGTERM are handled for the whole command (:mod:`sotseq.interrupts`): an
+    optimization writes its best verified schedule; a run folder is always the old set
+    of files or the whole new one; no temporary file or worker process is left.
+    """
     args = get_argument_parser().parse_args(argv)
     try:
-        return _dispatch(args)
+        with guarded():
+            code = _dispatch(args)
+            sys.stdout.flush()  # a closed pipe shows here, not at exit
+            return code
+    except BrokenPipeError:
+        _silence_stdout()
+        return EXIT_BROKEN_PIPE
+    except Stopped as exc:
+        print(f"sotseq: stopped by {exc}; nothing was written", file=sys.stderr)
+        return exc.exit_code
     except MissionError as exc:
         for line in exc.problems:
             print(f"sotseq: error: {line}", file=sys.stderr)
@@ -305,6 +383,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("sotseq: interrupted", file=sys.stderr)
         return 130
+
+
+def _silence_stdout() -> None:
+    """After EPIPE: point stdout at /dev/null, so that the flush at exit stays quiet."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError):  # stdout without a file descriptor (tests)
+        pass
 
 
 if __name__ == "__main__":

@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import difflib
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
+from contextlib import contextmanager
 
 
 class SotseqError(Exception):
@@ -90,3 +91,30 @@ class MissionError(SotseqError):
 
 class ScheduleError(SotseqError):
     """A schedule that does not match its mission or is malformed."""
+
+
+class SimulationError(SotseqError):
+    """A simulation, a task or a configuration failed on the values it was given.
+
+    The library's own code raises ``ValueError``, ``RuntimeError``, ``TypeError`` or a
+    NumPy ``LinAlgError`` deep inside a run (an SVD that does not converge, a non-finite
+    number); :func:`library_errors` turns them into this error at the command's boundary.
+    """
+
+
+#: Exceptions of Python, NumPy, SciPy and Pinocchio that :func:`library_errors` converts.
+FOREIGN_ERRORS: tuple[type[Exception], ...] = (ValueError, RuntimeError, TypeError, ArithmeticError)
+
+
+@contextmanager
+def library_errors(what: str) -> Iterator[None]:
+    """Re-raise a foreign exception of ``what`` as :class:`SimulationError` (one line)."""
+    try:
+        yield
+    except SotseqError:
+        raise
+    except FOREIGN_ERRORS as exc:
+        text = str(exc).strip().splitlines()
+        raise SimulationError(
+            f"{what} failed: {type(exc).__name__}: {text[0] if text else ''}"
+        ) from exc

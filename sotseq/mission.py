@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import os
+import reprlib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -19,8 +20,11 @@ import numpy as np
 import pinocchio as pin
 import yaml
 
+from sotseq._io import read_text_limited
+from sotseq._yaml import load_yaml
 from sotseq.errors import MissionError, NotFoundError, SotseqError
 from sotseq.gain import AdaptiveGain
+from sotseq.limits import MAX_MAGNITUDE, finite
 from sotseq.robot import RobotModel, load_robot
 
 TASK_TYPES = ("joints", "posture", "position", "orientation", "pose", "relative", "gaze", "hinge")
@@ -295,11 +299,17 @@ class _Problems:
             self.add(where, f"missing field '{key}'")
 
 
+def _shown(value: Any) -> str:
+    """A short repr of a value read from a file (an alias can make it huge)."""
+    text = reprlib.repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
 def _number(
     p: _Problems, where: str, value: Any, *, positive: bool = False, nonnegative: bool = False
 ) -> float | None:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        p.add(where, f"must be a number, got {value!r}")
+    if finite(value) is None:
+        p.add(where, f"must be a number, got {_shown(value)} (finite, |x| <= {MAX_MAGNITUDE:g})")
         return None
     if positive and value <= 0:
         p.add(where, f"must be > 0, got {value}")
@@ -314,12 +324,19 @@ def _vector(p: _Problems, where: str, value: Any, size: int | None) -> np.ndarra
     if not isinstance(value, list | tuple) or not all(
         isinstance(v, int | float) and not isinstance(v, bool) for v in value
     ):
-        p.add(where, f"must be a list of {size if size else 'some'} numbers, got {value!r}")
+        p.add(where, f"must be a list of {size if size else 'some'} numbers, got {_shown(value)}")
         return None
     if size is not None and len(value) != size:
         p.add(where, f"must have {size} numbers, got {len(value)}")
         return None
-    return np.asarray(value, dtype=float)
+    values = [finite(v) for v in value]
+    if any(v is None for v in values):
+        bad = next(v for v, f in zip(value, values, strict=True) if f is None)
+        p.add(
+            where, f"numbers must be finite, of magnitude <= {MAX_MAGNITUDE:g}; got {_shown(bad)}"
+        )
+        return None
+    return np.asarray(values, dtype=float)
 
 
 def _pose(p: _Problems, where: str, value: Any) -> pin.SE3 | None:
@@ -338,7 +355,10 @@ def _pose(p: _Problems, where: str, value: Any) -> pin.SE3 | None:
 
 def _event(p: _Problems, where: str, value: Any) -> tuple[str, str] | None:
     if not isinstance(value, str) or value.count(".") != 1:
-        p.add(where, f"must be '<task>.<event>' with event in {', '.join(EVENTS)}, got {value!r}")
+        p.add(
+            where,
+            f"must be '<task>.<event>' with event in {', '.join(EVENTS)}, got {_shown(value)}",
+        )
         return None
     task, event = value.split(".")
     if event not in EVENTS:
@@ -348,12 +368,15 @@ def _event(p: _Problems, where: str, value: Any) -> tuple[str, str] | None:
 
 
 def _read_yaml(path: Path) -> Any:
+    """Parse a mission file within the limits of :mod:`sotseq.limits`."""
     try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise MissionError([f"{path}: cannot read: {exc.strerror}"]) from exc
+        text = read_text_limited(path)
+    except SotseqError as exc:
+        raise MissionError([str(exc)]) from exc
     try:
-        return yaml.safe_load(text)
+        return load_yaml(text)
+    except ValueError as exc:  # an integer of more than 4300 digits
+        raise MissionError([f"{path}: malformed YAML: {exc}"]) from exc
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         line = f" line {mark.line + 1}" if mark is not None else ""
@@ -390,12 +413,16 @@ def _load_robot(p: _Problems, spec: Any, base_dir: Path) -> RobotModel | None:
         return None
     base = _pose(p, "robot.base", spec["base"]) if "base" in spec else None
     dirs = spec.get("package_dirs", [])
-    if not isinstance(dirs, list):
-        p.add("robot.package_dirs", "must be a list of folders")
-        dirs = []
+    if not isinstance(dirs, list) or not all(isinstance(d, str) for d in dirs):
+        p.add("robot.package_dirs", f"must be a list of folder names, got {_shown(dirs)}")
+        return None
+    for key in ("model", "urdf"):
+        if key in spec and (not isinstance(spec[key], str) or not spec[key]):
+            p.add(f"robot.{key}", f"must be a name, got {_shown(spec[key])}")
+            return None
     source = spec.get("model") if "model" in spec else str(base_dir / str(spec["urdf"]))
     try:
-        return load_robot(
+        robot = load_robot(
             str(source),
             locked or None,
             base_placement=base,
@@ -403,16 +430,21 @@ def _load_robot(p: _Problems, spec: Any, base_dir: Path) -> RobotModel | None:
         )
     except NotFoundError as exc:
         p.add("robot.model" if exc.kind == "robot" else "robot.locked_joints", str(exc))
+        return None
     except SotseqError as exc:
         p.add("robot", str(exc))
-    return None
+        return None
+    if robot.nv == 0:
+        p.add("robot.locked_joints", "every joint is locked: 0 degrees of freedom are left")
+        return None
+    return robot
 
 
 def _target_frame_ok(
     p: _Problems, where: str, name: Any, robot: RobotModel, frames: set[str]
 ) -> None:
     if not isinstance(name, str):
-        p.add(where, f"must be a frame name, got {name!r}")
+        p.add(where, f"must be a frame name, got {_shown(name)}")
     elif name not in frames and not robot.model.existFrame(name):
         # 'can.grsp': list the frames of object 'can' (the robot's would hide them)
         own = [f for f in frames if f.partition(".")[0] == name.partition(".")[0]]
@@ -442,6 +474,9 @@ def _check_task_params(
         for j in joints:
             if j not in robot.joint_names:
                 p.add(f"{where}.joints", str(NotFoundError("joint", str(j), robot.joint_names)))
+        twice = sorted({str(j) for j in joints if joints.count(j) > 1})
+        if twice:
+            p.add(f"{where}.joints", f"joint named more than once: {', '.join(twice)}")
         _vector(p, f"{where}.target", target, len(joints))
     elif ttype == "posture":
         if target is None:
@@ -584,6 +619,12 @@ def _parse_objects(p: _Problems, raw: Any, robot: RobotModel | None) -> list[Obj
                     attach = Attachment(str(a.get("frame")), start, end)
         color = obj.get("color", (0.7, 0.7, 0.75, 1.0))
         col = _vector(p, f"{where}.color", color, 4)
+        if col is not None and not np.all((col >= 0) & (col <= 1)):
+            p.add(f"{where}.color", f"RGBA values must be in [0, 1], got {_shown(color)}")
+        parent = obj.get("parent")
+        if parent is not None and (not isinstance(parent, str) or not parent):
+            p.add(f"{where}.parent", f"must be an object name, got {_shown(parent)}")
+            continue
         if kind in SHAPES and size is not None and pose is not None:
             out.append(
                 ObjectSpec(
@@ -621,12 +662,16 @@ def _parse_objects(p: _Problems, raw: Any, robot: RobotModel | None) -> list[Obj
     return out
 
 
-def _parse_gain(p: _Problems, where: str, raw: Any) -> AdaptiveGain:
+def _parse_gain(p: _Problems, where: str, raw: Any, dt: float) -> AdaptiveGain:
+    """Eq. (5)'s gains; λ·dt must not exceed 1 (the Euler step would overshoot)."""
     default = AdaptiveGain(1.0, 1.0, 1.0)
     if raw is None:
         return default
     if isinstance(raw, int | float) and not isinstance(raw, bool):
         value = _number(p, where, raw, positive=True)
+        if value is not None and value * dt > 1.0:
+            p.add(where, f"{value:g} exceeds 1/dt = {1 / dt:g} 1/s: the Euler step overshoots")
+            return default
         return AdaptiveGain.constant(value) if value else default
     if not isinstance(raw, Mapping):
         p.add(where, "must be a number or {lambda_i, lambda_f, beta}")
@@ -638,6 +683,11 @@ def _parse_gain(p: _Problems, where: str, raw: Any) -> AdaptiveGain:
     li, lf, beta = (float(v) for v in vals)  # type: ignore[arg-type]
     if li > lf:
         p.add(where, f"lambda_i ({li}) must not exceed lambda_f ({lf}), eq. (8c)")
+        return default
+    if lf * dt > 1.0:
+        p.add(
+            f"{where}.lambda_f", f"{lf:g} exceeds 1/dt = {1 / dt:g} 1/s: the Euler step overshoots"
+        )
         return default
     return AdaptiveGain(li, lf, beta)
 
@@ -671,7 +721,14 @@ def mission_from_dict(data: Any, base_dir: Path = Path("."), source: Path | None
                 if j not in robot.joint_names:
                     p.add("robot.initial", str(NotFoundError("joint", str(j), robot.joint_names)))
                 elif _number(p, f"robot.initial.{j}", v) is not None:
-                    q0[robot.joint_index(j)] = float(v)
+                    i = robot.joint_index(j)
+                    lo, hi = robot.model.lowerPositionLimit[i], robot.model.upperPositionLimit[i]
+                    if not lo <= float(v) <= hi:
+                        p.add(
+                            f"robot.initial.{j}",
+                            f"{v} is outside the joint limits [{lo:g}, {hi:g}]",
+                        )
+                    q0[i] = float(v)
 
     objects = _parse_objects(p, data.get("objects"), robot)
     object_names = {o.name for o in objects}
@@ -703,7 +760,10 @@ def mission_from_dict(data: Any, base_dir: Path = Path("."), source: Path | None
         seen.add(tname)
         ttype = raw.get("type")
         if ttype not in TASK_TYPES:
-            p.add(f"{where}.type", f"unknown task type {ttype!r}; valid: {', '.join(TASK_TYPES)}")
+            p.add(
+                f"{where}.type",
+                f"unknown task type {_shown(ttype)}; valid: {', '.join(TASK_TYPES)}",
+            )
             continue
         p.keys(where, raw, _TASK_COMMON | _TASK_FIELDS[ttype], {"name", "type"} | _REQUIRED[ttype])
         params = {key: raw[key] for key in _TASK_FIELDS[ttype] if key in raw}
@@ -712,13 +772,13 @@ def mission_from_dict(data: Any, base_dir: Path = Path("."), source: Path | None
         tol = _number(p, f"{where}.tolerance", raw.get("tolerance", 0.01), positive=True)
         prio = raw.get("priority", k)
         if isinstance(prio, bool) or not isinstance(prio, int) or prio < 0:
-            p.add(f"{where}.priority", f"must be an integer >= 0, got {prio!r}")
+            p.add(f"{where}.priority", f"must be an integer >= 0, got {_shown(prio)}")
             prio = k
         optional = raw.get("optional", False)
         if not isinstance(optional, bool):
             p.add(f"{where}.optional", "must be true or false")
             optional = False
-        gain = _parse_gain(p, f"{where}.gain", raw.get("gain"))
+        gain = _parse_gain(p, f"{where}.gain", raw.get("gain"), float(dt))
         entry = removal = None
         sched = raw.get("schedule")
         if sched is not None:
@@ -741,6 +801,8 @@ def mission_from_dict(data: Any, base_dir: Path = Path("."), source: Path | None
             p.add(f"{where}.fixed", f"must be a list among: {', '.join(valid_fixed)}")
             fixed = []
         group = raw.get("group", _default_group(ttype, params))
+        if not isinstance(group, str):
+            p.add(f"{where}.group", f"must be a label, got {_shown(group)}")
         tasks.append(
             TaskSpec(
                 name=tname,
@@ -826,10 +888,10 @@ def _parse_relations(p: _Problems, raw: Any, task_names: list[str]) -> list[Rela
                 p.add(f"{where}.{key}", str(NotFoundError("task", str(rel[key]), task_names)))
                 ok = False
         rtype = rel.get("type")
-        if "type" in rel and rtype not in RELATION_TYPES:
+        if "type" in rel and (not isinstance(rtype, str) or rtype not in RELATION_TYPES):
             p.add(
                 f"{where}.type",
-                f"unknown relation type {rtype!r}; valid: {', '.join(RELATION_TYPES)}",
+                f"unknown relation type {_shown(rtype)}; valid: {', '.join(RELATION_TYPES)}",
             )
             ok = False
         if ok and {"before", "after", "type"} <= set(rel):
@@ -942,7 +1004,8 @@ def _parse_constraints(
         scale = float(vl)
     else:
         p.add(
-            "constraints.velocity_limits", f"must be true, false or a number in (0, 1], got {vl!r}"
+            "constraints.velocity_limits",
+            f"must be true, false or a number in (0, 1], got {_shown(vl)}",
         )
         scale = 1.0
     gap = _number(p, "constraints.grasp_gap", raw.get("grasp_gap", 0.01), positive=True)

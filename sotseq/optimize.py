@@ -21,6 +21,7 @@ worker processes (:class:`ParallelEvaluator`).
 
 from __future__ import annotations
 
+import logging
 import multiprocessing
 import os
 import signal
@@ -37,9 +38,12 @@ from scipy.optimize import BFGS, Bounds, NonlinearConstraint, OptimizeResult, mi
 from sotseq.baseline import sequential_baseline
 from sotseq.constraints import Constraint, evaluate_constraints
 from sotseq.errors import SotseqError
+from sotseq.interrupts import die_with_parent
 from sotseq.mission import GAIN_PARAMETERS, Mission
 from sotseq.schedule import Schedule, from_relative, to_relative
 from sotseq.simulator import MERGE_TOLERANCE, SimulationResult, get_simulator
+
+_LOG = logging.getLogger(__name__)
 
 TIMINGS = ("relative", "absolute")
 METHODS = ("search", "slsqp", "trust-constr")
@@ -346,11 +350,58 @@ def _step_sensitive(c: Constraint) -> bool:
     return c.unit == "error" or c.name.startswith(("velocity_limits", "collision:", "grasp_gap:"))
 
 
+#: Scaled value of every constraint of a trial whose simulation raised (infeasible).
+FAILED_TRIAL = 1e6
+#: What a trial may raise without stopping the optimization (it counts as infeasible).
+TRIAL_ERRORS = (
+    SotseqError,
+    ValueError,
+    RuntimeError,
+    TypeError,
+    ArithmeticError,
+    np.linalg.LinAlgError,
+)
+
+
+def _failed_run(mission: Mission, sched: Schedule, dt: float) -> SimulationResult:
+    """A one-point stand-in for the run of a trial that raised (nothing moved)."""
+    n, nh = len(mission.tasks), sum(o.hinge is not None for o in mission.objects)
+    poses = np.array([o.pose.homogeneous for o in mission.objects]).reshape(1, -1, 4, 4)
+    return SimulationResult(
+        t=np.zeros(1),
+        q=mission.q0[None].copy(),
+        qd=np.zeros((1, mission.robot.nv)),
+        errors=np.full((1, n), np.nan),
+        active=np.zeros((1, n), dtype=bool),
+        regulation=np.full(n, np.nan),
+        entry_index=np.zeros(n, dtype=int),
+        removal_index=np.zeros(n, dtype=int),
+        object_poses=poses,
+        hinge_angles=np.zeros((1, nh)),
+        grasp_gap=np.zeros((1, nh)),
+        schedule=sched,
+        dt=dt,
+    )
+
+
 def _simulate_and_scale(problem: Problem, x: np.ndarray) -> Evaluation:
+    """Simulate x and scale its constraints; a trial that raises is infeasible.
+
+    The cause is logged (logger ``sotseq.optimize``) and every constraint gets
+    :data:`FAILED_TRIAL`, so that a solver moves away from it; the optimization goes on.
+    """
     sched = problem.schedule(x)
     t0 = time.perf_counter()
-    result = get_simulator(problem.simulator)(problem.mission, sched, problem.dt)
-    cons = _raw_values(problem, result)
+    try:
+        result = get_simulator(problem.simulator)(problem.mission, sched, problem.dt)
+        cons = _raw_values(problem, result)
+    except TRIAL_ERRORS as exc:
+        problem.simulation_time += time.perf_counter() - t0
+        _LOG.warning(
+            "a trial schedule failed and counts as infeasible: %s: %s", type(exc).__name__, exc
+        )
+        g = np.full(problem.scale.size, FAILED_TRIAL)
+        return Evaluation(x, sched, _failed_run(problem.mission, sched, problem.dt), [], g)
     problem.simulation_time += time.perf_counter() - t0
     values = np.array([c.value for c in cons])
     g = values / problem.scale + problem.margins
@@ -619,7 +670,10 @@ def _unit(n: int, k: int) -> np.ndarray:
 
 
 def _ignore_sigint() -> None:
+    """Worker initializer: the parent alone handles SIGINT/SIGTERM; a worker dies with it."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    die_with_parent()
 
 
 # ---------------------------------------------------------------------------------------

@@ -16,8 +16,10 @@ from typing import Any
 
 import numpy as np
 
-from sotseq.errors import ScheduleError
+from sotseq._io import read_text_limited
+from sotseq.errors import ScheduleError, SotseqError
 from sotseq.gain import AdaptiveGain
+from sotseq.limits import MAX_DEPTH, check_points, finite
 from sotseq.mission import Mission
 
 
@@ -240,22 +242,64 @@ def load_schedule(mission: Mission, path: str | os.PathLike[str]) -> Schedule:
     """
     path = Path(path)
     try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise ScheduleError(f"{path}: cannot read: {exc.strerror}") from exc
+        text = read_text_limited(path)
+    except SotseqError as exc:
+        raise ScheduleError(str(exc)) from exc
+    try:
+        data = json.loads(text, parse_constant=_no_constant, object_pairs_hook=_unique_keys)
     except json.JSONDecodeError as exc:
         raise ScheduleError(f"{path}: malformed JSON at line {exc.lineno}: {exc.msg}") from exc
+    except (ValueError, RecursionError) as exc:  # NaN/Infinity, a key twice, too deep
+        raise ScheduleError(f"{path}: malformed JSON: {exc}") from exc
+    if _depth(data) > MAX_DEPTH:
+        raise ScheduleError(f"{path}: nested deeper than {MAX_DEPTH} levels (limit)")
     return schedule_from_dict(mission, data, str(path))
 
 
+def _no_constant(name: str) -> None:
+    raise ValueError(f"{name} is not a number; every time and gain must be finite")
+
+
+def _unique_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key, value in pairs:
+        if key in out:
+            raise ValueError(f"duplicate key {key!r}")
+        out[key] = value
+    return out
+
+
+def _depth(data: Any) -> int:
+    """Nesting depth of parsed JSON, iteratively (no recursion limit)."""
+    deepest, todo = 0, [(data, 1)]
+    while todo:
+        item, d = todo.pop()
+        if isinstance(item, dict | list):
+            deepest = max(deepest, d)
+            if d <= MAX_DEPTH:
+                todo.extend((v, d + 1) for v in (item.values() if isinstance(item, dict) else item))
+    return deepest
+
+
 def schedule_from_dict(mission: Mission, data: Any, where: str = "schedule") -> Schedule:
-    """Validate a parsed ``schedule.json`` against its mission."""
+    """Validate a parsed ``schedule.json`` against its mission.
+
+    Every time and gain must be a finite number, and the run it describes must fit
+    :data:`sotseq.limits.MAX_POINTS` at the mission's step.
+    """
     if not isinstance(data, dict) or not isinstance(data.get("tasks"), list):
         raise ScheduleError(f"{where}: must be an object with a 'tasks' list")
+    if "mission" in data and data["mission"] != mission.name:
+        shown = data["mission"] if isinstance(data["mission"], str) else type(data["mission"])
+        raise ScheduleError(
+            f"{where}: field 'mission': a schedule of mission '{shown}', not of '{mission.name}'"
+        )
     by_name = {}
     for k, t in enumerate(data["tasks"]):
-        if not isinstance(t, dict) or "name" not in t:
-            raise ScheduleError(f"{where}: tasks[{k}] must be an object with a 'name'")
+        if not isinstance(t, dict) or not isinstance(t.get("name"), str):
+            raise ScheduleError(f"{where}: tasks[{k}] must be an object with a 'name' string")
+        if t["name"] in by_name:
+            raise ScheduleError(f"{where}: tasks[{k}]: task '{t['name']}' is listed twice")
         by_name[t["name"]] = t
     names = mission.task_names
     unknown = sorted(set(by_name) - set(names))
@@ -271,13 +315,20 @@ def schedule_from_dict(mission: Mission, data: Any, where: str = "schedule") -> 
     }
     for n in names:
         for key, col in cols.items():
-            value = by_name[n].get(key)
-            if isinstance(value, bool) or not isinstance(value, int | float):
-                raise ScheduleError(f"{where}: task '{n}' field '{key}' must be a number")
-            col.append(float(value))
+            value = finite(by_name[n].get(key))
+            if value is None:
+                raise ScheduleError(
+                    f"{where}: task '{n}' field '{key}' must be a finite number, got "
+                    f"{str(by_name[n].get(key))[:40]}"
+                )
+            col.append(value)
     arr = {k: np.array(v) for k, v in cols.items()}
-    end = data.get("end", data.get("duration"))
-    end = float(end) if isinstance(end, int | float) else float(np.max(arr["removal"]))
+    raw_end = data.get("end", data.get("duration"))
+    end = finite(raw_end) if raw_end is not None else float(np.max(arr["removal"]))
+    if end is None:
+        raise ScheduleError(
+            f"{where}: field 'end' must be a finite number, got {str(raw_end)[:40]}"
+        )
     sched = Schedule(
         arr["entry"], arr["removal"], arr["lambda_i"], arr["lambda_f"], arr["beta"], end
     )
@@ -286,6 +337,12 @@ def schedule_from_dict(mission: Mission, data: Any, where: str = "schedule") -> 
             raise ScheduleError(f"{where}: task '{n}' needs 0 <= entry < removal, eq. (8a)")
         try:
             sched.gain(k)
-        except Exception as exc:
+        except SotseqError as exc:
             raise ScheduleError(f"{where}: task '{n}': {exc}") from exc
+    last = int(np.argmax(sched.removal))
+    field = "end" if sched.end >= sched.removal[last] else f"task '{names[last]}' field 'removal'"
+    try:
+        check_points(sched.duration, mission.dt, f"{where}: {field}")
+    except SotseqError as exc:
+        raise ScheduleError(str(exc)) from exc
     return sched

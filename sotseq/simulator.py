@@ -22,6 +22,7 @@ from scipy.optimize import brentq
 from sotseq.configuration import Configuration
 from sotseq.errors import SotseqError
 from sotseq.gain import gain_value
+from sotseq.limits import check_points
 from sotseq.mission import Mission
 from sotseq.scene import Scene, SceneState
 from sotseq.schedule import Schedule
@@ -94,8 +95,12 @@ def integration_points(schedule: Schedule, dt: float) -> tuple[np.ndarray, np.nd
 
     Returns:
         Points t (N,), and the index in t of each task's entry and removal.
+
+    Raises:
+        SotseqError: More than :data:`sotseq.limits.MAX_POINTS` points.
     """
     end = schedule.duration
+    check_points(end, dt, "simulation")  # before allocating the grid
     k_max = int(np.floor(end / dt + 1e-9))
     grid = dt * np.arange(k_max + 1)
     events = np.concatenate([schedule.entry, schedule.removal, [end]])
