@@ -19,7 +19,7 @@ import numpy as np
 from sotseq._io import read_text_limited
 from sotseq.errors import ScheduleError, SotseqError
 from sotseq.gain import AdaptiveGain
-from sotseq.limits import MAX_DEPTH, check_points, finite
+from sotseq.limits import MAX_DEPTH, MAX_MAGNITUDE, check_points, finite
 from sotseq.mission import Mission
 
 
@@ -318,8 +318,8 @@ def schedule_from_dict(mission: Mission, data: Any, where: str = "schedule") -> 
             value = finite(by_name[n].get(key))
             if value is None:
                 raise ScheduleError(
-                    f"{where}: task '{n}' field '{key}' must be a finite number, got "
-                    f"{str(by_name[n].get(key))[:40]}"
+                    f"{where}: task '{n}' field '{key}' must be a finite number "
+                    f"(|x| <= {MAX_MAGNITUDE:g}), got {str(by_name[n].get(key))[:40]}"
                 )
             col.append(value)
     arr = {k: np.array(v) for k, v in cols.items()}
@@ -327,7 +327,8 @@ def schedule_from_dict(mission: Mission, data: Any, where: str = "schedule") -> 
     end = finite(raw_end) if raw_end is not None else float(np.max(arr["removal"]))
     if end is None:
         raise ScheduleError(
-            f"{where}: field 'end' must be a finite number, got {str(raw_end)[:40]}"
+            f"{where}: field 'end' must be a finite number (|x| <= {MAX_MAGNITUDE:g}), "
+            f"got {str(raw_end)[:40]}"
         )
     sched = Schedule(
         arr["entry"], arr["removal"], arr["lambda_i"], arr["lambda_f"], arr["beta"], end
