@@ -29,7 +29,8 @@ class _Parser(argparse.ArgumentParser):
     """argparse, with its errors on one line (no usage block) and exit status 2."""
 
     def error(self, message: str) -> NoReturn:
-        self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+        text = _printable(f"{self.prog}: error: {message} (see {self.prog} --help)")
+        self.exit(EXIT_BAD_INPUT, text + "\n")
 
 
 def _positive_int(text: str) -> int:
@@ -372,17 +373,22 @@ def main(argv: Sequence[str] | None = None) -> int:
         return exc.exit_code
     except MissionError as exc:
         for line in exc.problems:
-            print(f"sotseq: error: {line}", file=sys.stderr)
+            print(f"sotseq: error: {_printable(line)}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except SotseqError as exc:
-        print(f"sotseq: error: {exc}", file=sys.stderr)
+        print(f"sotseq: error: {_printable(str(exc))}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except OSError as exc:  # e.g. --out not writable
-        print(f"sotseq: error: {exc}", file=sys.stderr)
+        print(f"sotseq: error: {_printable(str(exc))}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:
         print("sotseq: interrupted", file=sys.stderr)
         return 130
+
+
+def _printable(text: str) -> str:
+    """``text`` on one line: line breaks and control characters of names escaped."""
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
 
 
 def _silence_stdout() -> None:

@@ -733,9 +733,8 @@ def mission_from_dict(data: Any, base_dir: Path = Path("."), source: Path | None
     objects = _parse_objects(p, data.get("objects"), robot)
     object_names = {o.name for o in objects}
     object_frames = object_names | {f"{o.name}.{f}" for o in objects for f in o.frames}
-    raw_objects = {
-        str(o.get("name")): o for o in (data.get("objects") or []) if isinstance(o, Mapping)
-    }
+    listed = data.get("objects") if isinstance(data.get("objects"), list) else []
+    raw_objects = {str(o.get("name")): o for o in listed if isinstance(o, Mapping)}
 
     # -- tasks ------------------------------------------------------------------------
     raw_tasks = data.get("tasks")
