@@ -1,10 +1,11 @@
-# sotseq: `make demo` runs the main job, `make test` runs every check. Both set up .venv.
+# sotseq: `make demo` runs the main job, `make test` runs every check (CI), `make test-fast`
+# the quick subset, `make fuzz` the property-based tests at length. All set up .venv.
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 
-.PHONY: demo test lint bench clean
+.PHONY: demo test test-fast fuzz lint bench clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -22,6 +23,15 @@ lint: $(STAMP)
 
 test: lint
 	$(BIN)/python -m pytest
+
+# the tests a developer runs often (about 2 minutes): everything not marked slow
+test-fast: $(STAMP)
+	$(BIN)/python -m pytest -m "not slow"
+
+# property-based tests with many more examples, a new seed each time
+fuzz: $(STAMP)
+	SOTSEQ_FUZZ_EXAMPLES=$${SOTSEQ_FUZZ_EXAMPLES:-400} SOTSEQ_FUZZ_SEED=$$(date +%s) \
+		$(BIN)/python -m pytest tests/test_fuzz.py -p no:cacheprovider --hypothesis-show-statistics
 
 bench: $(STAMP)
 	$(BIN)/python bench/bench_stack.py

@@ -359,7 +359,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     optimization writes its best verified schedule; a run folder is always the old set
     of files or the whole new one; no temporary file or worker process is left.
     """
-    args = get_argument_parser().parse_args(argv)
+    try:
+        args = get_argument_parser().parse_args(argv)
+    except SystemExit as exc:  # --help (0) or a bad option (2, one line printed)
+        return exc.code if isinstance(exc.code, int) else EXIT_BAD_INPUT
     try:
         with guarded():
             code = _dispatch(args)

@@ -77,3 +77,36 @@ UR5_SCENE = {
 def ur5_scene_mission() -> dict:
     """A small valid mission of every kind of field (UR5: loads in milliseconds)."""
     return copy.deepcopy(UR5_SCENE)
+
+
+UR5_TWO_JOINTS = {
+    "name": "ur5-joints",
+    "robot": {"model": "ur5"},
+    "dt": 0.01,
+    "tasks": [
+        {
+            "name": "a",
+            "type": "joints",
+            "joints": ["shoulder_pan_joint"],
+            "target": [0.8],
+            "tolerance": 0.01,
+            "gain": {"lambda_i": 1.0, "lambda_f": 2.0, "beta": 5.0},
+        },
+        {
+            "name": "b",
+            "type": "joints",
+            "joints": ["elbow_joint"],
+            "target": [0.6],
+            "tolerance": 0.01,
+            "gain": {"lambda_i": 1.0, "lambda_f": 2.0, "beta": 5.0},
+        },
+    ],
+    "relations": [{"before": "a", "after": "b", "type": "regulated-begin"}],
+    "constraints": {"joint_limits": True, "velocity_limits": True},
+}
+
+
+@pytest.fixture()
+def ur5_joints_mission() -> dict:
+    """Two joint tasks of a UR5, one after the other: optimized in seconds."""
+    return copy.deepcopy(UR5_TWO_JOINTS)

@@ -274,7 +274,7 @@ def test_simulate_without_a_schedule_exits_2_and_suggests_baseline(tmp_path):
 @pytest.mark.parametrize(
     ("args", "message"),
     [
-        (["--dt", "0"], "--dt must be > 0"),
+        (["--dt", "0"], "argument --dt: must be a finite number > 0"),
         (["--schedule", "missing.json"], "cannot read"),
     ],
 )

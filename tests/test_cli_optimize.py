@@ -13,32 +13,6 @@ import yaml
 
 from sotseq.cli import main
 
-MISSION = {
-    "name": "ur5-joints",
-    "robot": {"model": "ur5"},
-    "dt": 0.01,
-    "tasks": [
-        {
-            "name": "a",
-            "type": "joints",
-            "joints": ["shoulder_pan_joint"],
-            "target": [0.8],
-            "tolerance": 0.01,
-            "gain": {"lambda_i": 1.0, "lambda_f": 2.0, "beta": 5.0},
-        },
-        {
-            "name": "b",
-            "type": "joints",
-            "joints": ["elbow_joint"],
-            "target": [0.6],
-            "tolerance": 0.01,
-            "gain": {"lambda_i": 1.0, "lambda_f": 2.0, "beta": 5.0},
-        },
-    ],
-    "relations": [{"before": "a", "after": "b", "type": "regulated-begin"}],
-    "constraints": {"joint_limits": True, "velocity_limits": True},
-}
-
 
 def write(tmp_path, data, name="mission.yaml"):
     path = tmp_path / name
@@ -46,8 +20,8 @@ def write(tmp_path, data, name="mission.yaml"):
     return path
 
 
-def test_optimize_writes_every_file_and_beats_the_baseline(tmp_path, capsys):
-    path = write(tmp_path, MISSION)
+def test_optimize_writes_every_file_and_beats_the_baseline(ur5_joints_mission, tmp_path, capsys):
+    path = write(tmp_path, ur5_joints_mission)
     out = tmp_path / "out"
     code = main(
         [
@@ -101,8 +75,10 @@ def test_optimize_writes_every_file_and_beats_the_baseline(tmp_path, capsys):
     assert code == 0
 
 
-def test_an_infeasible_mission_exits_3_and_names_the_violations(tmp_path, capsys):
-    data = dict(MISSION, robot={"model": "ur5", "initial": {"elbow_joint": 3.3}})
+def test_an_infeasible_mission_exits_3_and_names_the_violations(
+    ur5_joints_mission, tmp_path, capsys
+):
+    data = dict(ur5_joints_mission, robot={"model": "ur5", "initial": {"elbow_joint": 3.3}})
     path = write(tmp_path, data)
     code = main(
         [
@@ -123,19 +99,19 @@ def test_an_infeasible_mission_exits_3_and_names_the_violations(tmp_path, capsys
     assert json.loads((tmp_path / "o" / "report.json").read_text())["constraints"]["violated"]
 
 
-def test_bad_options_exit_2_without_traceback(tmp_path, capsys):
-    path = write(tmp_path, MISSION)
+def test_bad_options_exit_2_without_traceback(ur5_joints_mission, tmp_path, capsys):
+    path = write(tmp_path, ur5_joints_mission)
     argv = ["optimize", str(path), "--out", str(tmp_path / "o"), "--max-iter", "0"]
     assert main([*argv, "--simulator", "reference"]) == 2
     err = capsys.readouterr().err
-    assert "--max-iter and --starts must be >= 1" in err
+    assert "argument --max-iter: must be an integer >= 1, got 0" in err
     assert "Traceback" not in err
     assert len(err.strip().splitlines()) == 1
     assert not (tmp_path / "o").exists()
 
 
-def test_sigint_stops_cleanly_and_writes_the_best_schedule(tmp_path):
-    path = write(tmp_path, MISSION)
+def test_sigint_stops_cleanly_and_writes_the_best_schedule(ur5_joints_mission, tmp_path):
+    path = write(tmp_path, ur5_joints_mission)
     out = tmp_path / "out"
     proc = subprocess.Popen(
         [
@@ -173,8 +149,8 @@ def test_sigint_stops_cleanly_and_writes_the_best_schedule(tmp_path):
     assert report["optimization"]["status"] == "interrupted"
 
 
-def test_slsqp_with_exact_gradients_from_the_command_line(tmp_path, capsys):
-    path = write(tmp_path, MISSION)
+def test_slsqp_with_exact_gradients_from_the_command_line(ur5_joints_mission, tmp_path, capsys):
+    path = write(tmp_path, ur5_joints_mission)
     out = tmp_path / "exact"
     argv = ["optimize", str(path), "--out", str(out), "--method", "slsqp", "--max-iter", "15"]
     assert main([*argv, "--gradient", "exact", "--workers", "1"]) == 0

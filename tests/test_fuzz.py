@@ -198,11 +198,9 @@ def check_mission_outcome(text: bytes) -> None:
         assert not non_finite(load_mission(path)), "a non-finite number was accepted"
 
 
-@pytest.fixture(scope="module")
-def scene() -> dict:
-    from conftest import UR5_SCENE  # the shared fixture data (conftest is no test module)
-
-    return copy.deepcopy(UR5_SCENE)
+@pytest.fixture()
+def scene(ur5_scene_mission) -> dict:
+    return ur5_scene_mission
 
 
 @FUZZ
@@ -296,7 +294,7 @@ def test_generated_missions_exit_0_or_2_with_one_line_per_problem(mission):
 # -- schedule files ----------------------------------------------------------------------
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture()
 def scheduled(scene):
     mission = mission_from_dict(scene)
     return mission, schedule_to_dict(mission, mission_schedule(mission))
