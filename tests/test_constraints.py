@@ -281,12 +281,17 @@ def test_collision_signal_is_margin_minus_a_conservative_distance():
     # against coal on the original mesh, from the recorded configuration alone
     geom = m.robot.collision_model
     data_pin = m.robot.create_data()
+    centre = np.array([2.0, 0.0, 1.0])
+    vertices = {}
     for n in (0, result.t.size - 1):
         pin.forwardKinematics(m.robot.model, data_pin, result.q[n])
         best = np.inf
+        world_vertices = []
         for gid in m.robot.link_geometries("arm_left_7_link"):
             g = geom.geometryObjects[gid]
             oMg = data_pin.oMi[g.parentJoint] * g.placement
+            local = np.asarray(g.geometry.vertices())
+            world_vertices.append(local @ oMg.rotation.T + oMg.translation)
             req, res = coal.DistanceRequest(), coal.DistanceResult()
             d = coal.distance(
                 g.geometry,
@@ -297,5 +302,48 @@ def test_collision_signal_is_margin_minus_a_conservative_distance():
                 res,
             )
             best = min(best, d)
+        vertices[n] = np.concatenate(world_vertices)
         assert far[n] >= 0.01 - best - 1e-9
-        assert far[n] == pytest.approx(0.01 - best, abs=0.02)  # the hull is a tight bound
+        # the hull's distance, from the mesh vertices alone: the point of their convex
+        # hull nearest the sphere's centre (a small QP), minus the radius
+        assert far[n] == pytest.approx(0.01 - hull_distance(vertices[n], centre, 0.05), abs=1e-6)
+
+
+def _closest_on_triangle(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """The point of triangle abc nearest p (Ericson, Real-Time Collision Detection, 5.1.5)."""
+    ab, ac, ap = b - a, c - a, p - a
+    d1, d2 = ab @ ap, ac @ ap
+    if d1 <= 0 and d2 <= 0:
+        return a
+    bp = p - b
+    d3, d4 = ab @ bp, ac @ bp
+    if d3 >= 0 and d4 <= d3:
+        return b
+    vc = d1 * d4 - d3 * d2
+    if vc <= 0 and d1 >= 0 and d3 <= 0:
+        return a + d1 / (d1 - d3) * ab
+    cp = p - c
+    d5, d6 = ab @ cp, ac @ cp
+    if d6 >= 0 and d5 <= d6:
+        return c
+    vb = d5 * d2 - d1 * d6
+    if vb <= 0 and d2 >= 0 and d6 <= 0:
+        return a + d2 / (d2 - d6) * ac
+    va = d3 * d6 - d5 * d4
+    if va <= 0 and d4 - d3 >= 0 and d5 - d6 >= 0:
+        return b + (d4 - d3) / ((d4 - d3) + (d5 - d6)) * (c - b)
+    denom = 1.0 / (va + vb + vc)
+    return a + ab * vb * denom + ac * vc * denom
+
+
+def hull_distance(vertices: np.ndarray, centre: np.ndarray, radius: float) -> float:
+    """Distance from a sphere (outside) to the convex hull of points: the nearest point of
+    the hull's triangles (SciPy's Qhull) to the centre, minus the radius."""
+    from scipy.spatial import ConvexHull
+
+    hull = ConvexHull(vertices)
+    best = min(
+        float(np.linalg.norm(centre - _closest_on_triangle(centre, *vertices[tri])))
+        for tri in hull.simplices
+    )
+    return best - radius

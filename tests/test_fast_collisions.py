@@ -119,7 +119,6 @@ def test_two_hands_matches_brute_force(two_hands) -> None:
     assert fast.task_reductions(result) == values
     stats = fast.stats
     assert stats.points == result.t.size and stats.pairs == 8
-    assert stats.exact_calls < 0.1 * stats.points * stats.pairs
     assert stats.exact_calls < 0.01 * stats.points * stats.pairs  # 50 of 17,080 when written
 
 

@@ -230,12 +230,15 @@ def test_slsqp_with_exact_gradients_beats_the_baseline():
     assert result.schedule.duration < 0.6 * problem.x0[problem.end_index]
 
 
-def _assert_matches_central_differences(problem, x, J, steps, floor=1e-6):
-    """Every entry of J agrees to 1e-4 with central differences at one of ``steps``.
+def _assert_matches_central_differences(problem, x, J, steps, floor=1e-6, rough_share=0.01):
+    """Every entry of J agrees to 1e-4 with the central differences at *every* step size.
 
     Relative to the entry, or to its row's largest derivative, at least ``floor`` (rows
     whose derivative is zero: round-off of the differences is not an error). At a bound
-    (an entry at t = 0) the difference is one-sided.
+    (an entry at t = 0) the difference is one-sided. Below a step the constraints are
+    rough, so where the differences of two step sizes disagree with each other by more
+    than the tolerance they are no reference: such an entry need only agree with one of
+    them, and at most ``rough_share`` of the entries may be such.
     """
 
     def values(z):
@@ -243,26 +246,27 @@ def _assert_matches_central_differences(problem, x, J, steps, floor=1e-6):
 
     v0 = values(x)
     row_scale = np.maximum(np.abs(J).max(axis=1), floor)
-    best = np.full(J.shape, np.inf)
-    for h in steps:  # several step sizes: below a step the objective is rough
+    fds = np.empty((len(steps), *J.shape))
+    for i, h in enumerate(steps):
         for k, name in enumerate(problem.variable_names):
-            if np.all(best[:, k] <= 1e-4):
-                continue  # an earlier step size already agrees
             step = h * max(1.0, abs(x[k])) if name.startswith(("lambda", "beta")) else h
             e = np.zeros_like(x)
             e[k] = step
             if x[k] - step < problem.lower[k]:
-                fd = (values(x + e) - v0) / step
+                fds[i, :, k] = (values(x + e) - v0) / step
             else:
-                fd = (values(x + e) - values(x - e)) / (2 * step)
-            err = np.abs(fd - J[:, k]) / np.maximum(np.abs(fd), row_scale)
-            best[:, k] = np.minimum(best[:, k], err)
-    worst = np.unravel_index(np.argmax(best), best.shape)
-    assert best.max() <= 1e-4, (
+                fds[i, :, k] = (values(x + e) - values(x - e)) / (2 * step)
+    scale = np.maximum(np.abs(fds).max(axis=0), row_scale[:, None])
+    err = np.abs(fds - J[None]) / scale  # per step size
+    rough = (fds.max(axis=0) - fds.min(axis=0)) / scale > 1e-4  # the steps disagree
+    bad = np.where(rough, err.min(axis=0), err.max(axis=0))
+    worst = np.unravel_index(np.argmax(bad), bad.shape)
+    assert bad.max() <= 1e-4, (
         problem.constraint_names[worst[0]],
         problem.variable_names[worst[1]],
-        best.max(),
+        bad.max(),
     )
+    assert rough.mean() <= rough_share, f"{rough.sum()} of {rough.size} entries are rough"
 
 
 def _carry_mission(can_grasp="close_right.regulated"):
