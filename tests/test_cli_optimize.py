@@ -78,8 +78,10 @@ def test_optimize_writes_every_file_and_beats_the_baseline(ur5_joints_mission, t
 def test_an_infeasible_mission_exits_3_and_names_the_violations(
     ur5_joints_mission, tmp_path, capsys
 ):
-    data = dict(ur5_joints_mission, robot={"model": "ur5", "initial": {"elbow_joint": 3.3}})
-    path = write(tmp_path, data)
+    # task b drives the elbow to 3.3 rad, past its limit (pi): no schedule avoids that (an
+    # initial configuration outside the limits is refused as bad input instead)
+    ur5_joints_mission["tasks"][1]["target"] = [3.3]
+    path = write(tmp_path, ur5_joints_mission)
     code = main(
         [
             "optimize",

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -12,8 +14,9 @@ from sotseq.mission import load_mission, mission_from_dict
 from sotseq.optimize import build_problem, solve
 from sotseq.sensitivity import ExactGradient, state_sensitivity
 
-TWO_HANDS = "examples/talos_two_hands.yaml"
-FRIDGE = "sotseq/scenes/fridge/mission.yaml"
+ROOT = Path(__file__).resolve().parents[1]
+TWO_HANDS = ROOT / "examples" / "talos_two_hands.yaml"
+FRIDGE = ROOT / "sotseq" / "scenes" / "fridge" / "mission.yaml"
 FRAMES = {
     "talos": ["gripper_left_base_link", "gripper_right_base_link", "rgbd_link", "torso_2_link"],
     "panda": ["panda_hand_tcp", "panda_leftfinger", "panda_rightfinger", "panda_link4"],
@@ -402,11 +405,9 @@ def test_grasps_while_the_hand_moves_match_central_differences(can_grasp):
     _assert_matches_central_differences(problem, x, J, (1e-6, 1e-5))
 
 
-def _every_task_point():
+def _every_task_point(every_task_mission):
     """The fast simulator's every-task mission at a point where no events meet."""
-    from test_fast_simulator import _all_tasks
-
-    mission, sched = _all_tasks()
+    mission, sched = every_task_mission
     problem = build_problem(mission, start=sched)
     x = problem.x0.copy()
     for k, name in enumerate(problem.variable_names):  # no two events, no grid point, meet
@@ -422,12 +423,12 @@ def _every_task_point():
     return problem, x
 
 
-def test_releases_and_gazes_at_moving_frames_match_central_differences():
+def test_releases_and_gazes_at_moving_frames_match_central_differences(every_task_mission):
     """The fast simulator's every-task mission: a door grasped, turned and released (its
     handle then a still target whose pose depends on the run), a marker carried by the
     torso between two events, a gaze at the carried can, grasps at entries, regulations
     and removals."""
-    problem, x = _every_task_point()
+    problem, x = _every_task_point(every_task_mission)
     mission = problem.mission
     run = problem.evaluate(x).result
     door = [o.name for o in mission.objects].index("door")
@@ -441,10 +442,10 @@ def test_releases_and_gazes_at_moving_frames_match_central_differences():
     _assert_matches_central_differences(problem, x, J, (1e-6, 1e-5, 1e-7))
 
 
-def test_a_release_on_a_grid_point_has_the_derivative_towards_later_times():
+def test_a_release_on_a_grid_point_has_the_derivative_towards_later_times(every_task_mission):
     """The door's release at turn_door's removal, moved onto a grid point: a kink. The
     sub-step that opens when the removal is later still holds the door."""
-    problem, x = _every_task_point()
+    problem, x = _every_task_point(every_task_mission)
     turn = problem.mission.task_names.index("turn_door")
     k = problem.variable_names.index("dtF:turn_door")
     run = problem.evaluate(x).result
