@@ -198,6 +198,7 @@ def test_the_installed_command_never_shows_a_traceback_on_bad_input(tmp_path):
 # -- simulate and baseline ----------------------------------------------------------------
 
 
+@pytest.mark.slow  # simulates the two-hands example
 @pytest.mark.parametrize("command", ["simulate", "baseline"])
 def test_simulate_and_baseline_write_every_output_file(runs, command):
     code, out, err = runs[command]
@@ -237,12 +238,14 @@ def test_simulate_and_baseline_write_every_output_file(runs, command):
     assert traj["t"][-1] == pytest.approx(sched["duration"])
 
 
+@pytest.mark.slow  # simulates the two-hands example
 def test_simulate_runs_the_missions_own_schedule(runs):
     sched = json.loads((runs["root"] / "sim" / "schedule.json").read_text())
     assert [(t["entry"], t["removal"]) for t in sched["tasks"]] == [(0.0, 1.4), (0.3, 1.6)]
     assert sched["duration"] == pytest.approx(1.6)
 
 
+@pytest.mark.slow  # simulates the two-hands example
 def test_a_baseline_schedule_passes_back_into_simulate_with_the_same_duration(runs, tmp_path):
     base = json.loads((runs["root"] / "base" / "schedule.json").read_text())
     entries = sorted((t["entry"], t["removal"]) for t in base["tasks"])
@@ -271,6 +274,7 @@ def test_simulate_without_a_schedule_exits_2_and_suggests_baseline(tmp_path):
     assert "Traceback" not in err
 
 
+@pytest.mark.slow  # simulates the two-hands example
 @pytest.mark.parametrize(
     ("args", "message"),
     [
@@ -283,6 +287,7 @@ def test_bad_simulate_options_exit_2(runs, tmp_path, args, message):
     assert code == EXIT_BAD_INPUT and message in err
 
 
+@pytest.mark.slow  # simulates the two-hands example
 def test_an_out_path_that_is_a_file_exits_2(runs, tmp_path):
     target = tmp_path / "taken"
     target.write_text("keep me")
@@ -291,6 +296,7 @@ def test_an_out_path_that_is_a_file_exits_2(runs, tmp_path):
     assert target.read_text() == "keep me"
 
 
+@pytest.mark.slow  # simulates the two-hands example
 def test_files_written_earlier_stay_intact_when_a_later_run_fails_on_bad_input(runs, tmp_path):
     folder = tmp_path / "out"
     shutil.copytree(runs["root"] / "sim", folder)
@@ -347,6 +353,7 @@ def rebuild_model(robot: dict) -> pin.Model:
     return pin.buildReducedModel(full, locked, q_full)
 
 
+@pytest.mark.slow  # simulates the two-hands example
 @pytest.mark.parametrize("command", ["simulate", "baseline"])
 def test_pinocchio_alone_reproduces_the_recorded_task_errors(runs, command):
     folder = runs["root"] / ("sim" if command == "simulate" else "base")

@@ -9,9 +9,12 @@ import subprocess
 import sys
 import time
 
+import pytest
 import yaml
 
 from sotseq.cli import main
+
+pytestmark = pytest.mark.slow  # compiled kernels, Talos, optimizations
 
 
 def write(tmp_path, data, name="mission.yaml"):

@@ -4,11 +4,15 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import pytest
+
 from sotseq.baseline import sequential_baseline
 from sotseq.constraints import CollisionModel, evaluate_constraints
 from sotseq.fast.collisions import FastCollisionModel
 from sotseq.mission import load_mission
 from sotseq.simulator import simulate
+
+pytestmark = pytest.mark.slow  # compiled kernels, Talos, optimizations
 
 EXAMPLE = Path(__file__).parents[1] / "examples" / "talos_two_hands.yaml"
 

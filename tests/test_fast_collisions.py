@@ -18,6 +18,8 @@ from sotseq.fast.collisions import COAL_ABSOLUTE_ERROR, COAL_RELATIVE_ERROR, Fas
 from sotseq.mission import Mission, mission_from_dict
 from sotseq.simulator import SimulationResult, simulate
 
+pytestmark = pytest.mark.slow  # compiled kernels, Talos, optimizations
+
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 TOL = 1e-12
 

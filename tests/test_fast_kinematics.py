@@ -26,6 +26,8 @@ from sotseq.fast import (
 )
 from sotseq.robot import RobotModel, load_robot
 
+pytestmark = pytest.mark.slow  # compiled kernels, Talos, optimizations
+
 TOL = 1e-10
 N_CONFIGS = 20
 

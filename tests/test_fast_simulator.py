@@ -21,6 +21,8 @@ from sotseq.schedule import Schedule
 from sotseq.simulator import SimulationResult, simulate
 from sotseq.stack import hierarchical_solve
 
+pytestmark = pytest.mark.slow  # compiled kernels, Talos, optimizations
+
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "talos_two_hands.yaml"
 TOL = 1e-8
 LEGS = [f"leg_{side}_{i}_joint" for side in ("left", "right") for i in range(1, 7)]

@@ -13,6 +13,8 @@ from sotseq.mission import load_mission
 from sotseq.optimize import FiniteDifferences, build_problem, solve
 from sotseq.scenes.fridge import fridge_mission_path
 
+pytestmark = pytest.mark.slow  # compiled kernels, Talos, optimizations
+
 
 @pytest.fixture(scope="module")
 def fridge():

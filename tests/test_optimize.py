@@ -17,6 +17,8 @@ from sotseq.optimize import (
 from sotseq.simulator import simulate
 from sotseq.workflow import optimize_mission
 
+pytestmark = pytest.mark.slow  # compiled kernels, Talos, optimizations
+
 
 def joint_task(name: str, joint: str, target: float) -> dict:
     return {

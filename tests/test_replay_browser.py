@@ -19,6 +19,8 @@ from matplotlib.image import imread
 from sotseq.replay import ReplayObject, write_replay
 from sotseq.robot import load_robot
 
+pytestmark = pytest.mark.slow  # compiled kernels, Talos, optimizations
+
 WIDTH, HEIGHT = 800, 600
 DURATION = 1.2
 

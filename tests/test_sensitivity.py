@@ -14,6 +14,8 @@ from sotseq.mission import load_mission, mission_from_dict
 from sotseq.optimize import build_problem, solve
 from sotseq.sensitivity import ExactGradient, state_sensitivity
 
+pytestmark = pytest.mark.slow  # compiled kernels, Talos, optimizations
+
 ROOT = Path(__file__).resolve().parents[1]
 TWO_HANDS = ROOT / "examples" / "talos_two_hands.yaml"
 FRIDGE = ROOT / "sotseq" / "scenes" / "fridge" / "mission.yaml"
