@@ -32,7 +32,8 @@ def reduce_semi_infinite(c: np.ndarray, weights: np.ndarray) -> float:
 
     Args:
         c: Values at the integration points.
-        weights: Time weights δt of each point (the length of the step it starts).
+        weights: Time weight δt of each point: the trapezoidal rule of
+            :func:`step_weights`, half of each step beside the point.
 
     Returns:
         max c if c ≤ 0 everywhere, else Σ δt · max(c, 0).

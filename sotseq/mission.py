@@ -733,7 +733,8 @@ def mission_from_dict(data: Any, base_dir: Path = Path("."), source: Path | None
     objects = _parse_objects(p, data.get("objects"), robot)
     object_names = {o.name for o in objects}
     object_frames = object_names | {f"{o.name}.{f}" for o in objects for f in o.frames}
-    listed = data.get("objects") if isinstance(data.get("objects"), list) else []
+    listed = data.get("objects")
+    listed = listed if isinstance(listed, list) else []
     raw_objects = {str(o.get("name")): o for o in listed if isinstance(o, Mapping)}
 
     # -- tasks ------------------------------------------------------------------------

@@ -47,8 +47,25 @@ _LOG = logging.getLogger(__name__)
 
 TIMINGS = ("relative", "absolute")
 METHODS = ("search", "slsqp", "trust-constr")
-#: Constraints replaced by bounds (14)–(15) in the relative parameterization.
+#: Constraints replaced by bounds (14)–(15) in the relative parameterization, as in the
+#: paper: tI ≥ 0 and (8a) by name prefix, (6a) begin-begin and (6d) end-begin relations
+#: by type (eq. (12) puts tI after those predecessors whenever dtI ≥ 0).
 _IMPLIED_BY_BOUNDS = ("entry_after_start:", "removal_after_entry:")
+_RELATIONS_IMPLIED_BY_BOUNDS = ("begin-begin", "end-begin")
+
+
+def _implied_by_bounds(name: str) -> bool:
+    """Whether constraint ``name`` always holds under relative timing (bounds 14–15)."""
+    if name.startswith(_IMPLIED_BY_BOUNDS):
+        return True
+    parts = name.split(" ")
+    return (
+        name.startswith("relation:")
+        and len(parts) == 3
+        and (parts[1] in _RELATIONS_IMPLIED_BY_BOUNDS)
+    )
+
+
 #: Smallest dtF, the strict inequality (15) as a bound [s].
 MIN_DURATION = 1e-2
 #: Bounds of the gains [1/s] and of β.
@@ -310,11 +327,7 @@ def _raw_values(
     if refinement != 1:  # the same period in time
         collisions = _SampledCollisions(collisions.model, collisions.stride * refinement)
     cons = evaluate_constraints(problem.mission, result, collisions)
-    return [
-        c
-        for c in cons
-        if not (problem.timing == "relative" and c.name.startswith(_IMPLIED_BY_BOUNDS))
-    ]
+    return [c for c in cons if not (problem.timing == "relative" and _implied_by_bounds(c.name))]
 
 
 class _SampledCollisions:
