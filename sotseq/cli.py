@@ -122,7 +122,10 @@ def get_argument_parser() -> argparse.ArgumentParser:
         "the files of simulate plus optimization.json. Exit status: 0 optimized "
         "and verified, 3 no verified feasible schedule (the best one is still "
         "written, with its violations named), 2 bad input. Ctrl-C or SIGTERM "
-        "stops cleanly and writes the best feasible schedule found so far.",
+        "stops the search cleanly and writes the best feasible schedule found so far; "
+        "after the search, a first signal lets the dt/5 verification finish, a second "
+        "skips it (the result is written as not verified, exit 3). The files are moved "
+        "into --out together: it holds the old set or the whole new one.",
     )
     _optimization_options(p)
 

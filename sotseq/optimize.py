@@ -275,8 +275,16 @@ class Problem:
         return values
 
     def holds_finer(self, x: np.ndarray) -> bool:
-        """Whether x holds at dt/5 with the problem's first margins (the preview)."""
-        return not np.any(self.fine_values(x) + self.base_margins > FEASIBILITY)
+        """Whether x holds at dt/5 with the problem's first margins (the preview).
+
+        A preview whose simulation raises does not hold (the cause is logged).
+        """
+        try:
+            fine = self.fine_values(x)
+        except TRIAL_ERRORS as exc:
+            _log_failed_trial("the dt/5 preview of a trial", exc)
+            return False
+        return not np.any(fine + self.base_margins > FEASIBILITY)
 
     def values(self, constraints: list[Constraint]) -> np.ndarray:
         """value/scale of each of the problem's constraints (no margin), by name."""
@@ -397,6 +405,11 @@ def _failed_run(mission: Mission, sched: Schedule, dt: float) -> SimulationResul
     )
 
 
+def _log_failed_trial(what: str, exc: BaseException) -> None:
+    first = (str(exc).strip().splitlines() or [""])[0]
+    _LOG.warning("%s failed and counts as infeasible: %s: %s", what, type(exc).__name__, first)
+
+
 def _simulate_and_scale(problem: Problem, x: np.ndarray) -> Evaluation:
     """Simulate x and scale its constraints; a trial that raises is infeasible.
 
@@ -410,9 +423,7 @@ def _simulate_and_scale(problem: Problem, x: np.ndarray) -> Evaluation:
         cons = _raw_values(problem, result)
     except TRIAL_ERRORS as exc:
         problem.simulation_time += time.perf_counter() - t0
-        _LOG.warning(
-            "a trial schedule failed and counts as infeasible: %s: %s", type(exc).__name__, exc
-        )
+        _log_failed_trial("a trial schedule", exc)
         g = np.full(problem.scale.size, FAILED_TRIAL)
         return Evaluation(x, sched, _failed_run(problem.mission, sched, problem.dt), [], g)
     problem.simulation_time += time.perf_counter() - t0
@@ -1102,7 +1113,11 @@ def _check_step(
         when none does (the margins are then not grown).
     """
     coarse = problem.evaluate(x).g - problem.margins
-    fine = problem.fine_values(x)
+    try:
+        fine = problem.fine_values(x)
+    except TRIAL_ERRORS as exc:  # x does not hold at dt/5; nothing to learn for the margins
+        _log_failed_trial("the dt/5 preview of a trial", exc)
+        return False, None
     failed = fine + problem.base_margins > FEASIBILITY
     if not np.any(failed):
         return True, None

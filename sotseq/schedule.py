@@ -318,8 +318,8 @@ def schedule_from_dict(mission: Mission, data: Any, where: str = "schedule") -> 
             value = finite(by_name[n].get(key))
             if value is None:
                 raise ScheduleError(
-                    f"{where}: task '{n}' field '{key}' must be a finite number "
-                    f"(|x| <= {MAX_MAGNITUDE:g}), got {str(by_name[n].get(key))[:40]}"
+                    f"{where}: task '{n}' field '{key}' must be a number, finite and "
+                    f"|x| <= {MAX_MAGNITUDE:g}, got {str(by_name[n].get(key))[:40]}"
                 )
             col.append(value)
     arr = {k: np.array(v) for k, v in cols.items()}
@@ -327,7 +327,7 @@ def schedule_from_dict(mission: Mission, data: Any, where: str = "schedule") -> 
     end = finite(raw_end) if raw_end is not None else float(np.max(arr["removal"]))
     if end is None:
         raise ScheduleError(
-            f"{where}: field 'end' must be a finite number (|x| <= {MAX_MAGNITUDE:g}), "
+            f"{where}: field 'end' must be a number, finite and |x| <= {MAX_MAGNITUDE:g}, "
             f"got {str(raw_end)[:40]}"
         )
     sched = Schedule(

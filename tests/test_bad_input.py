@@ -252,12 +252,12 @@ SCHEDULES = [
     (
         "1e400 time",
         lambda g: json.dumps(g).replace('"entry": 0.0', '"entry": 1e400', 1).encode(),
-        "field 'entry' must be a finite number",
+        "field 'entry' must be a number, finite",
     ),
     (
         "huge integer",
         lambda g: json.dumps(g).replace('"entry": 0.0', '"entry": ' + "9" * 400, 1).encode(),
-        "field 'entry' must be a finite number",
+        "field 'entry' must be a number, finite",
     ),
     (
         "another mission's",
@@ -298,7 +298,7 @@ def test_a_removal_that_would_need_too_many_points_is_refused_before_allocating(
     with pytest.raises(ScheduleError, match=r"task 'look' field 'removal': a run of 100000 s"):
         load_schedule(mission, path)
     path.write_bytes(_edit_schedule(good, lambda d: d["tasks"][-1].update(removal=1e9)))
-    with pytest.raises(ScheduleError, match="field 'removal' must be a finite number"):
+    with pytest.raises(ScheduleError, match="field 'removal' must be a number, finite"):
         load_schedule(mission, path)
 
 

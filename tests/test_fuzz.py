@@ -25,7 +25,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 import yaml
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
 from sotseq import limits
@@ -193,6 +193,7 @@ def validate_text(text: bytes) -> tuple[int, list[str], Path]:
 
 def check_mission_outcome(text: bytes) -> None:
     code, lines, path = validate_text(text)
+    event(f"exit {code}")
     assert_clean_error(code, lines)
     if code == 0:
         assert not non_finite(load_mission(path)), "a non-finite number was accepted"
@@ -314,8 +315,10 @@ def test_mutated_schedule_files_load_finite_or_raise_one_schedule_error(schedule
         try:
             s = load_schedule(mission, path)
         except ScheduleError as exc:
+            event("refused")
             assert "\n" not in str(exc)
             return
+    event("accepted")
     for a in (s.entry, s.removal, s.lambda_i, s.lambda_f, s.beta):
         assert np.all(np.isfinite(a))
     assert math.isfinite(s.end) and s.duration / mission.dt <= limits.MAX_POINTS
@@ -360,9 +363,11 @@ def test_generated_options_are_refused_in_one_line_or_parsed_finite(command, pai
         try:
             args = get_argument_parser().parse_args(argv)
         except SystemExit as exc:
+            event("refused")
             lines = err.getvalue().strip().splitlines()
             assert exc.code == 2 and len(lines) == 1 and ": error: " in lines[0], lines
             return
+    event("accepted")
     if getattr(args, "dt", None) is not None:
         assert math.isfinite(args.dt) and args.dt > 0
     if getattr(args, "margin", None) is not None:
