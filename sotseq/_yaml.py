@@ -30,6 +30,7 @@ class BoundedLoader(yaml.SafeLoader):
         super().__init__(stream)
         self._depth = 0
         self._sizes: dict[int, int] = {}
+        self._total = 0
 
     def compose_node(self, parent: Node | None, index: Any) -> Node | None:
         self._depth += 1
@@ -42,22 +43,30 @@ class BoundedLoader(yaml.SafeLoader):
             node = super().compose_node(parent, index)
         finally:
             self._depth -= 1
-        if node is not None and id(node) not in self._sizes:
-            size = 1
-            if isinstance(node, SequenceNode):
-                size += sum(self._sizes.get(id(c), 1) for c in node.value)
-            elif isinstance(node, MappingNode):
-                size += sum(
-                    self._sizes.get(id(k), 1) + self._sizes.get(id(v), 1) for k, v in node.value
-                )
-            if size > MAX_NODES:
+        if node is not None:
+            # each new node counts once, as it is composed; an alias counts the whole
+            # subtree it repeats: the running total is the size of the expanded document
+            known = self._sizes.get(id(node))
+            if known is None:
+                known = 1
+                if isinstance(node, SequenceNode):
+                    known += sum(self._sizes.get(id(c), 1) for c in node.value)
+                elif isinstance(node, MappingNode):
+                    known += sum(
+                        self._sizes.get(id(k), 1) + self._sizes.get(id(v), 1)
+                        for k, v in node.value
+                    )
+                self._sizes[id(node)] = known
+                self._total += 1
+            else:
+                self._total += known
+            if self._total > MAX_NODES:
                 raise ComposerError(
                     None,
                     None,
                     f"more than {MAX_NODES} values once aliases are expanded (limit)",
                     node.start_mark,
                 )
-            self._sizes[id(node)] = size
         return node
 
     def construct_mapping(self, node: MappingNode, deep: bool = False) -> dict[Any, Any]:

@@ -13,11 +13,12 @@ import math
 from sotseq.errors import SotseqError
 
 #: Largest mission or schedule file read [bytes] (the fridge mission is 11 KiB).
-MAX_FILE_BYTES = 4 * 2**20
+MAX_FILE_BYTES = 2**20
 #: Deepest nesting of YAML/JSON collections (the fridge mission nests 5 levels).
 MAX_DEPTH = 64
-#: Most YAML nodes after alias expansion (a billion-laughs bomb stops here).
-MAX_NODES = 200_000
+#: Most YAML values after alias expansion (a billion-laughs bomb stops here; the fridge
+#: mission has about 1,500). PyYAML composes about 20,000 a second.
+MAX_NODES = 50_000
 #: Largest magnitude of any number in a mission (positions [m], angles [rad], sizes...).
 MAX_MAGNITUDE = 1e6
 #: Most integration points of one simulated run (duration / dt, plus the events).
