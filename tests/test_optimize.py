@@ -131,7 +131,11 @@ def test_a_binding_velocity_limit_is_just_met_and_verified(tmp_path):
 
 
 def test_an_infeasible_mission_is_reported_with_its_violated_constraints():
-    m = mission(initial={"elbow_joint": 3.3})  # starts beyond its joint limit (pi)
+    # task b drives the elbow to 3.3 rad, past its limit (pi); an initial configuration
+    # beyond the limits is refused as bad input, so the violation comes from a task
+    m = mission(
+        tasks=[joint_task("a", "shoulder_pan_joint", 0.8), joint_task("b", "elbow_joint", 3.3)]
+    )
     p, r = optimize(m, iterations=5)
     assert not r.feasible and r.status == "infeasible"
     violated = {n for n, g in zip(p.constraint_names, r.evaluation.g, strict=True) if g > 0}
