@@ -111,6 +111,19 @@ class SignalGuard:
         finally:
             self._deferring -= 1
 
+    def finish_soon(self, message: str) -> None:
+        """From now on, as inside :meth:`finishing` (until :meth:`resume`)."""
+        self._finishing = message
+
+    def defer(self) -> None:
+        """From now on, as inside :meth:`deferred` (until :meth:`resume`)."""
+        self._deferring += 1
+
+    def resume(self) -> None:
+        """End :meth:`finish_soon` and :meth:`defer`: signals raise again."""
+        self._finishing = None
+        self._deferring = 0
+
     def settle(self) -> None:
         """Raise :class:`Stopped` for a signal deferred earlier, if any."""
         if self._pending is not None and not self._deferring:

@@ -6,7 +6,6 @@ import os
 import sys
 import time
 from collections.abc import Callable
-from contextlib import ExitStack
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -173,162 +172,162 @@ def optimize_mission(
         timed["verify"] += time.perf_counter() - t
         return out
 
-    with ExitStack() as phases:  # after the search: finish verifying, then write
-        phases.enter_context(guard.finishing(_FINISHING))
-        try:
-            result = solve(
-                problem,
-                gradient=grad,
-                max_iter=max_iter,
-                starts=starts,
-                progress=progress,
-                method=method,
+    guard.finish_soon(_FINISHING)  # after the search: finish verifying, then write
+    try:
+        result = solve(
+            problem,
+            gradient=grad,
+            max_iter=max_iter,
+            starts=starts,
+            progress=progress,
+            method=method,
+        )
+        timed["solve"] += result.wall_time
+        timed["gradient"] += result.gradient_time
+        last_method = method
+        check = checked(result)
+        iterations = result.nit
+        for round_ in range(REFINEMENTS):
+            if (
+                check["passed"]
+                or not result.feasible
+                or result.status == "interrupted"
+                or guard.stop_requested
+            ):
+                break
+            # tighten the constraints that the finer step broke by how much it moved them,
+            # and the active ones it moved towards their bound by that much (an SQP
+            # result sits on many at once: growing only the broken ones moves the failure
+            # to the next)
+            fine = problem.values(check["constraints"])
+            coarse = problem.evaluate(result.x).g - problem.margins
+            active = coarse + problem.margins >= -max(problem.margin, 1e-3)
+            failed = np.isin(problem.constraint_names, check["violated"])
+            problem.set_margins(problem.tighten(fine, coarse, failed, active & (fine > coarse)))
+            log(
+                f"verification at dt/5 failed ({', '.join(check['violated'])}): "
+                f"re-optimizing with larger margins on them ({round_ + 1}/{REFINEMENTS})"
             )
-            timed["solve"] += result.wall_time
-            timed["gradient"] += result.gradient_time
-            last_method = method
-            check = checked(result)
-            iterations = result.nit
-            for round_ in range(REFINEMENTS):
-                if (
-                    check["passed"]
-                    or not result.feasible
-                    or result.status == "interrupted"
-                    or guard.stop_requested
-                ):
-                    break
-                # tighten the constraints that the finer step broke by how much it moved them,
-                # and the active ones it moved towards their bound by that much (an SQP
-                # result sits on many at once: growing only the broken ones moves the failure
-                # to the next)
-                fine = problem.values(check["constraints"])
-                coarse = problem.evaluate(result.x).g - problem.margins
-                active = coarse + problem.margins >= -max(problem.margin, 1e-3)
-                failed = np.isin(problem.constraint_names, check["violated"])
-                problem.set_margins(problem.tighten(fine, coarse, failed, active & (fine > coarse)))
-                log(
-                    f"verification at dt/5 failed ({', '.join(check['violated'])}): "
-                    f"re-optimizing with larger margins on them ({round_ + 1}/{REFINEMENTS})"
+            previous, previous_method = result, last_method
+            # an SQP method, which cannot climb back from a much slower point, restarts
+            # from its result (slowed down a little if that meets the new margins); if it
+            # finds no feasible point, the search goes on from the result slowed down just
+            # enough, else from the start (it needs a feasible point)
+            tries: list[tuple[str, tuple[float, ...], np.ndarray]] = []
+            if method != "search":
+                tries.append((method, (1.02, 1.05), result.x))
+            tries.append(("search", (1.05, 1.1, 1.2, 1.4, 1.8), problem.x0))
+            for solver, factors, fallback in tries:
+                candidates = [problem.stretched(previous.x, f) for f in factors]
+                x_start = next(
+                    (x for x in candidates if problem.evaluate(x).max_violation <= FEASIBILITY),
+                    fallback,
                 )
-                previous, previous_method = result, last_method
-                # an SQP method, which cannot climb back from a much slower point, restarts
-                # from its result (slowed down a little if that meets the new margins); if it
-                # finds no feasible point, the search goes on from the result slowed down just
-                # enough, else from the start (it needs a feasible point)
-                tries: list[tuple[str, tuple[float, ...], np.ndarray]] = []
-                if method != "search":
-                    tries.append((method, (1.02, 1.05), result.x))
-                tries.append(("search", (1.05, 1.1, 1.2, 1.4, 1.8), problem.x0))
-                for solver, factors, fallback in tries:
-                    candidates = [problem.stretched(previous.x, f) for f in factors]
-                    x_start = next(
-                        (x for x in candidates if problem.evaluate(x).max_violation <= FEASIBILITY),
-                        fallback,
-                    )
-                    if solver != method:
-                        log(f"{method} found no feasible point: the search goes on from its result")
-                    result = solve(
-                        problem,
-                        gradient=grad,
-                        max_iter=max(10, max_iter // 3),
-                        progress=progress,
-                        x_start=x_start,
-                        method=solver,
-                    )
-                    last_method = solver
-                    iterations += result.nit
-                    timed["solve"] += result.wall_time
-                    timed["gradient"] += result.gradient_time
-                    if result.feasible:
-                        break
-                if not result.feasible:  # keep the unverified one rather than nothing
-                    result, last_method = previous, previous_method
+                if solver != method:
+                    log(f"{method} found no feasible point: the search goes on from its result")
+                result = solve(
+                    problem,
+                    gradient=grad,
+                    max_iter=max(10, max_iter // 3),
+                    progress=progress,
+                    x_start=x_start,
+                    method=solver,
+                )
+                last_method = solver
+                iterations += result.nit
+                timed["solve"] += result.wall_time
+                timed["gradient"] += result.gradient_time
+                if result.feasible:
                     break
-                check = checked(result)
-        except Stopped:  # a second signal between two verifications: keep what was found
-            if "result" not in locals():
-                raise
-            log("stopped: the result of the search is written as not verified")
-            check = _verification_skipped(problem.dt)
-        finally:
-            grad.close()
-        phases.enter_context(guard.deferred())  # the result is final: write it whole
-        check.pop("constraints")
-        run = result.evaluation.result
-        all_cons = evaluate_constraints(mission, run, collisions)
-        ratio = result.schedule.duration / baseline.duration
-        verified = result.feasible and check["passed"]
-        exit_code = 0 if verified and result.status != "interrupted" else 3
-        if result.status == "interrupted" and result.feasible:
-            exit_code = 0 if check["passed"] else 3
-        summary = {
-            "baseline_duration": baseline.duration,
-            "optimized_duration": result.schedule.duration,
-            "ratio": ratio,
-            "parameters": problem.n_variables,
-            "constraints": problem.n_constraints,
-            "iterations": iterations,
-            "simulations": result.nfev,
-            "optimization_wall_time": timed["solve"],
-            "verification_wall_time": timed["verify"],
-            "method": method if last_method == method else f"{method}, then {last_method}",
-            "gradient": gradient,
-            "gradient_time": timed["gradient"],
-            "status": result.status,
-            "feasible": result.feasible,
-            "verified": bool(check["passed"]),
-            "interrupted": result.status == "interrupted" or guard.stop_requested,
-            "verification_interrupted": bool(check.get("interrupted", False)),
-        }
-        record = {
-            "mission": mission.name,
-            "status": result.status,
-            "message": result.message,
-            "success": result.success,
-            "feasible": result.feasible,
-            "method": method,
-            "gradient": gradient,
-            "fd_scheme": fd_scheme,
-            "timing": timing,
-            "simulator": simulator,
-            "margin": margin,
-            "wall_time": timed["solve"],
-            "verification_wall_time": timed["verify"],
-            "simulation_time_main_process": result.simulation_time,
-            "gradient_time": timed["gradient"],
-            "iterations": iterations,
-            "simulations": result.nfev,
-            "baseline_duration": baseline.duration,
-            "optimized_duration": result.schedule.duration,
-            "ratio": ratio,
-            "variables": problem.variable_names,
-            "x": result.x.tolist(),
-            "constraints": problem.constraint_names,
-            "starts": result.starts,
-            "history": [vars(h) for h in result.history],
-            "total_wall_time": time.perf_counter() - t0,
-        }
-        with staged_folder(out) as stage:
-            write_run(
-                stage,
-                mission,
-                run,
-                all_cons,
-                title=f"{mission.name} (optimized)",
-                report_extra={
-                    "simulator": simulator,
-                    "optimization": summary,
-                    "verification": check,
-                },
-                schedule_extra={
-                    "baseline_duration": baseline.duration,
-                    "ratio": ratio,
-                    "interrupted": result.status == "interrupted",
-                },
-            )
-            write_json(stage / "optimization.json", record)
-            if extra_files is not None:
-                extra_files(stage, result)
+            if not result.feasible:  # keep the unverified one rather than nothing
+                result, last_method = previous, previous_method
+                break
+            check = checked(result)
+    except Stopped:  # a second signal between two verifications: keep what was found
+        if "result" not in locals():
+            raise
+        log("stopped: the result of the search is written as not verified")
+        check = _verification_skipped(problem.dt)
+    finally:
+        grad.close()
+    guard.defer()  # the result is final: write it whole
+    check.pop("constraints")
+    run = result.evaluation.result
+    all_cons = evaluate_constraints(mission, run, collisions)
+    ratio = result.schedule.duration / baseline.duration
+    verified = result.feasible and check["passed"]
+    exit_code = 0 if verified and result.status != "interrupted" else 3
+    if result.status == "interrupted" and result.feasible:
+        exit_code = 0 if check["passed"] else 3
+    summary = {
+        "baseline_duration": baseline.duration,
+        "optimized_duration": result.schedule.duration,
+        "ratio": ratio,
+        "parameters": problem.n_variables,
+        "constraints": problem.n_constraints,
+        "iterations": iterations,
+        "simulations": result.nfev,
+        "optimization_wall_time": timed["solve"],
+        "verification_wall_time": timed["verify"],
+        "method": method if last_method == method else f"{method}, then {last_method}",
+        "gradient": gradient,
+        "gradient_time": timed["gradient"],
+        "status": result.status,
+        "feasible": result.feasible,
+        "verified": bool(check["passed"]),
+        "interrupted": result.status == "interrupted" or guard.stop_requested,
+        "verification_interrupted": bool(check.get("interrupted", False)),
+    }
+    record = {
+        "mission": mission.name,
+        "status": result.status,
+        "message": result.message,
+        "success": result.success,
+        "feasible": result.feasible,
+        "method": method,
+        "gradient": gradient,
+        "fd_scheme": fd_scheme,
+        "timing": timing,
+        "simulator": simulator,
+        "margin": margin,
+        "wall_time": timed["solve"],
+        "verification_wall_time": timed["verify"],
+        "simulation_time_main_process": result.simulation_time,
+        "gradient_time": timed["gradient"],
+        "iterations": iterations,
+        "simulations": result.nfev,
+        "baseline_duration": baseline.duration,
+        "optimized_duration": result.schedule.duration,
+        "ratio": ratio,
+        "variables": problem.variable_names,
+        "x": result.x.tolist(),
+        "constraints": problem.constraint_names,
+        "starts": result.starts,
+        "history": [vars(h) for h in result.history],
+        "total_wall_time": time.perf_counter() - t0,
+    }
+    with staged_folder(out) as stage:
+        write_run(
+            stage,
+            mission,
+            run,
+            all_cons,
+            title=f"{mission.name} (optimized)",
+            report_extra={
+                "simulator": simulator,
+                "optimization": summary,
+                "verification": check,
+            },
+            schedule_extra={
+                "baseline_duration": baseline.duration,
+                "ratio": ratio,
+                "interrupted": result.status == "interrupted",
+            },
+        )
+        write_json(stage / "optimization.json", record)
+        if extra_files is not None:
+            extra_files(stage, result)
+    guard.resume()
     if not result.feasible:
         ev = result.evaluation
         bad = [n for n, g in zip(problem.constraint_names, ev.g, strict=True) if g > 0]
