@@ -53,8 +53,7 @@ class BoundedLoader(yaml.SafeLoader):
                     known += sum(self._sizes.get(id(c), 1) for c in node.value)
                 elif isinstance(node, MappingNode):
                     known += sum(
-                        self._sizes.get(id(k), 1) + self._sizes.get(id(v), 1)
-                        for k, v in node.value
+                        self._sizes.get(id(k), 1) + self._sizes.get(id(v), 1) for k, v in node.value
                     )
                 self._sizes[id(node)] = known
                 self._total += 1
