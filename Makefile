@@ -24,7 +24,8 @@ lint: $(STAMP)
 test: lint
 	$(BIN)/python -m pytest
 
-# the tests a developer runs often (about 2 minutes): everything not marked slow
+# the tests a developer runs often: everything not marked slow (281 tests, 50 s on the
+# 2-core development machine when quiet)
 test-fast: $(STAMP)
 	$(BIN)/python -m pytest -m "not slow"
 
