@@ -21,6 +21,7 @@ worker processes (:class:`ParallelEvaluator`).
 
 from __future__ import annotations
 
+import logging
 import multiprocessing
 import os
 import signal
@@ -37,14 +38,34 @@ from scipy.optimize import BFGS, Bounds, NonlinearConstraint, OptimizeResult, mi
 from sotseq.baseline import sequential_baseline
 from sotseq.constraints import Constraint, evaluate_constraints
 from sotseq.errors import SotseqError
+from sotseq.interrupts import die_with_parent
 from sotseq.mission import GAIN_PARAMETERS, Mission
 from sotseq.schedule import Schedule, from_relative, to_relative
 from sotseq.simulator import MERGE_TOLERANCE, SimulationResult, get_simulator
 
+_LOG = logging.getLogger(__name__)
+
 TIMINGS = ("relative", "absolute")
 METHODS = ("search", "slsqp", "trust-constr")
-#: Constraints replaced by bounds (14)–(15) in the relative parameterization.
+#: Constraints replaced by bounds (14)–(15) in the relative parameterization, as in the
+#: paper: tI ≥ 0 and (8a) by name prefix, (6a) begin-begin and (6d) end-begin relations
+#: by type (eq. (12) puts tI after those predecessors whenever dtI ≥ 0).
 _IMPLIED_BY_BOUNDS = ("entry_after_start:", "removal_after_entry:")
+_RELATIONS_IMPLIED_BY_BOUNDS = ("begin-begin", "end-begin")
+
+
+def _implied_by_bounds(name: str) -> bool:
+    """Whether constraint ``name`` always holds under relative timing (bounds 14–15)."""
+    if name.startswith(_IMPLIED_BY_BOUNDS):
+        return True
+    parts = name.split(" ")
+    return (
+        name.startswith("relation:")
+        and len(parts) == 3
+        and (parts[1] in _RELATIONS_IMPLIED_BY_BOUNDS)
+    )
+
+
 #: Smallest dtF, the strict inequality (15) as a bound [s].
 MIN_DURATION = 1e-2
 #: Bounds of the gains [1/s] and of β.
@@ -254,8 +275,16 @@ class Problem:
         return values
 
     def holds_finer(self, x: np.ndarray) -> bool:
-        """Whether x holds at dt/5 with the problem's first margins (the preview)."""
-        return not np.any(self.fine_values(x) + self.base_margins > FEASIBILITY)
+        """Whether x holds at dt/5 with the problem's first margins (the preview).
+
+        A preview whose simulation raises does not hold (the cause is logged).
+        """
+        try:
+            fine = self.fine_values(x)
+        except TRIAL_ERRORS as exc:
+            _log_failed_trial("the dt/5 preview of a trial", exc)
+            return False
+        return not np.any(fine + self.base_margins > FEASIBILITY)
 
     def values(self, constraints: list[Constraint]) -> np.ndarray:
         """value/scale of each of the problem's constraints (no margin), by name."""
@@ -306,11 +335,7 @@ def _raw_values(
     if refinement != 1:  # the same period in time
         collisions = _SampledCollisions(collisions.model, collisions.stride * refinement)
     cons = evaluate_constraints(problem.mission, result, collisions)
-    return [
-        c
-        for c in cons
-        if not (problem.timing == "relative" and c.name.startswith(_IMPLIED_BY_BOUNDS))
-    ]
+    return [c for c in cons if not (problem.timing == "relative" and _implied_by_bounds(c.name))]
 
 
 class _SampledCollisions:
@@ -348,11 +373,61 @@ def _step_sensitive(c: Constraint) -> bool:
     )
 
 
+#: Scaled value of every constraint of a trial whose simulation raised (infeasible).
+FAILED_TRIAL = 1e6
+#: What a trial may raise without stopping the optimization (it counts as infeasible).
+TRIAL_ERRORS = (
+    SotseqError,
+    ValueError,
+    RuntimeError,
+    TypeError,
+    ArithmeticError,
+    np.linalg.LinAlgError,
+)
+
+
+def _failed_run(mission: Mission, sched: Schedule, dt: float) -> SimulationResult:
+    """A one-point stand-in for the run of a trial that raised (nothing moved)."""
+    n, nh = len(mission.tasks), sum(o.hinge is not None for o in mission.objects)
+    poses = np.array([o.pose.homogeneous for o in mission.objects]).reshape(1, -1, 4, 4)
+    return SimulationResult(
+        t=np.zeros(1),
+        q=mission.q0[None].copy(),
+        qd=np.zeros((1, mission.robot.nv)),
+        errors=np.full((1, n), np.nan),
+        active=np.zeros((1, n), dtype=bool),
+        regulation=np.full(n, np.nan),
+        entry_index=np.zeros(n, dtype=int),
+        removal_index=np.zeros(n, dtype=int),
+        object_poses=poses,
+        hinge_angles=np.zeros((1, nh)),
+        grasp_gap=np.zeros((1, nh)),
+        schedule=sched,
+        dt=dt,
+    )
+
+
+def _log_failed_trial(what: str, exc: BaseException) -> None:
+    first = (str(exc).strip().splitlines() or [""])[0]
+    _LOG.warning("%s failed and counts as infeasible: %s: %s", what, type(exc).__name__, first)
+
+
 def _simulate_and_scale(problem: Problem, x: np.ndarray) -> Evaluation:
+    """Simulate x and scale its constraints; a trial that raises is infeasible.
+
+    The cause is logged (logger ``sotseq.optimize``) and every constraint gets
+    :data:`FAILED_TRIAL`, so that a solver moves away from it; the optimization goes on.
+    """
     sched = problem.schedule(x)
     t0 = time.perf_counter()
-    result = get_simulator(problem.simulator)(problem.mission, sched, problem.dt)
-    cons = _raw_values(problem, result)
+    try:
+        result = get_simulator(problem.simulator)(problem.mission, sched, problem.dt)
+        cons = _raw_values(problem, result)
+    except TRIAL_ERRORS as exc:
+        problem.simulation_time += time.perf_counter() - t0
+        _log_failed_trial("a trial schedule", exc)
+        g = np.full(problem.scale.size, FAILED_TRIAL)
+        return Evaluation(x, sched, _failed_run(problem.mission, sched, problem.dt), [], g)
     problem.simulation_time += time.perf_counter() - t0
     values = np.array([c.value for c in cons])
     g = values / problem.scale + problem.margins
@@ -621,7 +696,10 @@ def _unit(n: int, k: int) -> np.ndarray:
 
 
 def _ignore_sigint() -> None:
+    """Worker initializer: the parent alone handles SIGINT/SIGTERM; a worker dies with it."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    die_with_parent()
 
 
 # ---------------------------------------------------------------------------------------
@@ -1060,7 +1138,11 @@ def _check_step(
         when none does (the margins are then not grown).
     """
     coarse = problem.evaluate(x).g - problem.margins
-    fine = problem.fine_values(x)
+    try:
+        fine = problem.fine_values(x)
+    except TRIAL_ERRORS as exc:  # x does not hold at dt/5; nothing to learn for the margins
+        _log_failed_trial("the dt/5 preview of a trial", exc)
+        return False, None
     failed = fine + problem.base_margins > FEASIBILITY
     if not np.any(failed):
         return True, None

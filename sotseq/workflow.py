@@ -13,13 +13,14 @@ from typing import Any
 
 import numpy as np
 
-from sotseq._io import write_json
+from sotseq._io import staged_folder, write_json
 from sotseq.baseline import sequential_baseline
 from sotseq.bound import lower_bound
 from sotseq.constraints import evaluate_constraints
 from sotseq.dynamics import dynamics_record
-from sotseq.errors import SotseqError
+from sotseq.errors import SotseqError, library_errors
 from sotseq.fast.collisions import FastCollisionModel
+from sotseq.interrupts import Stopped, current
 from sotseq.mission import Mission
 from sotseq.optimize import (
     FEASIBILITY,
@@ -45,6 +46,20 @@ GRADIENTS = ("exact", "fd")
 REFINEMENTS = 2
 #: Camera of the demo's replays: behind Talos's right shoulder, looking into the fridge.
 FRIDGE_CAMERA: Camera = ([-0.6, -1.7, 1.9], [0.55, 0.0, 1.0])
+#: Announced on the first signal after the search has ended.
+_FINISHING = "the search is over; finishing the dt/5 verification, then writing the result"
+
+
+def _verification_skipped(dt: float, factor: int = 5) -> dict[str, Any]:
+    """The verification record of a result whose dt/5 check a signal stopped."""
+    return {
+        "dt": dt / factor,
+        "factor": factor,
+        "passed": False,
+        "interrupted": True,
+        "violated": [],
+        "constraints": [],
+    }
 
 
 @dataclass
@@ -116,6 +131,7 @@ def optimize_mission(
     progress: Callable[[IterationRecord], None] | None = _print_progress,
     log: Callable[[str], None] = print,
     camera: Camera | None = None,
+    extra_files: Callable[[Path, Result], None] | None = None,
 ) -> Outcome:
     """Baseline, optimization, verification at dt/5, and every output file in ``out``.
 
@@ -126,6 +142,15 @@ def optimize_mission(
     and silenced by its quiet mode. ``polish`` (with the search): SLSQP with the
     ``gradient`` method from the search's verified result, kept only if it verifies at
     dt/5 (:func:`_polish`).
+    ``extra_files(folder, result)`` writes more files with
+    the run's (the demo's replay.html).
+
+    Signals (SIGINT, SIGTERM; see :mod:`sotseq.interrupts`): during the search, the
+    search stops at its next simulation and keeps its best feasible point; after it, the
+    first signal lets the dt/5 verification finish, a second one skips it (the result is
+    then written as not verified, exit status 3). The files of ``out`` are written in a
+    temporary folder and moved in together, signals deferred: ``out`` holds the old set
+    or the whole new one, never a part.
 
     Raises:
         SotseqError: Bad options (unknown gradient, timing, simulator...).
@@ -136,17 +161,23 @@ def optimize_mission(
         raise SotseqError("--max-iter and --starts must be >= 1")
     t0 = time.perf_counter()
     out = Path(out)
-    if baseline is None:
-        baseline = baseline_with_progress(mission, simulator=simulator)
-    with progress_bar(None, "baseline run and constraints"):
+    guard = current()
+    with library_errors("the sequential baseline"):
+        if baseline is None:
+            baseline = baseline_with_progress(mission, simulator=simulator)
+    with library_errors("the baseline's run"), progress_bar(None, "baseline run and constraints"):
         base_run = get_simulator(simulator)(mission, baseline)
         collisions = FastCollisionModel(mission)  # exact values, few coal queries
         base_cons = evaluate_constraints(mission, base_run, collisions)
     base_bad = [c.name for c in base_cons if not c.holds]
     if baseline_out is not None:
-        with progress_bar(None, "writing the baseline's files"):
+        with (
+            progress_bar(None, "writing the baseline's files"),
+            guard.deferred(),
+            staged_folder(baseline_out) as stage,
+        ):
             write_run(
-                baseline_out,
+                stage,
                 mission,
                 base_run,
                 base_cons,
@@ -183,8 +214,15 @@ def optimize_mission(
 
     def checked(r: Result) -> dict[str, Any]:
         t = time.perf_counter()
-        with progress_bar(None, "verification at dt/5"):
-            out = verify(mission, r.schedule, problem.dt, coarse=r.evaluation.result)
+        try:
+            with (
+                library_errors("the dt/5 verification"),
+                progress_bar(None, "verification at dt/5"),
+            ):
+                out = verify(mission, r.schedule, problem.dt, coarse=r.evaluation.result)
+        except Stopped:
+            log("the dt/5 verification was stopped: the result is written as not verified")
+            out = _verification_skipped(problem.dt)
         timed["verify"] += time.perf_counter() - t
         return out
 
@@ -197,6 +235,8 @@ def optimize_mission(
         if progress is not None and (progress is not _print_progress or mode == "plain"):
             progress(rec)
 
+    guard.finish_soon(_FINISHING)  # after the search: finish verifying, then write
+    polish_record: dict[str, Any] = {"tried": False}
     try:
         result = solve(
             problem,
@@ -212,7 +252,12 @@ def optimize_mission(
         check = checked(result)
         iterations = result.nit
         for round_ in range(REFINEMENTS):
-            if check["passed"] or not result.feasible or result.status == "interrupted":
+            if (
+                check["passed"]
+                or not result.feasible
+                or result.status == "interrupted"
+                or guard.stop_requested
+            ):
                 break
             # tighten the constraints that the finer step broke by how much it moved them,
             # and the active ones it moved towards their bound by that much (an SQP
@@ -262,12 +307,22 @@ def optimize_mission(
                 result, last_method = previous, previous_method
                 break
             check = checked(result)
-        polish_record: dict[str, Any] = {"tried": False}
-        if polish and method == "search" and check["passed"] and result.status != "interrupted":
+        if (
+            polish
+            and method == "search"
+            and check["passed"]
+            and result.status != "interrupted"
+            and not guard.stop_requested
+        ):
             result, check, polish_record = _polish(
                 problem, result, check, grad, checked, progress, log, timed
             )
             iterations += int(polish_record.get("iterations", 0))
+    except Stopped:  # a second signal between two verifications: keep what was found
+        if "result" not in locals():
+            raise
+        log("stopped: the result of the search is written as not verified")
+        check = _verification_skipped(problem.dt)
     finally:
         grad.close()
         bars.close()
@@ -306,22 +361,54 @@ def optimize_mission(
         "status": result.status,
         "feasible": result.feasible,
         "verified": bool(check["passed"]),
-        "interrupted": result.status == "interrupted" or bool(polish_record.get("interrupted")),
+        "interrupted": result.status == "interrupted"
+        or bool(polish_record.get("interrupted"))
+        or guard.stop_requested,
+        "verification_interrupted": bool(check.get("interrupted", False)),
         "lower_bound": bound_record["lower_bound"],
         "gap": bound_record["gap"],
         "binding": binding,
         "binding_wall_time": timed["binding"],
     }
     dyn = run_dynamics(mission, run)
-    record = dynamics_record(mission, run, *dyn)
+    dyn_record = dynamics_record(mission, run, *dyn)
     summary.update(
-        {k: record[k] for k in ("max_acceleration", "max_acceleration_joint", "torque_ratio")}
+        {k: dyn_record[k] for k in ("max_acceleration", "max_acceleration_joint", "torque_ratio")}
     )
-    summary["torque_ratio_joint"] = record["torque_ratio_joint"]
+    summary["torque_ratio_joint"] = dyn_record["torque_ratio_joint"]
+    guard.defer()  # the result is final: write it whole
+    record = {
+        "mission": mission.name,
+        "status": result.status,
+        "message": result.message,
+        "success": result.success,
+        "feasible": result.feasible,
+        "method": method,
+        "gradient": gradient,
+        "fd_scheme": fd_scheme,
+        "timing": timing,
+        "simulator": simulator,
+        "margin": margin,
+        "wall_time": timed["solve"],
+        "verification_wall_time": timed["verify"],
+        "simulation_time_main_process": result.simulation_time,
+        "gradient_time": timed["gradient"],
+        "iterations": iterations,
+        "simulations": result.nfev,
+        "baseline_duration": baseline.duration,
+        "optimized_duration": result.schedule.duration,
+        "ratio": ratio,
+        "variables": problem.variable_names,
+        "x": result.x.tolist(),
+        "constraints": problem.constraint_names,
+        "starts": result.starts,
+        "history": [vars(h) for h in result.history],
+        "total_wall_time": time.perf_counter() - t0,
+    }
     t_write = time.perf_counter()
-    with progress_bar(None, "writing files"):
+    with progress_bar(None, "writing files"), staged_folder(out) as stage:
         write_run(
-            out,
+            stage,
             mission,
             run,
             all_cons,
@@ -342,37 +429,10 @@ def optimize_mission(
             camera=camera,
             dynamics=dyn,
         )
-    write_json(
-        out / "optimization.json",
-        {
-            "mission": mission.name,
-            "status": result.status,
-            "message": result.message,
-            "success": result.success,
-            "feasible": result.feasible,
-            "method": method,
-            "gradient": gradient,
-            "fd_scheme": fd_scheme,
-            "timing": timing,
-            "simulator": simulator,
-            "margin": margin,
-            "wall_time": timed["solve"],
-            "verification_wall_time": timed["verify"],
-            "simulation_time_main_process": result.simulation_time,
-            "gradient_time": timed["gradient"],
-            "iterations": iterations,
-            "simulations": result.nfev,
-            "baseline_duration": baseline.duration,
-            "optimized_duration": result.schedule.duration,
-            "ratio": ratio,
-            "variables": problem.variable_names,
-            "x": result.x.tolist(),
-            "constraints": problem.constraint_names,
-            "starts": result.starts,
-            "history": [vars(h) for h in result.history],
-            "total_wall_time": time.perf_counter() - t0,
-        },
-    )
+        write_json(stage / "optimization.json", record)
+        if extra_files is not None:
+            extra_files(stage, result)
+    guard.resume()
     polish_time = float(polish_record.get("wall_time", 0.0))
     polish_solve = float(polish_record.get("solve_wall_time", 0.0))
     log(
@@ -553,6 +613,17 @@ def run_demo(
         f"mission '{mission.name}': {len(mission.tasks)} tasks, {len(mission.relations)} "
         f"relations, {mission.robot.nv} DOF"
     )
+
+    def replay(folder: Path, result: Result) -> None:
+        with progress_bar(None, "writing replay.html"):
+            write_replay_html(
+                folder / "replay.html",
+                mission,
+                result.evaluation.result,
+                title=f"{mission.name}: optimized, {result.schedule.duration:.1f} s",
+                camera=FRIDGE_CAMERA,
+            )
+
     outcome = optimize_mission(
         mission,
         out,
@@ -560,14 +631,7 @@ def run_demo(
         workers=workers,
         baseline_out=out / "baseline",
         camera=FRIDGE_CAMERA,
+        extra_files=replay,
     )
-    with progress_bar(None, "writing replay.html"):
-        write_replay_html(
-            out / "replay.html",
-            mission,
-            outcome.result.evaluation.result,
-            title=f"{mission.name}: optimized, {outcome.result.schedule.duration:.1f} s",
-            camera=FRIDGE_CAMERA,
-        )
     outcome.summary["demo_wall_time"] = time.perf_counter() - t0
     return outcome

@@ -18,6 +18,8 @@ from sotseq.fast.collisions import COAL_ABSOLUTE_ERROR, COAL_RELATIVE_ERROR, Fas
 from sotseq.mission import Mission, mission_from_dict
 from sotseq.simulator import SimulationResult, simulate
 
+pytestmark = pytest.mark.slow  # compiled kernels, Talos, optimizations
+
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 TOL = 1e-12
 
@@ -119,7 +121,6 @@ def test_two_hands_matches_brute_force(two_hands) -> None:
     assert fast.task_reductions(result) == values
     stats = fast.stats
     assert stats.points == result.t.size and stats.pairs == 8
-    assert stats.exact_calls < 0.1 * stats.points * stats.pairs
     assert stats.exact_calls < 0.01 * stats.points * stats.pairs  # 50 of 17,080 when written
 
 

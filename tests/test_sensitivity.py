@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -12,8 +14,11 @@ from sotseq.mission import load_mission, mission_from_dict
 from sotseq.optimize import build_problem, solve
 from sotseq.sensitivity import ExactGradient, state_sensitivity
 
-TWO_HANDS = "examples/talos_two_hands.yaml"
-FRIDGE = "sotseq/scenes/fridge/mission.yaml"
+pytestmark = pytest.mark.slow  # compiled kernels, Talos, optimizations
+
+ROOT = Path(__file__).resolve().parents[1]
+TWO_HANDS = ROOT / "examples" / "talos_two_hands.yaml"
+FRIDGE = ROOT / "sotseq" / "scenes" / "fridge" / "mission.yaml"
 FRAMES = {
     "talos": ["gripper_left_base_link", "gripper_right_base_link", "rgbd_link", "torso_2_link"],
     "panda": ["panda_hand_tcp", "panda_leftfinger", "panda_rightfinger", "panda_link4"],
@@ -230,12 +235,15 @@ def test_slsqp_with_exact_gradients_beats_the_baseline():
     assert result.schedule.duration < 0.6 * problem.x0[problem.end_index]
 
 
-def _assert_matches_central_differences(problem, x, J, steps, floor=1e-6):
-    """Every entry of J agrees to 1e-4 with central differences at one of ``steps``.
+def _assert_matches_central_differences(problem, x, J, steps, floor=1e-6, rough_share=0.01):
+    """Every entry of J agrees to 1e-4 with the central differences at *every* step size.
 
     Relative to the entry, or to its row's largest derivative, at least ``floor`` (rows
     whose derivative is zero: round-off of the differences is not an error). At a bound
-    (an entry at t = 0) the difference is one-sided.
+    (an entry at t = 0) the difference is one-sided. Below a step the constraints are
+    rough, so where the differences of two step sizes disagree with each other by more
+    than the tolerance they are no reference: such an entry need only agree with one of
+    them, and at most ``rough_share`` of the entries may be such.
     """
 
     def values(z):
@@ -243,26 +251,27 @@ def _assert_matches_central_differences(problem, x, J, steps, floor=1e-6):
 
     v0 = values(x)
     row_scale = np.maximum(np.abs(J).max(axis=1), floor)
-    best = np.full(J.shape, np.inf)
-    for h in steps:  # several step sizes: below a step the objective is rough
+    fds = np.empty((len(steps), *J.shape))
+    for i, h in enumerate(steps):
         for k, name in enumerate(problem.variable_names):
-            if np.all(best[:, k] <= 1e-4):
-                continue  # an earlier step size already agrees
             step = h * max(1.0, abs(x[k])) if name.startswith(("lambda", "beta")) else h
             e = np.zeros_like(x)
             e[k] = step
             if x[k] - step < problem.lower[k]:
-                fd = (values(x + e) - v0) / step
+                fds[i, :, k] = (values(x + e) - v0) / step
             else:
-                fd = (values(x + e) - values(x - e)) / (2 * step)
-            err = np.abs(fd - J[:, k]) / np.maximum(np.abs(fd), row_scale)
-            best[:, k] = np.minimum(best[:, k], err)
-    worst = np.unravel_index(np.argmax(best), best.shape)
-    assert best.max() <= 1e-4, (
+                fds[i, :, k] = (values(x + e) - values(x - e)) / (2 * step)
+    scale = np.maximum(np.abs(fds).max(axis=0), row_scale[:, None])
+    err = np.abs(fds - J[None]) / scale  # per step size
+    rough = (fds.max(axis=0) - fds.min(axis=0)) / scale > 1e-4  # the steps disagree
+    bad = np.where(rough, err.min(axis=0), err.max(axis=0))
+    worst = np.unravel_index(np.argmax(bad), bad.shape)
+    assert bad.max() <= 1e-4, (
         problem.constraint_names[worst[0]],
         problem.variable_names[worst[1]],
-        best.max(),
+        bad.max(),
     )
+    assert rough.mean() <= rough_share, f"{rough.sum()} of {rough.size} entries are rough"
 
 
 def _carry_mission(can_grasp="close_right.regulated"):
@@ -403,11 +412,9 @@ def test_grasps_while_the_hand_moves_match_central_differences(can_grasp):
     _assert_matches_central_differences(problem, x, J, (1e-6, 1e-5))
 
 
-def _every_task_point():
+def _every_task_point(every_task_mission):
     """The fast simulator's every-task mission at a point where no events meet."""
-    from test_fast_simulator import _all_tasks
-
-    mission, sched = _all_tasks()
+    mission, sched = every_task_mission
     problem = build_problem(mission, start=sched)
     x = problem.x0.copy()
     for k, name in enumerate(problem.variable_names):  # no two events, no grid point, meet
@@ -423,12 +430,12 @@ def _every_task_point():
     return problem, x
 
 
-def test_releases_and_gazes_at_moving_frames_match_central_differences():
+def test_releases_and_gazes_at_moving_frames_match_central_differences(every_task_mission):
     """The fast simulator's every-task mission: a door grasped, turned and released (its
     handle then a still target whose pose depends on the run), a marker carried by the
     torso between two events, a gaze at the carried can, grasps at entries, regulations
     and removals."""
-    problem, x = _every_task_point()
+    problem, x = _every_task_point(every_task_mission)
     mission = problem.mission
     run = problem.evaluate(x).result
     door = [o.name for o in mission.objects].index("door")
@@ -442,10 +449,10 @@ def test_releases_and_gazes_at_moving_frames_match_central_differences():
     _assert_matches_central_differences(problem, x, J, (1e-6, 1e-5, 1e-7))
 
 
-def test_a_release_on_a_grid_point_has_the_derivative_towards_later_times():
+def test_a_release_on_a_grid_point_has_the_derivative_towards_later_times(every_task_mission):
     """The door's release at turn_door's removal, moved onto a grid point: a kink. The
     sub-step that opens when the removal is later still holds the door."""
-    problem, x = _every_task_point()
+    problem, x = _every_task_point(every_task_mission)
     turn = problem.mission.task_names.index("turn_door")
     k = problem.variable_names.index("dtF:turn_door")
     run = problem.evaluate(x).result
