@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import yaml
-from test_fast_simulator import _all_tasks, _schedule, assert_same_run
+from test_fast_simulator import _schedule, assert_same_run
 from test_sensitivity import (
     TWO_HANDS,
     _assert_matches_central_differences,
@@ -125,8 +125,8 @@ def test_fast_matches_the_reference_with_transitions(tau):
     assert steps < (0.2 if tau > 0.1 else 0.8) * hard_steps
 
 
-def test_fast_matches_the_reference_on_every_task_type_with_transitions():
-    mission, schedule = _all_tasks()
+def test_fast_matches_the_reference_on_every_task_type_with_transitions(every_task_mission):
+    mission, schedule = every_task_mission
     mission = mission.with_transition(0.25)
     assert_same_run(simulate(mission, schedule), simulate_fast(mission, schedule))
 
@@ -197,9 +197,11 @@ def test_exact_jacobian_with_transitions_matches_central_differences(smooth_two_
     _assert_matches_central_differences(problem, x, J, (1e-5, 1e-6), floor=1e-12)
 
 
-def test_exact_jacobian_with_transitions_and_objects_matches_central_differences():
+def test_exact_jacobian_with_transitions_and_objects_matches_central_differences(
+    every_task_mission,
+):
     """Grasps, a hinged door, releases and a gaze at a carried can, every task ramping."""
-    problem, x = _every_task_point()
+    problem, x = _every_task_point(every_task_mission)
     problem = build_problem(
         problem.mission.with_transition(0.2), start=problem.evaluate(x).schedule
     )
