@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import copy
 import os
-from pathlib import Path
 
 import numpy as np
 import pytest
+from support import LEGS, ROOT, schedule_of
 
 from sotseq.browser import find_chromium
 from sotseq.mission import Mission, mission_from_dict
@@ -129,23 +129,9 @@ def ur5_joints_mission() -> dict:
     return copy.deepcopy(UR5_TWO_JOINTS)
 
 
-ROOT = Path(__file__).resolve().parents[1]
-LEGS = [f"leg_{side}_{i}_joint" for side in ("left", "right") for i in range(1, 7)]
 #: The example mission and the fridge, by absolute path (never relative to the cwd).
 TWO_HANDS_PATH = ROOT / "examples" / "talos_two_hands.yaml"
 FRIDGE_PATH = ROOT / "sotseq" / "scenes" / "fridge" / "mission.yaml"
-
-
-def schedule_of(mission: Mission, times: dict[str, tuple[float, float]], end: float) -> Schedule:
-    """A schedule with the mission's gains and the given (entry, removal) per task."""
-    return Schedule(
-        np.array([times[t.name][0] for t in mission.tasks], dtype=float),
-        np.array([times[t.name][1] for t in mission.tasks], dtype=float),
-        np.array([t.gain.lambda_i for t in mission.tasks]),
-        np.array([t.gain.lambda_f for t in mission.tasks]),
-        np.array([t.gain.beta for t in mission.tasks]),
-        end,
-    )
 
 
 def _every_task() -> tuple[Mission, Schedule]:

@@ -6,8 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 import pytest
-from test_optimize import joint_task, mission
-from test_sensitivity import _carry_mission, _pose_mission
+from support import _carry_mission, _pose_mission, joint_task, mission
 
 from sotseq.baseline import sequential_baseline
 from sotseq.bound import _Kinematics, keeps_order, lower_bound

@@ -14,6 +14,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 import yaml
+from support import mission_dict
 
 from sotseq.cli import EXIT_BAD_INPUT, EXIT_OK, main
 
@@ -27,54 +28,6 @@ OUTPUTS = {
     "report.html",
     "dynamics.png",
 }
-GRIP_TARGET, REACH_TARGET = -0.5, [0.2, 0.5, 0.85]
-
-
-def mission_dict(with_schedule: bool = True) -> dict:
-    tasks = [
-        {
-            "name": "grip",
-            "type": "joints",
-            "joints": ["gripper_left_joint"],
-            "target": [GRIP_TARGET],
-            "tolerance": 0.01,
-            "gain": {"lambda_i": 2.0, "lambda_f": 4.0, "beta": 5.0},
-            "schedule": {"entry": 0.0, "removal": 1.4},
-        },
-        {
-            "name": "reach",
-            "type": "position",
-            "frame": "gripper_left_base_link",
-            "target": {"position": REACH_TARGET},
-            "tolerance": 0.005,
-            "gain": {"lambda_i": 2.5, "lambda_f": 4.0, "beta": 20.0},
-            "schedule": {"entry": 0.3, "removal": 1.6},
-        },
-    ]
-    if not with_schedule:
-        for t in tasks:
-            del t["schedule"]
-    return {
-        "name": "cli-test",
-        "robot": {
-            "model": "talos",
-            "locked_joints": LEGS,
-            "initial": {"arm_left_4_joint": -0.6, "arm_right_4_joint": -0.6},
-        },
-        "dt": 0.01,
-        "objects": [
-            {
-                "name": "table",
-                "shape": {"box": [0.6, 1.2, 0.05]},
-                "pose": {"position": [0.65, 0, 0.6]},
-            }
-        ],
-        "tasks": tasks,
-        "relations": [{"before": "grip", "after": "reach", "type": "begin-begin"}],
-        "constraints": {
-            "collisions": [{"robot": ["arm_left_7_link"], "object": "table", "margin": 0.01}]
-        },
-    }
 
 
 def write_mission(folder: Path, data, name: str = "mission.yaml") -> Path:

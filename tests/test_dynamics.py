@@ -9,7 +9,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 import yaml
-from test_sensitivity import _assert_matches_central_differences, _carry_dict
+from support import _assert_matches_central_differences, _carry_dict
 
 from sotseq.cli import EXIT_BAD_INPUT, main
 from sotseq.constraints import evaluate_constraints

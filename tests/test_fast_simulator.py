@@ -9,6 +9,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 from numba import njit
+from support import assert_same_run, schedule_of
 
 from sotseq.baseline import sequential_baseline
 from sotseq.errors import SotseqError
@@ -18,25 +19,13 @@ from sotseq.fast.simulator import FastModel, fast_model, simulate_fast
 from sotseq.fast.tasks import jlog3_t, log3_t
 from sotseq.mission import Mission, load_mission, mission_from_dict
 from sotseq.schedule import Schedule
-from sotseq.simulator import SimulationResult, simulate
+from sotseq.simulator import simulate
 from sotseq.stack import hierarchical_solve
 
 pytestmark = pytest.mark.slow  # compiled kernels, Talos, optimizations
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "talos_two_hands.yaml"
-TOL = 1e-8
 LEGS = [f"leg_{side}_{i}_joint" for side in ("left", "right") for i in range(1, 7)]
-
-
-def _schedule(mission: Mission, times: dict[str, tuple[float, float]], end: float) -> Schedule:
-    return Schedule(
-        np.array([times[t.name][0] for t in mission.tasks], dtype=float),
-        np.array([times[t.name][1] for t in mission.tasks], dtype=float),
-        np.array([t.gain.lambda_i for t in mission.tasks]),
-        np.array([t.gain.lambda_f for t in mission.tasks]),
-        np.array([t.gain.beta for t in mission.tasks]),
-        end,
-    )
 
 
 @cache
@@ -72,27 +61,7 @@ def _panda() -> tuple[Mission, Schedule]:
     }
     mission = mission_from_dict(data)
     times = {"fingers": (0.0, 1.0), "pose": (0.3, 3.0), "posture": (0.0, 3.0)}
-    return mission, _schedule(mission, times, 3.0)
-
-
-def assert_same_run(ref: SimulationResult, fast: SimulationResult) -> None:
-    """The fast run is the reference run: same grid, q to 1e-8 at every point, etc."""
-    np.testing.assert_array_equal(fast.t, ref.t)
-    np.testing.assert_array_equal(fast.entry_index, ref.entry_index)
-    np.testing.assert_array_equal(fast.removal_index, ref.removal_index)
-    np.testing.assert_array_equal(fast.active, ref.active)
-    np.testing.assert_allclose(fast.q, ref.q, rtol=0, atol=TOL)
-    np.testing.assert_allclose(fast.qd, ref.qd, rtol=0, atol=10 * TOL)
-    np.testing.assert_allclose(fast.errors, ref.errors, rtol=0, atol=TOL)
-    np.testing.assert_array_equal(np.isnan(fast.regulation), np.isnan(ref.regulation))
-    np.testing.assert_allclose(fast.regulation, ref.regulation, rtol=0, atol=TOL)
-    assert fast.object_poses.shape == ref.object_poses.shape
-    np.testing.assert_allclose(fast.object_poses, ref.object_poses, rtol=0, atol=TOL)
-    assert fast.hinge_angles.shape == ref.hinge_angles.shape
-    np.testing.assert_allclose(fast.hinge_angles, ref.hinge_angles, rtol=0, atol=TOL)
-    np.testing.assert_allclose(fast.grasp_gap, ref.grasp_gap, rtol=0, atol=TOL)
-    assert fast.dt == ref.dt
-    assert fast.schedule is ref.schedule
+    return mission, schedule_of(mission, times, 3.0)
 
 
 def test_two_hands_sequential_baseline() -> None:
@@ -112,7 +81,7 @@ def test_two_hands_overlapping_schedule() -> None:
         "reach_right": (0.3049, 2.6012),
         "look_ahead": (0.0, 3.4551),
     }
-    schedule = _schedule(mission, times, 3.7)
+    schedule = schedule_of(mission, times, 3.7)
     ref = simulate(mission, schedule, dt=0.01)
     fast = simulate_fast(mission, schedule, dt=0.01)
     assert_same_run(ref, fast)

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from support import joint_task, mission
 
 from sotseq.errors import SotseqError
-from sotseq.mission import mission_from_dict
 from sotseq.optimize import (
     FEASIBILITY,
     FiniteDifferences,
@@ -18,31 +18,6 @@ from sotseq.simulator import simulate
 from sotseq.workflow import optimize_mission
 
 pytestmark = pytest.mark.slow  # compiled kernels, Talos, optimizations
-
-
-def joint_task(name: str, joint: str, target: float) -> dict:
-    return {
-        "name": name,
-        "type": "joints",
-        "joints": [joint],
-        "target": [target],
-        "tolerance": 0.01,
-        "gain": {"lambda_i": 1.0, "lambda_f": 2.0, "beta": 5.0},
-    }
-
-
-def mission(relations=(), velocity=True, tasks=None, initial=None):
-    return mission_from_dict(
-        {
-            "name": "ur5-joints",
-            "robot": {"model": "ur5", **({"initial": initial} if initial else {})},
-            "dt": 0.01,
-            "tasks": tasks
-            or [joint_task("a", "shoulder_pan_joint", 0.8), joint_task("b", "elbow_joint", 0.6)],
-            "relations": list(relations),
-            "constraints": {"joint_limits": True, "velocity_limits": velocity},
-        }
-    )
 
 
 def optimize(m, iterations=25, method="search", **kw):

@@ -10,7 +10,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 import yaml
-from test_cli import mission_dict
+from support import mission_dict
 
 from sotseq.constraints import evaluate_constraints
 from sotseq.fast.collisions import FastCollisionModel

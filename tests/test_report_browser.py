@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 import yaml
 from matplotlib.image import imread
-from test_cli import mission_dict
+from support import mission_dict
 
 from sotseq.browser import Chromium
 from sotseq.constraints import evaluate_constraints

@@ -7,101 +7,25 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 import pytest
-import yaml
+from support import (
+    FRAMES,
+    TWO_HANDS,
+    _assert_matches_central_differences,
+    _carry_mission,
+    _every_task_point,
+    _pose_mission,
+    _smooth_point,
+)
 
 from sotseq.fast.sensitivity import frame_hessian_column
-from sotseq.mission import load_mission, mission_from_dict
+from sotseq.mission import load_mission
 from sotseq.optimize import build_problem, solve
 from sotseq.sensitivity import ExactGradient, state_sensitivity
 
 pytestmark = pytest.mark.slow  # compiled kernels, Talos, optimizations
 
 ROOT = Path(__file__).resolve().parents[1]
-TWO_HANDS = ROOT / "examples" / "talos_two_hands.yaml"
 FRIDGE = ROOT / "sotseq" / "scenes" / "fridge" / "mission.yaml"
-FRAMES = {
-    "talos": ["gripper_left_base_link", "gripper_right_base_link", "rgbd_link", "torso_2_link"],
-    "panda": ["panda_hand_tcp", "panda_leftfinger", "panda_rightfinger", "panda_link4"],
-}
-
-
-def _pose_mission():
-    """Talos turning and placing both hands: pose, orientation, relative and gaze tasks."""
-    data = yaml.safe_load(open(TWO_HANDS))
-    data["name"] = "talos-poses"
-    data["tasks"] = [
-        {
-            "name": "place_left",
-            "type": "pose",
-            "frame": "gripper_left_base_link",
-            "target": {"position": [0.4, 0.3, 0.9], "rpy": [0.3, -0.4, 0.2]},
-            "tolerance": 0.01,
-            "gain": {"lambda_i": 0.5, "lambda_f": 3.0, "beta": 20.0},
-        },
-        {
-            "name": "turn_right",
-            "type": "orientation",
-            "frame": "gripper_right_base_link",
-            "target": {"rpy": [1.0, 0.2, -0.5]},
-            "tolerance": 0.01,
-            "gain": {"lambda_i": 0.6, "lambda_f": 2.0, "beta": 10.0},
-        },
-        data["tasks"][2],  # reach_right
-        {
-            "name": "over_table",  # a relative task: the left hand above a rotated box
-            "type": "pose",
-            "frame": "gripper_left_base_link",
-            "target": {"frame": "box", "offset": {"position": [0.0, 0.0, 0.25]}},
-            "tolerance": 0.01,
-            "gain": {"lambda_i": 0.4, "lambda_f": 2.0, "beta": 10.0},
-        },
-        {
-            "name": "hands_apart",  # relative to a robot frame, which moves
-            "type": "relative",
-            "frame": "gripper_left_base_link",
-            "reference": "gripper_right_base_link",
-            "target": {"position": [0.0, 0.45, 0.05], "rpy": [0.1, 0.0, -0.2]},
-            "tolerance": 0.01,
-            "optional": True,
-            "gain": {"lambda_i": 0.4, "lambda_f": 1.5, "beta": 10.0},
-        },
-        {
-            "name": "watch_box",  # a gaze at an object frame that does not move
-            "type": "gaze",
-            "frame": "rgbd_link",
-            "target": {"frame": "box"},
-            "tolerance": 0.02,
-            "optional": True,
-            "gain": {"lambda_i": 0.5, "lambda_f": 1.0, "beta": 2.0},
-        },
-    ]
-    data["objects"].append(
-        {
-            "name": "box",
-            "shape": {"box": [0.1, 0.1, 0.1]},
-            "pose": {"position": [0.45, 0.25, 0.8], "rpy": [0.2, -0.1, 0.6]},
-        }
-    )
-    data["relations"] = [
-        {"before": "turn_right", "after": "reach_right", "type": "regulated-begin"}
-    ]
-    data["constraints"]["collisions"] = data["constraints"]["collisions"][:1]
-    return mission_from_dict(data)
-
-
-def _smooth_point(problem):
-    """A schedule of ``problem`` where no two events meet (the effect is smooth)."""
-    x = problem.x0.copy()
-    for k, name in enumerate(problem.variable_names):
-        if name.startswith("dtI") and x[k] > 0:
-            x[k] += 0.0137 * (1 + k % 3)
-        elif name.startswith("dtF"):
-            x[k] -= 0.0071 * (1 + k % 2)
-        elif name == "t_end":
-            x[k] += 0.05
-        else:
-            x[k] *= 1 + 0.0037 * k  # gains: no left/right symmetry, no ties
-    return x
 
 
 @pytest.fixture(scope="module")
@@ -235,155 +159,6 @@ def test_slsqp_with_exact_gradients_beats_the_baseline():
     assert result.schedule.duration < 0.6 * problem.x0[problem.end_index]
 
 
-def _assert_matches_central_differences(problem, x, J, steps, floor=1e-6, rough_share=0.01):
-    """Every entry of J agrees to 1e-4 with the central differences at *every* step size.
-
-    Relative to the entry, or to its row's largest derivative, at least ``floor`` (rows
-    whose derivative is zero: round-off of the differences is not an error). At a bound
-    (an entry at t = 0) the difference is one-sided. Below a step the constraints are
-    rough, so where the differences of two step sizes disagree with each other by more
-    than the tolerance they are no reference: such an entry need only agree with one of
-    them, and at most ``rough_share`` of the entries may be such.
-    """
-
-    def values(z):
-        return np.array([c.value for c in problem.evaluate(z).constraints])
-
-    v0 = values(x)
-    row_scale = np.maximum(np.abs(J).max(axis=1), floor)
-    fds = np.empty((len(steps), *J.shape))
-    for i, h in enumerate(steps):
-        for k, name in enumerate(problem.variable_names):
-            step = h * max(1.0, abs(x[k])) if name.startswith(("lambda", "beta")) else h
-            e = np.zeros_like(x)
-            e[k] = step
-            if x[k] - step < problem.lower[k]:
-                fds[i, :, k] = (values(x + e) - v0) / step
-            else:
-                fds[i, :, k] = (values(x + e) - values(x - e)) / (2 * step)
-    scale = np.maximum(np.abs(fds).max(axis=0), row_scale[:, None])
-    err = np.abs(fds - J[None]) / scale  # per step size
-    rough = (fds.max(axis=0) - fds.min(axis=0)) / scale > 1e-4  # the steps disagree
-    bad = np.where(rough, err.min(axis=0), err.max(axis=0))
-    worst = np.unravel_index(np.argmax(bad), bad.shape)
-    assert bad.max() <= 1e-4, (
-        problem.constraint_names[worst[0]],
-        problem.variable_names[worst[1]],
-        bad.max(),
-    )
-    assert rough.mean() <= rough_share, f"{rough.sum()} of {rough.size} entries are rough"
-
-
-def _carry_mission(can_grasp="close_right.regulated"):
-    """Talos grasps a can and a door's handle while its hands still move, then lifts the can
-    (a pose task on its frame) and turns the door (a hinge task); the reaching tasks stay
-    in the stack after the grasps, relative to frames that now move with the hands.
-
-    ``can_grasp``: the event at which the right hand grasps the can.
-    """
-    return mission_from_dict(_carry_dict(can_grasp))
-
-
-def _carry_dict(can_grasp="close_right.regulated"):
-    """The mission of :func:`_carry_mission`, as a dictionary."""
-    g = {"lambda_i": 0.5, "lambda_f": 3.0, "beta": 20.0}
-    data = {
-        "name": "carry",
-        "robot": {
-            "model": "talos",
-            "locked_joints": [f"leg_{s}_{i}_joint" for s in ("left", "right") for i in range(1, 7)],
-            "initial": {
-                "arm_left_4_joint": -0.6,
-                "arm_right_4_joint": -0.6,
-                "gripper_right_joint": -0.6,
-            },
-        },
-        "dt": 0.01,
-        "objects": [
-            {
-                "name": "can",
-                "shape": {"cylinder": [0.03, 0.12]},
-                "pose": {"position": [0.3, -0.3, 0.85]},
-                "frames": {"grasp": {"position": [0.0, 0.0, 0.02]}},
-                "attach": {"frame": "gripper_right_base_link", "from": can_grasp},
-            },
-            {
-                "name": "door",
-                "shape": {"box": [0.02, 0.6, 0.8]},
-                "pose": {"position": [0.3, 0.5, 0.85]},
-                "hinge": {"axis": [0, 0, 1], "point": [0.3, 0.65, 0.85], "range": [-1.0, 1.0]},
-                "attach": {"frame": "gripper_left_base_link", "from": "reach_handle.regulated"},
-            },
-            {
-                "name": "handle",
-                "shape": {"capsule": [0.01, 0.1]},
-                "parent": "door",
-                "pose": {"position": [0.2, 0.42, 0.82], "rpy": [0.2, -0.5, 0.16]},
-            },
-        ],
-        "tasks": [
-            {
-                "name": "reach_can",
-                "type": "position",
-                "frame": "gripper_right_base_link",
-                "target": {"frame": "can.grasp"},
-                "gain": g,
-                "tolerance": 0.005,
-            },
-            {
-                "name": "close_right",
-                "type": "joints",
-                "joints": ["gripper_right_joint"],
-                "target": [0.0],
-                "gain": {"lambda_i": 3.0, "lambda_f": 6.0, "beta": 5.0},
-                "tolerance": 0.01,
-            },
-            {
-                "name": "lift_can",
-                "type": "pose",
-                "frame": "can",
-                "target": {"position": [0.3, -0.3, 0.95], "rpy": [0, 0, 0]},
-                "gain": g,
-                "tolerance": 0.005,
-            },
-            {
-                "name": "reach_handle",
-                "type": "relative",
-                "frame": "gripper_left_base_link",
-                "reference": "handle",
-                "gain": g,
-                "tolerance": 0.02,
-            },
-            {
-                "name": "turn_door",
-                "type": "hinge",
-                "object": "door",
-                "target": 0.25,
-                "gain": {"lambda_i": 1.0, "lambda_f": 2.0, "beta": 5.0},
-                "tolerance": 0.01,
-            },
-        ],
-        "relations": [
-            {"before": "reach_can", "after": "close_right", "type": "begin-begin"},
-            {"before": "close_right", "after": "lift_can", "type": "regulated-begin"},
-            {"before": "reach_handle", "after": "turn_door", "type": "regulated-begin"},
-        ],
-        "constraints": {
-            "joint_limits": True,
-            "velocity_limits": True,
-            "grasp_gap": 0.02,
-            "collisions": [
-                {
-                    "robot": ["arm_right_5_link", "arm_right_6_link", "arm_right_7_link"],
-                    "object": "door",
-                    "margin": 0.01,
-                }
-            ],
-        },
-    }
-    return data
-
-
 @pytest.mark.parametrize("can_grasp", ["close_right.regulated", "reach_can.regulated"])
 def test_grasps_while_the_hand_moves_match_central_differences(can_grasp):
     """The grasp offsets depend on q(tR), and tR moves with x (implicit function theorem).
@@ -410,24 +185,6 @@ def test_grasps_while_the_hand_moves_match_central_differences(can_grasp):
     assert np.ptp(run.hinge_angles[:, 0]) > 0.2  # the door turns
     J = ExactGradient(workers=1).raw(problem, x)
     _assert_matches_central_differences(problem, x, J, (1e-6, 1e-5))
-
-
-def _every_task_point(every_task_mission):
-    """The fast simulator's every-task mission at a point where no events meet."""
-    mission, sched = every_task_mission
-    problem = build_problem(mission, start=sched)
-    x = problem.x0.copy()
-    for k, name in enumerate(problem.variable_names):  # no two events, no grid point, meet
-        if name.startswith(("dtI", "dtF")) and x[k] > 0:
-            x[k] += 0.0123 * np.sqrt(k + 2)
-        elif name == "t_end":
-            x[k] += 0.05
-        elif not name.startswith(("dtI", "dtF")):
-            x[k] *= 1 + 0.0037 * k
-    for name, shift in (("dtI:open_right", 0.0173), ("dtI:posture", 0.0213)):
-        x[problem.variable_names.index(name)] += shift
-    x[problem.variable_names.index("dtI:reach_handle")] += 0.0317
-    return problem, x
 
 
 def test_releases_and_gazes_at_moving_frames_match_central_differences(every_task_mission):

@@ -5,12 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import yaml
-from test_fast_simulator import _schedule, assert_same_run
-from test_sensitivity import (
+from support import (
     TWO_HANDS,
     _assert_matches_central_differences,
     _every_task_point,
     _smooth_point,
+    assert_same_run,
+    schedule_of,
 )
 
 from sotseq.baseline import sequential_baseline
@@ -114,7 +115,7 @@ def test_mission_transition_default_per_task_and_validation(tmp_path):
 @pytest.mark.parametrize("tau", [0.3, 0.05])
 def test_fast_matches_the_reference_with_transitions(tau):
     mission = _two_hands(tau)
-    schedule = _schedule(mission, OVERLAP, 3.7)
+    schedule = schedule_of(mission, OVERLAP, 3.7)
     ref = simulate(mission, schedule, dt=0.01)
     fast = simulate_fast(mission, schedule, dt=0.01)
     assert_same_run(ref, fast)
@@ -133,7 +134,7 @@ def test_fast_matches_the_reference_on_every_task_type_with_transitions(every_ta
 
 def test_a_ramp_out_outlives_the_removal_and_the_velocity_is_continuous():
     mission = _two_hands(0.4)
-    schedule = _schedule(mission, OVERLAP, 3.7)
+    schedule = schedule_of(mission, OVERLAP, 3.7)
     run = simulate_fast(mission, schedule, dt=0.01)
     k = mission.task_index("reach_right")
     tF = schedule.removal[k]
