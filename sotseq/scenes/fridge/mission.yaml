@@ -25,6 +25,10 @@ robot:
   initial: {arm_right_1_joint: 0.3, arm_right_2_joint: -0.4, arm_right_4_joint: -1.0,
             gripper_right_joint: -0.05, gripper_left_joint: -0.05}
 dt: 0.005
+# Smooth task transitions (issue 13): every task ramps in over 0.3 s after its entry and
+# out over 0.3 s after its removal (the continuous inverse, docs/mission-format.md), so
+# the joint velocity never steps; `transition: 0` is the paper's hard switch.
+transition: 0.3
 
 objects:
   # -- fridge body: open at the front (x = 0.60), 0.40 deep, 0.46 wide, 0.60 high --------
@@ -221,11 +225,14 @@ constraints:
   joint_limits: true
   velocity_limits: true              # 100 % of the URDF velocity limits
   grasp_gap: 0.01                    # the right hand stays within 1 cm of the handle
-  # Dynamics (issue 13): with the paper's hard task switches every task entry steps the
-  # joint velocity, so the baseline itself reaches 368 rad/s² and 4.7x the URDF effort
-  # (docs/fridge.md); switched on once task transitions are smooth:
-  # acceleration_limits: 10.0          # [rad/s²], every free joint
-  # torque_limits: 0.8                 # 80 % of the URDF effort limits
+  # Dynamics (issue 13), possible with the smooth transitions above (with hard switches
+  # the baseline itself reaches 368 rad/s² and 4.7x the URDF effort, docs/fridge.md).
+  acceleration_limits: 10.0          # [rad/s²], every free joint
+  # 85 % of the URDF effort limits: 80 % cannot be met by any schedule. While the left
+  # arm reaches into the fridge for the can, gravity alone loads its shoulder
+  # (arm_left_2_joint, 22.3 N m) to 81.5 % of its effort in the baseline (81.7 % in
+  # the optimized run): that is the posture the task targets ask for, not the timing.
+  torque_limits: 0.85
   collisions:
     - robot: [arm_left_4_link, arm_left_5_link, arm_left_6_link, arm_left_7_link,
               wrist_left_ft_link, gripper_left_base_link, gripper_left_motor_double_link,
