@@ -19,6 +19,11 @@ LEGS = [f"leg_{side}_{i}_joint" for side in ("left", "right") for i in range(1, 
 GRIP_TARGET, REACH_TARGET = -0.5, [0.2, 0.5, 0.85]
 
 
+#: The files every run folder holds (simulate, baseline, optimize, demo, execute).
+RUN_FILES = frozenset(
+    {"schedule.json", "trajectory.npz", "report.json", "gantt.png", "errors.png", "dynamics.png"}
+    | {"report.html"}
+)
 TOL = 1e-8
 
 

@@ -14,20 +14,12 @@ import numpy as np
 import pinocchio as pin
 import pytest
 import yaml
-from support import mission_dict
+from support import RUN_FILES, mission_dict
 
 from sotseq.cli import EXIT_BAD_INPUT, EXIT_OK, main
 
 LEGS = [f"leg_{side}_{i}_joint" for side in ("left", "right") for i in range(1, 7)]
-OUTPUTS = {
-    "schedule.json",
-    "trajectory.npz",
-    "report.json",
-    "gantt.png",
-    "errors.png",
-    "report.html",
-    "dynamics.png",
-}
+OUTPUTS = set(RUN_FILES)
 
 
 def write_mission(folder: Path, data, name: str = "mission.yaml") -> Path:

@@ -19,12 +19,13 @@ from pathlib import Path
 
 import pytest
 import yaml
+from support import RUN_FILES
 
 from sotseq import outputs, workflow
 from sotseq.cli import main
 
 pytestmark = pytest.mark.slow
-FILES = {"schedule.json", "trajectory.npz", "report.json", "gantt.png", "errors.png"}
+FILES = set(RUN_FILES)
 
 
 def setup(tmp_path: Path, mission: dict) -> tuple[Path, Path, list[str]]:
