@@ -179,18 +179,24 @@ def _pose_mission():
     return mission_from_dict(data)
 
 
-def _smooth_point(problem):
-    """A schedule of ``problem`` where no two events meet (the effect is smooth)."""
+def _smooth_point(problem, gain_change=0.0037, later_removals=False):
+    """A schedule of ``problem`` where no two events meet (the effect is smooth).
+
+    The k-th gain is scaled by 1 + ``gain_change`` · k; removals move a few ms earlier, or
+    later with ``later_removals`` (for missions whose accelerations or torques sit near
+    their limits, so that only small gain changes hold).
+    """
     x = problem.x0.copy()
+    shift = 1.0 if later_removals else -1.0
     for k, name in enumerate(problem.variable_names):
         if name.startswith("dtI") and x[k] > 0:
             x[k] += 0.0137 * (1 + k % 3)
         elif name.startswith("dtF"):
-            x[k] -= 0.0071 * (1 + k % 2)
+            x[k] += shift * 0.0071 * (1 + k % 2)
         elif name == "t_end":
-            x[k] += 0.05
+            x[k] += 0.55 if later_removals else 0.05
         else:
-            x[k] *= 1 + 0.0037 * k  # gains: no left/right symmetry, no ties
+            x[k] *= 1 + gain_change * k  # gains: no left/right symmetry, no ties
     return x
 
 

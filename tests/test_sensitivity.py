@@ -247,7 +247,7 @@ def test_held_and_hinged_objects_match_central_differences():
     the handle and the can (frames that move once grasped), collisions with the moving
     door, its hinge range and grasp gap; grasps at regulation instants."""
     problem = build_problem(load_mission(FRIDGE))
-    x = _smooth_point(problem)
+    x = _smooth_point(problem, gain_change=0.001, later_removals=True)  # dynamics hold
     run = problem.evaluate(x)
     assert run.max_violation <= 0
     assert np.ptp(run.result.hinge_angles[:, 0]) > 1.0  # the door turns
