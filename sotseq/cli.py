@@ -252,6 +252,30 @@ def _optimization_options(p: argparse.ArgumentParser, demo: bool = False) -> Non
         help="skip the SLSQP polish after the search (by default it runs with --gradient "
         "from the search's verified result and is kept only if it verifies at dt/5)",
     )
+    if demo:
+        return
+    p.add_argument(
+        "--scenarios",
+        type=int,
+        metavar="K",
+        help="robust schedule: the constraints must also hold in each of K scenes drawn "
+        "once from --perturb (the schedule replayed by its instants, as execute --mode "
+        "time does; the scenario approach), the dt/5 verification included; check the "
+        "result on fresh scenes with 'sotseq robustness' and another --seed",
+    )
+    p.add_argument(
+        "--perturb",
+        metavar="SPEC",
+        help="perturbation of the --scenarios scenes, e.g. can.position=0.02,initial=0.05 "
+        "(syntax in docs/mission-format.md; position, axis, initial, saturation terms)",
+    )
+    p.add_argument(
+        "--seed",
+        type=int,
+        default=0,
+        help="root seed of the --scenarios draws (default 0; 'sotseq robustness' with the "
+        "same seed and count replays the same scenes)",
+    )
 
 
 def _summary(mission: Mission) -> str:
@@ -433,6 +457,9 @@ def _dispatch(args: argparse.Namespace) -> int:
             workers=args.workers,
             method=args.method,
             polish=not args.no_polish,
+            scenarios=args.scenarios,
+            perturb=args.perturb,
+            seed=args.seed,
         )
         print_summary(outcome)
         print(

@@ -26,10 +26,10 @@ import multiprocessing
 import os
 import signal
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Protocol
 
 import numpy as np
@@ -102,6 +102,9 @@ class Evaluation:
         result: The simulation.
         constraints: Every named constraint value (raw units).
         g: The scaled constraint vector of the problem, g ≤ 0 (margin included).
+        scene_runs: With scenes (:func:`with_scenes`): each scene's run and all its
+            constraints under their own names (``constraints`` holds the nominal ones,
+            then each scene's world-dependent ones, prefixed ``sceneK/``).
     """
 
     x: np.ndarray
@@ -109,6 +112,7 @@ class Evaluation:
     result: SimulationResult
     constraints: list[Constraint]
     g: np.ndarray
+    scene_runs: list[tuple[SimulationResult, list[Constraint]]] = field(default_factory=list)
 
     @property
     def objective(self) -> float:
@@ -138,6 +142,9 @@ class Problem:
         margin: Safety margin on the scaled constraints that depend on the Euler step
             (errors at events, velocities, collisions): g/scale ≤ −margin.
         dt: Euler step [s].
+        scenes: Problems of the perturbed scenes whose constraints are stacked under the
+            nominal ones (:func:`with_scenes`; empty: the nominal problem alone).
+        nominal_constraints: How many of ``constraint_names`` are the nominal mission's.
     """
 
     mission: Mission
@@ -160,6 +167,8 @@ class Problem:
     best: Evaluation | None = field(default=None, repr=False)
     stop_requested: bool = False
     collisions: Any = field(default=None, repr=False)
+    scenes: list[Problem] = field(default_factory=list, repr=False)
+    nominal_constraints: int = 0
     _cache: dict[bytes, Evaluation] = field(default_factory=dict, repr=False)
 
     @property
@@ -268,8 +277,8 @@ class Problem:
         with the reference simulator on every point. Counted as one evaluation.
         """
         t0 = time.perf_counter()
-        fine = get_simulator(self.simulator)(self.mission, self.schedule(x), self.dt / factor)
-        values = self.values(_raw_values(self, fine, factor))
+        _, cons, _ = _stacked_run(self, self.schedule(x), self.dt / factor, factor)
+        values = self.values(cons)
         self.simulation_time += time.perf_counter() - t0
         self.evaluations += 1
         return values
@@ -421,8 +430,7 @@ def _simulate_and_scale(problem: Problem, x: np.ndarray) -> Evaluation:
     sched = problem.schedule(x)
     t0 = time.perf_counter()
     try:
-        result = get_simulator(problem.simulator)(problem.mission, sched, problem.dt)
-        cons = _raw_values(problem, result)
+        result, cons, scene_runs = _stacked_run(problem, sched, problem.dt)
     except TRIAL_ERRORS as exc:
         problem.simulation_time += time.perf_counter() - t0
         _log_failed_trial("a trial schedule", exc)
@@ -431,7 +439,100 @@ def _simulate_and_scale(problem: Problem, x: np.ndarray) -> Evaluation:
     problem.simulation_time += time.perf_counter() - t0
     values = np.array([c.value for c in cons])
     g = values / problem.scale + problem.margins
-    return Evaluation(x, sched, result, cons, g)
+    return Evaluation(x, sched, result, cons, g, scene_runs)
+
+
+#: Units of the constraints that depend on the schedule alone: the same in every scene,
+#: so a scene does not repeat them.
+SCHEDULE_UNITS = ("s", "1/s")
+
+
+def scene_prefix(k: int) -> str:
+    """Prefix of the constraint names of scene ``k`` (0-based) in a stacked problem."""
+    return f"scene{k + 1}/"
+
+
+def world_dependent(c: Constraint) -> bool:
+    """Whether a constraint's value depends on the world (it is stacked per scene)."""
+    return c.unit not in SCHEDULE_UNITS
+
+
+def _stacked_run(
+    problem: Problem, sched: Schedule, dt: float, refinement: int = 1
+) -> tuple[SimulationResult, list[Constraint], list[tuple[SimulationResult, list[Constraint]]]]:
+    """The nominal run and its constraints, then each scene's (same schedule, stacked).
+
+    Returns:
+        The nominal run; the constraints in the order of ``problem.constraint_names``
+        (the nominal ones, then each scene's world-dependent ones, prefixed); each
+        scene's run with all its constraints under their own names.
+    """
+    simulate = get_simulator(problem.simulator)
+    result = simulate(problem.mission, sched, dt)
+    cons = _raw_values(problem, result, refinement)
+    runs = []
+    for k, scene in enumerate(problem.scenes):
+        run = simulate(scene.mission, sched, dt)
+        own = _raw_values(scene, run, refinement)
+        runs.append((run, own))
+        prefix = scene_prefix(k)
+        cons += [replace(c, name=prefix + c.name) for c in own if world_dependent(c)]
+    return result, cons, runs
+
+
+def with_scenes(problem: Problem, missions: Sequence[Mission]) -> Problem:
+    """Problem (7) imposed in each of ``missions`` as well: the scenario approach.
+
+    Each mission is the nominal one in another world (:func:`sotseq.perturb.apply_world`),
+    with the same tasks, relations and schedule variables. A point x is simulated in the
+    nominal mission and in every scene (the same schedule replayed by its instants, as
+    ``sotseq execute --mode time`` does), and the world-dependent constraints of each
+    scene (errors, limits, collisions, grasp gaps; not the linear ones on times and
+    gains, which are the same everywhere) are stacked under the nominal ones, prefixed
+    ``sceneK/``, each scaled by its own magnitude at x0 and with the margin rule of
+    :func:`build_problem`. The search, the polish and the dt/5 checks then work on the
+    stacked vector unchanged.
+
+    Returns:
+        The problem, modified in place (its cache and best point forgotten).
+
+    Raises:
+        SotseqError: A scene whose start schedule cannot be simulated.
+    """
+    start = problem.schedule(problem.x0)
+    scenes = [
+        build_problem(
+            m,
+            timing=problem.timing,
+            simulator=problem.simulator,
+            start=start,
+            margin=problem.margin,
+            dt=problem.dt,
+            stretch=0.0,
+        )
+        for m in missions
+    ]
+    n0 = problem.nominal_constraints or problem.n_constraints
+    names = problem.constraint_names[:n0]
+    scale, margins = [problem.scale[:n0]], [problem.base_margins[:n0]]
+    for k, scene in enumerate(scenes):
+        # the names of a scene's run at x0, filtered as _stacked_run filters them
+        run = get_simulator(scene.simulator)(scene.mission, start, scene.dt)
+        keep = [
+            scene.constraint_names.index(c.name)
+            for c in _raw_values(scene, run)
+            if world_dependent(c)
+        ]
+        names = names + [scene_prefix(k) + scene.constraint_names[i] for i in keep]
+        scale.append(scene.scale[keep])
+        margins.append(scene.base_margins[keep])
+    problem.scenes = scenes
+    problem.nominal_constraints = n0
+    problem.constraint_names = names
+    problem.scale = np.concatenate(scale)
+    problem.base_margins = np.concatenate(margins)
+    problem.set_margins(problem.base_margins.copy())
+    return problem
 
 
 def _parameter_names(mission: Mission, timing: str) -> list[str]:

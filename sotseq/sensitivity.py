@@ -75,7 +75,7 @@ from sotseq.fast.sensitivity import (
 )
 from sotseq.fast.simulator import _frame_cache, _new_work, fast_model
 from sotseq.mission import Mission
-from sotseq.optimize import ParallelEvaluator, Problem
+from sotseq.optimize import ParallelEvaluator, Problem, world_dependent
 from sotseq.schedule import Schedule, _relative_order, predecessors
 from sotseq.simulator import MERGE_TOLERANCE, SimulationResult, transitions
 from sotseq.stack import RANK_THRESHOLD
@@ -273,7 +273,17 @@ class ExactGradient:
         """∂(constraint values)/∂x at x, unscaled, rows in ``problem.constraint_names``."""
         x = np.clip(np.array(x, dtype=float), problem.lower, problem.upper)
         ev = problem.evaluate(x)
-        return _jacobian(problem, ev.schedule, ev.result, ev.constraints)
+        if not problem.scenes:
+            return _jacobian(problem, ev.schedule, ev.result, ev.constraints)
+        # stacked scenes (optimize.with_scenes): each scene's rows from its own run
+        if not ev.scene_runs:  # a trial that raised: no slope to follow
+            return np.zeros((problem.n_constraints, problem.n_variables))
+        n0 = problem.nominal_constraints
+        blocks = [_jacobian(problem, ev.schedule, ev.result, ev.constraints[:n0])]
+        for scene, (run, cons) in zip(problem.scenes, ev.scene_runs, strict=True):
+            keep = [i for i, c in enumerate(cons) if world_dependent(c)]
+            blocks.append(_jacobian(scene, ev.schedule, run, cons)[keep])
+        return np.vstack(blocks)
 
 
 def _jacobian(

@@ -32,14 +32,15 @@ from sotseq.optimize import (
     binding_constraints,
     build_problem,
     solve,
+    with_scenes,
 )
 from sotseq.outputs import Camera, run_dynamics, write_run
 from sotseq.progress import current_mode
 from sotseq.progress import progress as progress_bar
+from sotseq.robust import check_options, draw_scenes, scene_missions, verify_stacked
 from sotseq.schedule import Schedule
 from sotseq.sensitivity import ExactGradient
 from sotseq.simulator import get_simulator
-from sotseq.verify import verify
 
 GRADIENTS = ("exact", "fd")
 #: Re-optimizations with tightened margins when the dt/5 verification fails.
@@ -132,6 +133,9 @@ def optimize_mission(
     log: Callable[[str], None] = print,
     camera: Camera | None = None,
     extra_files: Callable[[Path, Result], None] | None = None,
+    scenarios: int | None = None,
+    perturb: str | None = None,
+    seed: int = 0,
 ) -> Outcome:
     """Baseline, optimization, verification at dt/5, and every output file in ``out``.
 
@@ -144,6 +148,11 @@ def optimize_mission(
     dt/5 (:func:`_polish`).
     ``extra_files(folder, result)`` writes more files with
     the run's (the demo's replay.html).
+
+    Robust schedules (:mod:`sotseq.robust`): with ``scenarios`` K and ``perturb`` SPEC,
+    K worlds are drawn once (root seed ``seed``) and problem (7) must hold in each of
+    them as well, the schedule replayed by its instants; the dt/5 verification checks
+    every scene. The files describe the nominal run; optimization.json lists the worlds.
 
     Signals (SIGINT, SIGTERM; see :mod:`sotseq.interrupts`): during the search, the
     search stops at its next simulation and keeps its best feasible point; after it, the
@@ -159,6 +168,8 @@ def optimize_mission(
         raise SotseqError(f"unknown gradient '{gradient}'; valid: {', '.join(GRADIENTS)}")
     if max_iter < 1 or starts < 1:
         raise SotseqError("--max-iter and --starts must be >= 1")
+    check_options(scenarios, perturb)
+    worlds = draw_scenes(mission, perturb, scenarios, seed) if perturb and scenarios else []
     t0 = time.perf_counter()
     out = Path(out)
     guard = current()
@@ -201,6 +212,16 @@ def optimize_mission(
         problem = build_problem(
             mission, timing=timing, simulator=simulator, start=start or baseline, margin=margin
         )
+    if worlds:
+        with (
+            library_errors("the scenes of the robust problem"),
+            progress_bar(None, f"problem (7) in {len(worlds)} scenes"),
+        ):
+            with_scenes(problem, scene_missions(mission, worlds))
+        log(
+            f"robust: problem (7) in the nominal world and {len(worlds)} scenes drawn from "
+            f"'{perturb}' (seed {seed}), stacked"
+        )
     t_problem = time.perf_counter() - t_problem
     log(
         f"problem: {problem.n_variables} parameters, {problem.n_constraints} constraints "
@@ -219,7 +240,7 @@ def optimize_mission(
                 library_errors("the dt/5 verification"),
                 progress_bar(None, "verification at dt/5"),
             ):
-                out = verify(mission, r.schedule, problem.dt, coarse=r.evaluation.result)
+                out = verify_stacked(problem, r.schedule, coarse=r.evaluation.result)
         except Stopped:
             log("the dt/5 verification was stopped: the result is written as not verified")
             out = _verification_skipped(problem.dt)
@@ -369,6 +390,7 @@ def optimize_mission(
         "gap": bound_record["gap"],
         "binding": binding,
         "binding_wall_time": timed["binding"],
+        "scenarios": len(worlds),
     }
     dyn = run_dynamics(mission, run)
     dyn_record = dynamics_record(mission, run, *dyn)
@@ -405,6 +427,14 @@ def optimize_mission(
         "history": [vars(h) for h in result.history],
         "total_wall_time": time.perf_counter() - t0,
     }
+    if worlds:
+        record["robust"] = {
+            "scenarios": len(worlds),
+            "perturb": perturb,
+            "seed": seed,
+            "worlds": [w.to_dict() for w in worlds],
+            "verification": check.get("scenes", []),
+        }
     t_write = time.perf_counter()
     with progress_bar(None, "writing files"), staged_folder(out) as stage:
         write_run(
