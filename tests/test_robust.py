@@ -1,0 +1,143 @@
+"""Robust schedules: problem (7) stacked over K drawn scenes (optimize --scenarios)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from sotseq.baseline import sequential_baseline
+from sotseq.cli import main
+from sotseq.constraints import evaluate_constraints
+from sotseq.execute import Plan, execute
+from sotseq.fast.collisions import FastCollisionModel
+from sotseq.mission import load_mission
+from sotseq.optimize import build_problem, scene_prefix, with_scenes, world_dependent
+from sotseq.robust import draw_scenes, scene_missions
+from sotseq.robustness import run_robustness
+from sotseq.sensitivity import ExactGradient
+from sotseq.simulator import simulate
+from sotseq.workflow import optimize_mission
+
+ROOT = Path(__file__).resolve().parents[1]
+PICK = ROOT / "tests" / "data" / "pick_can.yaml"
+TWO_HANDS = ROOT / "examples" / "talos_two_hands.yaml"
+SPEC = "can.position=0.03"
+OWN_SEED, FRESH_SEED = 7, 100
+
+
+@pytest.mark.parametrize(
+    ("extra", "words"),
+    [
+        (["--scenarios", "0", "--perturb", SPEC], "--scenarios must be >= 1"),
+        (["--scenarios", "3"], "--scenarios needs --perturb"),
+        (["--perturb", SPEC], "--perturb needs --scenarios"),
+        (["--scenarios", "3", "--perturb", "cann.position=0.03"], "unknown object 'cann'"),
+        (["--scenarios", "3", "--perturb", "can.position"], "is not KEY=VALUE"),
+        (["--scenarios", "3", "--perturb", "can.noise=0.01"], "does not model sensing noise"),
+        (["--scenarios", "x", "--perturb", SPEC], "invalid int value"),
+    ],
+)
+def test_bad_robust_options_are_one_line_exit_2(tmp_path, capsys, extra, words):
+    argv = ["optimize", str(PICK), "--out", str(tmp_path / "o"), "--quiet", *extra]
+    try:
+        code = main(argv)
+    except SystemExit as exc:  # argparse
+        code = exc.code
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2
+    assert len(err) == 1 and words in err[0], err
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.slow
+def test_stacked_rows_are_each_scenes_problem_and_their_exact_jacobian():
+    """Scene k's rows are problem (7) in scene k; the stacked exact Jacobian matches
+    central differences of the stacked constraints."""
+    from test_sensitivity import _assert_matches_central_differences, _smooth_point
+
+    mission = load_mission(TWO_HANDS)
+    worlds = draw_scenes(mission, "initial=0.03,table.position.xyz=0.01", 2, seed=3)
+    scenes = scene_missions(mission, worlds)
+    problem = build_problem(mission)
+    n0 = problem.n_constraints
+    with_scenes(problem, scenes)
+    x = _smooth_point(problem)
+    ev = problem.evaluate(x)
+    assert ev.max_violation <= 0
+    names = problem.constraint_names
+    assert names[:n0] == [c.name for c in ev.constraints[:n0]]
+    values = dict(zip(names, (c.value for c in ev.constraints), strict=True))
+    for k, scene in enumerate(scenes):
+        alone = build_problem(scene, start=problem.schedule(problem.x0), stretch=0.0)
+        own = alone.evaluate(x).constraints
+        kept = [c for c in own if world_dependent(c)]
+        assert kept and len(kept) < len(own)  # the linear rows are not repeated
+        for c in kept:
+            assert values[scene_prefix(k) + c.name] == c.value
+        # the scene differs from the nominal world
+        assert any(values[scene_prefix(k) + c.name] != values[c.name] for c in kept)
+    J = ExactGradient(workers=1).raw(problem, x)
+    assert J.shape == (problem.n_constraints, problem.n_variables)
+    _assert_matches_central_differences(problem, x, J, (1e-5, 1e-6), floor=1e-12)
+
+
+@pytest.fixture(scope="module")
+def schedules(tmp_path_factory):
+    """The nominal and the robust (4 scenes) schedules of the pick, same baseline."""
+    mission = load_mission(PICK)
+    baseline = sequential_baseline(mission, simulator="fast")
+    opts = {
+        "baseline": baseline,
+        "max_iter": 20,
+        "workers": 1,
+        "polish": False,
+        "progress": None,
+        "log": lambda _m: None,
+    }
+    nominal = optimize_mission(mission, tmp_path_factory.mktemp("nominal"), **opts)
+    robust = optimize_mission(
+        mission,
+        tmp_path_factory.mktemp("robust"),
+        scenarios=4,
+        perturb=SPEC,
+        seed=OWN_SEED,
+        **opts,
+    )
+    return mission, nominal, robust
+
+
+@pytest.mark.slow
+def test_robust_schedule_holds_in_each_of_its_scenes(schedules):
+    mission, nominal, robust = schedules
+    assert robust.exit_code == 0 and robust.verification["passed"]
+    assert [v["passed"] for v in robust.verification["scenes"]] == [True] * 5
+    assert robust.summary["scenarios"] == 4
+    sched = robust.result.schedule
+    plan = Plan(mission, sched)
+    worlds = draw_scenes(mission, SPEC, 4, OWN_SEED)
+    for world, scene in zip(worlds, scene_missions(mission, worlds), strict=True):
+        # independently of the optimizer: the reference simulator in the scene, every
+        # constraint with exact collision distances
+        run = simulate(scene, sched)
+        cons = evaluate_constraints(scene, run, FastCollisionModel(scene))
+        bad = [c.name for c in cons if not c.holds]
+        assert not bad, bad
+        # and executed by its instants, as sotseq execute --mode time does
+        ex = execute(plan, world, "time")
+        assert ex.success, ex.failure
+    # the price of robustness: no shorter than the nominal schedule
+    assert sched.duration >= nominal.result.schedule.duration - mission.dt
+
+
+@pytest.mark.slow
+def test_robust_schedule_is_at_least_as_robust_on_fresh_scenes(schedules):
+    mission, nominal, robust = schedules
+    counts = {}
+    for name, outcome in (("nominal", nominal), ("robust", robust)):
+        report = run_robustness(
+            mission, outcome.result.schedule, SPEC, 20, seed=FRESH_SEED, workers=1
+        )
+        counts[name] = sum(s["time"]["success"] for s in report.scenes)
+    assert counts["robust"] >= counts["nominal"], counts
+    assert counts["robust"] >= 15, counts  # not trivially equal: most scenes succeed
