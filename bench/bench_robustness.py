@@ -7,6 +7,13 @@ uniformly by ±2 cm in x and y, the whole fridge (body, door, handle) by ±1 cm 
 (``can.position=0.02,fridge_back+door.position=0.01``), 100 scenes, seed 0. Prints the
 table of ``sotseq robustness`` and the targets, and the wall time of the batch on a local
 Dask cluster (its start and each worker's first plan included in ``total``).
+
+``--robust K [--robust-seed N]`` then optimizes a robust schedule (``sotseq optimize
+--scenarios K --perturb SPEC --seed N``: problem (7) on K scenes drawn with seed N, 1 by
+default so that they differ from the batch's scenes of ``--seed``), runs the same batch
+(fresh scenes) on it and prints the issue's target: time-mode success >= 90 % at <= 1.3 x
+the nominal optimized duration. On the fridge each trial then costs K + 1 simulations:
+expect roughly (K + 1) x the nominal optimization time.
 """
 
 from __future__ import annotations
@@ -18,6 +25,11 @@ import platform
 import tempfile
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from sotseq.mission import Mission
+    from sotseq.robustness import RobustnessReport
 
 HERE = Path(__file__).resolve().parent
 FRIDGE = HERE.parent / "sotseq" / "scenes" / "fridge" / "mission.yaml"
@@ -32,6 +44,8 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--perturb", default=SPEC)
     ap.add_argument("--out", type=Path, help="also write robustness.json and .png here")
+    ap.add_argument("--robust", type=int, metavar="K", help="also a robust schedule on K scenes")
+    ap.add_argument("--robust-seed", type=int, default=1, help="seed of its K scenes (default 1)")
     args = ap.parse_args()
 
     from sotseq.mission import load_mission
@@ -96,6 +110,48 @@ def main() -> None:
         args.out.mkdir(parents=True, exist_ok=True)
         (args.out / "robustness.json").write_text(json.dumps(report.to_dict(), indent=1))
         plot_robustness(args.out / "robustness.png", report)
+    if args.robust:
+        _robust(args, mission, report)
+
+
+def _robust(args: argparse.Namespace, mission: Mission, nominal: RobustnessReport) -> None:
+    """Optimize on --robust scenes, then the same fresh batch on the robust schedule."""
+    from sotseq.robustness import format_table, run_robustness
+    from sotseq.workflow import optimize_mission
+
+    tmp = Path(tempfile.mkdtemp(prefix="bench-robust-"))
+    t0 = time.perf_counter()
+    outcome = optimize_mission(
+        mission,
+        tmp,
+        scenarios=args.robust,
+        perturb=args.perturb,
+        seed=args.robust_seed,
+        progress=None,
+        log=lambda _m: None,
+    )
+    print(
+        f"robust schedule on {args.robust} scenes (seed {args.robust_seed}): "
+        f"{outcome.result.schedule.duration:.3f} s, verified {outcome.verification['passed']}, "
+        f"in {time.perf_counter() - t0:.1f} s -> {tmp}"
+    )
+    report = run_robustness(
+        mission,
+        outcome.result.schedule,
+        args.perturb,
+        args.scenarios,
+        seed=args.seed,
+        workers=args.workers,
+    )
+    print(format_table(report))
+    rate = report.summary["time"]["success_rate"]
+    ratio = report.nominal / nominal.nominal
+    print(
+        f"  robust, time mode   {100 * rate:5.1f} % success at {ratio:.3f} x the nominal "
+        f"optimized duration  (>= 90 % at <= 1.3)"
+    )
+    if args.out is not None:
+        (args.out / "robustness_robust.json").write_text(json.dumps(report.to_dict(), indent=1))
 
 
 if __name__ == "__main__":

@@ -222,6 +222,16 @@ def optimize_mission(
             f"robust: problem (7) in the nominal world and {len(worlds)} scenes drawn from "
             f"'{perturb}' (seed {seed}), stacked"
         )
+        n0 = problem.nominal_constraints
+        g0 = problem.evaluate(problem.x0).g[n0:]
+        bad = [n for n, g in zip(problem.constraint_names[n0:], g0, strict=True) if g > 0]
+        if bad:
+            log(
+                "warning: the start schedule breaks constraints in some scenes "
+                f"({', '.join(bad)}); the optimizer starts from an "
+                "infeasible point, and a scene no schedule can satisfy makes the robust "
+                "problem infeasible"
+            )
     t_problem = time.perf_counter() - t_problem
     log(
         f"problem: {problem.n_variables} parameters, {problem.n_constraints} constraints "
