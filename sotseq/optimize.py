@@ -17,6 +17,9 @@ The SQP methods do not know how gradients are obtained: a :class:`GradientMethod
 returns the constraint Jacobian. Finite differences (forward or central, in parallel
 processes) are the paper's method. The search needs none; its trials run in the same
 worker processes (:class:`ParallelEvaluator`).
+
+Robust schedules (:func:`with_scenes`): the constraints of the same problem in K other
+worlds are stacked under the nominal ones; every evaluation simulates them all.
 """
 
 from __future__ import annotations
