@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+from support import _assert_matches_central_differences, _smooth_point
 
 from sotseq.baseline import sequential_baseline
 from sotseq.cli import main
@@ -54,11 +55,6 @@ def test_bad_robust_options_are_one_line_exit_2(tmp_path, capsys, extra, words):
 def test_stacked_rows_are_each_scenes_problem_and_their_exact_jacobian():
     """Scene k's rows are problem (7) in scene k; the stacked exact Jacobian matches
     central differences of the stacked constraints."""
-    try:  # main's tests/support.py (helpers shared by test modules)
-        from support import _assert_matches_central_differences, _smooth_point
-    except ImportError:  # this branch, made before it
-        from test_sensitivity import _assert_matches_central_differences, _smooth_point
-
     mission = load_mission(TWO_HANDS)
     worlds = draw_scenes(mission, "initial=0.03,table.position.xyz=0.01", 2, seed=3)
     scenes = scene_missions(mission, worlds)
