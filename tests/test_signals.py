@@ -49,13 +49,13 @@ def test_one_signal_in_the_verification_lets_it_finish_and_writes_everything(
     ur5_joints_mission, tmp_path, monkeypatch, capsys
 ):
     _, out, argv = setup(tmp_path, ur5_joints_mission)
-    real = workflow.verify
+    real = workflow.verify_stacked
 
     def verify(*args, **kwargs):
         os.kill(os.getpid(), signal.SIGINT)
         return real(*args, **kwargs)
 
-    monkeypatch.setattr(workflow, "verify", verify)
+    monkeypatch.setattr(workflow, "verify_stacked", verify)
     assert main(argv) == 0
     report = assert_whole_new_set(tmp_path, out)
     assert report["verification"]["passed"] is True
@@ -67,7 +67,7 @@ def test_two_sigints_0_6_s_apart_write_the_result_as_not_verified(
     ur5_joints_mission, tmp_path, monkeypatch, capsys
 ):
     _, out, argv = setup(tmp_path, ur5_joints_mission)
-    real = workflow.verify
+    real = workflow.verify_stacked
 
     def slow_verify(*args, **kwargs):
         os.kill(os.getpid(), signal.SIGINT)
@@ -76,7 +76,7 @@ def test_two_sigints_0_6_s_apart_write_the_result_as_not_verified(
             time.sleep(0.05)
         return real(*args, **kwargs)
 
-    monkeypatch.setattr(workflow, "verify", slow_verify)
+    monkeypatch.setattr(workflow, "verify_stacked", slow_verify)
     assert main(argv) == 3  # written, but not verified at dt/5
     report = assert_whole_new_set(tmp_path, out)
     assert report["verification"]["interrupted"] is True
@@ -128,13 +128,13 @@ def test_sigterm_in_the_verification_with_workers_leaves_no_process(
 ):
     _, out, argv = setup(tmp_path, ur5_joints_mission)
     argv[-1] = "2"  # --workers 2: forked worker processes
-    real = workflow.verify
+    real = workflow.verify_stacked
 
     def verify(*args, **kwargs):
         os.kill(os.getpid(), signal.SIGTERM)
         return real(*args, **kwargs)
 
-    monkeypatch.setattr(workflow, "verify", verify)
+    monkeypatch.setattr(workflow, "verify_stacked", verify)
     assert main(argv) == 0
     assert_whole_new_set(tmp_path, out)
     assert multiprocessing.active_children() == []
