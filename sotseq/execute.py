@@ -53,7 +53,7 @@ from sotseq.fast.collisions import FastCollisionModel
 from sotseq.fast.simulator import FastModel
 from sotseq.mission import Mission
 from sotseq.perturb import World, apply_world, fixed_to
-from sotseq.schedule import Schedule
+from sotseq.schedule import Schedule, dependency_order
 from sotseq.simulator import SimulationResult
 
 __all__ = ["MODES", "Execution", "Failure", "Plan", "execute", "execute_both"]
@@ -287,20 +287,11 @@ def _order(
     entry_preds: list[list[tuple[int, str]]], removal_preds: list[list[tuple[int, str]]], n: int
 ) -> list[int]:
     """Tasks with every predecessor first (the relations form a DAG)."""
-    done: list[int] = []
-    seen: set[int] = set()
-    pending = list(range(n))
-    while pending:
-        progress = False
-        for k in list(pending):
-            if all(i in seen or i == k for i, _ in entry_preds[k] + removal_preds[k]):
-                done.append(k)
-                seen.add(k)
-                pending.remove(k)
-                progress = True
-        if not progress:
-            raise SotseqError("the relations form a cycle: no execution order exists")
-    return done
+    deps = [{i for i, _ in entry_preds[k] + removal_preds[k] if i != k} for k in range(n)]
+    order = dependency_order(deps)
+    if order is None:
+        raise SotseqError("the relations form a cycle: no execution order exists")
+    return order
 
 
 def _crossing(result: SimulationResult, k: int, threshold: float, limit: float) -> float | None:

@@ -134,6 +134,29 @@ def _normalize_relation_type(kind: str) -> str:
     return key
 
 
+def _grid_and_legend(ax: Any) -> None:
+    """A time panel's grid, and its legend outside on the right."""
+    ax.grid(color="#e0e0e0", linewidth=0.6)
+    ax.legend(
+        loc="upper left",
+        bbox_to_anchor=(1.01, 1.0),
+        fontsize=8,
+        frameon=False,
+        borderaxespad=0.0,
+    )
+
+
+def _finish_time_panels(
+    fig: Figure, axes: Any, tt: np.ndarray, title: str, path: str | os.PathLike[str], dpi: int
+) -> Path:
+    """Time axis of stacked panels (label on the last, the run's span), title, and save."""
+    axes[-1].set_xlabel("time [s]")
+    axes[-1].set_xlim(float(tt[0]), float(tt[-1]) if tt[-1] > tt[0] else float(tt[0]) + 1.0)
+    if title:
+        fig.suptitle(title)
+    return _save(fig, path, dpi)
+
+
 def _save(fig: Figure, path: str | os.PathLike[str], dpi: int) -> Path:
     FigureCanvasAgg(fig)  # attach the Agg canvas; no pyplot involved
     with atomic_path(path) as tmp:
@@ -600,19 +623,8 @@ def plot_errors(
         ax.set_ylabel("‖e‖")
         if gname:
             ax.set_title(gname, fontsize=10, loc="left")
-        ax.grid(color="#e0e0e0", linewidth=0.6)
-        ax.legend(
-            loc="upper left",
-            bbox_to_anchor=(1.01, 1.0),
-            fontsize=8,
-            frameon=False,
-            borderaxespad=0.0,
-        )
-    axes[-1].set_xlabel("time [s]")
-    axes[-1].set_xlim(float(tt[0]), float(tt[-1]) if tt[-1] > tt[0] else float(tt[0]) + 1.0)
-    if title:
-        fig.suptitle(title)
-    return _save(fig, path, dpi)
+        _grid_and_legend(ax)
+    return _finish_time_panels(fig, axes, tt, title, path, dpi)
 
 
 def plot_dynamics(
@@ -659,19 +671,8 @@ def plot_dynamics(
         if shown and peak > 20.0 * min(shown):
             ax.set_yscale("symlog", linthresh=min(shown))
         ax.set_ylabel(f"{name} [{unit}]")
-        ax.grid(color="#e0e0e0", linewidth=0.6)
-        ax.legend(
-            loc="upper left",
-            bbox_to_anchor=(1.01, 1.0),
-            fontsize=8,
-            frameon=False,
-            borderaxespad=0.0,
-        )
-    axes[-1].set_xlabel("time [s]")
-    axes[-1].set_xlim(float(tt[0]), float(tt[-1]) if tt[-1] > tt[0] else float(tt[0]) + 1.0)
-    if title:
-        fig.suptitle(title)
-    return _save(fig, path, dpi)
+        _grid_and_legend(ax)
+    return _finish_time_panels(fig, axes, tt, title, path, dpi)
 
 
 def _colours(cmap_name: str, count: int) -> list[tuple[float, float, float, float]]:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import os
+from collections.abc import Collection, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -132,23 +133,33 @@ def topological_order(mission: Mission) -> list[int]:
     return order
 
 
-def _relative_order(mission: Mission) -> list[int]:
-    """Order in which eq. (12) can be evaluated (predecessors first)."""
-    preds = predecessors(mission)
+def dependency_order(deps: Sequence[Collection[int]]) -> list[int] | None:
+    """Indices with each one's dependencies ``deps[k]`` first; None if they form a cycle.
+
+    Passes over the indices in order, taking every index whose dependencies are taken.
+    """
     done: list[int] = []
     seen: set[int] = set()
-    pending = list(range(len(mission.tasks)))
+    pending = list(range(len(deps)))
     while pending:
         progress = False
         for k in list(pending):
-            if all(p in seen for p in preds[k][0] + preds[k][1]):
+            if all(p in seen for p in deps[k]):
                 done.append(k)
                 seen.add(k)
                 pending.remove(k)
                 progress = True
         if not progress:
-            raise ScheduleError("begin-begin/end-begin relations form a cycle")
+            return None
     return done
+
+
+def _relative_order(mission: Mission) -> list[int]:
+    """Order in which eq. (12) can be evaluated (predecessors first)."""
+    order = dependency_order([entry + removal for entry, removal in predecessors(mission)])
+    if order is None:
+        raise ScheduleError("begin-begin/end-begin relations form a cycle")
+    return order
 
 
 def from_relative(
