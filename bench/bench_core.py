@@ -32,11 +32,11 @@ MISSIONS = {
 COLD = """
 import time, resource
 t0 = time.perf_counter()
-from sotseq.mission import load_mission
-from sotseq.baseline import sequential_baseline
-from sotseq.fast.simulator import simulate_fast
+from sotseq.mission.model import load_mission
+from sotseq.simulation.baseline import sequential_baseline
+from sotseq.simulation.compiled import simulate_fast
 m = load_mission({path!r})
-from sotseq.schedule import Schedule
+from sotseq.schedule.model import Schedule
 import numpy as np
 n = len(m.tasks)
 s = Schedule(np.arange(n, dtype=float), np.arange(n, dtype=float) + 1.0, np.ones(n),
@@ -44,8 +44,8 @@ s = Schedule(np.arange(n, dtype=float), np.arange(n, dtype=float) + 1.0, np.ones
 t1 = time.perf_counter()
 simulate_fast(m, s)
 t2 = time.perf_counter()
-from sotseq.optimize import build_problem
-from sotseq.sensitivity import ExactGradient
+from sotseq.optimization.optimize import build_problem
+from sotseq.optimization.gradients import ExactGradient
 p = build_problem(m, start=s)
 p.evaluate(p.x0)
 t3 = time.perf_counter()
@@ -81,14 +81,14 @@ def compile_times(path: Path) -> tuple[float, float, float, float, float]:
 
 
 def main() -> None:
-    from sotseq.baseline import sequential_baseline
-    from sotseq.constraints import CollisionModel, evaluate_constraints
-    from sotseq.fast.collisions import FastCollisionModel
-    from sotseq.fast.simulator import simulate_fast
-    from sotseq.mission import load_mission
-    from sotseq.optimize import FiniteDifferences, build_problem
-    from sotseq.sensitivity import ExactGradient
-    from sotseq.simulator import simulate
+    from sotseq.constraints.collisions import FastCollisionModel
+    from sotseq.constraints.evaluate import CollisionModel, evaluate_constraints
+    from sotseq.mission.model import load_mission
+    from sotseq.optimization.gradients import ExactGradient
+    from sotseq.optimization.optimize import FiniteDifferences, build_problem
+    from sotseq.simulation.baseline import sequential_baseline
+    from sotseq.simulation.compiled import simulate_fast
+    from sotseq.simulation.reference import simulate
 
     print(
         f"machine: {platform.machine()} {platform.processor() or ''}, {os.cpu_count()} cores,"

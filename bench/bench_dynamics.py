@@ -3,7 +3,7 @@
 Run: ``python bench/bench_dynamics.py MISSION SCHEDULE.json [--dt DT]``. Simulates the
 schedule with the reference simulator and prints, for q̈ from the Euler steps, the
 largest value and the 99th percentile over the points (of the largest joint at each
-point), by the rule of :mod:`sotseq.dynamics` (over at least one step dt) and by the
+point), by the rule of :mod:`sotseq.constraints.dynamics` (over at least one step dt) and by the
 plain difference of consecutive points (np.diff(qd) / np.diff(t)); and the largest
 |τ| / URDF effort by RNEA, with the mission's object masses and without any payload.
 
@@ -22,10 +22,10 @@ import numpy as np
 
 def main() -> None:
     """Print the dynamics figures of one schedule."""
-    from sotseq.dynamics import RobotDynamics, accelerations
-    from sotseq.mission import load_mission
-    from sotseq.schedule import load_schedule
-    from sotseq.simulator import simulate
+    from sotseq.constraints.dynamics import RobotDynamics, accelerations
+    from sotseq.mission.model import load_mission
+    from sotseq.schedule.model import load_schedule
+    from sotseq.simulation.reference import simulate
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("mission")
@@ -67,8 +67,8 @@ def main() -> None:
 def _time_jacobians(mission):  # type: ignore[no-untyped-def]
     from dataclasses import replace
 
-    from sotseq.optimize import build_problem
-    from sotseq.sensitivity import ExactGradient
+    from sotseq.optimization.gradients import ExactGradient
+    from sotseq.optimization.optimize import build_problem
 
     off = replace(
         mission,

@@ -4,7 +4,7 @@ Run: ``python bench/bench_optimize.py`` (or ``make bench``). For each mission an
 (the feasible-path search alone, the search then its SLSQP polish with exact gradients,
 which is what ``sotseq optimize`` runs, and SLSQP with exact gradients from the
 baseline): the ratio to the sequential baseline, the ratio to the lower bound of
-:func:`sotseq.bound.lower_bound` (its gap), the number of simulations, the wall time
+:func:`sotseq.optimization.bound.lower_bound` (its gap), the number of simulations, the wall time
 of the optimization (dt/5 verification excluded), and whether the result verified at
 dt/5. "search" is the search part of the "search + polish" run. ``--skip-slsqp`` leaves
 SLSQP out; ``--fd`` adds SLSQP with finite differences (the paper's method);
@@ -31,8 +31,8 @@ def run(
     gradient: str = "exact",
     polish: bool = True,
 ) -> dict:
-    from sotseq.mission import load_mission
-    from sotseq.workflow import optimize_mission
+    from sotseq.mission.model import load_mission
+    from sotseq.optimization.workflow import optimize_mission
 
     m = load_mission(path)
     with tempfile.TemporaryDirectory() as out:

@@ -31,17 +31,17 @@ TIMINGS = """(() => {
 
 
 def write(run_dir: Path | None, out: Path) -> dict:
-    from sotseq.constraints import evaluate_constraints
-    from sotseq.fast.collisions import FastCollisionModel
-    from sotseq.mission import load_mission
-    from sotseq.outputs import write_report
+    from sotseq.constraints.collisions import FastCollisionModel
+    from sotseq.constraints.evaluate import evaluate_constraints
+    from sotseq.mission.model import load_mission
+    from sotseq.outputs.run import write_report
     from sotseq.scenes.fridge import fridge_mission_path
-    from sotseq.schedule import load_schedule
-    from sotseq.simulator import get_simulator
+    from sotseq.schedule.model import load_schedule
+    from sotseq.simulation import get_simulator
 
     report: dict = {}
     if run_dir is None:
-        from sotseq.baseline import sequential_baseline
+        from sotseq.simulation.baseline import sequential_baseline
 
         mission = load_mission(fridge_mission_path())
         schedule = sequential_baseline(mission, simulator="fast")
@@ -74,7 +74,7 @@ def write(run_dir: Path | None, out: Path) -> dict:
 
 
 def measure(path: Path, repeat: int) -> list[dict]:
-    from sotseq.browser import Chromium, find_chromium
+    from sotseq.outputs.browser import Chromium, find_chromium
 
     exe = find_chromium()
     assert exe is not None
@@ -95,7 +95,7 @@ def main() -> None:
     parser.add_argument("runs", nargs="*", type=Path, help="run folders (default: see above)")
     parser.add_argument("--repeat", type=int, default=3, help="page loads per run (default 3)")
     args = parser.parse_args()
-    from sotseq.browser import find_chromium
+    from sotseq.outputs.browser import find_chromium
 
     if find_chromium() is None:
         print("bench_report: skipped, Chromium not found (Debian/Ubuntu: apt-get install chromium)")

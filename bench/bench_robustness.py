@@ -28,8 +28,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
-    from sotseq.mission import Mission
-    from sotseq.robustness import RobustnessReport
+    from sotseq.execution.robustness import RobustnessReport
+    from sotseq.mission.model import Mission
 
 HERE = Path(__file__).resolve().parent
 FRIDGE = HERE.parent / "sotseq" / "scenes" / "fridge" / "mission.yaml"
@@ -48,14 +48,14 @@ def main() -> None:
     ap.add_argument("--robust-seed", type=int, default=1, help="seed of its K scenes (default 1)")
     args = ap.parse_args()
 
-    from sotseq.mission import load_mission
-    from sotseq.robustness import format_table, plot_robustness, run_robustness
-    from sotseq.schedule import load_schedule
+    from sotseq.execution.robustness import format_table, plot_robustness, run_robustness
+    from sotseq.mission.model import load_mission
+    from sotseq.schedule.model import load_schedule
 
     mission = load_mission(FRIDGE)
     sched_path = args.schedule
     if sched_path is None:
-        from sotseq.workflow import optimize_mission
+        from sotseq.optimization.workflow import optimize_mission
 
         tmp = Path(tempfile.mkdtemp(prefix="bench-robustness-"))
         t0 = time.perf_counter()
@@ -90,9 +90,9 @@ def main() -> None:
     print(f"  events passes (max) {s['events']['passes_max']}")
     # the same scenes in time mode without the controller's velocity saturation (what
     # the plain simulation of the plan gives), in this process
-    from sotseq.execute import Plan, execute
-    from sotseq.perturb import draw_world, parse_perturbation
-    from sotseq.robustness import scene_seeds
+    from sotseq.execution.execute import Plan, execute
+    from sotseq.execution.robustness import scene_seeds
+    from sotseq.scene.perturb import draw_world, parse_perturbation
 
     plain = Plan(mission, schedule, saturate=False)
     spec = parse_perturbation(args.perturb, mission)
@@ -116,8 +116,8 @@ def main() -> None:
 
 def _robust(args: argparse.Namespace, mission: Mission, nominal: RobustnessReport) -> None:
     """Optimize on --robust scenes, then the same fresh batch on the robust schedule."""
-    from sotseq.robustness import format_table, run_robustness
-    from sotseq.workflow import optimize_mission
+    from sotseq.execution.robustness import format_table, run_robustness
+    from sotseq.optimization.workflow import optimize_mission
 
     tmp = Path(tempfile.mkdtemp(prefix="bench-robust-"))
     t0 = time.perf_counter()

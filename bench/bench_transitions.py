@@ -17,13 +17,13 @@ from pathlib import Path
 
 import numpy as np
 
-from sotseq.baseline import sequential_baseline
-from sotseq.fast.simulator import simulate_fast
-from sotseq.mission import load_mission
-from sotseq.optimize import build_problem
-from sotseq.schedule import load_schedule
-from sotseq.sensitivity import ExactGradient
-from sotseq.simulator import SimulationResult
+from sotseq.mission.model import load_mission
+from sotseq.optimization.gradients import ExactGradient
+from sotseq.optimization.optimize import build_problem
+from sotseq.schedule.model import load_schedule
+from sotseq.simulation.baseline import sequential_baseline
+from sotseq.simulation.compiled import simulate_fast
+from sotseq.simulation.result import SimulationResult
 
 FRIDGE = Path(__file__).resolve().parents[1] / "sotseq" / "scenes" / "fridge" / "mission.yaml"
 

@@ -226,8 +226,8 @@ def _cut_by(obj: dict, centre: np.ndarray, z: float) -> bool:
 def _arm_chains() -> dict[str, np.ndarray] | None:
     """World positions of the arm joints at the mission's initial posture (needs sotseq)."""
     try:
-        from sotseq.configuration import Configuration
-        from sotseq.mission import load_mission
+        from sotseq.mission.model import load_mission
+        from sotseq.robot.configuration import Configuration
     except ImportError:
         return None
     mission = load_mission(MISSION)

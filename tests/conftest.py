@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 from support import LEGS, ROOT, schedule_of
 
-from sotseq.browser import find_chromium
-from sotseq.mission import Mission, mission_from_dict
-from sotseq.robot import RobotModel, load_robot
-from sotseq.schedule import Schedule
+from sotseq.mission.model import Mission, mission_from_dict
+from sotseq.outputs.browser import find_chromium
+from sotseq.robot.model import RobotModel, load_robot
+from sotseq.schedule.model import Schedule
 
 
 @pytest.fixture(scope="session")

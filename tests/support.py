@@ -7,12 +7,12 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from sotseq.mission import Mission, mission_from_dict
-from sotseq.optimize import (
+from sotseq.mission.model import Mission, mission_from_dict
+from sotseq.optimization.optimize import (
     build_problem,
 )
-from sotseq.schedule import Schedule
-from sotseq.simulator import SimulationResult
+from sotseq.schedule.model import Schedule
+from sotseq.simulation.result import SimulationResult
 
 ROOT = Path(__file__).resolve().parents[1]
 LEGS = [f"leg_{side}_{i}_joint" for side in ("left", "right") for i in range(1, 7)]

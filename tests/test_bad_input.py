@@ -19,10 +19,10 @@ import pytest
 import yaml
 
 from sotseq import limits
-from sotseq.cli import main
+from sotseq.cli.main import main
 from sotseq.errors import ScheduleError
-from sotseq.mission import mission_from_dict
-from sotseq.schedule import load_schedule, mission_schedule, schedule_to_dict
+from sotseq.mission.model import mission_from_dict
+from sotseq.schedule.model import load_schedule, mission_schedule, schedule_to_dict
 
 NAN, INF, HUGE = float("nan"), float("inf"), 10**400
 

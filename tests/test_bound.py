@@ -8,13 +8,13 @@ import pinocchio as pin
 import pytest
 from support import _carry_mission, _pose_mission, joint_task, mission
 
-from sotseq.baseline import sequential_baseline
-from sotseq.bound import _Kinematics, keeps_order, lower_bound
-from sotseq.mission import load_mission
-from sotseq.optimize import FEASIBILITY, _perturb, build_problem, solve
+from sotseq.mission.model import load_mission
+from sotseq.optimization.bound import _Kinematics, keeps_order, lower_bound
+from sotseq.optimization.gradients import ExactGradient
+from sotseq.optimization.optimize import FEASIBILITY, _perturb, build_problem, solve
+from sotseq.optimization.workflow import optimize_mission
 from sotseq.scenes.fridge import fridge_mission_path
-from sotseq.sensitivity import ExactGradient
-from sotseq.workflow import optimize_mission
+from sotseq.simulation.baseline import sequential_baseline
 
 MISSIONS = {
     "two-hands": lambda: load_mission("examples/talos_two_hands.yaml"),

@@ -16,7 +16,7 @@ import pytest
 import yaml
 from support import RUN_FILES, mission_dict
 
-from sotseq.cli import EXIT_BAD_INPUT, EXIT_OK, main
+from sotseq.cli.main import EXIT_BAD_INPUT, EXIT_OK, main
 
 LEGS = [f"leg_{side}_{i}_joint" for side in ("left", "right") for i in range(1, 7)]
 OUTPUTS = set(RUN_FILES)
@@ -271,7 +271,7 @@ def test_a_file_interrupted_while_written_leaves_the_previous_one_whole(
     runs, tmp_path, monkeypatch
 ):
     """Atomic writes: a failure half-way through trajectory.npz keeps the earlier file."""
-    import sotseq.outputs
+    import sotseq.outputs.run
 
     folder = tmp_path / "out"
     shutil.copytree(runs["root"] / "sim", folder)
@@ -281,7 +281,7 @@ def test_a_file_interrupted_while_written_leaves_the_previous_one_whole(
         Path(path).write_bytes(b"PK\x03\x04 half a zip")
         raise OSError("disk full")
 
-    monkeypatch.setattr(sotseq.outputs.np, "savez_compressed", broken)
+    monkeypatch.setattr(sotseq.outputs.run.np, "savez_compressed", broken)
     code, _, err = run_cli("simulate", runs["mission"], "--out", folder)
     assert code == EXIT_BAD_INPUT and "disk full" in err and "Traceback" not in err
     assert (folder / "trajectory.npz").read_bytes() == before

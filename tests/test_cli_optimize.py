@@ -12,7 +12,7 @@ import time
 import pytest
 import yaml
 
-from sotseq.cli import main
+from sotseq.cli.main import main
 
 pytestmark = pytest.mark.slow  # compiled kernels, Talos, optimizations
 

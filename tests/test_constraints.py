@@ -7,7 +7,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from sotseq.constraints import (
+from sotseq.constraints.evaluate import (
     FEASIBILITY_TOLERANCE,
     CollisionModel,
     Constraint,
@@ -16,9 +16,9 @@ from sotseq.constraints import (
     robot_signals,
     step_weights,
 )
-from sotseq.mission import mission_from_dict
-from sotseq.schedule import Schedule
-from sotseq.simulator import simulate
+from sotseq.mission.model import mission_from_dict
+from sotseq.schedule.model import Schedule
+from sotseq.simulation.reference import simulate
 
 LEGS = [f"leg_{side}_{i}_joint" for side in ("left", "right") for i in range(1, 7)]
 

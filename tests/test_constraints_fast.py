@@ -6,11 +6,11 @@ from pathlib import Path
 
 import pytest
 
-from sotseq.baseline import sequential_baseline
-from sotseq.constraints import CollisionModel, evaluate_constraints
-from sotseq.fast.collisions import FastCollisionModel
-from sotseq.mission import load_mission
-from sotseq.simulator import simulate
+from sotseq.constraints.collisions import FastCollisionModel
+from sotseq.constraints.evaluate import CollisionModel, evaluate_constraints
+from sotseq.mission.model import load_mission
+from sotseq.simulation.baseline import sequential_baseline
+from sotseq.simulation.reference import simulate
 
 pytestmark = pytest.mark.slow  # compiled kernels, Talos, optimizations
 

@@ -11,15 +11,15 @@ import pytest
 import yaml
 from support import _assert_matches_central_differences, _carry_dict
 
-from sotseq.cli import EXIT_BAD_INPUT, main
-from sotseq.constraints import evaluate_constraints
-from sotseq.dynamics import RobotDynamics, accelerations, shape_inertia
+from sotseq.cli.main import EXIT_BAD_INPUT, main
+from sotseq.constraints.dynamics import RobotDynamics, accelerations, shape_inertia
+from sotseq.constraints.evaluate import evaluate_constraints
 from sotseq.errors import MissionError
-from sotseq.mission import mission_from_dict
-from sotseq.optimize import build_problem
-from sotseq.outputs import write_run
-from sotseq.sensitivity import ExactGradient
-from sotseq.simulator import simulate
+from sotseq.mission.model import mission_from_dict
+from sotseq.optimization.gradients import ExactGradient
+from sotseq.optimization.optimize import build_problem
+from sotseq.outputs.run import write_run
+from sotseq.simulation.reference import simulate
 
 CAN_MASS = 0.5
 

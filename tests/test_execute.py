@@ -1,4 +1,4 @@
-"""Supervised execution (sotseq/execute.py), worlds (sotseq/perturb.py), velocity saturation."""
+"""Supervised execution (sotseq/execution/), perturbed worlds (sotseq/scene/), saturation."""
 
 from __future__ import annotations
 
@@ -8,12 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sotseq.baseline import sequential_baseline
-from sotseq.cli import main
-from sotseq.execute import Plan, execute
-from sotseq.fast.simulator import fast_model
-from sotseq.mission import load_mission
-from sotseq.perturb import (
+from sotseq.cli.main import main
+from sotseq.execution.execute import Plan, execute
+from sotseq.mission.model import load_mission
+from sotseq.scene.perturb import (
     PerturbationError,
     World,
     apply_world,
@@ -21,7 +19,9 @@ from sotseq.perturb import (
     parse_perturbation,
     world_from_dict,
 )
-from sotseq.schedule import schedule_to_dict
+from sotseq.schedule.model import schedule_to_dict
+from sotseq.simulation.baseline import sequential_baseline
+from sotseq.simulation.compiled import fast_model
 
 PICK = Path(__file__).resolve().parent / "data" / "pick_can.yaml"
 FRIDGE = Path(__file__).resolve().parents[1] / "sotseq" / "scenes" / "fridge" / "mission.yaml"

@@ -11,12 +11,17 @@ import pinocchio as pin
 import pytest
 import yaml
 
-from sotseq.baseline import sequential_baseline
-from sotseq.constraints import CollisionModel, reduce_semi_infinite, step_weights
+from sotseq.constraints.collisions import (
+    COAL_ABSOLUTE_ERROR,
+    COAL_RELATIVE_ERROR,
+    FastCollisionModel,
+)
+from sotseq.constraints.evaluate import CollisionModel, reduce_semi_infinite, step_weights
 from sotseq.errors import SotseqError
-from sotseq.fast.collisions import COAL_ABSOLUTE_ERROR, COAL_RELATIVE_ERROR, FastCollisionModel
-from sotseq.mission import Mission, mission_from_dict
-from sotseq.simulator import SimulationResult, simulate
+from sotseq.mission.model import Mission, mission_from_dict
+from sotseq.simulation.baseline import sequential_baseline
+from sotseq.simulation.reference import simulate
+from sotseq.simulation.result import SimulationResult
 
 pytestmark = pytest.mark.slow  # compiled kernels, Talos, optimizations
 

@@ -1,4 +1,4 @@
-"""The compiled kinematics (sotseq.fast) against Pinocchio."""
+"""The compiled kinematics (sotseq.robot.kinematics) against Pinocchio."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import pytest
 from numba import njit
 
 from sotseq.errors import SotseqError
-from sotseq.fast import (
+from sotseq.robot.kinematics import (
     KinematicTree,
     build_tree,
     compute_frame_jacobian,
@@ -24,7 +24,7 @@ from sotseq.fast import (
     placements,
     point_jacobian,
 )
-from sotseq.robot import RobotModel, load_robot
+from sotseq.robot.model import RobotModel, load_robot
 
 pytestmark = pytest.mark.slow  # compiled kernels, Talos, optimizations
 

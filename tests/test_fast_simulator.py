@@ -1,4 +1,4 @@
-"""The compiled simulator (sotseq.fast.simulator) against the reference simulator."""
+"""The compiled simulator (sotseq.simulation.compiled) against the reference simulator."""
 
 from __future__ import annotations
 
@@ -11,16 +11,16 @@ import pytest
 from numba import njit
 from support import assert_same_run, schedule_of
 
-from sotseq.baseline import sequential_baseline
+from sotseq.control.linalg import hierarchical_solve_fast
+from sotseq.control.stack import hierarchical_solve
 from sotseq.errors import SotseqError
-from sotseq.fast.kinematics import jlog3, log3
-from sotseq.fast.linalg import hierarchical_solve_fast
-from sotseq.fast.simulator import FastModel, fast_model, simulate_fast
-from sotseq.fast.tasks import jlog3_t, log3_t
-from sotseq.mission import Mission, load_mission, mission_from_dict
-from sotseq.schedule import Schedule
-from sotseq.simulator import simulate
-from sotseq.stack import hierarchical_solve
+from sotseq.mission.model import Mission, load_mission, mission_from_dict
+from sotseq.robot.kinematics import jlog3, log3
+from sotseq.schedule.model import Schedule
+from sotseq.simulation.baseline import sequential_baseline
+from sotseq.simulation.compiled import FastModel, fast_model, simulate_fast
+from sotseq.simulation.reference import simulate
+from sotseq.tasks.compiled import jlog3_t, log3_t
 
 pytestmark = pytest.mark.slow  # compiled kernels, Talos, optimizations
 
@@ -206,7 +206,7 @@ def _log3_jlog3_t(R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def test_tuple_log3_is_the_kinematics_log3(rng: np.random.Generator) -> None:
-    """The allocation-free log3/Jlog3 of the tasks are those of sotseq.fast.kinematics."""
+    """The allocation-free log3/Jlog3 of the tasks are those of sotseq.robot.kinematics."""
     axes = [v / np.linalg.norm(v) for v in rng.normal(size=(12, 3))]
     angles = [1e-9, 1e-6, 1e-3, 0.3, 1.0, 2.5, np.pi - 1e-3, np.pi - 1e-7, np.pi]
     for axis in axes:

@@ -5,13 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sotseq.baseline import sequential_baseline
-from sotseq.constraints import evaluate_constraints
-from sotseq.fast.collisions import FastCollisionModel
-from sotseq.fast.simulator import simulate_fast
-from sotseq.mission import load_mission
-from sotseq.optimize import FiniteDifferences, build_problem, solve
+from sotseq.constraints.collisions import FastCollisionModel
+from sotseq.constraints.evaluate import evaluate_constraints
+from sotseq.mission.model import load_mission
+from sotseq.optimization.optimize import FiniteDifferences, build_problem, solve
 from sotseq.scenes.fridge import fridge_mission_path
+from sotseq.simulation.baseline import sequential_baseline
+from sotseq.simulation.compiled import simulate_fast
 
 pytestmark = pytest.mark.slow  # compiled kernels, Talos, optimizations
 

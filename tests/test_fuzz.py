@@ -30,10 +30,10 @@ from hypothesis import strategies as st
 
 from sotseq import limits
 from sotseq._io import staged_folder
-from sotseq.cli import get_argument_parser, main
+from sotseq.cli.main import get_argument_parser, main
 from sotseq.errors import ScheduleError
-from sotseq.mission import load_mission, mission_from_dict
-from sotseq.schedule import load_schedule, mission_schedule, schedule_to_dict
+from sotseq.mission.model import load_mission, mission_from_dict
+from sotseq.schedule.model import load_schedule, mission_schedule, schedule_to_dict
 
 EXAMPLES = int(os.environ.get("SOTSEQ_FUZZ_EXAMPLES", "25"))
 FUZZ = settings(

@@ -6,8 +6,8 @@ import math
 
 import pytest
 
+from sotseq.control.gain import AdaptiveGain, gain_value, sot_core_gain_adaptive
 from sotseq.errors import InvalidGain
-from sotseq.gain import AdaptiveGain, gain_value, sot_core_gain_adaptive
 
 
 def test_gain_limits_and_slope():

@@ -14,7 +14,7 @@ import pytest
 import yaml
 
 from sotseq.errors import MissionError
-from sotseq.mission import RELATION_TYPES, load_mission, mission_from_dict
+from sotseq.mission.model import RELATION_TYPES, load_mission, mission_from_dict
 
 ROOT = Path(__file__).resolve().parents[1]
 LEGS = [f"leg_{side}_{i}_joint" for side in ("left", "right") for i in range(1, 7)]
@@ -585,7 +585,7 @@ def test_unreadable_mission_file_is_one_problem(tmp_path):
 
 def test_a_urdf_path_is_relative_to_the_mission_file(tmp_path):
     """robot.urdf is resolved from the mission's folder, not the working directory."""
-    from sotseq.robot import load_robot
+    from sotseq.robot.model import load_robot
 
     urdf = load_robot("ur5").urdf_path
     (tmp_path / "robots").mkdir()

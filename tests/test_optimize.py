@@ -7,15 +7,15 @@ import pytest
 from support import joint_task, mission
 
 from sotseq.errors import SotseqError
-from sotseq.optimize import (
+from sotseq.optimization.optimize import (
     FEASIBILITY,
     FiniteDifferences,
     ParallelEvaluator,
     build_problem,
     solve,
 )
-from sotseq.simulator import simulate
-from sotseq.workflow import optimize_mission
+from sotseq.optimization.workflow import optimize_mission
+from sotseq.simulation.reference import simulate
 
 pytestmark = pytest.mark.slow  # compiled kernels, Talos, optimizations
 

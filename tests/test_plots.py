@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from sotseq.errors import SotseqError
-from sotseq.plots import RELATION_TYPES, GanttRow, plot_errors, plot_gantt
+from sotseq.outputs.plots import RELATION_TYPES, GanttRow, plot_errors, plot_gantt
 
 # The fridge mission of the paper (Sec. "Experiment"), with a plausible schedule.
 FRIDGE = [
@@ -230,7 +230,7 @@ def test_plots_never_touch_pyplot(tmp_path: Path) -> None:
     """Figures are built on the Agg canvas directly; pyplot's global state is never used."""
     code = (
         "import sys; from pathlib import Path; "
-        "from sotseq.plots import GanttRow, plot_gantt, plot_errors; "
+        "from sotseq.outputs.plots import GanttRow, plot_gantt, plot_errors; "
         f"d = Path({str(tmp_path)!r}); "
         "plot_gantt(d / 'g.png', [GanttRow('a', 0.0, 1.0, 2.0)]); "
         "plot_errors(d / 'e.png', [0.0, 1.0], [[1.0], [0.1]], [[True], [True]], ['a'], [0.2]); "

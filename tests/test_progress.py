@@ -9,7 +9,7 @@ import pytest
 import yaml
 
 import sotseq.progress as prog
-from sotseq.cli import EXIT_OK, main
+from sotseq.cli.main import EXIT_OK, main
 from sotseq.progress import configure, progress
 
 LEGS = [f"leg_{side}_{i}_joint" for side in ("left", "right") for i in range(1, 7)]

@@ -13,8 +13,8 @@ import pytest
 import umsgpack
 
 from sotseq.errors import SotseqError
-from sotseq.replay import ReplayObject, write_replay
-from sotseq.robot import RobotModel, load_robot
+from sotseq.outputs.replay import ReplayObject, write_replay
+from sotseq.robot.model import RobotModel, load_robot
 
 MAX_BYTES = 4_000_000
 

@@ -15,9 +15,9 @@ import numpy as np
 import pytest
 from matplotlib.image import imread
 
-from sotseq.browser import FLAGS as BROWSER_FLAGS
-from sotseq.replay import ReplayObject, write_replay
-from sotseq.robot import load_robot
+from sotseq.outputs.browser import FLAGS as BROWSER_FLAGS
+from sotseq.outputs.replay import ReplayObject, write_replay
+from sotseq.robot.model import load_robot
 
 pytestmark = pytest.mark.slow  # compiled kernels, Talos, optimizations
 

@@ -12,13 +12,13 @@ import pytest
 import yaml
 from support import mission_dict
 
-from sotseq.constraints import evaluate_constraints
-from sotseq.fast.collisions import FastCollisionModel
-from sotseq.mission import load_mission
-from sotseq.outputs import write_run
-from sotseq.report import MAX_CURVE_POINTS, _curve_indices, binding_constraints
-from sotseq.schedule import mission_schedule
-from sotseq.simulator import simulate
+from sotseq.constraints.collisions import FastCollisionModel
+from sotseq.constraints.evaluate import evaluate_constraints
+from sotseq.mission.model import load_mission
+from sotseq.outputs.report import MAX_CURVE_POINTS, _curve_indices, binding_constraints
+from sotseq.outputs.run import write_run
+from sotseq.schedule.model import mission_schedule
+from sotseq.simulation.reference import simulate
 
 
 @pytest.fixture(scope="module")
@@ -114,7 +114,7 @@ def test_curves_are_decimated_keeping_events():
 def test_page_without_mission_file_or_replay(run, tmp_path):
     from dataclasses import replace
 
-    from sotseq.report import write_report_html
+    from sotseq.outputs.report import write_report_html
 
     mission = replace(run.mission, source=None)
     report = json.loads((run.out / "report.json").read_text())

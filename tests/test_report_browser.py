@@ -4,7 +4,7 @@ moves the robot and the cursor lines, hovering a Gantt bar names its task.
 Needs Chromium (Debian: ``apt-get install -y chromium``); skipped without it unless
 ``SOTSEQ_REQUIRE_BROWSER=1``, in which case a missing browser is an error. Set
 ``SOTSEQ_CHROMIUM`` to use another Chromium / Chrome binary. Drives the browser through
-the DevTools protocol (:mod:`sotseq.browser`).
+the DevTools protocol (:mod:`sotseq.outputs.browser`).
 """
 
 from __future__ import annotations
@@ -17,13 +17,13 @@ import yaml
 from matplotlib.image import imread
 from support import mission_dict
 
-from sotseq.browser import Chromium
-from sotseq.constraints import evaluate_constraints
-from sotseq.fast.collisions import FastCollisionModel
-from sotseq.mission import load_mission
-from sotseq.outputs import write_run
-from sotseq.schedule import mission_schedule
-from sotseq.simulator import simulate
+from sotseq.constraints.collisions import FastCollisionModel
+from sotseq.constraints.evaluate import evaluate_constraints
+from sotseq.mission.model import load_mission
+from sotseq.outputs.browser import Chromium
+from sotseq.outputs.run import write_run
+from sotseq.schedule.model import mission_schedule
+from sotseq.simulation.reference import simulate
 
 
 @pytest.fixture(scope="module")

@@ -7,7 +7,7 @@ import pinocchio as pin
 import pytest
 
 from sotseq.errors import FrameNotFound, JointNotFound, ModelDataMissing, RobotNotFound
-from sotseq.robot import example_robot_data_dir, load_robot
+from sotseq.robot.model import example_robot_data_dir, load_robot
 
 
 @pytest.mark.parametrize(("name", "nq"), [("talos", 32), ("panda", 9), ("ur5", 6)])

@@ -7,18 +7,18 @@ from pathlib import Path
 import pytest
 from support import _assert_matches_central_differences, _smooth_point
 
-from sotseq.baseline import sequential_baseline
-from sotseq.cli import main
-from sotseq.constraints import evaluate_constraints
-from sotseq.execute import Plan, execute
-from sotseq.fast.collisions import FastCollisionModel
-from sotseq.mission import load_mission
-from sotseq.optimize import build_problem, scene_prefix, with_scenes, world_dependent
-from sotseq.robust import draw_scenes, scene_missions
-from sotseq.robustness import run_robustness
-from sotseq.sensitivity import ExactGradient
-from sotseq.simulator import simulate
-from sotseq.workflow import optimize_mission
+from sotseq.cli.main import main
+from sotseq.constraints.collisions import FastCollisionModel
+from sotseq.constraints.evaluate import evaluate_constraints
+from sotseq.execution.execute import Plan, execute
+from sotseq.execution.robustness import run_robustness
+from sotseq.mission.model import load_mission
+from sotseq.optimization.gradients import ExactGradient
+from sotseq.optimization.optimize import build_problem, scene_prefix, with_scenes, world_dependent
+from sotseq.optimization.robust import draw_scenes, scene_missions
+from sotseq.optimization.workflow import optimize_mission
+from sotseq.simulation.baseline import sequential_baseline
+from sotseq.simulation.reference import simulate
 
 ROOT = Path(__file__).resolve().parents[1]
 PICK = ROOT / "tests" / "data" / "pick_can.yaml"

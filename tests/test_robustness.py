@@ -14,11 +14,11 @@ from pathlib import Path
 
 import pytest
 
-from sotseq.baseline import sequential_baseline
-from sotseq.cli import main
-from sotseq.mission import load_mission
-from sotseq.robustness import run_robustness, run_scene, summarize
-from sotseq.schedule import schedule_to_dict
+from sotseq.cli.main import main
+from sotseq.execution.robustness import run_robustness, run_scene, summarize
+from sotseq.mission.model import load_mission
+from sotseq.schedule.model import schedule_to_dict
+from sotseq.simulation.baseline import sequential_baseline
 
 ROOT = Path(__file__).resolve().parents[1]
 PICK = ROOT / "tests" / "data" / "pick_can.yaml"

@@ -8,13 +8,13 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from sotseq.configuration import Configuration
-from sotseq.constraints import evaluate_constraints
-from sotseq.instantiate import resolve_frame
-from sotseq.mission import mission_from_dict
-from sotseq.scene import ObjectFrame, Scene
-from sotseq.schedule import mission_schedule
-from sotseq.simulator import simulate
+from sotseq.constraints.evaluate import evaluate_constraints
+from sotseq.mission.model import mission_from_dict
+from sotseq.robot.configuration import Configuration
+from sotseq.scene.model import ObjectFrame, Scene
+from sotseq.schedule.model import mission_schedule
+from sotseq.simulation.instantiate import resolve_frame
+from sotseq.simulation.reference import simulate
 from sotseq.tasks.hinge import HingeTask
 
 LEGS = [f"leg_{side}_{i}_joint" for side in ("left", "right") for i in range(1, 7)]

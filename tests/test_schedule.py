@@ -8,10 +8,9 @@ import json
 import numpy as np
 import pytest
 
-from sotseq.baseline import initial_schedule, sequential_baseline
 from sotseq.errors import ScheduleError
-from sotseq.mission import mission_from_dict
-from sotseq.schedule import (
+from sotseq.mission.model import mission_from_dict
+from sotseq.schedule.model import (
     Schedule,
     from_relative,
     load_schedule,
@@ -22,7 +21,8 @@ from sotseq.schedule import (
     to_relative,
     topological_order,
 )
-from sotseq.simulator import simulate
+from sotseq.simulation.baseline import initial_schedule, sequential_baseline
+from sotseq.simulation.reference import simulate
 
 LEGS = [f"leg_{side}_{i}_joint" for side in ("left", "right") for i in range(1, 7)]
 
@@ -314,7 +314,7 @@ def test_baseline_removes_each_task_at_its_regulation_time(baseline_case):
 
 
 def test_baseline_meets_every_sequencing_constraint(baseline_case):
-    from sotseq.constraints import evaluate_constraints
+    from sotseq.constraints.evaluate import evaluate_constraints
 
     m, _, result = baseline_case
     seq = [c for c in evaluate_constraints(m, result) if c.kind == "sequencing"]

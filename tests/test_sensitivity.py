@@ -17,10 +17,10 @@ from support import (
     _smooth_point,
 )
 
-from sotseq.fast.sensitivity import frame_hessian_column
-from sotseq.mission import load_mission
-from sotseq.optimize import build_problem, solve
-from sotseq.sensitivity import ExactGradient, state_sensitivity
+from sotseq.mission.model import load_mission
+from sotseq.optimization.gradients import ExactGradient, state_sensitivity
+from sotseq.optimization.optimize import build_problem, solve
+from sotseq.optimization.tangent import frame_hessian_column
 
 pytestmark = pytest.mark.slow  # compiled kernels, Talos, optimizations
 

@@ -21,8 +21,9 @@ import pytest
 import yaml
 from support import RUN_FILES
 
-from sotseq import outputs, workflow
-from sotseq.cli import main
+from sotseq.cli.main import main
+from sotseq.optimization import workflow
+from sotseq.outputs import run as outputs
 
 pytestmark = pytest.mark.slow
 FILES = set(RUN_FILES)

@@ -5,12 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sotseq.configuration import Configuration
 from sotseq.errors import SotseqError
-from sotseq.fast.simulator import simulate_fast
-from sotseq.mission import mission_from_dict
-from sotseq.schedule import Schedule, mission_schedule
-from sotseq.simulator import MERGE_TOLERANCE, integration_points, simulate
+from sotseq.mission.model import mission_from_dict
+from sotseq.robot.configuration import Configuration
+from sotseq.schedule.model import Schedule, mission_schedule
+from sotseq.simulation.compiled import simulate_fast
+from sotseq.simulation.reference import simulate
+from sotseq.simulation.result import MERGE_TOLERANCE, integration_points
 
 LEGS = [f"leg_{side}_{i}_joint" for side in ("left", "right") for i in range(1, 7)]
 DT = 0.01

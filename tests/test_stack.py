@@ -6,10 +6,10 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from sotseq.configuration import Configuration
+from sotseq.control.gain import AdaptiveGain
+from sotseq.control.stack import Stack, hierarchical_solve, pinv
 from sotseq.errors import StackError
-from sotseq.gain import AdaptiveGain
-from sotseq.stack import Stack, hierarchical_solve, pinv
+from sotseq.robot.configuration import Configuration
 from sotseq.tasks import JointTask, PoseTask, PositionTask, PostureTask, RobotFrame
 
 

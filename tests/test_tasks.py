@@ -8,9 +8,9 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from sotseq.configuration import Configuration
 from sotseq.errors import FrameNotFound, InvalidTarget, JointNotFound
-from sotseq.robot import RobotModel
+from sotseq.robot.configuration import Configuration
+from sotseq.robot.model import RobotModel
 from sotseq.tasks import (
     FixedFrame,
     GazeTask,

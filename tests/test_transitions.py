@@ -14,15 +14,15 @@ from support import (
     schedule_of,
 )
 
-from sotseq.baseline import sequential_baseline
+from sotseq.control.stack import continuous_solve, hierarchical_solve
+from sotseq.control.transition import activation, smoothstep
 from sotseq.errors import MissionError
-from sotseq.fast.simulator import simulate_fast
-from sotseq.mission import Mission, load_mission, mission_from_dict
-from sotseq.optimize import build_problem
-from sotseq.sensitivity import ExactGradient, state_sensitivity
-from sotseq.simulator import simulate
-from sotseq.stack import continuous_solve, hierarchical_solve
-from sotseq.transition import activation, smoothstep
+from sotseq.mission.model import Mission, load_mission, mission_from_dict
+from sotseq.optimization.gradients import ExactGradient, state_sensitivity
+from sotseq.optimization.optimize import build_problem
+from sotseq.simulation.baseline import sequential_baseline
+from sotseq.simulation.compiled import simulate_fast
+from sotseq.simulation.reference import simulate
 
 
 def _two_hands(tau: float, **per_task: float) -> Mission:
@@ -238,7 +238,7 @@ def test_the_hard_switch_is_bitwise_the_code_before_transitions():
 
 @pytest.mark.parametrize("value", [-0.2, ".nan"])
 def test_cli_rejects_a_bad_transition_with_one_line_and_exit_2(tmp_path, capsys, value):
-    from sotseq.cli import EXIT_BAD_INPUT, main
+    from sotseq.cli.main import EXIT_BAD_INPUT, main
 
     text = open(TWO_HANDS).read() + f"transition: {value}\n"
     path = tmp_path / "m.yaml"

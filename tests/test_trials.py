@@ -6,11 +6,11 @@ import logging
 
 import numpy as np
 
-from sotseq import optimize
 from sotseq.errors import SimulationError, library_errors
-from sotseq.mission import mission_from_dict
-from sotseq.optimize import FAILED_TRIAL, FEASIBILITY, build_problem, solve
-from sotseq.simulator import simulate
+from sotseq.mission.model import mission_from_dict
+from sotseq.optimization import optimize
+from sotseq.optimization.optimize import FAILED_TRIAL, FEASIBILITY, build_problem, solve
+from sotseq.simulation.reference import simulate
 
 
 def test_a_trial_that_raises_counts_as_infeasible_and_the_search_goes_on(
@@ -27,7 +27,7 @@ def test_a_trial_that_raises_counts_as_infeasible_and_the_search_goes_on(
         return simulate(m, sched, dt)
 
     monkeypatch.setattr(optimize, "get_simulator", lambda _name: flaky)
-    with caplog.at_level(logging.WARNING, logger="sotseq.optimize"):
+    with caplog.at_level(logging.WARNING, logger="sotseq.optimization.optimize"):
         result = solve(problem, max_iter=2, method="search")
     assert calls[0] >= 6  # several trials failed...
     failed = [r for r in caplog.records if "SVD did not converge" in r.getMessage()]

@@ -13,9 +13,9 @@ from typing import Protocol
 import numpy as np
 import pinocchio as pin
 
-from sotseq.configuration import Configuration
 from sotseq.errors import InvalidTarget
-from sotseq.robot import RobotModel
+from sotseq.robot.configuration import Configuration
+from sotseq.robot.model import RobotModel
 
 
 class Frame(Protocol):

@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from sotseq.configuration import Configuration
+from sotseq.robot.configuration import Configuration
 from sotseq.tasks.base import Frame, Task, as_rotation, as_vector, skew
 
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from sotseq.configuration import Configuration
+from sotseq.robot.configuration import Configuration
 from sotseq.tasks.base import Frame, Task, as_vector, skew
 
 

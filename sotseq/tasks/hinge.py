@@ -7,17 +7,17 @@ from typing import TYPE_CHECKING
 import numpy as np
 import pinocchio as pin
 
-from sotseq.configuration import Configuration
+from sotseq.robot.configuration import Configuration
 from sotseq.tasks.base import Task
 
 if TYPE_CHECKING:
-    from sotseq.scene import SceneState
+    from sotseq.scene.model import SceneState
 
 
 class HingeTask(Task):
     """e = [θ − θ*, ρ − ρ₀, z − z₀, log₃(R_rel₀ᵀ R_objᵀ R_hand)] (6D).
 
-    θ is the hinge angle set by the hand (see :mod:`sotseq.scene`), ρ and z the hand's
+    θ is the hinge angle set by the hand (see :mod:`sotseq.scene.model`), ρ and z the hand's
     radius and height about the hinge, R_rel₀ the hand's orientation in the object at the
     grasp. The last five rows keep the hand on the handle while the first turns the door.
     Jacobian rows: ∂θ/∂q; (r⊥/ρ)ᵀ Jv; aᵀ Jv; Jlog₃ R_handᵀ (Jω − a ∂θ/∂q).

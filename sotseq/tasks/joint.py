@@ -6,8 +6,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from sotseq.configuration import Configuration
-from sotseq.robot import RobotModel
+from sotseq.robot.configuration import Configuration
+from sotseq.robot.model import RobotModel
 from sotseq.tasks.base import Task, as_vector
 
 

@@ -1,0 +1,1392 @@
+"""Collision constraints reduced to c_V with few exact coal queries.
+
+The reference :class:`~sotseq.constraints.evaluate.CollisionModel` computes, at every integration
+point, c(t) = max over (link geometry, object) pairs of (margin − coal distance), then
+:func:`~sotseq.constraints.evaluate.reduce_semi_infinite` keeps only a few of those values: the
+largest one when the constraint always holds, else the weighted sum of the positive ones.
+:class:`FastCollisionModel` gives the same c_V values (bit for bit: the very same coal
+calls on the very same transforms, at the points that matter) while querying coal at few
+points:
+
+1. A cheap lower bound lb(t) ≤ d(t) of every pair's signed distance, at every point at
+   once (compiled, one pass over the points). The link geometry (its convex hull) is
+   enclosed in a bounding sphere and an oriented bounding box (OBB), placed by the compiled
+   forward kinematics; the object is its own primitive (a cylinder: its bounding capsule).
+   lb is the best of the sphere's exact signed distance to the primitive and a few
+   separating-axis gaps of the OBB and the primitive. Both enclose the hull, so either
+   bound is below the hull's signed distance, penetration depth included. The same pass
+   sums a swept length per pair (how far any point of the hull and of the object moved),
+   so that |d(n) − d(m)| ≤ |sweep(n) − sweep(m)|.
+2. c_ub(t) = max over pairs (margin − lb) ≥ c(t). Where c_ub > 0 the constraint may be
+   violated: c is computed there, exactly when it is > 0. When it is not violated over a
+   mask, c_V is the largest c, found best-first: points in decreasing c_ub, stopping once
+   the next c_ub is no larger than the best exact c so far. Inside a point, pairs go in
+   decreasing bound too, and a pair whose bound cannot beat the value so far is never
+   queried.
+3. Before a point is queried its bound is tightened, in compiled code: by the Lipschitz
+   bound from the nearest evaluated points (their distances less coal's error, plus the
+   swept length in between), then by separating-axis gaps computed on the hull's own
+   vertices, along the separating directions coal returned at those points (near-optimal
+   for small motions) or, the first time, along the object's axes. A point whose bound is
+   not above the value to beat is passed over without a query.
+4. A run of points where a pair's state is bit-for-bit the same (joint coordinates up its
+   chain, object pose) has one coal value: only its first point is a candidate.
+
+Exact distances go through Pinocchio's forward kinematics and the reference model's own
+hulls, shapes, request and transform arithmetic, so they equal the reference's values.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import coal
+import numpy as np
+import pinocchio as pin
+from numba import njit
+
+from sotseq.constraints.evaluate import CollisionModel, step_weights
+from sotseq.errors import SotseqError
+from sotseq.mission.model import Mission
+from sotseq.robot.kinematics import KinematicTree, build_tree, forward_kinematics
+from sotseq.simulation.result import SimulationResult
+
+__all__ = [
+    "COAL_ABSOLUTE_ERROR",
+    "COAL_RELATIVE_ERROR",
+    "LOWER_BOUND_SLACK",
+    "CollisionStats",
+    "FastCollisionModel",
+]
+
+#: Subtracted from every lower bound [m]: covers the round-off of the compiled kinematics
+#: (~1e-15 m) and coal's own underestimates (~5e-11 m seen between boxes; against Talos'
+#: hulls coal was never below its converged value) many times over.
+LOWER_BOUND_SLACK = 1e-7
+
+#: How much coal may overstate a distance d [m]: COAL_ABSOLUTE_ERROR + COAL_RELATIVE_ERROR
+#: × |d|. Its GJK and EPA stop at a relative gap of 1e-6, from above: against its converged
+#: value (tolerances 1e-14), on Talos' hulls and every object primitive, coal's distance was
+#: never below, and above by at most 1.8e-6 m (1.5e-6 × d) and 8e-7 m near contact. Used by
+#: the Lipschitz bounds in time (a distance at one point bounds it at the neighbouring ones).
+COAL_ABSOLUTE_ERROR = 1e-5
+COAL_RELATIVE_ERROR = 1e-5
+
+#: Points evaluated between two calls of the compiled walk, when summing violations.
+_BATCH = 32
+
+# Object primitive codes for the compiled bound (a cylinder is bounded by its capsule).
+_BOX, _SPHERE, _CAPSULE, _UNKNOWN = 0, 1, 2, -1
+
+
+@dataclass
+class CollisionStats:
+    """What the last :meth:`FastCollisionModel.reduced` call did.
+
+    Attributes:
+        points: Integration points N.
+        pairs: (link geometry, object) pairs over all collision constraints.
+        exact_calls: coal distance queries made.
+        exact_points: Points where at least one query was made.
+    """
+
+    points: int = 0
+    pairs: int = 0
+    exact_calls: int = 0
+    exact_points: int = 0
+
+    @property
+    def fraction(self) -> float:
+        """exact_calls / (points × pairs), the share of the brute-force queries made."""
+        total = self.points * self.pairs
+        return self.exact_calls / total if total else 0.0
+
+
+# ---------------------------------------------------------------------------------------
+# Enclosing volumes of the link geometries, in the geometry frame.
+# ---------------------------------------------------------------------------------------
+
+
+def _points_volumes(
+    pts: np.ndarray,
+) -> tuple[np.ndarray, float, np.ndarray, np.ndarray, np.ndarray]:
+    """Bounding sphere (centre, radius) and OBB (centre, axes, half sides) of points."""
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    best_c, best_r = np.full(3, np.inf), np.inf
+    for c in (0.5 * (lo + hi), pts.mean(axis=0)):
+        r = float(np.max(np.linalg.norm(pts - c, axis=1)))
+        if r < best_r:
+            best_c, best_r = c, r
+    # OBB: the axis-aligned box or the principal-axes box, whichever is smaller.
+    axes_aabb = np.eye(3)
+    centred = pts - pts.mean(axis=0)
+    _, vecs = np.linalg.eigh(centred.T @ centred)
+    best: tuple[float, np.ndarray, np.ndarray, np.ndarray] | None = None
+    for axes in (axes_aabb, vecs):
+        local = pts @ axes
+        a, b = local.min(axis=0), local.max(axis=0)
+        half = 0.5 * (b - a)
+        volume = float(np.prod(2.0 * half + 1e-9))
+        if best is None or volume < best[0]:
+            best = (volume, axes @ (0.5 * (a + b)), axes.copy(), half)
+    assert best is not None
+    return best_c, best_r, best[1], best[2], best[3]
+
+
+def _enclosing_volumes(
+    shape: coal.CollisionGeometry,
+) -> tuple[np.ndarray, float, np.ndarray, np.ndarray, np.ndarray]:
+    """Bounding sphere and OBB of a link geometry, in its own frame (inf: unbounded).
+
+    Returns:
+        (sphere centre, sphere radius, OBB centre, OBB axes as columns, OBB half sides).
+    """
+    swept = float(shape.getSweptSphereRadius()) if hasattr(shape, "getSweptSphereRadius") else 0.0
+    zero, eye = np.zeros(3), np.eye(3)
+    if isinstance(shape, coal.ConvexBase):
+        pts = np.asarray(shape.points(), dtype=float).reshape(-1, 3)
+        if pts.shape[0] == 0:
+            return zero, math.inf, zero, eye, np.full(3, math.inf)
+        sc, sr, oc, axes, half = _points_volumes(pts)
+        return sc, sr + swept, oc, axes, half + swept
+    if isinstance(shape, coal.Box):
+        h = np.asarray(shape.halfSide, dtype=float)
+        return zero, float(np.linalg.norm(h)) + swept, zero, eye, h + swept
+    if isinstance(shape, coal.Sphere):
+        r = float(shape.radius) + swept
+        return zero, r, zero, eye, np.full(3, r)
+    if isinstance(shape, coal.Capsule):
+        r, hl = float(shape.radius) + swept, float(shape.halfLength)
+        return zero, r + hl, zero, eye, np.array([r, r, r + hl])
+    if isinstance(shape, coal.Cylinder):
+        r, hl = float(shape.radius), float(shape.halfLength)
+        return zero, math.hypot(r, hl) + swept, zero, eye, np.array([r, r, hl]) + swept
+    return zero, math.inf, zero, eye, np.full(3, math.inf)  # no bound: always exact
+
+
+def _hull_vertices(shape: coal.CollisionGeometry) -> np.ndarray:
+    """Vertices whose convex hull is the link geometry, ``(V, 3)`` (none: not a polytope)."""
+    swept = float(shape.getSweptSphereRadius()) if hasattr(shape, "getSweptSphereRadius") else 0.0
+    if swept != 0.0:
+        return np.zeros((0, 3))
+    if isinstance(shape, coal.ConvexBase):
+        return np.asarray(shape.points(), dtype=float).reshape(-1, 3)
+    if isinstance(shape, coal.Box):
+        h = np.asarray(shape.halfSide, dtype=float)
+        signs = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)])
+        return signs * h
+    return np.zeros((0, 3))
+
+
+def _object_primitive(shape: coal.CollisionGeometry) -> tuple[int, np.ndarray]:
+    """Code and parameters of an object's primitive for the compiled bound."""
+    swept = float(shape.getSweptSphereRadius()) if hasattr(shape, "getSweptSphereRadius") else 0.0
+    if isinstance(shape, coal.Box) and swept == 0.0:
+        return _BOX, np.asarray(shape.halfSide, dtype=float).copy()
+    if isinstance(shape, coal.Sphere):
+        return _SPHERE, np.array([float(shape.radius) + swept, 0.0, 0.0])
+    if isinstance(shape, coal.Capsule | coal.Cylinder):
+        # a cylinder lies inside the capsule of the same radius and segment
+        return _CAPSULE, np.array([float(shape.radius) + swept, float(shape.halfLength), 0.0])
+    return _UNKNOWN, np.zeros(3)
+
+
+# ---------------------------------------------------------------------------------------
+# Compiled lower bound.
+# ---------------------------------------------------------------------------------------
+
+
+@njit(cache=True)
+def _support(kind: int, p: np.ndarray, ux: float, uy: float, uz: float) -> float:
+    """Support of an object primitive (centred at its origin) along u, in its frame."""
+    if kind == 0:
+        return p[0] * abs(ux) + p[1] * abs(uy) + p[2] * abs(uz)
+    if kind == 1:
+        return p[0]
+    return p[1] * abs(uz) + p[0]
+
+
+@njit(cache=True)
+def _support_radius(
+    kind: int, param: np.ndarray, R: np.ndarray, nx: float, ny: float, nz: float
+) -> float:
+    """Half-width of an object primitive along unit world direction n (R: its rotation)."""
+    return _support(
+        kind,
+        param,
+        R[0, 0] * nx + R[1, 0] * ny + R[2, 0] * nz,  # n in the object frame: Rᵀ n
+        R[0, 1] * nx + R[1, 1] * ny + R[2, 1] * nz,
+        R[0, 2] * nx + R[1, 2] * ny + R[2, 2] * nz,
+    )
+
+
+@njit(cache=True)
+def _lower_bounds_kernel(
+    parents: np.ndarray,
+    placement_rotation: np.ndarray,
+    placement_translation: np.ndarray,
+    axis: np.ndarray,
+    is_prismatic: np.ndarray,
+    idx_q: np.ndarray,
+    q: np.ndarray,
+    poses: np.ndarray,
+    pair_joint: np.ndarray,
+    pair_object: np.ndarray,
+    sphere_centre: np.ndarray,
+    sphere_radius: np.ndarray,
+    obb_centre: np.ndarray,
+    obb_axes: np.ndarray,
+    obb_half: np.ndarray,
+    object_kind: np.ndarray,
+    object_param: np.ndarray,
+    object_radius: np.ndarray,
+    slack: float,
+    out: np.ndarray,
+    sweep: np.ndarray,
+) -> None:
+    """Lower bounds and swept lengths of every pair at every point.
+
+    ``out[n, i]`` ≤ signed distance of pair i at point n. ``sweep[n, i]`` is a path length:
+    over the steps up to point n, the sum of bounds on how far any point of the link
+    geometry moved plus how far any point of the object moved, so that the distance at n
+    and at m differs by at most ``|sweep[n, i] − sweep[m, i]|``. Sphere centres, OBB centres
+    and OBB axes are given in the frame of the pair's joint.
+    """
+    nj = parents.shape[0]
+    oR = np.empty((nj, 3, 3))
+    op = np.empty((nj, 3))
+    cw = np.empty(3)  # sphere centre, world
+    bw = np.empty(3)  # OBB centre, world
+    uw = np.empty((3, 3))  # OBB axes (columns), world
+    d = np.empty(3)
+    closest = np.empty(3)
+    cand = np.empty((7, 3))  # separating axes
+    n_pts = q.shape[0]
+    n_pairs = pair_joint.shape[0]
+    prev_cw = np.zeros((n_pairs, 3))
+    prev_uw = np.zeros((n_pairs, 3, 3))
+    for n in range(n_pts):
+        forward_kinematics(
+            parents,
+            placement_rotation,
+            placement_translation,
+            axis,
+            is_prismatic,
+            idx_q,
+            q[n],
+            oR,
+            op,
+        )
+        for i in range(n_pairs):
+            k = pair_object[i]
+            kind = object_kind[k]
+            j = pair_joint[i]
+            for a in range(3):
+                cw[a] = (
+                    op[j, a]
+                    + oR[j, a, 0] * sphere_centre[i, 0]
+                    + oR[j, a, 1] * sphere_centre[i, 1]
+                    + oR[j, a, 2] * sphere_centre[i, 2]
+                )
+                bw[a] = (
+                    op[j, a]
+                    + oR[j, a, 0] * obb_centre[i, 0]
+                    + oR[j, a, 1] * obb_centre[i, 1]
+                    + oR[j, a, 2] * obb_centre[i, 2]
+                )
+                for b in range(3):
+                    uw[a, b] = (
+                        oR[j, a, 0] * obb_axes[i, 0, b]
+                        + oR[j, a, 1] * obb_axes[i, 1, b]
+                        + oR[j, a, 2] * obb_axes[i, 2, b]
+                    )
+            # -- swept length: |Δ centre| + r ‖ΔR‖_F for the link and for the object
+            if n == 0:
+                sweep[n, i] = 0.0
+            else:
+                dc = 0.0
+                dr = 0.0
+                for a in range(3):
+                    dc += (cw[a] - prev_cw[i, a]) ** 2
+                    for b in range(3):
+                        dr += (uw[a, b] - prev_uw[i, a, b]) ** 2
+                move = 0.0
+                if dc > 0.0 or dr > 0.0:
+                    move = math.sqrt(dc) + sphere_radius[i] * math.sqrt(dr)
+                dc = 0.0
+                dr = 0.0
+                for a in range(3):
+                    dc += (poses[n, k, a, 3] - poses[n - 1, k, a, 3]) ** 2
+                    for b in range(3):
+                        dr += (poses[n, k, a, b] - poses[n - 1, k, a, b]) ** 2
+                if dc > 0.0 or dr > 0.0:
+                    move += math.sqrt(dc) + object_radius[k] * math.sqrt(dr)
+                if not move >= 0.0:  # NaN
+                    move = math.inf
+                sweep[n, i] = sweep[n - 1, i] + move
+            for a in range(3):
+                prev_cw[i, a] = cw[a]
+                for b in range(3):
+                    prev_uw[i, a, b] = uw[a, b]
+            if kind < 0 or not math.isfinite(sphere_radius[i]):
+                out[n, i] = -math.inf
+                continue
+            R = poses[n, k, :3, :3]
+            t = poses[n, k, :3, 3]
+            p = object_param[k]
+            # -- sphere centre in the object frame, closest point of the primitive, sd
+            for a in range(3):
+                d[a] = (
+                    R[0, a] * (cw[0] - t[0]) + R[1, a] * (cw[1] - t[1]) + R[2, a] * (cw[2] - t[2])
+                )
+            if kind == 0:
+                outside = 0.0
+                inside = -math.inf
+                for a in range(3):
+                    e = abs(d[a]) - p[a]
+                    if e > 0.0:
+                        outside += e * e
+                    if e > inside:
+                        inside = e
+                    closest[a] = min(max(d[a], -p[a]), p[a])
+                sd = math.sqrt(outside) if outside > 0.0 else inside
+            elif kind == 1:
+                closest[0] = 0.0
+                closest[1] = 0.0
+                closest[2] = 0.0
+                sd = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]) - p[0]
+            else:
+                closest[0] = 0.0
+                closest[1] = 0.0
+                closest[2] = min(max(d[2], -p[1]), p[1])
+                dz = d[2] - closest[2]
+                sd = math.sqrt(d[0] * d[0] + d[1] * d[1] + dz * dz) - p[0]
+            best = sd - sphere_radius[i]
+            # -- separating-axis gaps |n·(c_obb − c_obj)| − r_obb(n) − r_obj(n) ≤ sd for any
+            # unit n: along the OBB's axes, the object's, and from the primitive's point
+            # closest to the sphere centre towards that centre
+            na = 0
+            for a in range(3):
+                for b in range(3):
+                    cand[na, b] = uw[b, a]
+                na += 1
+            for b in range(3):
+                closest_w = (
+                    t[b] + R[b, 0] * closest[0] + R[b, 1] * closest[1] + R[b, 2] * closest[2]
+                )
+                cand[na, b] = cw[b] - closest_w
+            g = math.sqrt(cand[na, 0] ** 2 + cand[na, 1] ** 2 + cand[na, 2] ** 2)
+            if g > 1e-12:
+                for b in range(3):
+                    cand[na, b] /= g
+                na += 1
+            if kind == 0:
+                for a in range(3):
+                    for b in range(3):
+                        cand[na, b] = R[b, a]
+                    na += 1
+            for c in range(na):
+                nx = cand[c, 0]
+                ny = cand[c, 1]
+                nz = cand[c, 2]
+                ra = (
+                    obb_half[i, 0] * abs(uw[0, 0] * nx + uw[1, 0] * ny + uw[2, 0] * nz)
+                    + obb_half[i, 1] * abs(uw[0, 1] * nx + uw[1, 1] * ny + uw[2, 1] * nz)
+                    + obb_half[i, 2] * abs(uw[0, 2] * nx + uw[1, 2] * ny + uw[2, 2] * nz)
+                )
+                centre = abs((bw[0] - t[0]) * nx + (bw[1] - t[1]) * ny + (bw[2] - t[2]) * nz)
+                gap = centre - ra - _support_radius(kind, p, R, nx, ny, nz)
+                if gap > best:
+                    best = gap
+            out[n, i] = best - slack
+
+
+@njit(cache=True)
+def _repeats_kernel(
+    q: np.ndarray,
+    poses: np.ndarray,
+    chain: np.ndarray,
+    pair_object: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """out[n, i]: pair i is in the very same state at points n and n − 1.
+
+    The same state: bit-for-bit equal coordinates of every joint from the pair's link to
+    the root (``chain[i]``, padded with −1) and the same object pose, so that the reference
+    makes the very same coal query and gets the very same distance.
+    """
+    n_pts = q.shape[0]
+    n_pairs = chain.shape[0]
+    for i in range(n_pairs):
+        out[0, i] = False
+    for n in range(1, n_pts):
+        for i in range(n_pairs):
+            same = True
+            for c in range(chain.shape[1]):
+                v = chain[i, c]
+                if v < 0:
+                    break
+                if q[n, v] != q[n - 1, v]:
+                    same = False
+                    break
+            if same:
+                k = pair_object[i]
+                for a in range(4):
+                    for b in range(4):
+                        if poses[n, k, a, b] != poses[n - 1, k, a, b]:
+                            same = False
+            out[n, i] = same
+
+
+@njit(cache=True)
+def _lipschitz(n: int, m: int, A: np.ndarray, S: np.ndarray, margin: np.ndarray) -> float:
+    """Upper bound of c at point n from the distance lower bounds A at point m (inf: none)."""
+    if m < 0:
+        return math.inf
+    b = -math.inf
+    for i in range(margin.shape[0]):
+        x = margin[i] - A[m, i] + abs(S[n, i] - S[m, i])
+        if not x == x:  # NaN: inf − inf
+            return math.inf
+        if x > b:
+            b = x
+    return b
+
+
+@njit(cache=True)
+def _surely_above(n: int, m: int, dist: np.ndarray, sweep: np.ndarray, margin: np.ndarray) -> float:
+    """A value that c at point n is sure to exceed, from coal's distances at point m.
+
+    d(n) ≤ d(m) + |Δsweep| + coal's error, so c(n) ≥ margin − that, for each queried pair
+    (−inf: nothing known). A point sure to exceed the floor is queried without trying a
+    tighter bound first (this only saves work: results do not depend on it).
+    """
+    low = -math.inf
+    if m < 0:
+        return low
+    for i in range(margin.shape[0]):
+        d = dist[m, i]
+        if d == d:
+            x = margin[i] - (
+                d
+                + COAL_ABSOLUTE_ERROR
+                + COAL_RELATIVE_ERROR * abs(d)
+                + abs(sweep[n, i] - sweep[m, i])
+            )
+            if x > low:
+                low = x
+    return low
+
+
+@njit(cache=True)
+def _plan(
+    n: int,
+    bound: np.ndarray,
+    margin: np.ndarray,
+    sweep: np.ndarray,
+    lower: np.ndarray,
+    prev_eval: np.ndarray,
+    next_eval: np.ndarray,
+    tb: np.ndarray,
+    order: np.ndarray,
+) -> None:
+    """Pair bounds tb[i] ≥ margin − d_i at point n, and the pairs by decreasing bound.
+
+    The pointwise bound, tightened by the Lipschitz bounds from the nearest evaluated
+    points; ``order`` gets the pairs by decreasing bound (stable).
+    """
+    ns = margin.shape[0]
+    for i in range(ns):
+        b = bound[n, i]
+        for m in (prev_eval[n], next_eval[n]):
+            if m >= 0:
+                x = margin[i] - lower[m, i] + abs(sweep[n, i] - sweep[m, i])
+                if x < b:  # False for NaN
+                    b = x
+        tb[i] = b
+        # insertion sort, stable, decreasing
+        j = i
+        while j > 0 and tb[order[j - 1]] < b:
+            order[j] = order[j - 1]
+            j -= 1
+        order[j] = i
+
+
+@njit(cache=True)
+def _finish(
+    m: int,
+    margin: np.ndarray,
+    dist: np.ndarray,
+    tb: np.ndarray,
+    lower: np.ndarray,
+    prev_eval: np.ndarray,
+    next_eval: np.ndarray,
+) -> None:
+    """Record that point m was evaluated (``tb``: its pair bounds).
+
+    Its distance lower bounds are coal's value less its error where queried, else the pair
+    bound; m becomes the nearest evaluated point of its neighbours.
+    """
+    for i in range(margin.shape[0]):
+        d = dist[m, i]
+        if d == d:
+            lower[m, i] = d - (COAL_ABSOLUTE_ERROR + COAL_RELATIVE_ERROR * abs(d))
+        else:
+            lower[m, i] = margin[i] - tb[i]
+    n = m + 1
+    while n < prev_eval.shape[0] and prev_eval[n] < m:
+        prev_eval[n] = m
+        n += 1
+    n = m - 1
+    while n >= 0 and (next_eval[n] < 0 or next_eval[n] > m):
+        next_eval[n] = m
+        n -= 1
+
+
+@njit(cache=True)
+def _refine(
+    n: int,
+    li: int,
+    ids: np.ndarray,
+    margin: np.ndarray,
+    bound: np.ndarray,
+    refined: np.ndarray,
+    normals: np.ndarray,
+    prev_eval: np.ndarray,
+    next_eval: np.ndarray,
+    tree: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+    geo: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+    q: np.ndarray,
+    poses: np.ndarray,
+    oR: np.ndarray,
+    op: np.ndarray,
+    fk_at: np.ndarray,
+    slack: float,
+) -> None:
+    """Tighten the bound of pair li at point n with the hull's own vertices.
+
+    For any unit u, min over the hull of u·y − max over the object of u·b is a lower bound
+    of the signed distance (a separating-axis gap). The directions tried, in the object's
+    frame: the separating directions coal found at the nearest evaluated points (whenever
+    those change; near-optimal when the motion in between is small), else, once, the
+    object's axes (the hull's axis-aligned box against the primitive's).
+    ``refined[n, li]`` records the nearest evaluated points last used (−2: never).
+    """
+    pm = prev_eval[n]
+    nm = next_eval[n]
+    was_prev = refined[n, li, 0]
+    was_next = refined[n, li, 1]
+    first = was_prev == -2
+    if not first and was_prev == pm and was_next == nm:
+        return
+    refined[n, li, 0] = pm
+    refined[n, li, 1] = nm
+    pair_joint, pair_object, hull_pts, hull_start, hull_count, object_kind, object_param = geo
+    i = ids[li]
+    count = hull_count[i]
+    k = pair_object[i]
+    kind = object_kind[k]
+    if count == 0 or kind < 0:
+        return
+    use_prev = pm >= 0 and normals[pm, li, 0] == normals[pm, li, 0]
+    use_next = nm >= 0 and normals[nm, li, 0] == normals[nm, li, 0]
+    if not first:  # directions already tried
+        use_prev = use_prev and pm != was_prev and pm != was_next
+        use_next = use_next and nm != was_prev and nm != was_next
+    use_axes = first and not (use_prev or use_next)
+    if not (use_prev or use_next or use_axes):
+        return
+    if fk_at[0] != n:
+        parents, placement_rotation, placement_translation, axis, is_prismatic, idx_q = tree
+        forward_kinematics(
+            parents,
+            placement_rotation,
+            placement_translation,
+            axis,
+            is_prismatic,
+            idx_q,
+            q[n],
+            oR,
+            op,
+        )
+        fk_at[0] = n
+    j = pair_joint[i]
+    p = object_param[k]
+    start = hull_start[i]
+    # hull vertices x (joint frame) in the object frame: y = M x + o
+    M = np.empty((3, 3))
+    o = np.empty(3)
+    for a in range(3):
+        o[a] = 0.0
+        for c in range(3):
+            o[a] += poses[n, k, c, a] * (op[j, c] - poses[n, k, c, 3])
+            M[a, c] = (
+                poses[n, k, 0, a] * oR[j, 0, c]
+                + poses[n, k, 1, a] * oR[j, 1, c]
+                + poses[n, k, 2, a] * oR[j, 2, c]
+            )
+    lbv = -math.inf
+    if use_axes:
+        lo = np.full(3, math.inf)
+        hi = np.full(3, -math.inf)
+        for v in range(start, start + count):
+            x0 = hull_pts[v, 0]
+            x1 = hull_pts[v, 1]
+            x2 = hull_pts[v, 2]
+            for a in range(3):
+                y = M[a, 0] * x0 + M[a, 1] * x1 + M[a, 2] * x2 + o[a]
+                if y < lo[a]:
+                    lo[a] = y
+                if y > hi[a]:
+                    hi[a] = y
+        # signed distance of the hull's box to the primitive's box (both axis-aligned)
+        out2 = 0.0
+        inner = -math.inf
+        for a in range(3):
+            if kind == 0:
+                h = p[a]
+            elif kind == 1 or a < 2:
+                h = p[0]
+            else:
+                h = p[1] + p[0]
+            sep = max(lo[a] - h, -hi[a] - h)
+            if sep > 0.0:
+                out2 += sep * sep
+            if sep > inner:
+                inner = sep
+        lbv = math.sqrt(out2) if out2 > 0.0 else inner
+    for m in (pm, nm):
+        if (m == pm and not use_prev) or (m == nm and m != pm and not use_next) or m < 0:
+            continue
+        if m == nm and m == pm and not (use_prev or use_next):
+            continue
+        nx = normals[m, li, 0]
+        ny = normals[m, li, 1]
+        nz = normals[m, li, 2]
+        # the direction in the object's frame at m
+        ux = poses[m, k, 0, 0] * nx + poses[m, k, 1, 0] * ny + poses[m, k, 2, 0] * nz
+        uy = poses[m, k, 0, 1] * nx + poses[m, k, 1, 1] * ny + poses[m, k, 2, 1] * nz
+        uz = poses[m, k, 0, 2] * nx + poses[m, k, 1, 2] * ny + poses[m, k, 2, 2] * nz
+        g = math.sqrt(ux * ux + uy * uy + uz * uz)
+        if not g > 1e-9:
+            continue
+        ux /= g
+        uy /= g
+        uz /= g
+        # u·y = w·x + u·o with w = Mᵀ u
+        w0 = M[0, 0] * ux + M[1, 0] * uy + M[2, 0] * uz
+        w1 = M[0, 1] * ux + M[1, 1] * uy + M[2, 1] * uz
+        w2 = M[0, 2] * ux + M[1, 2] * uy + M[2, 2] * uz
+        uo = ux * o[0] + uy * o[1] + uz * o[2]
+        low = math.inf
+        high = -math.inf
+        for v in range(start, start + count):
+            y = w0 * hull_pts[v, 0] + w1 * hull_pts[v, 1] + w2 * hull_pts[v, 2]
+            if y < low:
+                low = y
+            if y > high:
+                high = y
+        h = _support(kind, p, ux, uy, uz)
+        gap = max(low + uo - h, -(high + uo) - h)  # along u and along −u
+        if gap > lbv:
+            lbv = gap
+    if lbv > -math.inf:
+        b = margin[li] - (lbv - slack)
+        if b < bound[n, li]:
+            bound[n, li] = b
+
+
+@njit(cache=True)
+def _step(
+    cand: np.ndarray,
+    pos: int,
+    best: float,
+    positive: bool,
+    n_pending: int,
+    pending: np.ndarray,
+    ub: np.ndarray,
+    bound: np.ndarray,
+    margin: np.ndarray,
+    sweep: np.ndarray,
+    lower: np.ndarray,
+    dist: np.ndarray,
+    state: np.ndarray,
+    cval: np.ndarray,
+    prev_eval: np.ndarray,
+    next_eval: np.ndarray,
+    tb: np.ndarray,
+    order: np.ndarray,
+    ids: np.ndarray,
+    refined: np.ndarray,
+    normals: np.ndarray,
+    tree: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+    geo: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+    q: np.ndarray,
+    poses: np.ndarray,
+    oR: np.ndarray,
+    op: np.ndarray,
+    fk_at: np.ndarray,
+    slack: float,
+) -> tuple[int, float, int]:
+    """Walk the candidates (decreasing c_ub) to the next point that needs exact distances.
+
+    ``positive``: find every point where c may be > 0 (floor 0); else find the largest c
+    (floor: the best exact value so far, updated here from the points already known).
+    A point is passed over once its bound (c_ub, the Lipschitz bounds from the nearest
+    evaluated points, a value it is known to stay under, the bound from the hull's
+    vertices of :func:`_refine`) is at most the floor. The points evaluated since the
+    last call, ``pending[:n_pending]``, are recorded first.
+
+    Returns:
+        ``(pos, best, count)``: where the walk stopped, the best value, and how many points
+        to evaluate (0: done), left in ``pending`` with their pair bounds and order in the
+        rows of ``tb`` and ``order``. In the search for the largest c, one at a time (each
+        raises the floor); for the violations, up to ``pending.size`` at a time.
+    """
+    for r in range(n_pending):
+        _finish(pending[r], margin, dist, tb[r], lower, prev_eval, next_eval)
+    count = 0
+    while pos < cand.shape[0]:
+        n = cand[pos]
+        floor = 0.0 if positive else best
+        if not positive and ub[n] <= best:
+            return pos, best, count
+        if state[n] == 1:
+            if not positive and cval[n] > best:
+                best = cval[n]
+            pos += 1
+            continue
+        b = ub[n]
+        if state[n] == 2 and cval[n] < b:
+            b = cval[n]
+        if b > floor:
+            b = min(b, _lipschitz(n, prev_eval[n], lower, sweep, margin))
+        if b > floor:
+            b = min(b, _lipschitz(n, next_eval[n], lower, sweep, margin))
+        if (
+            b > floor
+            and _surely_above(n, prev_eval[n], dist, sweep, margin) <= floor
+            and _surely_above(n, next_eval[n], dist, sweep, margin) <= floor
+        ):
+            # per pair, tighten the bounds above the floor until one stays above it
+            tbr = tb[count]
+            _plan(n, bound, margin, sweep, lower, prev_eval, next_eval, tbr, order[count])
+            b = -math.inf
+            for r in range(margin.shape[0]):
+                li = order[count, r]
+                if tbr[li] <= floor:
+                    break
+                _refine(
+                    n,
+                    li,
+                    ids,
+                    margin,
+                    bound,
+                    refined,
+                    normals,
+                    prev_eval,
+                    next_eval,
+                    tree,
+                    geo,
+                    q,
+                    poses,
+                    oR,
+                    op,
+                    fk_at,
+                    slack,
+                )
+                if bound[n, li] > floor and tbr[li] > floor:
+                    b = bound[n, li]
+                    break
+        if b <= floor:
+            pos += 1
+            continue
+        _plan(n, bound, margin, sweep, lower, prev_eval, next_eval, tb[count], order[count])
+        pending[count] = n
+        count += 1
+        if not positive:
+            return pos, best, count  # evaluated, then seen again: it may raise best
+        pos += 1
+        if count == pending.shape[0]:
+            return pos, best, count
+    return pos, best, count
+
+
+# ---------------------------------------------------------------------------------------
+# The model.
+# ---------------------------------------------------------------------------------------
+
+
+class FastCollisionModel:
+    """The collision constraints of a mission, reduced to c_V with few coal queries.
+
+    Same labels, hulls, shapes, margins and coal calls as the reference
+    :class:`~sotseq.constraints.evaluate.CollisionModel` (built inside, as :attr:`reference`).
+
+    Attributes:
+        reference: The reference model whose geometry and queries are reused.
+        labels: Collision constraint labels, ``collision:<objects>|<links>``, in the
+            reference's order.
+        spec_pairs: Per constraint, the indices of its (link geometry, object) pairs in
+            the flattened list used by :meth:`lower_bounds` and :meth:`distance`.
+        n_pairs: Number of pairs over all constraints.
+        stats: What the last :meth:`reduced` call did.
+        exact_calls: coal queries made since construction.
+    """
+
+    def __init__(self, mission: Mission, slack: float = LOWER_BOUND_SLACK) -> None:
+        self.reference = CollisionModel(mission)
+        self.model = mission.robot.model
+        self.data = mission.robot.create_data()
+        self.tree: KinematicTree = build_tree(self.model)
+        self.slack = float(slack)
+        self.labels = [label for label, _, _ in self.reference.specs]
+        self.n_objects = len(mission.objects)
+        joints: list[int] = []
+        objects: list[int] = []
+        margins: list[float] = []
+        placements: list[pin.SE3] = []
+        shapes: list[coal.CollisionGeometry] = []
+        sc: list[np.ndarray] = []
+        sr: list[float] = []
+        oc: list[np.ndarray] = []
+        oa: list[np.ndarray] = []
+        oh: list[np.ndarray] = []
+        hulls: list[np.ndarray] = []
+        self.spec_pairs: list[np.ndarray] = []
+        volumes: dict[int, tuple[np.ndarray, float, np.ndarray, np.ndarray, np.ndarray]] = {}
+        for _, pairs, margin in self.reference.specs:
+            ids = []
+            for joint, placement, shape, k in pairs:
+                ids.append(len(joints))
+                joints.append(int(joint))
+                objects.append(int(k))
+                margins.append(float(margin))
+                placements.append(placement)
+                shapes.append(shape)
+                if id(shape) not in volumes:
+                    volumes[id(shape)] = _enclosing_volumes(shape)
+                c, r, bc, axes, half = volumes[id(shape)]
+                Rp, tp = np.asarray(placement.rotation), np.asarray(placement.translation)
+                sc.append(Rp @ c + tp)  # in the joint frame
+                sr.append(r)
+                oc.append(Rp @ bc + tp)
+                oa.append(Rp @ axes)
+                oh.append(half)
+                hulls.append(_hull_vertices(shape) @ Rp.T + tp)
+            self.spec_pairs.append(np.array(ids, dtype=np.int64))
+        self.n_pairs = len(joints)
+        self._joint = np.array(joints, dtype=np.int64)
+        self._object = np.array(objects, dtype=np.int64)
+        self._margin = np.array(margins, dtype=float)
+        self._placement = placements
+        self._shape = shapes
+        self._sphere_centre = np.array(sc, dtype=float).reshape(-1, 3)
+        self._sphere_radius = np.array(sr, dtype=float)
+        self._obb_centre = np.array(oc, dtype=float).reshape(-1, 3)
+        self._obb_axes = np.ascontiguousarray(np.array(oa, dtype=float).reshape(-1, 3, 3))
+        self._obb_half = np.array(oh, dtype=float).reshape(-1, 3)
+        kinds, params, radii = [], [], []
+        for shape in self.reference.object_shapes:
+            kind, param = _object_primitive(shape)
+            kinds.append(kind)
+            params.append(param)
+            if kind == _BOX:
+                radii.append(float(np.linalg.norm(param)))
+            elif kind == _SPHERE:
+                radii.append(float(param[0]))
+            elif kind == _CAPSULE:
+                radii.append(float(param[0] + param[1]))
+            else:
+                radii.append(math.inf)
+        self._object_kind = np.array(kinds, dtype=np.int64)
+        self._object_param = np.array(params, dtype=float).reshape(-1, 3)
+        self._object_radius = np.array(radii, dtype=float)
+        counts = np.array([h.shape[0] for h in hulls], dtype=np.int64)
+        self._hull_count = counts
+        self._hull_start = np.concatenate(([0], np.cumsum(counts)[:-1])).astype(np.int64)
+        self._hull_pts = np.ascontiguousarray(
+            np.concatenate(hulls) if hulls else np.zeros((0, 3)), dtype=float
+        ).reshape(-1, 3)
+        self._geo = (
+            self._joint,
+            self._object,
+            self._hull_pts,
+            self._hull_start,
+            self._hull_count,
+            self._object_kind,
+            self._object_param,
+        )
+        # the compiled kinematics only need the joints that carry a pair's link, and their
+        # ancestors: a sub-tree, in Pinocchio's (topological) order
+        t = self.tree
+        needed = {0}
+        for j in joints:
+            while j not in needed:
+                needed.add(j)
+                j = int(t.parents[j])
+        sub = sorted(needed)
+        remap = {j: r for r, j in enumerate(sub)}
+        self._tree = (
+            np.array([remap[int(t.parents[j])] for j in sub], dtype=np.int64),
+            np.ascontiguousarray(t.placement_rotation[sub]),
+            np.ascontiguousarray(t.placement_translation[sub]),
+            np.ascontiguousarray(t.axis[sub]),
+            np.ascontiguousarray(t.is_prismatic[sub]),
+            np.ascontiguousarray(t.idx_q[sub]),
+        )
+        self._sub_joint = np.array([remap[j] for j in joints], dtype=np.int64)
+        self._geo = (self._sub_joint, *self._geo[1:])
+        chains = []
+        for j in joints:
+            chain = []
+            while j > 0:
+                chain.append(int(self.tree.idx_q[j]))
+                j = int(self.tree.parents[j])
+            chains.append(chain)
+        width = max((len(c) for c in chains), default=0)
+        self._chain = np.full((self.n_pairs, max(width, 1)), -1, dtype=np.int64)
+        for i, chain in enumerate(chains):
+            self._chain[i, : len(chain)] = chain
+        self.stats = CollisionStats()
+        self.exact_calls = 0
+        self._fk_q: np.ndarray | None = None
+
+    # -- bounds ---------------------------------------------------------------------------
+    def bounds(self, q: np.ndarray, object_poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Distance lower bounds and swept lengths of every pair at every point [m].
+
+        Args:
+            q: Configurations, ``(N, nq)``.
+            object_poses: World pose of every object, ``(N, n_objects, 4, 4)``.
+
+        Returns:
+            ``(lb, sweep)``, both ``(N, n_pairs)``: ``lb`` ≤ coal's distance (``-inf``
+            where no bound is known); the distance of a pair changes by at most
+            ``|sweep[n] − sweep[m]|`` between points n and m (up to coal's own error).
+        """
+        qa = np.ascontiguousarray(q, dtype=np.float64)
+        poses = np.ascontiguousarray(object_poses, dtype=np.float64)
+        if qa.ndim != 2 or qa.shape[1] != self.tree.nq:
+            raise SotseqError(f"q has shape {qa.shape}, expected (N, {self.tree.nq})")
+        if poses.shape != (qa.shape[0], self.n_objects, 4, 4):
+            raise SotseqError(
+                f"object_poses has shape {poses.shape}, expected "
+                f"({qa.shape[0]}, {self.n_objects}, 4, 4)"
+            )
+        lb = np.empty((qa.shape[0], self.n_pairs))
+        sweep = np.empty((qa.shape[0], self.n_pairs))
+        if self.n_pairs == 0 or qa.shape[0] == 0:
+            return lb, sweep
+        _lower_bounds_kernel(
+            *self._tree,
+            qa,
+            poses,
+            self._sub_joint,
+            self._object,
+            self._sphere_centre,
+            self._sphere_radius,
+            self._obb_centre,
+            self._obb_axes,
+            self._obb_half,
+            self._object_kind,
+            self._object_param,
+            self._object_radius,
+            self.slack,
+            lb,
+            sweep,
+        )
+        return lb, sweep
+
+    def lower_bounds(self, q: np.ndarray, object_poses: np.ndarray) -> np.ndarray:
+        """Lower bounds lb ≤ coal's distance of every pair at every point, ``(N, n_pairs)``."""
+        return self.bounds(q, object_poses)[0]
+
+    def repeats(self, q: np.ndarray, object_poses: np.ndarray) -> np.ndarray:
+        """Whether each pair is in the very same state as at the previous point, (N, n_pairs).
+
+        The same state (bit-for-bit equal joint coordinates up its chain and object pose)
+        gives the very same coal query, hence the very same distance.
+        """
+        qa = np.ascontiguousarray(q, dtype=np.float64)
+        poses = np.ascontiguousarray(object_poses, dtype=np.float64)
+        out = np.zeros((qa.shape[0], self.n_pairs), dtype=np.bool_)
+        if self.n_pairs and qa.shape[0]:
+            _repeats_kernel(qa, poses, self._chain, self._object, out)
+        return out
+
+    def upper_bounds(self, result: SimulationResult) -> dict[str, np.ndarray]:
+        """c_ub(t) ≥ c(t) of every collision constraint, at every point [m]."""
+        bound = self._margin - self.lower_bounds(result.q, result.object_poses)
+        return {
+            label: np.max(bound[:, ids], axis=1) if ids.size else np.full(result.t.size, -np.inf)
+            for label, ids in zip(self.labels, self.spec_pairs, strict=True)
+        }
+
+    # -- exact queries --------------------------------------------------------------------
+    def distance(self, q: np.ndarray, object_poses: np.ndarray, pair: int) -> float:
+        """The coal distance of pair ``pair`` at one configuration, as the reference gets it.
+
+        Args:
+            q: Configuration ``(nq,)``.
+            object_poses: World pose of every object ``(n_objects, 4, 4)``.
+            pair: Index in the flattened pairs.
+        """
+        if self._fk_q is None or not np.array_equal(self._fk_q, q):
+            pin.forwardKinematics(self.model, self.data, q)
+            self._fk_q = np.array(q, dtype=float, copy=True)
+        oMg = self.data.oMi[int(self._joint[pair])] * self._placement[pair]
+        T1 = coal.Transform3s(oMg.rotation, oMg.translation)
+        k = int(self._object[pair])
+        pose = object_poses[k]
+        T2 = coal.Transform3s(pose[:3, :3], pose[:3, 3])
+        ref = self.reference
+        ref.result.clear()
+        self.exact_calls += 1
+        return float(
+            coal.distance(self._shape[pair], T1, ref.object_shapes[k], T2, ref.request, ref.result)
+        )
+
+    def signals_at(
+        self, result: SimulationResult, points: Sequence[int] | np.ndarray
+    ) -> dict[str, np.ndarray]:
+        """Exact c at some points, per collision constraint (pairs pruned by the bounds)."""
+        pts = np.asarray(points, dtype=np.int64).reshape(-1)
+        work = _Work(self, result)
+        out = {
+            label: np.array([work.value(s, int(n)) for n in pts])
+            for s, label in enumerate(self.labels)
+        }
+        self.exact_calls += work.exact_calls
+        return out
+
+    # -- reductions -----------------------------------------------------------------------
+    def task_reductions(self, result: SimulationResult) -> dict[str, list[float]]:
+        """c_V over the whole run, then over each task's stack time (``result.active``).
+
+        The sets of :func:`~sotseq.constraints.evaluate.evaluate_constraints`: label -> ``[whole
+        run, task 0, task 1, ...]``.
+        """
+        return self.reduced(
+            result, [None, *(result.active[:, k] for k in range(result.active.shape[1]))]
+        )
+
+    def reduced(
+        self, result: SimulationResult, masks: Sequence[np.ndarray | None]
+    ) -> dict[str, list[float]]:
+        """c_V of every collision constraint over each mask, as the reference gives it.
+
+        Equal to ``reduce_semi_infinite(c[mask], step_weights(result)[mask])`` with c from
+        :meth:`CollisionModel.signals`: the violations are summed exactly (c is computed
+        wherever it may be > 0) and the largest c is found best-first.
+
+        Args:
+            result: A simulated run.
+            masks: Boolean masks over the points, ``None`` for the whole run.
+
+        Returns:
+            label -> one c_V per mask, in the order of ``masks``.
+        """
+        n_pts = result.t.size
+        idx: list[np.ndarray] = []
+        for m in masks:
+            if m is None:
+                idx.append(np.arange(n_pts))
+                continue
+            mask = np.asarray(m)
+            if mask.dtype != np.bool_ or mask.shape != (n_pts,):
+                raise SotseqError(f"a mask must be a boolean array of shape ({n_pts},)")
+            idx.append(np.flatnonzero(mask))
+        weights = step_weights(result)
+        work = _Work(self, result)
+        out = {
+            label: [work.reduce(s, pts, weights) for pts in idx]
+            for s, label in enumerate(self.labels)
+        }
+        queried = np.zeros(n_pts, dtype=np.bool_)
+        for sp in work.specs:
+            queried |= np.any(np.isfinite(sp.dist), axis=1)
+        self.exact_calls += work.exact_calls
+        self.stats = CollisionStats(
+            points=n_pts,
+            pairs=self.n_pairs,
+            exact_calls=work.exact_calls,
+            exact_points=int(np.count_nonzero(queried)),
+        )
+        return out
+
+    # -- derivatives ----------------------------------------------------------------------
+    def reduction_terms(
+        self, result: SimulationResult, masks: Sequence[np.ndarray | None]
+    ) -> dict[str, list[tuple[bool, list[tuple[int, int, float]]]]]:
+        """What each c_V of :meth:`reduced` is made of, for its derivative.
+
+        Returns:
+            label -> per mask ``(violated, terms)``. When the constraint holds
+            (``violated`` false), ``terms`` is the largest c as ``[(point, pair, c)]``;
+            otherwise one ``(point, pair, c)`` per point where c > 0, whose time weights
+            are the mask's step weights. ``pair`` is the pair that sets c at the point.
+        """
+        n_pts = result.t.size
+        weights = step_weights(result)
+        work = _Work(self, result)
+        out: dict[str, list[tuple[bool, list[tuple[int, int, float]]]]] = {}
+        for s, label in enumerate(self.labels):
+            sp = work.specs[s]
+            per_mask: list[tuple[bool, list[tuple[int, int, float]]]] = []
+            for m in masks:
+                pts = np.arange(n_pts) if m is None else np.flatnonzero(np.asarray(m))
+                if pts.size == 0:
+                    per_mask.append((False, []))
+                    continue
+                value = work.reduce(s, pts, weights)
+                rp = sp.rep[pts]
+                exact = sp.state[rp] == 1
+                positive = exact & (sp.cval[rp] > 0.0)
+                if np.any(positive):
+                    chosen = pts[positive]
+                else:
+                    hit = exact & (sp.cval[rp] == value)
+                    chosen = pts[np.flatnonzero(hit)[:1]]
+                terms = []
+                for n in chosen.tolist():
+                    r = int(sp.rep[n])
+                    c = np.array(sp.margins) - sp.dist[r]
+                    i = int(np.nanargmax(c))
+                    terms.append((n, sp.ids[i], float(c[i])))
+                per_mask.append((bool(np.any(positive)), terms))
+            out[label] = per_mask
+        self.exact_calls += work.exact_calls
+        return out
+
+    def distance_gradient(
+        self, q: np.ndarray, object_poses: np.ndarray, pair: int
+    ) -> tuple[np.ndarray, int, np.ndarray]:
+        """∂(margin − d)/∂q of a pair through its link, and the object's witness.
+
+        From coal's witness points p₁ (link) and p₂ (object) and its normal n (from the
+        link to the object): moving p₁ by δp changes d by −nᵀ δp, so the link's part of
+        the gradient is nᵀ J(p₁), with J(p₁) the Jacobian of the link point p₁
+        (Pinocchio). Moving p₂ by δp changes d by nᵀ δp: returned as (object index,
+        [n, p₂]) for a caller whose objects move.
+        """
+        model, data = self.model, self.data
+        pin.computeJointJacobians(model, data, q)
+        self._fk_q = None
+        joint = int(self._joint[pair])
+        oMg = data.oMi[joint] * self._placement[pair]
+        T1 = coal.Transform3s(oMg.rotation, oMg.translation)
+        k = int(self._object[pair])
+        pose = object_poses[k]
+        T2 = coal.Transform3s(pose[:3, :3], pose[:3, 3])
+        ref = self.reference
+        res = coal.DistanceResult()
+        coal.distance(self._shape[pair], T1, ref.object_shapes[k], T2, ref.request, res)
+        p1 = np.asarray(res.getNearestPoint1(), dtype=float)
+        p2 = np.asarray(res.getNearestPoint2(), dtype=float)
+        gap = p2 - p1
+        dist = float(np.linalg.norm(gap))
+        normal = gap / dist if res.min_distance > 0 and dist > 0 else np.asarray(res.normal)
+        J = pin.getJointJacobian(model, data, joint, pin.LOCAL_WORLD_ALIGNED)
+        r = p1 - data.oMi[joint].translation
+        Jp = J[:3] - pin.skew(r) @ J[3:]
+        return np.asarray(normal @ Jp, dtype=float), k, np.concatenate([normal, p2])
+
+
+class _Spec:
+    """Search state of one collision constraint over one run (pair indices are local)."""
+
+    def __init__(
+        self,
+        ids: np.ndarray,
+        margin: np.ndarray,
+        lb: np.ndarray,
+        sweep: np.ndarray,
+        same: np.ndarray,
+    ) -> None:
+        n_pts = lb.shape[0]
+        ns = ids.size
+        self.ids = [int(i) for i in ids]
+        self.margins = [float(m) for m in margin]
+        self.margin = np.ascontiguousarray(margin, dtype=float)
+        self.bound = np.ascontiguousarray(margin - lb)  # ≥ margin − d
+        self.ub = np.max(self.bound, axis=1) if ns else np.full(n_pts, -np.inf)
+        self.order = np.argsort(-self.ub, kind="stable")  # best-first
+        dup = np.all(same, axis=1) if n_pts else np.zeros(0, dtype=np.bool_)
+        # c(n) = c(rep[n]) bit for bit: rep is the first point of a run of equal states
+        self.rep = np.maximum.accumulate(np.where(dup, 0, np.arange(n_pts)))
+        self.sweep = np.ascontiguousarray(sweep)
+        self.lower = np.full((n_pts, ns), np.nan)  # true-distance bounds, evaluated points
+        self.dist = np.full((n_pts, ns), np.nan)  # coal's distances, where queried
+        self.state = np.zeros(n_pts, dtype=np.int8)  # 0 unknown, 1 c = cval, 2 c ≤ cval
+        self.cval = np.full(n_pts, np.nan)
+        self.prev_eval = np.full(n_pts, -1, dtype=np.int64)  # nearest evaluated point
+        self.next_eval = np.full(n_pts, -1, dtype=np.int64)
+        self.pending = np.zeros(_BATCH, dtype=np.int64)  # points to evaluate
+        self.tb = np.empty((_BATCH, ns))  # their pair bounds
+        self.pair_order = np.zeros((_BATCH, ns), dtype=np.int64)  # their pairs by bound
+        self.ids_array = np.ascontiguousarray(ids, dtype=np.int64)
+        self.refined = np.full((n_pts, ns, 2), -2, dtype=np.int64)  # see _refine
+        self.normals = np.full((n_pts, ns, 3), np.nan)  # coal's normals, where queried
+
+    def arrays(self) -> tuple[np.ndarray, ...]:
+        """The arguments of :func:`_step` from ``pending`` to ``normals``."""
+        return (
+            self.pending,
+            self.ub,
+            self.bound,
+            self.margin,
+            self.sweep,
+            self.lower,
+            self.dist,
+            self.state,
+            self.cval,
+            self.prev_eval,
+            self.next_eval,
+            self.tb,
+            self.pair_order,
+            self.ids_array,
+            self.refined,
+            self.normals,
+        )
+
+
+class _Work:
+    """Bounds, exact distances and search state of one run."""
+
+    def __init__(self, model: FastCollisionModel, result: SimulationResult) -> None:
+        self.model = model
+        self.result = result
+        lb, sweep = model.bounds(result.q, result.object_poses)
+        same = model.repeats(result.q, result.object_poses)
+        self.specs = [
+            _Spec(ids, model._margin[ids], lb[:, ids], sweep[:, ids], same[:, ids])
+            for ids in model.spec_pairs
+        ]
+        self.exact_calls = 0
+        self._fk_point = -1
+        # objects that never move: one transform for all points
+        poses = result.object_poses
+        self._static: dict[int, coal.Transform3s] = {}
+        for k in range(model.n_objects):
+            if poses.shape[0] and np.array_equal(
+                poses[:, k], np.broadcast_to(poses[0, k], poses[:, k].shape)
+            ):
+                self._static[k] = coal.Transform3s(poses[0, k, :3, :3], poses[0, k, :3, 3])
+        nj = model._tree[0].shape[0]
+        self._scratch = (
+            model._tree,
+            model._geo,
+            np.ascontiguousarray(result.q, dtype=np.float64),
+            np.ascontiguousarray(result.object_poses, dtype=np.float64),
+            np.empty((nj, 3, 3)),
+            np.empty((nj, 3)),
+            np.full(1, -1, dtype=np.int64),  # the point whose kinematics are in oR, op
+            model.slack,
+        )
+
+    def _query(self, n: int, pair: int) -> float:
+        """The coal distance of a pair at point n, exactly as the reference computes it."""
+        model = self.model
+        if self._fk_point != n:
+            pin.forwardKinematics(model.model, model.data, self.result.q[n])
+            model._fk_q = None  # model.data now holds point n
+            self._fk_point = n
+        oMg = model.data.oMi[int(model._joint[pair])] * model._placement[pair]
+        T1 = coal.Transform3s(oMg.rotation, oMg.translation)
+        k = int(model._object[pair])
+        T2 = self._static.get(k)
+        if T2 is None:
+            pose = self.result.object_poses[n, k]
+            T2 = coal.Transform3s(pose[:3, :3], pose[:3, 3])
+        ref = model.reference
+        ref.result.clear()
+        self.exact_calls += 1
+        return float(
+            coal.distance(model._shape[pair], T1, ref.object_shapes[k], T2, ref.request, ref.result)
+        )
+
+    def evaluate(self, s: int, n: int, floor: float, row: int) -> None:
+        """Query pairs at n until c is known, or known to be ≤ ``floor``.
+
+        The pair bounds and their order must be in row ``row`` of ``tb`` and ``pair_order``
+        (:func:`_plan`).
+        """
+        sp = self.specs[s]
+        tb = sp.tb[row].tolist()
+        drow = sp.dist[n]
+        cur = -math.inf
+        exact = True
+        for i in sp.pair_order[row].tolist():
+            b = tb[i]
+            if b <= cur:
+                break
+            if b <= floor:
+                exact = False
+                cur = max(cur, b)  # c ≤ this
+                break
+            d = float(drow[i])
+            if d != d:
+                d = self._query(n, sp.ids[i])
+                drow[i] = d
+                sp.normals[n, i] = self.model.reference.result.normal
+            v = sp.margins[i] - d
+            if v > cur:
+                cur = v
+        sp.state[n] = 1 if exact else 2
+        sp.cval[n] = cur
+
+    def value(self, s: int, n: int) -> float:
+        """Exact c of constraint s at point n."""
+        sp = self.specs[s]
+        r = int(sp.rep[n])
+        if sp.state[r] != 1:
+            _plan(
+                r,
+                sp.bound,
+                sp.margin,
+                sp.sweep,
+                sp.lower,
+                sp.prev_eval,
+                sp.next_eval,
+                sp.tb[0],
+                sp.pair_order[0],
+            )
+            self.evaluate(s, r, -math.inf, 0)
+            _finish(r, sp.margin, sp.dist, sp.tb[0], sp.lower, sp.prev_eval, sp.next_eval)
+        return float(sp.cval[r])
+
+    def _walk(self, s: int, cand: np.ndarray, positive: bool) -> float:
+        sp = self.specs[s]
+        args: tuple[Any, ...] = sp.arrays() + self._scratch
+        pos, best, count = 0, -math.inf, 0
+        while True:
+            pos, best, count = _step(cand, pos, best, positive, count, *args)
+            if count == 0:
+                return best
+            floor = 0.0 if positive else best
+            for row, n in enumerate(sp.pending[:count].tolist()):
+                self.evaluate(s, n, floor, row)
+
+    def reduce(self, s: int, pts: np.ndarray, weights: np.ndarray) -> float:
+        """reduce_semi_infinite(c[pts], weights[pts]), with few exact values of c."""
+        if pts.size == 0:
+            return 0.0
+        sp = self.specs[s]
+        ub = sp.ub
+        rp = sp.rep[pts]  # nondecreasing
+        inside = np.zeros(ub.size, dtype=np.bool_)
+        inside[rp] = True
+        cand = sp.order[inside[sp.order]]  # the mask's distinct states, by decreasing c_ub
+        # possible violations: c exactly wherever it may be > 0
+        n_pos = int(np.count_nonzero(ub[cand] > 0.0))
+        if n_pos:
+            self._walk(s, cand[:n_pos], positive=True)
+            pos = np.where(sp.state[rp] == 1, np.maximum(sp.cval[rp], 0.0), 0.0)
+            if np.any(pos > 0.0):
+                return float(np.sum(weights[pts] * pos))
+        # it holds: the largest c, best-first
+        return float(self._walk(s, cand, positive=False))

@@ -1,0 +1,330 @@
+"""Robustness of a schedule: batches of perturbed executions on Dask distributed.
+
+:func:`run_robustness` draws N worlds once (scene i from ``SeedSequence(seed).spawn(N)[i]``,
+so a scene is the same wherever and in whatever order it runs), executes each in both
+modes (:func:`sotseq.execution.execute.execute`) as one Dask task, and gathers the results in
+scene order. With no scheduler address a local cluster is started (one single-threaded
+worker process per core: the compiled simulator holds the GIL); with
+``scheduler="tcp://HOST:PORT"`` an existing cluster is used, whose workers must be able to
+import sotseq and read the mission file by the same path.
+
+Each scene is a pure function of (mission file, schedule, spec, seed, index): a worker
+that dies mid-batch loses nothing, Dask runs its scenes again elsewhere (``retries``),
+and every scene is counted once (results are keyed by scene index).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import math
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from sotseq.execution.execute import MODES, Plan, execute_both
+from sotseq.mission.model import Mission, load_mission
+from sotseq.scene.perturb import PerturbationSpec, draw_world, parse_perturbation
+from sotseq.schedule.model import Schedule, schedule_from_dict, schedule_to_dict
+
+__all__ = [
+    "RobustnessReport",
+    "run_robustness",
+    "run_scene",
+    "scene_seeds",
+    "summarize",
+]
+
+#: Times Dask runs a scene again after its worker was lost.
+RETRIES = 3
+
+Progress = Callable[[int, int], None]
+_PLANS: dict[tuple[str, str], Plan] = {}
+
+
+def scene_seeds(seed: int, n: int) -> list[np.random.SeedSequence]:
+    """The seed of each of ``n`` scenes (independent streams of one root seed)."""
+    return list(np.random.SeedSequence(int(seed)).spawn(int(n)))
+
+
+def _plan(mission_path: str, schedule_json: str) -> Plan:
+    """The plan of a mission and schedule, built once per process."""
+    key = (mission_path, schedule_json)
+    plan = _PLANS.get(key)
+    if plan is None:
+        mission = load_mission(mission_path)
+        plan = Plan(mission, schedule_from_dict(mission, json.loads(schedule_json)))
+        _PLANS.clear()  # one plan at a time per worker
+        _PLANS[key] = plan
+    return plan
+
+
+def run_scene(
+    mission_path: str, schedule_json: str, spec_text: str, seed: int, index: int, n: int
+) -> dict[str, Any]:
+    """Draw scene ``index`` of ``n`` and execute it in both modes (one Dask task).
+
+    Returns:
+        The scene's record: index, world, size, and per mode success, duration,
+        passes and first failure.
+    """
+    plan = _plan(mission_path, schedule_json)
+    spec = parse_perturbation(spec_text, plan.mission)
+    world = draw_world(spec, plan.mission, scene_seeds(seed, n)[index])
+    rec: dict[str, Any] = {"index": index, "world": world.to_dict(), "size": world.size}
+    runs = execute_both(plan, world)
+    for mode in MODES:
+        ex = runs[mode]
+        f = ex.failure
+        rec[mode] = {
+            "success": ex.success,
+            "duration": None if math.isnan(ex.duration) else ex.duration,
+            "passes": ex.passes,
+            "failure": f.to_dict() if f else None,
+        }
+    return rec
+
+
+def _timed_scene(*args: Any) -> tuple[dict[str, Any], float]:
+    """:func:`run_scene` and the CPU seconds it took in its worker."""
+    t0 = time.process_time()
+    rec = run_scene(*args)
+    return rec, time.process_time() - t0
+
+
+@dataclass(frozen=True)
+class RobustnessReport:
+    """A robustness batch.
+
+    Attributes:
+        scenes: One record per scene (see :func:`run_scene`), in scene order.
+        nominal: The optimized schedule's duration [s].
+        spec: The perturbation spec, normalized.
+        seed: The root seed.
+        summary: Per mode: success rate, duration median and 95th percentile, failures
+            by cause (see :func:`summarize`).
+        wall_time: Seconds for the whole batch (cluster start excluded).
+        where: ``local`` or the scheduler's address.
+        cpu_time: CPU seconds of the scenes in their workers (the plan of each worker
+            included once), summed.
+    """
+
+    scenes: tuple[Mapping[str, Any], ...]
+    nominal: float
+    spec: str
+    seed: int
+    summary: Mapping[str, Any]
+    wall_time: float
+    where: str
+    cpu_time: float = math.nan
+
+    def to_dict(self) -> dict[str, Any]:
+        """The content of robustness.json."""
+        return {
+            "spec": self.spec,
+            "seed": self.seed,
+            "scenarios": len(self.scenes),
+            "nominal_duration": self.nominal,
+            "summary": dict(self.summary),
+            "wall_time": self.wall_time,
+            "cpu_time": self.cpu_time,
+            "cluster": self.where,
+            "scenes": [dict(s) for s in self.scenes],
+        }
+
+
+def summarize(scenes: Sequence[Mapping[str, Any]], nominal: float) -> dict[str, Any]:
+    """Success rate, durations (median, 95th percentile, and over nominal), failure causes."""
+    out: dict[str, Any] = {}
+    for mode in MODES:
+        recs = [s[mode] for s in scenes]
+        dur = np.array([np.nan if r["duration"] is None else r["duration"] for r in recs])
+        dur = dur[np.isfinite(dur)]
+        causes: dict[str, int] = {}
+        for r in recs:
+            if r["failure"] is not None:
+                c = r["failure"]["cause"]
+                causes[c] = causes.get(c, 0) + 1
+        med = float(np.median(dur)) if dur.size else math.nan
+        out[mode] = {
+            "success_rate": float(np.mean([r["success"] for r in recs])) if recs else math.nan,
+            "successes": int(sum(r["success"] for r in recs)),
+            "duration_median": med,
+            "duration_p95": float(np.percentile(dur, 95)) if dur.size else math.nan,
+            "median_over_nominal": med / nominal if nominal > 0 else math.nan,
+            "failures": dict(sorted(causes.items(), key=lambda kv: -kv[1])),
+            "passes_max": int(max((r["passes"] for r in recs), default=0)),
+        }
+    return out
+
+
+def run_robustness(
+    mission: Mission,
+    schedule: Schedule,
+    spec: PerturbationSpec | str,
+    n: int,
+    *,
+    seed: int = 0,
+    scheduler: str | None = None,
+    workers: int | None = None,
+    progress: Progress | None = None,
+) -> RobustnessReport:
+    """Execute ``n`` drawn scenes in both modes on a Dask cluster.
+
+    Args:
+        mission: The mission (must have been loaded from a file: workers read it).
+        schedule: The schedule to test.
+        spec: The perturbation spec.
+        n: Number of scenes.
+        seed: Root seed of the draws.
+        scheduler: ``tcp://HOST:PORT`` of a running Dask scheduler; None starts a local
+            cluster.
+        workers: Processes of the local cluster (default: the machine's cores).
+        progress: Called with (scenes done, n) as results arrive.
+    """
+    from distributed import Client, LocalCluster, as_completed
+
+    from sotseq.errors import SotseqError
+
+    if n < 1:
+        raise SotseqError(f"--scenarios must be >= 1, got {n}")
+    if mission.source is None:
+        raise SotseqError("robustness needs a mission loaded from a file (workers read it)")
+    text = spec.text if isinstance(spec, PerturbationSpec) else spec
+    parse_perturbation(text, mission)  # bad specs fail here, not on a worker
+    sched_json = json.dumps(schedule_to_dict(mission, schedule))
+    path = str(Path(mission.source).resolve())
+    cluster = None
+    if scheduler is None:
+        import os
+
+        nw = workers or os.cpu_count() or 1
+        cluster = LocalCluster(
+            n_workers=nw,
+            threads_per_worker=1,
+            processes=True,
+            dashboard_address=None,
+            silence_logs=logging.ERROR,
+        )
+        client = Client(cluster)
+        where = "local"
+    else:
+        try:
+            client = Client(scheduler, timeout=10)
+        except (OSError, TimeoutError) as exc:
+            raise SotseqError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from exc
+        where = scheduler
+    try:
+        t0 = time.perf_counter()
+        tag = hashlib.sha1(f"{path}|{sched_json}|{text}|{seed}|{n}".encode()).hexdigest()[:12]
+        futures = [
+            client.submit(
+                _timed_scene,
+                path,
+                sched_json,
+                text,
+                int(seed),
+                i,
+                int(n),
+                key=f"sotseq-scene-{tag}-{i}",
+                pure=False,
+                retries=RETRIES,
+            )
+            for i in range(n)
+        ]
+        results: dict[int, dict[str, Any]] = {}
+        cpu = 0.0
+        for done, fut in enumerate(as_completed(futures), start=1):
+            rec, used = fut.result()
+            results[int(rec["index"])] = rec
+            cpu += used
+            if progress is not None:
+                progress(done, n)
+        wall = time.perf_counter() - t0
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+    scenes = tuple(results[i] for i in range(n))
+    return RobustnessReport(
+        scenes,
+        schedule.duration,
+        text,
+        int(seed),
+        summarize(scenes, schedule.duration),
+        wall,
+        where,
+        cpu,
+    )
+
+
+def format_table(report: RobustnessReport) -> str:
+    """The table printed by ``sotseq robustness``."""
+    nom = report.nominal
+    lines = [
+        f"{len(report.scenes)} scenes, perturbation {report.spec}, seed {report.seed}; "
+        f"nominal duration {nom:.3f} s",
+        f"{'mode':<8} {'success':>9} {'median [s]':>11} {'p95 [s]':>9} {'median/nom':>11}  "
+        "failures",
+    ]
+    for mode in MODES:
+        s = report.summary[mode]
+        causes = ", ".join(f"{c} {k}" for c, k in s["failures"].items()) or "none"
+        lines.append(
+            f"{mode:<8} {s['successes']:>4}/{len(report.scenes):<4} {s['duration_median']:>11.3f} "
+            f"{s['duration_p95']:>9.3f} {s['median_over_nominal']:>11.3f}  {causes}"
+        )
+    lines.append(
+        f"wall time {report.wall_time:.1f} s ({report.where}); CPU time of the scenes "
+        f"{report.cpu_time:.1f} s"
+    )
+    return "\n".join(lines)
+
+
+def plot_robustness(path: str | Path, report: RobustnessReport) -> None:
+    """robustness.png: success against perturbation size, and the duration distribution."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from sotseq._io import atomic_path
+
+    size = np.array([s["size"] for s in report.scenes], dtype=float)
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4))
+    edges = np.linspace(0.0, max(float(size.max()) if size.size else 0.0, 1e-6), 6)
+    mids = 0.5 * (edges[1:] + edges[:-1]) * 1000
+    which = np.clip(np.digitize(size, edges[1:-1]), 0, edges.size - 2)
+    every = np.array(
+        [s[m]["duration"] or np.nan for s in report.scenes for m in MODES] + [report.nominal],
+        dtype=float,
+    )
+    every = every[np.isfinite(every)]
+    lo, hi = float(every.min()), float(every.max())
+    pad = max(0.05 * (hi - lo), 1e-3 * max(abs(hi), 1.0))
+    bins = np.linspace(lo - pad, hi + pad, 31)  # the same bins for both modes
+    for mode, color in zip(MODES, ("tab:blue", "tab:orange"), strict=True):
+        ok = np.array([s[mode]["success"] for s in report.scenes], dtype=float)
+        rate = [ok[which == b].mean() if np.any(which == b) else np.nan for b in range(mids.size)]
+        ax1.plot(mids, rate, "o-", color=color, label=mode)
+        dur = np.array([s[mode]["duration"] or np.nan for s in report.scenes], dtype=float)
+        ax2.hist(dur[np.isfinite(dur)], bins=bins, alpha=0.6, color=color, label=mode)
+    ax1.set_xlabel("largest object displacement [mm]")
+    ax1.set_ylabel("success rate")
+    ax1.set_ylim(-0.05, 1.05)
+    ax1.legend()
+    ax1.grid(alpha=0.3)
+    ax2.axvline(report.nominal, color="k", ls="--", label="nominal")
+    ax2.set_xlabel("duration [s]")
+    ax2.set_ylabel("scenes")
+    ax2.legend()
+    fig.suptitle(f"{len(report.scenes)} scenes: {report.spec}")
+    fig.tight_layout()
+    with atomic_path(path, ".png") as tmp:
+        fig.savefig(tmp, dpi=110)
+    plt.close(fig)

@@ -1,0 +1,1176 @@
+"""Missions: tasks, temporal relations, world objects and constraints, read from YAML.
+
+A :class:`Mission` is an immutable description; it never changes while a simulation
+runs. :func:`load_mission` reads and validates a file and reports *every* problem it
+finds, one line each, in a :class:`~sotseq.errors.MissionError`. The format is
+documented in ``docs/mission-format.md``.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import reprlib
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+import yaml
+
+from sotseq._io import read_text_limited
+from sotseq._yaml import load_yaml
+from sotseq.control.gain import AdaptiveGain
+from sotseq.errors import MissionError, NotFoundError, SotseqError
+from sotseq.limits import MAX_MAGNITUDE, finite
+from sotseq.robot.model import RobotModel, load_robot
+
+TASK_TYPES = ("joints", "posture", "position", "orientation", "pose", "relative", "gaze", "hinge")
+#: Relation type -> (event of `before`, event of `after`), eq. (6) and Fig. 1.
+RELATION_TYPES: dict[str, tuple[str, str]] = {
+    "begin-begin": ("entry", "entry"),
+    "regulated-begin": ("regulated", "entry"),
+    "end-begin": ("removal", "entry"),
+    "regulated-end": ("regulated", "removal"),
+    "end-end": ("removal", "removal"),
+}
+EVENTS = ("entry", "regulated", "removal")
+SHAPES = ("box", "sphere", "capsule", "cylinder")
+GAIN_PARAMETERS = ("lambda_i", "lambda_f", "beta")
+TIMING_PARAMETERS = ("entry", "removal")
+
+
+def rpy_pose(position: Sequence[float] | np.ndarray, rpy: Sequence[float] | np.ndarray) -> pin.SE3:
+    """SE(3) placement from a position [m] and roll-pitch-yaw angles [rad]."""
+    return pin.SE3(pin.rpy.rpyToMatrix(*map(float, rpy)), np.asarray(position, dtype=float))
+
+
+@dataclass(frozen=True)
+class Hinge:
+    """A revolute hinge of a world object (e.g. a door).
+
+    Attributes:
+        axis: Unit axis in the world [-].
+        point: A point of the axis in the world [m].
+        range: Allowed angles (min, max) [rad], 0 at the object's initial pose.
+    """
+
+    axis: np.ndarray
+    point: np.ndarray
+    range: tuple[float, float]
+
+
+@dataclass(frozen=True)
+class Attachment:
+    """An object held by a robot frame between two task events.
+
+    Attributes:
+        frame: Robot frame that holds the object.
+        start: (task, event) at which the frame grasps the object.
+        end: (task, event) at which it lets go, or None to hold until the end.
+    """
+
+    frame: str
+    start: tuple[str, str]
+    end: tuple[str, str] | None
+
+
+@dataclass(frozen=True)
+class ObjectSpec:
+    """A world object: one primitive shape, optionally hinged, attached or parented.
+
+    Attributes:
+        name: Unique name.
+        shape: Kind, one of :data:`SHAPES`.
+        size: Box side lengths, sphere radius, or capsule/cylinder (radius, length) [m].
+        pose: Initial world placement.
+        frames: Named sub-frames in the object's coordinates (e.g. a grasp frame).
+        hinge: Hinge, for a door.
+        attach: Robot frame that carries it between two events.
+        parent: Object this one is rigidly fixed to (a handle on a door).
+        color: RGBA for figures and replays.
+        mass: Mass [kg] (default 0: massless). A rigidly held object loads the joint of
+            the frame that holds it (torque limits); a hinged one is carried by its hinge.
+        inertia: Rotational inertia about the object's origin, in its axes, 3 × 3
+            [kg m²]; None: that of a solid body of the shape with ``mass``
+            (:func:`sotseq.constraints.dynamics.shape_inertia`).
+    """
+
+    name: str
+    shape: str
+    size: tuple[float, ...]
+    pose: pin.SE3
+    frames: Mapping[str, pin.SE3] = field(default_factory=dict)
+    hinge: Hinge | None = None
+    attach: Attachment | None = None
+    parent: str | None = None
+    color: tuple[float, float, float, float] = (0.7, 0.7, 0.75, 1.0)
+    mass: float = 0.0
+    inertia: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class TaskSpec:
+    """One task of the mission, as written in the file.
+
+    Attributes:
+        name: Unique name.
+        type: One of :data:`TASK_TYPES`.
+        priority: Rank in the stack, 0 = highest.
+        tolerance: ε, regulated when ‖e‖ ≤ ε.
+        optional: Optional tasks need not be regulated before removal (8b).
+        gain: Initial gain, eq. (5).
+        entry: Initial entry time tI [s], if given.
+        removal: Initial removal time tF [s], if given.
+        fixed: Parameters the optimizer must not change (``entry``, ``removal``,
+            ``lambda_i``, ``lambda_f``, ``beta``).
+        params: Type-specific fields (frame, target, joints, object...).
+        group: Body-part label for figures ("right arm", "grippers"...).
+        transition: Duration τ [s] of the task's activation ramps at entry and removal
+            (``sotseq.control.transition``); 0 is the paper's hard switch.
+    """
+
+    name: str
+    type: str
+    priority: int
+    tolerance: float
+    optional: bool
+    gain: AdaptiveGain
+    entry: float | None
+    removal: float | None
+    fixed: tuple[str, ...]
+    params: Mapping[str, Any]
+    group: str
+    transition: float = 0.0
+
+
+@dataclass(frozen=True)
+class Relation:
+    """A temporal relation: ``<event of before> <= <event of after>``, eq. (6)."""
+
+    before: str
+    after: str
+    type: str
+
+    @property
+    def events(self) -> tuple[str, str]:
+        """(event of before, event of after)."""
+        return RELATION_TYPES[self.type]
+
+
+@dataclass(frozen=True)
+class CollisionSpec:
+    """Robot links that must keep ``margin`` away from some objects, eq. (11c)."""
+
+    links: tuple[str, ...]
+    objects: tuple[str, ...]
+    margin: float
+
+
+@dataclass(frozen=True)
+class ConstraintSpec:
+    """Robot constraints of eq. (11).
+
+    Attributes:
+        joint_limits: Enforce the URDF position limits.
+        velocity_scale: Fraction of the URDF velocity limits allowed, or None (off).
+        collisions: Link/object distance constraints.
+        grasp_gap: Largest distance between a hinged object's grasp point and the hand
+            that holds it [m].
+        acceleration_limits: |q̈| bound of every free joint [rad/s² or m/s²] (inf: none),
+            or None (off).
+        torque_limits: |τ| bound of every free joint [N m or N] (inf: none), or None
+            (off).
+    """
+
+    joint_limits: bool = True
+    velocity_scale: float | None = 1.0
+    collisions: tuple[CollisionSpec, ...] = ()
+    grasp_gap: float = 0.01
+    acceleration_limits: tuple[float, ...] | None = None
+    torque_limits: tuple[float, ...] | None = None
+
+
+@dataclass(frozen=True)
+class Mission:
+    """A whole mission, validated. Immutable.
+
+    Attributes:
+        name: Mission name.
+        robot: The robot model (locked joints removed).
+        q0: Initial configuration.
+        dt: Euler step [s].
+        tasks: Tasks in priority order (highest first).
+        relations: Temporal relations.
+        objects: World objects.
+        constraints: Robot constraints.
+        end: Initial tEnd [s], if given.
+        source: File it was read from.
+        robot_spec: The ``robot`` section as written (for reports).
+    """
+
+    name: str
+    robot: RobotModel
+    q0: np.ndarray
+    dt: float
+    tasks: tuple[TaskSpec, ...]
+    relations: tuple[Relation, ...]
+    objects: tuple[ObjectSpec, ...]
+    constraints: ConstraintSpec
+    end: float | None = None
+    source: Path | None = None
+    robot_spec: Mapping[str, Any] = field(default_factory=dict)
+
+    @property
+    def task_names(self) -> list[str]:
+        """Task names in priority order."""
+        return [t.name for t in self.tasks]
+
+    def task(self, name: str) -> TaskSpec:
+        """The task called ``name``."""
+        for t in self.tasks:
+            if t.name == name:
+                return t
+        raise NotFoundError("task", name, self.task_names)
+
+    def task_index(self, name: str) -> int:
+        """Index of task ``name`` in :attr:`tasks`."""
+        return self.task_names.index(self.task(name).name)
+
+    def object(self, name: str) -> ObjectSpec:
+        """The object called ``name``."""
+        for o in self.objects:
+            if o.name == name:
+                return o
+        raise NotFoundError("object", name, [o.name for o in self.objects])
+
+    def with_transition(self, tau: float) -> Mission:
+        """The same mission with every task's transition duration set to ``tau`` [s]."""
+        if not (math.isfinite(tau) and tau >= 0.0):
+            raise MissionError([f"mission.transition: must be >= 0, got {tau}"])
+        return replace(self, tasks=tuple(replace(t, transition=float(tau)) for t in self.tasks))
+
+    @property
+    def parameter_count(self) -> int:
+        """Free schedule parameters: 5 per task (timing and gains) minus fixed, plus tEnd."""
+        return sum(5 - len(t.fixed) for t in self.tasks) + 1
+
+
+# ---------------------------------------------------------------------------------------
+# Loading and validation
+# ---------------------------------------------------------------------------------------
+
+_TOP = {
+    "name",
+    "robot",
+    "dt",
+    "transition",
+    "objects",
+    "tasks",
+    "relations",
+    "constraints",
+    "end",
+    "description",
+}
+#: Mission-wide default of the tasks' ``transition`` [s] (0: the paper's hard switch).
+DEFAULT_TRANSITION = 0.0
+_ROBOT = {"model", "urdf", "package_dirs", "locked_joints", "initial", "base"}
+_OBJECT = {
+    "name",
+    "shape",
+    "pose",
+    "frames",
+    "hinge",
+    "attach",
+    "parent",
+    "color",
+    "mass",
+    "inertia",
+}
+_TASK_COMMON = {
+    "name",
+    "type",
+    "priority",
+    "tolerance",
+    "optional",
+    "gain",
+    "schedule",
+    "fixed",
+    "group",
+    "transition",
+}
+_TASK_FIELDS: dict[str, set[str]] = {
+    "joints": {"joints", "target"},
+    "posture": {"target"},
+    "position": {"frame", "target"},
+    "orientation": {"frame", "target"},
+    "pose": {"frame", "target"},
+    "relative": {"frame", "reference", "target"},
+    "gaze": {"frame", "target", "axis"},
+    "hinge": {"object", "target"},
+}
+_REQUIRED: dict[str, set[str]] = {
+    "joints": {"joints", "target"},
+    "posture": set(),
+    "position": {"frame", "target"},
+    "orientation": {"frame", "target"},
+    "pose": {"frame", "target"},
+    "relative": {"frame", "reference"},
+    "gaze": {"frame", "target"},
+    "hinge": {"object", "target"},
+}
+
+
+class _Problems:
+    """Collects validation problems, one line each."""
+
+    def __init__(self) -> None:
+        self.lines: list[str] = []
+
+    def add(self, where: str, what: str) -> None:
+        self.lines.append(f"{where}: {what}")
+
+    def keys(
+        self,
+        where: str,
+        data: Mapping[str, Any],
+        allowed: set[str],
+        required: frozenset[str] | set[str] = frozenset(),
+    ) -> None:
+        for key in data:
+            if key not in allowed:
+                self.add(where, f"unknown field '{key}'; valid: {', '.join(sorted(allowed))}")
+        for key in sorted(required - set(data)):
+            self.add(where, f"missing field '{key}'")
+
+
+def _shown(value: Any) -> str:
+    """A short repr of a value read from a file (an alias can make it huge)."""
+    text = reprlib.repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _number(
+    p: _Problems, where: str, value: Any, *, positive: bool = False, nonnegative: bool = False
+) -> float | None:
+    if finite(value) is None:
+        p.add(where, f"must be a number, got {_shown(value)} (finite, |x| <= {MAX_MAGNITUDE:g})")
+        return None
+    if positive and value <= 0:
+        p.add(where, f"must be > 0, got {value}")
+        return None
+    if nonnegative and value < 0:
+        p.add(where, f"must be >= 0, got {value}")
+        return None
+    return float(value)
+
+
+def _vector(p: _Problems, where: str, value: Any, size: int | None) -> np.ndarray | None:
+    if not isinstance(value, list | tuple) or not all(
+        isinstance(v, int | float) and not isinstance(v, bool) for v in value
+    ):
+        p.add(where, f"must be a list of {size if size else 'some'} numbers, got {_shown(value)}")
+        return None
+    if size is not None and len(value) != size:
+        p.add(where, f"must have {size} numbers, got {len(value)}")
+        return None
+    values = [finite(v) for v in value]
+    if any(v is None for v in values):
+        bad = next(v for v, f in zip(value, values, strict=True) if f is None)
+        p.add(
+            where, f"numbers must be finite, of magnitude <= {MAX_MAGNITUDE:g}; got {_shown(bad)}"
+        )
+        return None
+    return np.asarray(values, dtype=float)
+
+
+def _inertia(p: _Problems, where: str, value: Any) -> np.ndarray | None:
+    """An object's ``inertia:``: [Ixx, Iyy, Izz] (principal, in its axes) or a 3 × 3 list."""
+    if value is None:
+        return None
+    rows = value if isinstance(value, list) and value and isinstance(value[0], list) else None
+    vec = _vector(p, where, [v for r in rows for v in r] if rows else value, 9 if rows else 3)
+    if vec is None:
+        return None
+    inertia = vec.reshape(3, 3) if rows else np.diag(vec)
+    if not np.allclose(inertia, inertia.T) or np.any(np.linalg.eigvalsh(inertia) < 0):
+        p.add(where, "must be symmetric positive semi-definite [kg m^2]")
+        return None
+    return inertia
+
+
+def _pose(p: _Problems, where: str, value: Any) -> pin.SE3 | None:
+    if value is None:
+        return pin.SE3.Identity()
+    if not isinstance(value, Mapping):
+        p.add(where, "must be a mapping with 'position' and/or 'rpy'")
+        return None
+    p.keys(where, value, {"position", "rpy"})
+    pos = _vector(p, f"{where}.position", value.get("position", [0, 0, 0]), 3)
+    rpy = _vector(p, f"{where}.rpy", value.get("rpy", [0, 0, 0]), 3)
+    if pos is None or rpy is None:
+        return None
+    return rpy_pose(pos, rpy)
+
+
+def _event(p: _Problems, where: str, value: Any) -> tuple[str, str] | None:
+    if not isinstance(value, str) or value.count(".") != 1:
+        p.add(
+            where,
+            f"must be '<task>.<event>' with event in {', '.join(EVENTS)}, got {_shown(value)}",
+        )
+        return None
+    task, event = value.split(".")
+    if event not in EVENTS:
+        p.add(where, f"unknown event '{event}'; valid: {', '.join(EVENTS)}")
+        return None
+    return task, event
+
+
+def _read_yaml(path: Path) -> Any:
+    """Parse a mission file within the limits of :mod:`sotseq.limits`."""
+    try:
+        text = read_text_limited(path)
+    except SotseqError as exc:
+        raise MissionError([str(exc)]) from exc
+    try:
+        return load_yaml(text)
+    except ValueError as exc:  # an integer of more than 4300 digits
+        raise MissionError([f"{path}: malformed YAML: {exc}"]) from exc
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        line = f" line {mark.line + 1}" if mark is not None else ""
+        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        raise MissionError([f"{path}{line}: malformed YAML: {problem}"]) from exc
+
+
+def load_mission(path: str | os.PathLike[str]) -> Mission:
+    """Read, validate and build a mission file.
+
+    Raises:
+        MissionError: Every problem found, in ``.problems`` (one line each).
+    """
+    path = Path(path)
+    data = _read_yaml(path)
+    return mission_from_dict(data, base_dir=path.parent, source=path)
+
+
+def _load_robot(p: _Problems, spec: Any, base_dir: Path) -> RobotModel | None:
+    if not isinstance(spec, Mapping):
+        p.add("robot", "must be a mapping with 'model' or 'urdf'")
+        return None
+    p.keys("robot", spec, _ROBOT)
+    if ("model" in spec) == ("urdf" in spec):
+        p.add("robot", "give exactly one of 'model' (an example-robot-data name) or 'urdf'")
+        return None
+    locked = spec.get("locked_joints", [])
+    if not isinstance(locked, list | Mapping):
+        p.add("robot.locked_joints", "must be a list of joint names or a name -> value map")
+        return None
+    if isinstance(locked, Mapping) and any(
+        _number(p, f"robot.locked_joints.{j}", v) is None for j, v in locked.items()
+    ):
+        return None
+    base = _pose(p, "robot.base", spec["base"]) if "base" in spec else None
+    dirs = spec.get("package_dirs", [])
+    if not isinstance(dirs, list) or not all(isinstance(d, str) for d in dirs):
+        p.add("robot.package_dirs", f"must be a list of folder names, got {_shown(dirs)}")
+        return None
+    for key in ("model", "urdf"):
+        if key in spec and (not isinstance(spec[key], str) or not spec[key]):
+            p.add(f"robot.{key}", f"must be a name, got {_shown(spec[key])}")
+            return None
+    source = spec.get("model") if "model" in spec else str(base_dir / str(spec["urdf"]))
+    try:
+        robot = load_robot(
+            str(source),
+            locked or None,
+            base_placement=base,
+            package_dirs=[str(base_dir / d) for d in dirs],
+        )
+    except NotFoundError as exc:
+        p.add("robot.model" if exc.kind == "robot" else "robot.locked_joints", str(exc))
+        return None
+    except SotseqError as exc:
+        p.add("robot", str(exc))
+        return None
+    if robot.nv == 0:
+        p.add("robot.locked_joints", "every joint is locked: 0 degrees of freedom are left")
+        return None
+    return robot
+
+
+def _target_frame_ok(
+    p: _Problems, where: str, name: Any, robot: RobotModel, frames: set[str]
+) -> None:
+    if not isinstance(name, str):
+        p.add(where, f"must be a frame name, got {_shown(name)}")
+    elif name not in frames and not robot.model.existFrame(name):
+        # 'can.grsp': list the frames of object 'can' (the robot's would hide them)
+        own = [f for f in frames if f.partition(".")[0] == name.partition(".")[0]]
+        valid = own or sorted(frames) + robot.frame_names
+        p.add(where, str(NotFoundError("frame", name, valid)))
+
+
+def _check_task_params(
+    p: _Problems,
+    where: str,
+    ttype: str,
+    params: Mapping[str, Any],
+    robot: RobotModel,
+    object_frames: set[str],
+    objects: Mapping[str, Any],
+) -> None:
+    if "frame" in params:
+        _target_frame_ok(p, f"{where}.frame", params["frame"], robot, object_frames)
+    if "reference" in params:
+        _target_frame_ok(p, f"{where}.reference", params["reference"], robot, object_frames)
+    target = params.get("target")
+    if ttype == "joints":
+        joints = params.get("joints")
+        if not isinstance(joints, list) or not joints:
+            p.add(f"{where}.joints", "must be a non-empty list of joint names")
+            return
+        for j in joints:
+            if j not in robot.joint_names:
+                p.add(f"{where}.joints", str(NotFoundError("joint", str(j), robot.joint_names)))
+        twice = sorted({str(j) for j in joints if joints.count(j) > 1})
+        if twice:
+            p.add(f"{where}.joints", f"joint named more than once: {', '.join(twice)}")
+        _vector(p, f"{where}.target", target, len(joints))
+    elif ttype == "posture":
+        if target is None:
+            return
+        if not isinstance(target, Mapping):
+            p.add(f"{where}.target", "must map joint names to values [rad]")
+            return
+        for j, v in target.items():
+            if j not in robot.joint_names:
+                p.add(f"{where}.target", str(NotFoundError("joint", str(j), robot.joint_names)))
+            _number(p, f"{where}.target.{j}", v)
+    elif ttype in ("position", "orientation", "pose"):
+        if not isinstance(target, Mapping):
+            p.add(f"{where}.target", "must be a mapping: {position, rpy} or {frame}")
+            return
+        if "frame" in target:
+            p.keys(f"{where}.target", target, {"frame", "offset"})
+            _target_frame_ok(p, f"{where}.target.frame", target["frame"], robot, object_frames)
+            _pose(p, f"{where}.target.offset", target.get("offset"))
+        else:
+            need = {"position": {"position"}, "orientation": {"rpy"}, "pose": {"position", "rpy"}}[
+                ttype
+            ]
+            p.keys(f"{where}.target", target, need, need)
+            _pose(p, f"{where}.target", target)
+    elif ttype == "relative":
+        _pose(p, f"{where}.target", target)
+    elif ttype == "gaze":
+        if (
+            not isinstance(target, Mapping)
+            or len(target) != 1
+            or not ({"point", "frame"} & set(target))
+        ):
+            p.add(f"{where}.target", "must be {point: [x, y, z]} or {frame: name}")
+        elif "point" in target:
+            _vector(p, f"{where}.target.point", target["point"], 3)
+        else:
+            _target_frame_ok(p, f"{where}.target.frame", target["frame"], robot, object_frames)
+        if "axis" in params:
+            axis = _vector(p, f"{where}.axis", params["axis"], 3)
+            if axis is not None and np.linalg.norm(axis) < 1e-9:
+                p.add(f"{where}.axis", "must be non-zero")
+    elif ttype == "hinge":
+        obj = str(params.get("object"))
+        if obj not in objects:
+            p.add(f"{where}.object", str(NotFoundError("object", str(obj), objects)))
+        elif objects[obj].get("hinge") is None or objects[obj].get("attach") is None:
+            p.add(f"{where}.object", f"object '{obj}' needs both a hinge and an attach")
+        _number(p, f"{where}.target", target)
+
+
+def _parse_objects(p: _Problems, raw: Any, robot: RobotModel | None) -> list[ObjectSpec]:
+    if raw is None:
+        return []
+    if not isinstance(raw, list):
+        p.add("objects", "must be a list")
+        return []
+    out: list[ObjectSpec] = []
+    names: set[str] = set()
+    for k, obj in enumerate(raw):
+        where = f"objects[{k}]"
+        if not isinstance(obj, Mapping):
+            p.add(where, "must be a mapping")
+            continue
+        name = obj.get("name")
+        where = f"object '{name}'" if isinstance(name, str) else where
+        p.keys(where, obj, _OBJECT, {"name", "shape"})
+        if not isinstance(name, str) or not name or "." in name:
+            p.add(where, "needs a 'name' without dots")
+            continue
+        if name in names:
+            p.add(where, "duplicate object name")
+        names.add(name)
+        shape = obj.get("shape")
+        kind, size = None, None
+        if not isinstance(shape, Mapping) or len(shape) != 1:
+            p.add(f"{where}.shape", f"must be one of: {', '.join(SHAPES)} (e.g. box: [x, y, z])")
+        else:
+            kind, value = next(iter(shape.items()))
+            expected = {"box": 3, "sphere": 1, "capsule": 2, "cylinder": 2}.get(kind)
+            if expected is None:
+                p.add(f"{where}.shape", f"unknown shape '{kind}'; valid: {', '.join(SHAPES)}")
+            else:
+                vec = _vector(
+                    p,
+                    f"{where}.shape.{kind}",
+                    [value] if isinstance(value, int | float) else value,
+                    expected,
+                )
+                if vec is not None and np.any(vec <= 0):
+                    p.add(f"{where}.shape.{kind}", "sizes must be > 0")
+                elif vec is not None:
+                    size = tuple(float(v) for v in vec)
+        pose = _pose(p, f"{where}.pose", obj.get("pose"))
+        frames: dict[str, pin.SE3] = {}
+        raw_frames = obj.get("frames") or {}
+        if not isinstance(raw_frames, Mapping):
+            p.add(f"{where}.frames", "must map frame names to {position, rpy}")
+        else:
+            for fname, fpose in raw_frames.items():
+                sub = _pose(p, f"{where}.frames.{fname}", fpose)
+                if sub is not None:
+                    frames[str(fname)] = sub
+        hinge = None
+        if obj.get("hinge") is not None:
+            h = obj["hinge"]
+            if not isinstance(h, Mapping):
+                p.add(f"{where}.hinge", "must be {axis, point, range}")
+            else:
+                p.keys(f"{where}.hinge", h, {"axis", "point", "range"}, {"axis", "point"})
+                axis = _vector(p, f"{where}.hinge.axis", h.get("axis"), 3)
+                point = _vector(p, f"{where}.hinge.point", h.get("point"), 3)
+                rng = _vector(p, f"{where}.hinge.range", h.get("range", [-math.pi, math.pi]), 2)
+                if axis is not None and np.linalg.norm(axis) < 1e-9:
+                    p.add(f"{where}.hinge.axis", "must be non-zero")
+                elif rng is not None and rng[0] >= rng[1]:
+                    p.add(f"{where}.hinge.range", "must be [min, max] with min < max")
+                elif axis is not None and point is not None and rng is not None:
+                    hinge = Hinge(axis / np.linalg.norm(axis), point, (rng[0], rng[1]))
+        attach = None
+        if obj.get("attach") is not None:
+            a = obj["attach"]
+            if not isinstance(a, Mapping):
+                p.add(f"{where}.attach", "must be {frame, from, until}")
+            else:
+                p.keys(f"{where}.attach", a, {"frame", "from", "until"}, {"frame", "from"})
+                if (
+                    robot is not None
+                    and "frame" in a
+                    and not robot.model.existFrame(str(a["frame"]))
+                ):
+                    p.add(
+                        f"{where}.attach.frame",
+                        str(NotFoundError("frame", str(a["frame"]), robot.frame_names)),
+                    )
+                start = _event(p, f"{where}.attach.from", a.get("from"))
+                until = a.get("until", "end")
+                end = None if until == "end" else _event(p, f"{where}.attach.until", until)
+                if start is not None:
+                    attach = Attachment(str(a.get("frame")), start, end)
+        color = obj.get("color", (0.7, 0.7, 0.75, 1.0))
+        col = _vector(p, f"{where}.color", color, 4)
+        if col is not None and not np.all((col >= 0) & (col <= 1)):
+            p.add(f"{where}.color", f"RGBA values must be in [0, 1], got {_shown(color)}")
+        parent = obj.get("parent")
+        if parent is not None and (not isinstance(parent, str) or not parent):
+            p.add(f"{where}.parent", f"must be an object name, got {_shown(parent)}")
+            continue
+        mass = _number(p, f"{where}.mass", obj.get("mass", 0.0), nonnegative=True) or 0.0
+        inertia = _inertia(p, f"{where}.inertia", obj.get("inertia"))
+        if kind in SHAPES and size is not None and pose is not None:
+            out.append(
+                ObjectSpec(
+                    name=name,
+                    shape=kind,
+                    size=size,
+                    pose=pose,
+                    frames=frames,
+                    hinge=hinge,
+                    attach=attach,
+                    parent=obj.get("parent"),
+                    color=tuple(col) if col is not None else (0.7, 0.7, 0.75, 1.0),
+                    mass=mass,
+                    inertia=inertia,
+                )
+            )
+    known = {o.name for o in out}
+    parents = {o.name: o.parent for o in out}
+    for o in out:
+        if o.parent is not None and o.parent not in known:
+            p.add(f"object '{o.name}'.parent", str(NotFoundError("object", o.parent, known)))
+        chain, r = [o.name], o.parent
+        while r in parents and r not in chain:
+            chain.append(r)
+            r = parents[r]
+        if r is not None and r in chain:
+            p.add(
+                f"object '{o.name}'.parent",
+                f"parents form a cycle ({' -> '.join([*chain, r])}); a chain must end at an "
+                "object without a parent",
+            )
+        if o.parent is not None and (o.hinge is not None or o.attach is not None):
+            p.add(
+                f"object '{o.name}'",
+                "an object with a parent moves with it: give hinge/attach to the parent only",
+            )
+    return out
+
+
+def _parse_gain(p: _Problems, where: str, raw: Any, dt: float) -> AdaptiveGain:
+    """Eq. (5)'s gains; λ·dt must not exceed 1 (the Euler step would overshoot)."""
+    default = AdaptiveGain(1.0, 1.0, 1.0)
+    if raw is None:
+        return default
+    if isinstance(raw, int | float) and not isinstance(raw, bool):
+        value = _number(p, where, raw, positive=True)
+        if value is not None and value * dt > 1.0:
+            p.add(where, f"{value:g} exceeds 1/dt = {1 / dt:g} 1/s: the Euler step overshoots")
+            return default
+        return AdaptiveGain.constant(value) if value else default
+    if not isinstance(raw, Mapping):
+        p.add(where, "must be a number or {lambda_i, lambda_f, beta}")
+        return default
+    p.keys(where, raw, set(GAIN_PARAMETERS), {"lambda_i", "lambda_f"})
+    vals = [_number(p, f"{where}.{k}", raw.get(k, 1.0), positive=True) for k in GAIN_PARAMETERS]
+    if any(v is None for v in vals):
+        return default
+    li, lf, beta = (float(v) for v in vals)  # type: ignore[arg-type]
+    if li > lf:
+        p.add(where, f"lambda_i ({li}) must not exceed lambda_f ({lf}), eq. (8c)")
+        return default
+    if lf * dt > 1.0:
+        p.add(
+            f"{where}.lambda_f", f"{lf:g} exceeds 1/dt = {1 / dt:g} 1/s: the Euler step overshoots"
+        )
+        return default
+    return AdaptiveGain(li, lf, beta)
+
+
+def mission_from_dict(data: Any, base_dir: Path = Path("."), source: Path | None = None) -> Mission:
+    """Validate and build a mission from its parsed YAML content.
+
+    Raises:
+        MissionError: Every problem found, one line each.
+    """
+    p = _Problems()
+    if not isinstance(data, Mapping):
+        raise MissionError(["mission: must be a mapping with name, robot, tasks"])
+    p.keys("mission", data, _TOP, {"name", "robot", "tasks"})
+    name = data.get("name")
+    if "name" in data and (not isinstance(name, str) or not name):
+        p.add("mission.name", "must be a non-empty string")
+    robot = _load_robot(p, data.get("robot"), base_dir) if "robot" in data else None
+    dt = _number(p, "mission.dt", data.get("dt", 0.005), positive=True) or 0.005
+    transition = _number(
+        p, "mission.transition", data.get("transition", DEFAULT_TRANSITION), nonnegative=True
+    )
+    end = data.get("end")
+    end_value = _number(p, "mission.end", end, positive=True) if end is not None else None
+
+    q0 = robot.q_reference.copy() if robot is not None else np.zeros(0)
+    robot_spec = data.get("robot") if isinstance(data.get("robot"), Mapping) else {}
+    initial = robot_spec.get("initial", {}) if robot_spec else {}
+    if robot is not None:
+        if not isinstance(initial, Mapping):
+            p.add("robot.initial", "must map joint names to values [rad]")
+        else:
+            for j, v in initial.items():
+                if j not in robot.joint_names:
+                    p.add("robot.initial", str(NotFoundError("joint", str(j), robot.joint_names)))
+                elif _number(p, f"robot.initial.{j}", v) is not None:
+                    i = robot.joint_index(j)
+                    lo, hi = robot.model.lowerPositionLimit[i], robot.model.upperPositionLimit[i]
+                    if not lo <= float(v) <= hi:
+                        p.add(
+                            f"robot.initial.{j}",
+                            f"{v} is outside the joint limits [{lo:g}, {hi:g}]",
+                        )
+                    q0[i] = float(v)
+
+    objects = _parse_objects(p, data.get("objects"), robot)
+    object_names = {o.name for o in objects}
+    object_frames = object_names | {f"{o.name}.{f}" for o in objects for f in o.frames}
+    listed = data.get("objects")
+    listed = listed if isinstance(listed, list) else []
+    raw_objects = {str(o.get("name")): o for o in listed if isinstance(o, Mapping)}
+
+    # -- tasks ------------------------------------------------------------------------
+    raw_tasks = data.get("tasks")
+    tasks: list[TaskSpec] = []
+    if not isinstance(raw_tasks, list) or not raw_tasks:
+        if "tasks" in data:
+            p.add("mission.tasks", "must be a non-empty list")
+        raw_tasks = []
+    seen: set[str] = set()
+    for k, raw in enumerate(raw_tasks):
+        where = f"tasks[{k}]"
+        if not isinstance(raw, Mapping):
+            p.add(where, "must be a mapping")
+            continue
+        tname = raw.get("name")
+        if not isinstance(tname, str) or not tname or "." in tname:
+            p.add(where, "needs a 'name' without dots")
+            continue
+        where = f"task '{tname}'"
+        if tname in seen:
+            p.add(where, "duplicate task name")
+        seen.add(tname)
+        ttype = raw.get("type")
+        if ttype not in TASK_TYPES:
+            p.add(
+                f"{where}.type",
+                f"unknown task type {_shown(ttype)}; valid: {', '.join(TASK_TYPES)}",
+            )
+            continue
+        p.keys(where, raw, _TASK_COMMON | _TASK_FIELDS[ttype], {"name", "type"} | _REQUIRED[ttype])
+        params = {key: raw[key] for key in _TASK_FIELDS[ttype] if key in raw}
+        if robot is not None:
+            _check_task_params(p, where, ttype, params, robot, object_frames, raw_objects)
+        tol = _number(p, f"{where}.tolerance", raw.get("tolerance", 0.01), positive=True)
+        prio = raw.get("priority", k)
+        if isinstance(prio, bool) or not isinstance(prio, int) or prio < 0:
+            p.add(f"{where}.priority", f"must be an integer >= 0, got {_shown(prio)}")
+            prio = k
+        optional = raw.get("optional", False)
+        if not isinstance(optional, bool):
+            p.add(f"{where}.optional", "must be true or false")
+            optional = False
+        gain = _parse_gain(p, f"{where}.gain", raw.get("gain"), float(dt))
+        entry = removal = None
+        sched = raw.get("schedule")
+        if sched is not None:
+            if not isinstance(sched, Mapping):
+                p.add(f"{where}.schedule", "must be {entry, removal} [s]")
+            else:
+                p.keys(f"{where}.schedule", sched, {"entry", "removal"}, {"entry", "removal"})
+                entry = _number(p, f"{where}.schedule.entry", sched.get("entry"), nonnegative=True)
+                removal = _number(
+                    p, f"{where}.schedule.removal", sched.get("removal"), positive=True
+                )
+                if entry is not None and removal is not None and removal <= entry:
+                    p.add(
+                        f"{where}.schedule",
+                        f"removal ({removal}) must come after entry ({entry}), eq. (8a)",
+                    )
+        fixed = raw.get("fixed", [])
+        valid_fixed = (*TIMING_PARAMETERS, *GAIN_PARAMETERS)
+        if not isinstance(fixed, list) or any(f not in valid_fixed for f in fixed):
+            p.add(f"{where}.fixed", f"must be a list among: {', '.join(valid_fixed)}")
+            fixed = []
+        group = raw.get("group", _default_group(ttype, params))
+        if not isinstance(group, str):
+            p.add(f"{where}.group", f"must be a label, got {_shown(group)}")
+        tau = raw.get("transition", transition)
+        tau = _number(p, f"{where}.transition", tau, nonnegative=True) if tau is not None else 0.0
+        tasks.append(
+            TaskSpec(
+                name=tname,
+                type=ttype,
+                priority=int(prio),
+                tolerance=tol or 0.01,
+                optional=optional,
+                gain=gain,
+                entry=entry,
+                removal=removal,
+                fixed=tuple(fixed),
+                params=params,
+                group=str(group),
+                transition=tau or 0.0,
+            )
+        )
+    prios = [t.priority for t in tasks]
+    if len(set(prios)) != len(prios):
+        dup = sorted({t.name for t in tasks if prios.count(t.priority) > 1})
+        p.add("tasks", f"tasks {', '.join(dup)} share a priority; priorities must be distinct")
+    tasks.sort(key=lambda t: t.priority)
+    task_names = [t.name for t in tasks]
+    # tasks with a problem of their own still count as names (no misleading second line)
+    known_tasks = task_names + sorted(seen - set(task_names))
+
+    # -- attachments refer to tasks ---------------------------------------------------
+    for o in objects:
+        if o.attach is None:
+            continue
+        for ev in (o.attach.start, o.attach.end):
+            if ev is not None and ev[0] not in known_tasks:
+                p.add(f"object '{o.name}'.attach", str(NotFoundError("task", ev[0], known_tasks)))
+
+    relations = _parse_relations(p, data.get("relations"), known_tasks)
+    if not p.lines:
+        _check_orderings(p, tasks, relations)
+    # an object with its own problem is still a known name (no second, misleading line)
+    declared = object_names | set(raw_objects)
+    constraints = _parse_constraints(p, data.get("constraints"), robot, declared)
+    if p.lines:
+        raise MissionError(p.lines)
+    assert robot is not None  # for mypy: any robot problem was reported above
+    return Mission(
+        name=str(name),
+        robot=robot,
+        q0=q0,
+        dt=float(dt),
+        tasks=tuple(tasks),
+        relations=tuple(relations),
+        objects=tuple(objects),
+        constraints=constraints,
+        end=end_value,
+        source=source,
+        robot_spec=dict(robot_spec or {}),
+    )
+
+
+def _default_group(ttype: str, params: Mapping[str, Any]) -> str:
+    text = " ".join(str(v) for v in params.values()).lower()
+    if ttype == "joints" and "gripper" in text:
+        return "grippers"
+    for side in ("left", "right"):
+        if side in text:
+            return f"{side} arm"
+    return "other" if ttype != "gaze" else "head"
+
+
+def _parse_relations(p: _Problems, raw: Any, task_names: list[str]) -> list[Relation]:
+    if raw is None:
+        return []
+    if not isinstance(raw, list):
+        p.add("relations", "must be a list of {before, after, type}")
+        return []
+    out = []
+    for k, rel in enumerate(raw):
+        where = f"relations[{k}]"
+        if not isinstance(rel, Mapping):
+            p.add(where, "must be {before, after, type}")
+            continue
+        p.keys(where, rel, {"before", "after", "type"}, {"before", "after", "type"})
+        ok = True
+        for key in ("before", "after"):
+            if key in rel and rel[key] not in task_names:
+                p.add(f"{where}.{key}", str(NotFoundError("task", str(rel[key]), task_names)))
+                ok = False
+        rtype = rel.get("type")
+        if "type" in rel and (not isinstance(rtype, str) or rtype not in RELATION_TYPES):
+            p.add(
+                f"{where}.type",
+                f"unknown relation type {_shown(rtype)}; valid: {', '.join(RELATION_TYPES)}",
+            )
+            ok = False
+        if ok and {"before", "after", "type"} <= set(rel):
+            if rel["before"] == rel["after"]:
+                p.add(where, "a relation links two different tasks")
+                continue
+            out.append(Relation(str(rel["before"]), str(rel["after"]), str(rtype)))
+    return out
+
+
+def _check_orderings(
+    p: _Problems, tasks: Sequence[TaskSpec], relations: Sequence[Relation]
+) -> None:
+    """Find contradictions visible before simulation: a cycle through a strict ordering.
+
+    Nodes are the events (entry, regulated, removal) of each task. Edges: entry < removal
+    (strict, eq. 8a), entry <= regulated, regulated <= removal for main tasks (8b), and
+    one edge per relation. A strongly connected component that holds a strict edge cannot
+    be satisfied. Relative timing (eq. 12) also needs the begin-begin and end-begin graph
+    of tasks to be acyclic.
+    """
+    edges: list[tuple[str, str, bool]] = []
+    for t in tasks:
+        edges.append((f"{t.name}.entry", f"{t.name}.removal", True))
+        edges.append((f"{t.name}.entry", f"{t.name}.regulated", False))
+        if not t.optional:
+            edges.append((f"{t.name}.regulated", f"{t.name}.removal", False))
+    for r in relations:
+        eb, ea = r.events
+        edges.append((f"{r.before}.{eb}", f"{r.after}.{ea}", False))
+    comp = _scc([e[:2] for e in edges])
+    for a, b, strict in edges:
+        if strict and comp[a] == comp[b]:
+            members = sorted({n.split(".")[0] for n, c in comp.items() if c == comp[a]})
+            p.add(
+                "relations",
+                f"cannot all hold: a cycle of orderings through "
+                f"{', '.join(members)} requires a task to end before it begins",
+            )
+            return
+    dep = [(r.before, r.after) for r in relations if r.type in ("begin-begin", "end-begin")]
+    comp_t = _scc(dep)
+    groups: dict[int, list[str]] = {}
+    for n, c in comp_t.items():
+        groups.setdefault(c, []).append(n)
+    for members in groups.values():
+        if len(members) > 1:
+            p.add(
+                "relations",
+                f"cycle of begin-begin/end-begin relations through "
+                f"{', '.join(sorted(members))}: the relative delays of "
+                f"eq. (12) need an acyclic order",
+            )
+
+
+def _scc(edges: Sequence[tuple[str, str]]) -> dict[str, int]:
+    """Strongly connected components (Tarjan), node -> component id."""
+    graph: dict[str, list[str]] = {}
+    for a, b in edges:
+        graph.setdefault(a, []).append(b)
+        graph.setdefault(b, [])
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    comp: dict[str, int] = {}
+    stack: list[str] = []
+    counter = [0, 0]
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = counter[0]
+        counter[0] += 1
+        stack.append(v)
+        for w in graph[v]:
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w not in comp:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            while True:
+                w = stack.pop()
+                comp[w] = counter[1]
+                if w == v:
+                    break
+            counter[1] += 1
+
+    for v in graph:
+        if v not in index:
+            visit(v)
+    return comp
+
+
+def _parse_constraints(
+    p: _Problems, raw: Any, robot: RobotModel | None, object_names: set[str]
+) -> ConstraintSpec:
+    if raw is None:
+        return ConstraintSpec()
+    if not isinstance(raw, Mapping):
+        p.add("constraints", "must be a mapping")
+        return ConstraintSpec()
+    p.keys(
+        "constraints",
+        raw,
+        {
+            "joint_limits",
+            "velocity_limits",
+            "acceleration_limits",
+            "torque_limits",
+            "collisions",
+            "grasp_gap",
+        },
+    )
+    jl = raw.get("joint_limits", True)
+    if not isinstance(jl, bool):
+        p.add("constraints.joint_limits", "must be true or false")
+        jl = True
+    vl = raw.get("velocity_limits", True)
+    scale: float | None
+    if isinstance(vl, bool):
+        scale = 1.0 if vl else None
+    elif isinstance(vl, int | float) and 0 < vl <= 1:
+        scale = float(vl)
+    else:
+        p.add(
+            "constraints.velocity_limits",
+            f"must be true, false or a number in (0, 1], got {_shown(vl)}",
+        )
+        scale = 1.0
+    gap = _number(p, "constraints.grasp_gap", raw.get("grasp_gap", 0.01), positive=True)
+    collisions = []
+    raw_collisions = raw.get("collisions") or []
+    if not isinstance(raw_collisions, list):
+        p.add("constraints.collisions", "must be a list of {robot: [links], object, margin}")
+        raw_collisions = []
+    for k, col in enumerate(raw_collisions):
+        where = f"constraints.collisions[{k}]"
+        if not isinstance(col, Mapping):
+            p.add(where, "must be {robot: [links], object: name, margin}")
+            continue
+        p.keys(where, col, {"robot", "object", "margin"}, {"robot", "object"})
+        links = col.get("robot")
+        links = [links] if isinstance(links, str) else links
+        objs = col.get("object")
+        objs = [objs] if isinstance(objs, str) else objs
+        if not isinstance(links, list) or not isinstance(objs, list):
+            p.add(where, "robot and object must be names or lists of names")
+            continue
+        for o in objs:
+            if str(o) not in object_names:
+                p.add(f"{where}.object", str(NotFoundError("object", str(o), object_names)))
+        if robot is not None:
+            for link in links:
+                try:
+                    robot.link_geometries(str(link))
+                except NotFoundError as exc:
+                    p.add(f"{where}.robot", f"link without collision geometry: {exc}")
+                except SotseqError as exc:
+                    p.add(f"{where}.robot", str(exc))
+        margin = _number(p, f"{where}.margin", col.get("margin", 0.0), nonnegative=True)
+        collisions.append(
+            CollisionSpec(tuple(map(str, links)), tuple(map(str, objs)), margin or 0.0)
+        )
+    accel = _joint_bounds(
+        p, "constraints.acceleration_limits", raw.get("acceleration_limits"), robot
+    )
+    torque = _joint_bounds(p, "constraints.torque_limits", raw.get("torque_limits"), robot, True)
+    return ConstraintSpec(bool(jl), scale, tuple(collisions), gap or 0.01, accel, torque)
+
+
+def _joint_bounds(
+    p: _Problems, where: str, value: Any, robot: RobotModel | None, effort: bool = False
+) -> tuple[float, ...] | None:
+    """A bound per free joint (inf: none) from one value or a mapping joint -> value.
+
+    ``effort``: one value is a fraction in (0, 1] of the URDF effort limits (``true``:
+    1), and a joint without an effort limit in the URDF (0 or inf) has no bound.
+    """
+    if value is None or value is False:
+        return None
+    if robot is None:
+        return None
+    names = robot.joint_names
+    nv = robot.nv
+    if isinstance(value, Mapping):
+        out = np.full(nv, np.inf)
+        for joint, v in value.items():
+            if str(joint) not in names:
+                p.add(where, str(NotFoundError("joint", str(joint), names)))
+                continue
+            b = _number(p, f"{where}.{joint}", v, positive=True)
+            if b is not None:
+                out[robot.joint_index(str(joint))] = b
+        return tuple(float(b) for b in out)
+    if effort:
+        if value is True:
+            value = 1.0
+        if isinstance(value, bool) or not isinstance(value, int | float) or not 0 < value <= 1:
+            p.add(
+                where,
+                "must be a fraction in (0, 1] of the URDF effort limits or a mapping "
+                f"joint: N m, got {value!r}",
+            )
+            return None
+        limits = np.asarray(robot.model.effortLimit, dtype=float)
+        usable = np.isfinite(limits) & (limits > 0)
+        bounds = np.where(usable, value * limits, np.inf)
+        return tuple(float(b) for b in bounds)
+    b = _number(p, where, value, positive=True)
+    if b is None:
+        return None
+    return tuple(float(b) for _ in range(nv))

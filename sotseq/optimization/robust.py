@@ -1,0 +1,120 @@
+"""Robust schedules: problem (7) imposed on K drawn scenes (the scenario approach).
+
+``sotseq optimize MISSION --scenarios K --perturb SPEC [--seed N]`` draws K worlds once
+from the perturbation spec (:mod:`sotseq.scene.perturb`, the scene seeds of
+:func:`sotseq.execution.robustness.scene_seeds`, so that ``sotseq robustness --seed N`` replays the
+same scenes and any other seed gives fresh ones), turns each into a mission
+(:func:`scene_missions`), and stacks each scene's constraints under the nominal ones
+(:func:`~sotseq.optimization.optimize.with_scenes`). The schedule is replayed by its instants in
+every
+scene, as ``sotseq execute --mode time`` does. The dt/5 verification checks every scene
+too (:func:`verify_stacked`).
+
+Scenario approach (Calafiore & Campi 2006): for a *convex* program whose constraints are
+imposed on K i.i.d. samples of the uncertainty, the solution violates the constraints
+with probability at most ε, with confidence 1 − β, once K ≥ (2/ε)(ln(1/β) + d) (d the
+number of decision variables). Problem (7) is not convex, and the search returns a local
+solution, so that bound does not apply here; only the empirical check on fresh scenes
+(``sotseq robustness`` with another seed) says how robust the result is.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from typing import Any
+
+from sotseq.errors import SotseqError
+from sotseq.mission.model import Mission
+from sotseq.optimization.optimize import Problem, scene_prefix, world_dependent
+from sotseq.optimization.verify import verify
+from sotseq.scene.perturb import (
+    PerturbationError,
+    World,
+    apply_world,
+    draw_world,
+    parse_perturbation,
+)
+from sotseq.schedule.model import Schedule
+from sotseq.simulation.result import SimulationResult
+
+__all__ = ["check_options", "draw_scenes", "scene_missions", "verify_stacked"]
+
+
+def check_options(scenarios: int | None, perturb: str | None) -> None:
+    """Reject a ``--scenarios``/``--perturb`` pair that cannot be used.
+
+    Raises:
+        SotseqError: ``--scenarios`` below 1, or one of the two options without the other.
+    """
+    if scenarios is not None and scenarios < 1:
+        raise SotseqError(f"--scenarios must be >= 1, got {scenarios}")
+    if scenarios is not None and perturb is None:
+        raise SotseqError("--scenarios needs --perturb SPEC (the perturbation to draw from)")
+    if perturb is not None and scenarios is None:
+        raise SotseqError("--perturb needs --scenarios K (how many scenes to optimize on)")
+
+
+def draw_scenes(mission: Mission, spec_text: str, k: int, seed: int = 0) -> list[World]:
+    """The ``k`` worlds of a robust optimization, drawn as ``sotseq robustness`` draws them.
+
+    Raises:
+        PerturbationError: A bad spec, or one with sensing noise (the optimization's
+            scenes are true worlds: a sensed pose that differs from the true one is not
+            modelled by problem (7)).
+    """
+    from sotseq.execution.robustness import scene_seeds
+
+    spec = parse_perturbation(spec_text, mission)
+    noisy = [t.text for t in spec.terms if t.kind == "noise"]
+    if noisy:
+        raise PerturbationError(
+            f"--scenarios does not model sensing noise ({', '.join(noisy)}); valid terms: "
+            "position, axis, initial, saturation"
+        )
+    return [draw_world(spec, mission, s) for s in scene_seeds(seed, k)]
+
+
+def scene_missions(mission: Mission, worlds: list[World]) -> list[Mission]:
+    """Each world as a mission (objects moved, axes tilted, another initial configuration).
+
+    An actuator ``saturation`` F becomes the velocity limit F × the mission's: a run that
+    keeps it leaves the controller's saturation of ``execute`` nothing to do, so the
+    scene's run is the execution's.
+    """
+    out = []
+    for w in worlds:
+        m = apply_world(mission, w)
+        if w.saturation is not None and m.constraints.velocity_scale is not None:
+            c = replace(m.constraints, velocity_scale=m.constraints.velocity_scale * w.saturation)
+            m = replace(m, constraints=c)
+        out.append(m)
+    return out
+
+
+def verify_stacked(
+    problem: Problem,
+    schedule: Schedule,
+    coarse: SimulationResult | None = None,
+    factor: int = 5,
+) -> dict[str, Any]:
+    """:func:`sotseq.optimization.verify.verify` of the nominal mission and of every scene.
+
+    The scenes' violated constraints and fine values are named as in the stacked problem
+    (``sceneK/NAME``); ``passed`` only if every scene passes; ``scenes`` lists each one's
+    verdict.
+    """
+    record = verify(problem.mission, schedule, problem.dt, factor, coarse=coarse)
+    if not problem.scenes:
+        return record
+    verdicts = [{"scene": 0, "passed": record["passed"], "violated": list(record["violated"])}]
+    for k, scene in enumerate(problem.scenes):
+        r = verify(scene.mission, schedule, problem.dt, factor)
+        prefix = scene_prefix(k)
+        record["violated"] += [prefix + n for n in r["violated"]]
+        record["constraints"] += [
+            replace(c, name=prefix + c.name) for c in r["constraints"] if world_dependent(c)
+        ]
+        verdicts.append({"scene": k + 1, "passed": r["passed"], "violated": r["violated"]})
+    record["passed"] = not record["violated"]
+    record["scenes"] = verdicts
+    return record

@@ -1,0 +1,742 @@
+"""The compiled simulator: Algorithm 1 in one ``@njit`` loop, held to the reference.
+
+:func:`simulate_fast` has the inputs and outputs of :func:`sotseq.simulation.reference.simulate` and
+runs the same algorithm in the same order (see that module): the same integration points
+(:func:`sotseq.simulation.reference.integration_points`), regulation found by Brent's method on the
+step's line (a port of SciPy's ``brentq``, same tolerances), attach/release events fired at
+entry/regulation/removal in the reference's order, the tasks recomputed after a grasp, and
+the exact hierarchical solve (:mod:`sotseq.control.linalg`). Kinematics come from
+:mod:`sotseq.robot.kinematics`, tasks and objects from :mod:`sotseq.tasks.compiled`; the mission
+is turned into arrays once by :class:`FastModel` (cached per mission by
+:func:`simulate_fast`).
+
+Shortcuts that leave the results unchanged: inactive tasks get their error only (no
+Jacobian), joint tasks are a row selection in the solve, no projector after the last task,
+no allocation of per-step matrices.
+
+Early stop: the reference takes any Python callback ``stop(n, regulation)``; here the only
+in-kernel criterion is ``stop_on_regulation=k`` (stop after the point at which task ``k`` is
+found regulated, what :func:`sotseq.simulation.baseline.sequential_baseline` asks for). A Python
+``stop`` callback is run by the reference simulator instead.
+"""
+
+from __future__ import annotations
+
+import math
+import weakref
+from collections.abc import Callable
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit
+
+from sotseq._jit import internal
+from sotseq.control.linalg import level_update, project_rows
+from sotseq.control.stack import RANK_THRESHOLD
+from sotseq.control.transition import activation
+from sotseq.errors import SotseqError
+from sotseq.mission.model import Mission
+from sotseq.schedule.model import Schedule
+from sotseq.simulation.encode import (
+    EVENT_ENTRY,
+    EVENT_REGULATED,
+    EVENT_REMOVAL,
+    TASK_JOINTS,
+    EncodedMission,
+    encode_mission,
+)
+from sotseq.simulation.reference import simulate
+from sotseq.simulation.result import (
+    REGULATION_SLACK,
+    SimulationResult,
+    integration_points,
+    transitions,
+)
+from sotseq.tasks.compiled import (
+    STATUS_GAZE_AT_ORIGIN,
+    STATUS_OK,
+    fire,
+    hinge_angle,
+    object_pose,
+    task_error,
+    update_frame_cache,
+)
+
+__all__ = ["FastModel", "fast_model", "simulate_fast"]
+
+#: Brent's method settings of the reference (``Run.regulation_instant``; SciPy's maxiter).
+_XTOL = 1e-14
+_RTOL = 1e-12
+_MAXITER = 100
+
+_STATUS_BRENT_SIGN = 2
+_STATUS_BRENT_MAXITER = 3
+
+
+class FrameCache(NamedTuple):
+    """Robot frames at one configuration (see :mod:`sotseq.tasks.compiled`).
+
+    Attributes:
+        oR: Joint world rotations, (njoints, 3, 3).
+        op: Joint world positions, (njoints, 3).
+        place: Placement of each cached frame (rotation row-major, position), (nu, 12).
+        jac: ``LOCAL_WORLD_ALIGNED`` Jacobian of each cached frame, (nu, 6, nv).
+    """
+
+    oR: np.ndarray
+    op: np.ndarray
+    place: np.ndarray
+    jac: np.ndarray
+
+
+class _Work(NamedTuple):
+    """Per-run workspace of the kernel (besides the frame caches)."""
+
+    q_probe: np.ndarray
+    E: np.ndarray
+    E_probe: np.ndarray
+    JJ: np.ndarray
+    Jw: np.ndarray
+    norms: np.ndarray
+    active: np.ndarray
+    newly: np.ndarray
+
+
+class _SolveWork(NamedTuple):
+    """Workspace of the hierarchical solve."""
+
+    ids: np.ndarray
+    Vb: np.ndarray
+    qd: np.ndarray
+    Jt: np.ndarray
+    r: np.ndarray
+    G: np.ndarray
+    sig2: np.ndarray
+    acc: np.ndarray
+    mask: np.ndarray
+    moving: np.ndarray
+
+
+def _frame_cache(enc: EncodedMission, nv: int) -> FrameCache:
+    nj = enc.tree.parents.shape[0]
+    nu = enc.used_fids.shape[0]
+    return FrameCache(
+        oR=np.zeros((nj, 3, 3)),
+        op=np.zeros((nj, 3)),
+        place=np.zeros((nu, 12)),
+        jac=np.zeros((nu, 6, nv)),
+    )
+
+
+def _new_work(enc: EncodedMission, nv: int) -> tuple[_Work, _SolveWork]:
+    nt = enc.tables.tasks.shape[0]
+    mmax = max([6, *enc.tables.tasks["dim"].tolist()])
+    work = _Work(
+        q_probe=np.zeros(nv),
+        E=np.zeros((nt, mmax)),
+        E_probe=np.zeros((nt, mmax)),
+        JJ=np.zeros((nt, 6, nv)),
+        Jw=np.zeros((3, 6, nv)),
+        norms=np.zeros(nt),
+        active=np.zeros(nt, dtype=np.bool_),
+        newly=np.zeros(nt, dtype=np.bool_),
+    )
+    solve = _SolveWork(
+        ids=np.zeros(nt, dtype=np.int64),
+        Vb=np.zeros((nv, nv)),
+        qd=np.zeros(nv),
+        Jt=np.zeros((mmax, nv)),
+        r=np.zeros(mmax),
+        G=np.zeros((mmax, mmax)),
+        sig2=np.zeros(mmax),
+        acc=np.zeros(nv),
+        mask=np.zeros(nt, dtype=np.bool_),
+        moving=np.zeros(nt, dtype=np.int64),
+    )
+    return work, solve
+
+
+# ---------------------------------------------------------------------------------------
+# Kernel
+# ---------------------------------------------------------------------------------------
+
+
+@internal
+def _joint_error(tasks, jidx, jtarget, q, k, e):  # type: ignore[no-untyped-def]
+    """E = q[joints] − q* of joint task ``k``."""
+    j0 = tasks[k].jptr
+    for a in range(tasks[k].dim):
+        e[a] = q[jidx[j0 + a]] - jtarget[j0 + a]
+
+
+@internal
+def _has_event(events, task, event):  # type: ignore[no-untyped-def]
+    """Whether ``task``'s ``event`` grasps or releases an object."""
+    for i in range(events.shape[0]):
+        if events[i].task == task and events[i].event == event:
+            return True
+    return False
+
+
+@internal
+def _norm(e, m):  # type: ignore[no-untyped-def]
+    s = 0.0
+    for a in range(m):
+        s += e[a] * e[a]
+    return math.sqrt(s)
+
+
+@internal
+def _compute_all(T, objs, C, W, q):  # type: ignore[no-untyped-def]
+    """Errors of every task (Jacobians of the active ones) and their norms at ``q``.
+
+    Returns:
+        (status, task): ``STATUS_OK`` or the first error and its task.
+    """
+    tasks = T.tasks
+    frames = T.frames
+    place = C.place
+    jac = C.jac
+    E = W.E
+    JJ = W.JJ
+    Jw = W.Jw
+    for k in range(tasks.shape[0]):
+        if tasks[k].type == TASK_JOINTS:
+            _joint_error(tasks, T.jidx, T.jtarget, q, k, E[k])
+        else:
+            st = task_error(tasks, frames, objs, place, jac, k, W.active[k], E, JJ, Jw)
+            if st != STATUS_OK:
+                return st, k
+        W.norms[k] = _norm(E[k], tasks[k].dim)
+    return STATUS_OK, -1
+
+
+@internal
+def _probe_norm(tree, used_fids, T, objs, Cp, jac, W, k, q0, qd, s):  # type: ignore[no-untyped-def]
+    """‖e_k‖ at ``q0 + s q̇`` (``Run.error_norm_on_line``); NaN on a task error."""
+    qp = W.q_probe
+    for i in range(q0.shape[0]):
+        qp[i] = q0[i] + s * qd[i]
+    no = np.bool_(False)  # (np.bool_: no literal-specialized copy of the callees)
+    update_frame_cache(tree, used_fids, qp, Cp.oR, Cp.op, Cp.place, jac, no)
+    tasks = T.tasks
+    if tasks[k].type == TASK_JOINTS:
+        _joint_error(tasks, T.jidx, T.jtarget, qp, k, W.E_probe[k])
+    else:
+        st = task_error(tasks, T.frames, objs, Cp.place, jac, k, no, W.E_probe, W.JJ, W.Jw)
+        if st != STATUS_OK:
+            return math.nan
+    return _norm(W.E_probe[k], tasks[k].dim)
+
+
+@internal
+def _brentq(tree, used_fids, T, objs, Cp, jac, W, k, q0, qd, h, eps):  # type: ignore[no-untyped-def]
+    """Root of ‖e_k(q0 + s q̇)‖ − ε on [0, h]: SciPy's ``brentq`` (C version), ported.
+
+    Returns:
+        (s, status).
+    """
+    xpre = 0.0
+    xcur = h
+    xblk = 0.0
+    fblk = 0.0
+    spre = 0.0
+    scur = 0.0
+    fpre = _probe_norm(tree, used_fids, T, objs, Cp, jac, W, k, q0, qd, xpre) - eps
+    fcur = _probe_norm(tree, used_fids, T, objs, Cp, jac, W, k, q0, qd, xcur) - eps
+    if math.isnan(fpre) or math.isnan(fcur):
+        return 0.0, STATUS_GAZE_AT_ORIGIN
+    if fpre == 0.0:
+        return xpre, STATUS_OK
+    if fcur == 0.0:
+        return xcur, STATUS_OK
+    if (fpre < 0.0) == (fcur < 0.0):
+        return 0.0, _STATUS_BRENT_SIGN
+    for _ in range(_MAXITER):
+        if fpre != 0.0 and fcur != 0.0 and ((fpre < 0.0) != (fcur < 0.0)):
+            xblk = xpre
+            fblk = fpre
+            spre = xcur - xpre
+            scur = spre
+        if abs(fblk) < abs(fcur):
+            xpre = xcur
+            xcur = xblk
+            xblk = xpre
+            fpre = fcur
+            fcur = fblk
+            fblk = fpre
+        delta = (_XTOL + _RTOL * abs(xcur)) / 2.0
+        sbis = (xblk - xcur) / 2.0
+        if fcur == 0.0 or abs(sbis) < delta:
+            return xcur, STATUS_OK
+        if abs(spre) > delta and abs(fcur) < abs(fpre):
+            if xpre == xblk:
+                stry = -fcur * (xcur - xpre) / (fcur - fpre)  # interpolate
+            else:
+                dpre = (fpre - fcur) / (xpre - xcur)  # extrapolate
+                dblk = (fblk - fcur) / (xblk - xcur)
+                stry = -fcur * (fblk * dblk - fpre * dpre) / (dblk * dpre * (fblk - fpre))
+            if 2.0 * abs(stry) < min(abs(spre), 3.0 * abs(sbis) - delta):
+                spre = scur  # good short step
+                scur = stry
+            else:
+                spre = sbis  # bisect
+                scur = sbis
+        else:
+            spre = sbis  # bisect
+            scur = sbis
+        xpre = xcur
+        fpre = fcur
+        if abs(scur) > delta:
+            xcur += scur
+        else:
+            xcur += delta if sbis > 0.0 else -delta
+        fcur = _probe_norm(tree, used_fids, T, objs, Cp, jac, W, k, q0, qd, xcur) - eps
+        if math.isnan(fcur):
+            return 0.0, STATUS_GAZE_AT_ORIGIN
+    return xcur, _STATUS_BRENT_MAXITER
+
+
+@internal
+def _solve(tasks, jidx, active, norms, E, JJ, V, li, lf, beta, threshold):  # type: ignore[no-untyped-def]
+    """Joint velocity of the active tasks into ``V.qd`` (hierarchical solve, eq. 4)."""
+    qd = V.qd
+    nv = qd.shape[0]
+    for c in range(nv):
+        qd[c] = 0.0
+    ids = V.ids
+    n_ids = 0
+    for k in range(tasks.shape[0]):
+        if active[k]:
+            ids[n_ids] = k
+            n_ids += 1
+    Vb = V.Vb
+    nb = 0
+    Jt = V.Jt
+    r = V.r
+    for i in range(n_ids):
+        k = ids[i]
+        tk = tasks[k]
+        m = tk.dim
+        # gain, eq. (5) (``sotseq.control.gain.gain_value``: λI if λF ≤ λI), ė* = −λ(‖e‖) e
+        span = lf[k] - li[k]
+        lam = li[k] if span <= 0.0 else span * math.exp(-norms[k] * beta[k] / span) + li[k]
+        if tk.type == TASK_JOINTS:  # J is a row selection
+            for a in range(m):
+                col = jidx[tk.jptr + a]
+                for c in range(nv):
+                    Jt[a, c] = 0.0
+                Jt[a, col] = 1.0
+                r[a] = -lam * E[k, a] - qd[col]
+        else:
+            J = JJ[k]
+            for a in range(m):
+                acc = 0.0
+                for c in range(nv):
+                    acc += J[a, c] * qd[c]
+                    Jt[a, c] = J[a, c]
+                r[a] = -lam * E[k, a] - acc
+        project_rows(Jt, m, Vb, nb)  # J P (nothing to remove for the first task)
+        nb = level_update(Jt, m, r, qd, Vb, nb, i < n_ids - 1, threshold, V.G, V.sig2)
+
+
+@internal
+def _blend_solve(tasks, jidx, h, active, norms, E, JJ, V, li, lf, beta, threshold):  # type: ignore[no-untyped-def]
+    """q̇ of the tasks with activation ``h`` > 0 (``active``) into ``V.qd``.
+
+    The continuous inverse at task level (``sotseq.control.stack.continuous_solve``, the same
+    subsets in the same order). Without a task in transition, :func:`_solve` itself.
+    """
+    n_mv = 0
+    for k in range(tasks.shape[0]):
+        if active[k] and h[k] < 1.0:
+            V.moving[n_mv] = k
+            n_mv += 1
+    if n_mv == 0:
+        _solve(tasks, jidx, active, norms, E, JJ, V, li, lf, beta, threshold)
+        return
+    nv = V.qd.shape[0]
+    acc = V.acc
+    mask = V.mask
+    for c in range(nv):
+        acc[c] = 0.0
+    for sub in range(1 << n_mv):
+        w = 1.0
+        for k in range(tasks.shape[0]):
+            mask[k] = active[k]
+        for b in range(n_mv):
+            k = V.moving[b]
+            if (sub >> b) & 1:
+                w *= h[k]
+            else:
+                w *= 1.0 - h[k]
+                mask[k] = False
+        if w == 0.0:
+            continue
+        _solve(tasks, jidx, mask, norms, E, JJ, V, li, lf, beta, threshold)
+        for c in range(nv):
+            acc[c] += w * V.qd[c]
+    for c in range(nv):
+        V.qd[c] = acc[c]
+
+
+@internal
+def _snapshot(hinged, objs, place, n, pose_log, hinge_log, gap_log):  # type: ignore[no-untyped-def]
+    """Object poses, hinge angles and grasp gaps at point ``n`` (``Run.snapshot``)."""
+    for o in range(objs.shape[0]):
+        R, p = object_pose(objs, place, o)
+        for a in range(3):
+            for b in range(3):
+                pose_log[n, o, a, b] = R[3 * a + b]
+            pose_log[n, o, a, 3] = p[a]
+            pose_log[n, o, 3, a] = 0.0
+        pose_log[n, o, 3, 3] = 1.0
+    for i in range(hinged.shape[0]):
+        o = hinged[i]
+        theta, rho, z, _ = hinge_angle(objs, place, o)
+        hinge_log[n, i] = theta
+        ob = objs[o]
+        gap_log[n, i] = math.hypot(rho - ob.g_rho0, z - ob.g_z0) if ob.held else 0.0
+
+
+@internal
+def _saturate(qd, vmax):  # type: ignore[no-untyped-def]
+    """Scale q̇ uniformly so that every |q̇_i| ≤ vmax_i (its direction is kept)."""
+    s = 1.0
+    for i in range(qd.shape[0]):
+        r = abs(qd[i]) / vmax[i]
+        if r > s:
+            s = r
+    if s > 1.0:
+        for i in range(qd.shape[0]):
+            qd[i] = qd[i] / s
+
+
+@njit(cache=True)
+def _simulate_kernel(  # type: ignore[no-untyped-def]
+    tree,
+    used_fids,
+    T,
+    objs,
+    C,
+    Cp,
+    W,
+    V,
+    t,
+    entry_idx,
+    removal_idx,
+    h_log,
+    q0,
+    li,
+    lf,
+    beta,
+    threshold,
+    stop_task,
+    q_log,
+    qd_log,
+    err_log,
+    act_log,
+    pose_log,
+    hinge_log,
+    gap_log,
+    regulation,
+    vmax,
+):
+    """Algorithm 1, statement for statement like ``sotseq.simulation.reference.simulate``.
+
+    ``vmax`` (one bound per joint, or empty for none) saturates the controller's q̇ by
+    uniform scaling (:func:`_saturate`) after each solve.
+
+    Returns:
+        (number of points run, status, task of the error).
+    """
+    N = t.shape[0]
+    nt = T.tasks.shape[0]
+    nv = q0.shape[0]
+    q = q0.copy()
+    last = N
+    # events as np.int64: no literal-specialized copies of fire()
+    on_entry = np.int64(EVENT_ENTRY)
+    on_regulated = np.int64(EVENT_REGULATED)
+    on_removal = np.int64(EVENT_REMOVAL)
+    for n in range(N):
+        update_frame_cache(tree, used_fids, q, C.oR, C.op, C.place, C.jac, np.bool_(True))
+        for k in range(nt):  # in the stack: active, or still ramping out
+            W.active[k] = h_log[n, k] > 0.0
+        st, bad = _compute_all(T, objs, C, W, q)
+        if st != STATUS_OK:
+            return n, st, bad
+        changed = False
+        # regulation inside the previous step, found on its line
+        if n > 0:
+            for k in range(nt):
+                tol = T.tasks[k].tol
+                if (
+                    act_log[n - 1, k]
+                    and math.isnan(regulation[k])
+                    and W.norms[k] <= tol + REGULATION_SLACK
+                ):
+                    h = t[n] - t[n - 1]
+                    if W.norms[k] >= tol:  # within REGULATION_SLACK of ε at the end
+                        regulation[k] = t[n - 1] + h
+                    else:
+                        s, st = _brentq(
+                            tree,
+                            used_fids,
+                            T,
+                            objs,
+                            Cp,
+                            C.jac,
+                            W,
+                            k,
+                            q_log[n - 1],
+                            qd_log[n - 1],
+                            h,
+                            tol,
+                        )
+                        if st != STATUS_OK:
+                            return n, st, k
+                        regulation[k] = t[n - 1] + s
+                    W.newly[k] = True
+            for k in range(nt):  # grasps fire once every instant of this step is found,
+                if W.newly[k]:  # at q(tR) on the step's line
+                    W.newly[k] = False
+                    if _has_event(T.events, k, on_regulated):
+                        s = regulation[k] - t[n - 1]
+                        qp = W.q_probe
+                        for i in range(nv):
+                            qp[i] = q_log[n - 1, i] + s * qd_log[n - 1, i]
+                        no = np.bool_(False)
+                        update_frame_cache(tree, used_fids, qp, Cp.oR, Cp.op, Cp.place, C.jac, no)
+                        changed |= fire(T.events, objs, Cp.place, k, on_regulated)
+        for k in range(nt):
+            if entry_idx[k] == n:
+                changed |= fire(T.events, objs, C.place, k, on_entry)
+                if W.norms[k] <= T.tasks[k].tol + REGULATION_SLACK and math.isnan(regulation[k]):
+                    regulation[k] = t[n]
+                    changed |= fire(T.events, objs, C.place, k, on_regulated)
+        for k in range(nt):
+            if removal_idx[k] == n:
+                changed |= fire(T.events, objs, C.place, k, on_removal)
+        if changed:  # a grasp changes what the tasks see
+            st, bad = _compute_all(T, objs, C, W, q)
+            if st != STATUS_OK:
+                return n, st, bad
+        _blend_solve(
+            T.tasks, T.jidx, h_log[n], W.active, W.norms, W.E, W.JJ, V, li, lf, beta, threshold
+        )
+        if vmax.shape[0] > 0:
+            _saturate(V.qd, vmax)
+        for i in range(nv):
+            q_log[n, i] = q[i]
+            qd_log[n, i] = V.qd[i]
+        for k in range(nt):
+            err_log[n, k] = W.norms[k]
+            act_log[n, k] = entry_idx[k] <= n and n < removal_idx[k]
+        _snapshot(T.hinged, objs, C.place, n, pose_log, hinge_log, gap_log)
+        if stop_task >= 0 and not math.isnan(regulation[stop_task]):
+            last = n + 1
+            break
+        if n < N - 1:
+            h = t[n + 1] - t[n]
+            for i in range(nv):
+                q[i] = q[i] + h * V.qd[i]
+    for k in range(nt):
+        act_log[last - 1, k] = False
+    for i in range(nv):
+        qd_log[last - 1, i] = 0.0
+    return last, STATUS_OK, -1
+
+
+# ---------------------------------------------------------------------------------------
+# Python API
+# ---------------------------------------------------------------------------------------
+
+
+class FastModel:
+    """A mission encoded once for the compiled simulator.
+
+    Args:
+        mission: The mission (never modified).
+
+    Raises:
+        SotseqError: A joint, frame or task type the compiled path does not support.
+    """
+
+    def __init__(self, mission: Mission) -> None:
+        self.mission = mission
+        self.encoded = encode_mission(mission)
+        self.n_tasks = len(mission.tasks)
+        self.nv = mission.robot.nv
+        self.n_objects = int(self.encoded.objects.shape[0])
+        self.n_hinged = int(self.encoded.tables.hinged.shape[0])
+
+    def simulate(
+        self,
+        schedule: Schedule,
+        dt: float | None = None,
+        *,
+        stop_on_regulation: int | None = None,
+        velocity_limits: np.ndarray | None = None,
+    ) -> SimulationResult:
+        """Run a schedule, like :func:`sotseq.simulation.reference.simulate`.
+
+        Args:
+            schedule: Entry/removal times and gains of every task.
+            dt: Euler step [s] (default: the mission's).
+            stop_on_regulation: Stop after the point at which this task (index) is found
+                regulated, as the reference does with ``stop=lambda n, reg: isfinite(reg[k])``.
+            velocity_limits: Joint velocity bounds (one per joint, > 0) that the
+                controller keeps by scaling q̇ uniformly when a joint would exceed its
+                bound (the direction of q̇ kept; see :mod:`sotseq.execution.execute`). Default: no
+                saturation, the run of the reference simulator.
+
+        Raises:
+            SotseqError: A non-positive ``dt`` or gain, or a schedule of the wrong size.
+            ValueError: A gaze target at its frame's origin, or a regulation root that
+                Brent's method cannot bracket (as the reference).
+            RuntimeError: Brent's method did not converge (as SciPy).
+        """
+        mission = self.mission
+        dt = float(dt if dt is not None else mission.dt)
+        if dt <= 0:
+            raise SotseqError(f"dt must be > 0, got {dt}")
+        n = self.n_tasks
+        for name in ("entry", "removal", "lambda_i", "lambda_f", "beta"):
+            if np.shape(getattr(schedule, name)) != (n,):
+                raise SotseqError(f"schedule.{name} must have one value per task ({n})")
+        li = np.array(schedule.lambda_i, dtype=np.float64)
+        lf = np.array(schedule.lambda_f, dtype=np.float64)
+        beta = np.array(schedule.beta, dtype=np.float64)
+        if np.any(li <= 0) or np.any(lf <= 0) or np.any(beta <= 0):  # as the reference
+            raise SotseqError("gains must be > 0 (eq. 5)")
+        stop_task = -1
+        if stop_on_regulation is not None:
+            stop_task = int(stop_on_regulation)
+            if not 0 <= stop_task < n:
+                raise SotseqError(f"stop_on_regulation must be a task index in [0, {n})")
+        vmax = np.zeros(0)
+        if velocity_limits is not None:
+            vmax = np.array(velocity_limits, dtype=np.float64).reshape(-1)
+            if vmax.shape != (self.nv,) or not np.all(vmax > 0):
+                raise SotseqError(f"velocity_limits must be {self.nv} positive values")
+        t, entry_idx, removal_idx = integration_points(schedule, dt)
+        N = t.size
+        h_log, _, _ = activation(
+            t, entry_idx, removal_idx, schedule.entry, schedule.removal, transitions(mission)
+        )
+        q_log = np.zeros((N, mission.robot.nq))
+        qd_log = np.zeros((N, self.nv))
+        err_log = np.zeros((N, n))
+        act_log = np.zeros((N, n), dtype=bool)
+        pose_log = np.zeros((N, self.n_objects, 4, 4))
+        hinge_log = np.zeros((N, self.n_hinged))
+        gap_log = np.zeros((N, self.n_hinged))
+        regulation = np.full(n, np.nan)
+        enc = self.encoded
+        work, solve = _new_work(enc, self.nv)
+        last, status, bad = _simulate_kernel(
+            enc.tree,
+            enc.used_fids,
+            enc.tables,
+            enc.objects.copy(),
+            _frame_cache(enc, self.nv),
+            _frame_cache(enc, self.nv),
+            work,
+            solve,
+            np.ascontiguousarray(t, dtype=np.float64),
+            np.ascontiguousarray(entry_idx, dtype=np.int64),
+            np.ascontiguousarray(removal_idx, dtype=np.int64),
+            np.ascontiguousarray(h_log, dtype=np.float64),
+            np.array(mission.q0, dtype=np.float64),
+            li,
+            lf,
+            beta,
+            float(RANK_THRESHOLD),
+            stop_task,
+            q_log,
+            qd_log,
+            err_log,
+            act_log,
+            pose_log,
+            hinge_log,
+            gap_log,
+            regulation,
+            vmax,
+        )
+        if status != STATUS_OK:
+            self._raise(status, int(bad), float(t[min(int(last), N - 1)]))
+        return SimulationResult(
+            t=t,
+            q=q_log,
+            qd=qd_log,
+            errors=err_log,
+            active=act_log,
+            regulation=regulation,
+            entry_index=entry_idx,
+            removal_index=removal_idx,
+            object_poses=pose_log,
+            hinge_angles=hinge_log,
+            grasp_gap=gap_log,
+            schedule=schedule,
+            dt=dt,
+        ).select(slice(0, int(last)))
+
+    def _raise(self, status: int, task: int, when: float) -> None:
+        name = self.mission.tasks[task].name if 0 <= task < self.n_tasks else "?"
+        if status == STATUS_GAZE_AT_ORIGIN:
+            raise ValueError(f"task '{name}': the target is at the frame's origin (t = {when})")
+        if status == _STATUS_BRENT_SIGN:
+            raise ValueError(
+                f"task '{name}': f(a) and f(b) must have different signs (regulation root "
+                f"finding in the step ending at t = {when})"
+            )
+        if status == _STATUS_BRENT_MAXITER:
+            raise RuntimeError(f"task '{name}': regulation root finding failed to converge")
+        raise SotseqError(f"compiled simulator failed with status {status}")  # pragma: no cover
+
+
+_CACHE: dict[int, tuple[weakref.ref[Mission], FastModel]] = {}
+_CACHE_SIZE = 32
+
+
+def fast_model(mission: Mission) -> FastModel:
+    """The :class:`FastModel` of ``mission``, encoded on first use and cached."""
+    key = id(mission)
+    hit = _CACHE.get(key)
+    if hit is not None and hit[0]() is mission:
+        return hit[1]
+    model = FastModel(mission)
+    for k in [k for k, (ref, _) in _CACHE.items() if ref() is None]:
+        del _CACHE[k]
+    if len(_CACHE) >= _CACHE_SIZE:
+        del _CACHE[next(iter(_CACHE))]
+    _CACHE[key] = (weakref.ref(mission), model)
+    return model
+
+
+def simulate_fast(
+    mission: Mission,
+    schedule: Schedule,
+    dt: float | None = None,
+    stop: Callable[[int, np.ndarray], bool] | None = None,
+    *,
+    stop_on_regulation: int | None = None,
+) -> SimulationResult:
+    """Compiled :func:`sotseq.simulation.reference.simulate`: same inputs, same outputs.
+
+    Args:
+        mission: The mission (encoded once, then cached).
+        schedule: Entry/removal times and gains of every task.
+        dt: Euler step [s] (default: the mission's).
+        stop: A Python early-stop callback ``stop(n, regulation)``. The compiled kernel
+            cannot call it: when given, the run is delegated to the reference simulator
+            (slow). Use ``stop_on_regulation`` instead.
+        stop_on_regulation: In-kernel early stop: after the point at which this task
+            (index) is found regulated.
+    """
+    if stop is not None:
+        if stop_on_regulation is not None:
+            raise SotseqError("give either stop or stop_on_regulation, not both")
+        return simulate(mission, schedule, dt, stop=stop)
+    return fast_model(mission).simulate(schedule, dt, stop_on_regulation=stop_on_regulation)
