@@ -16,7 +16,7 @@ from rosbags.rosbag2 import Reader
 from rosbags.typesys import Stores, get_typestore
 
 from sotseq.cli.main import EXIT_BAD_INPUT, EXIT_OK, main
-from sotseq.outputs.export import load_run, resample, sample_times
+from sotseq.outputs.recorded import load_run, resample, sample_times
 
 LEGS = [f"leg_{side}_{i}_joint" for side in ("left", "right") for i in range(1, 7)]
 REACH_TARGET = [0.25, 0.35, 0.9]

@@ -20,7 +20,7 @@ from sotseq.schedule.model import Schedule
 from sotseq.simulation.baseline import sequential_baseline
 from sotseq.simulation.compiled import FastModel, fast_model, simulate_fast
 from sotseq.simulation.reference import simulate
-from sotseq.tasks.compiled import jlog3_t, log3_t
+from sotseq.tasks.kernels import jlog3_t, log3_t
 
 pytestmark = pytest.mark.slow  # compiled kernels, Talos, optimizations
 

@@ -29,14 +29,13 @@ import numpy as np
 
 from sotseq.execution.execute import MODES, Plan, execute_both
 from sotseq.mission.model import Mission, load_mission
-from sotseq.scene.perturb import PerturbationSpec, draw_world, parse_perturbation
+from sotseq.scene.perturb import PerturbationSpec, draw_world, parse_perturbation, scene_seeds
 from sotseq.schedule.model import Schedule, schedule_from_dict, schedule_to_dict
 
 __all__ = [
     "RobustnessReport",
     "run_robustness",
     "run_scene",
-    "scene_seeds",
     "summarize",
 ]
 
@@ -45,11 +44,6 @@ RETRIES = 3
 
 Progress = Callable[[int, int], None]
 _PLANS: dict[tuple[str, str], Plan] = {}
-
-
-def scene_seeds(seed: int, n: int) -> list[np.random.SeedSequence]:
-    """The seed of each of ``n`` scenes (independent streams of one root seed)."""
-    return list(np.random.SeedSequence(int(seed)).spawn(int(n)))
 
 
 def _plan(mission_path: str, schedule_json: str) -> Plan:

@@ -26,8 +26,11 @@ from sotseq.control.gain import AdaptiveGain
 from sotseq.errors import MissionError, NotFoundError, SotseqError
 from sotseq.limits import MAX_MAGNITUDE, finite
 from sotseq.robot.model import RobotModel, load_robot
+from sotseq.tasks.base import rpy_pose
+from sotseq.tasks.registry import TASK_TYPES as REGISTRY
 
-TASK_TYPES = ("joints", "posture", "position", "orientation", "pose", "relative", "gaze", "hinge")
+#: The task types (their one registration: :mod:`sotseq.tasks.registry`).
+TASK_TYPES = tuple(REGISTRY)
 #: Relation type -> (event of `before`, event of `after`), eq. (6) and Fig. 1.
 RELATION_TYPES: dict[str, tuple[str, str]] = {
     "begin-begin": ("entry", "entry"),
@@ -40,11 +43,6 @@ EVENTS = ("entry", "regulated", "removal")
 SHAPES = ("box", "sphere", "capsule", "cylinder")
 GAIN_PARAMETERS = ("lambda_i", "lambda_f", "beta")
 TIMING_PARAMETERS = ("entry", "removal")
-
-
-def rpy_pose(position: Sequence[float] | np.ndarray, rpy: Sequence[float] | np.ndarray) -> pin.SE3:
-    """SE(3) placement from a position [m] and roll-pitch-yaw angles [rad]."""
-    return pin.SE3(pin.rpy.rpyToMatrix(*map(float, rpy)), np.asarray(position, dtype=float))
 
 
 @dataclass(frozen=True)
@@ -301,26 +299,8 @@ _TASK_COMMON = {
     "group",
     "transition",
 }
-_TASK_FIELDS: dict[str, set[str]] = {
-    "joints": {"joints", "target"},
-    "posture": {"target"},
-    "position": {"frame", "target"},
-    "orientation": {"frame", "target"},
-    "pose": {"frame", "target"},
-    "relative": {"frame", "reference", "target"},
-    "gaze": {"frame", "target", "axis"},
-    "hinge": {"object", "target"},
-}
-_REQUIRED: dict[str, set[str]] = {
-    "joints": {"joints", "target"},
-    "posture": set(),
-    "position": {"frame", "target"},
-    "orientation": {"frame", "target"},
-    "pose": {"frame", "target"},
-    "relative": {"frame", "reference"},
-    "gaze": {"frame", "target"},
-    "hinge": {"object", "target"},
-}
+_TASK_FIELDS: dict[str, set[str]] = {name: set(t.fields) for name, t in REGISTRY.items()}
+_REQUIRED: dict[str, set[str]] = {name: set(t.required) for name, t in REGISTRY.items()}
 
 
 class _Problems:
@@ -514,6 +494,41 @@ def _target_frame_ok(
         p.add(where, str(NotFoundError("frame", name, valid)))
 
 
+class _TaskCheck:
+    """The :class:`~sotseq.tasks.base.ParamCheck` a task type's check sees."""
+
+    def __init__(
+        self,
+        p: _Problems,
+        robot: RobotModel,
+        object_frames: set[str],
+        objects: Mapping[str, Any],
+    ) -> None:
+        self.p, self.robot, self.object_frames = p, robot, object_frames
+        self.joint_names = robot.joint_names
+        self.objects = objects
+
+    def add(self, where: str, what: str) -> None:
+        self.p.add(where, what)
+
+    def keys(
+        self, where: str, data: Mapping[str, Any], allowed: set[str], required: set[str]
+    ) -> None:
+        self.p.keys(where, data, allowed, required)
+
+    def number(self, where: str, value: Any) -> float | None:
+        return _number(self.p, where, value)
+
+    def vector(self, where: str, value: Any, size: int) -> np.ndarray | None:
+        return _vector(self.p, where, value, size)
+
+    def pose(self, where: str, value: Any) -> pin.SE3 | None:
+        return _pose(self.p, where, value)
+
+    def frame(self, where: str, name: Any) -> None:
+        _target_frame_ok(self.p, where, name, self.robot, self.object_frames)
+
+
 def _check_task_params(
     p: _Problems,
     where: str,
@@ -527,67 +542,7 @@ def _check_task_params(
         _target_frame_ok(p, f"{where}.frame", params["frame"], robot, object_frames)
     if "reference" in params:
         _target_frame_ok(p, f"{where}.reference", params["reference"], robot, object_frames)
-    target = params.get("target")
-    if ttype == "joints":
-        joints = params.get("joints")
-        if not isinstance(joints, list) or not joints:
-            p.add(f"{where}.joints", "must be a non-empty list of joint names")
-            return
-        for j in joints:
-            if j not in robot.joint_names:
-                p.add(f"{where}.joints", str(NotFoundError("joint", str(j), robot.joint_names)))
-        twice = sorted({str(j) for j in joints if joints.count(j) > 1})
-        if twice:
-            p.add(f"{where}.joints", f"joint named more than once: {', '.join(twice)}")
-        _vector(p, f"{where}.target", target, len(joints))
-    elif ttype == "posture":
-        if target is None:
-            return
-        if not isinstance(target, Mapping):
-            p.add(f"{where}.target", "must map joint names to values [rad]")
-            return
-        for j, v in target.items():
-            if j not in robot.joint_names:
-                p.add(f"{where}.target", str(NotFoundError("joint", str(j), robot.joint_names)))
-            _number(p, f"{where}.target.{j}", v)
-    elif ttype in ("position", "orientation", "pose"):
-        if not isinstance(target, Mapping):
-            p.add(f"{where}.target", "must be a mapping: {position, rpy} or {frame}")
-            return
-        if "frame" in target:
-            p.keys(f"{where}.target", target, {"frame", "offset"})
-            _target_frame_ok(p, f"{where}.target.frame", target["frame"], robot, object_frames)
-            _pose(p, f"{where}.target.offset", target.get("offset"))
-        else:
-            need = {"position": {"position"}, "orientation": {"rpy"}, "pose": {"position", "rpy"}}[
-                ttype
-            ]
-            p.keys(f"{where}.target", target, need, need)
-            _pose(p, f"{where}.target", target)
-    elif ttype == "relative":
-        _pose(p, f"{where}.target", target)
-    elif ttype == "gaze":
-        if (
-            not isinstance(target, Mapping)
-            or len(target) != 1
-            or not ({"point", "frame"} & set(target))
-        ):
-            p.add(f"{where}.target", "must be {point: [x, y, z]} or {frame: name}")
-        elif "point" in target:
-            _vector(p, f"{where}.target.point", target["point"], 3)
-        else:
-            _target_frame_ok(p, f"{where}.target.frame", target["frame"], robot, object_frames)
-        if "axis" in params:
-            axis = _vector(p, f"{where}.axis", params["axis"], 3)
-            if axis is not None and np.linalg.norm(axis) < 1e-9:
-                p.add(f"{where}.axis", "must be non-zero")
-    elif ttype == "hinge":
-        obj = str(params.get("object"))
-        if obj not in objects:
-            p.add(f"{where}.object", str(NotFoundError("object", str(obj), objects)))
-        elif objects[obj].get("hinge") is None or objects[obj].get("attach") is None:
-            p.add(f"{where}.object", f"object '{obj}' needs both a hinge and an attach")
-        _number(p, f"{where}.target", target)
+    REGISTRY[ttype].check(_TaskCheck(p, robot, object_frames, objects), where, params)
 
 
 def _parse_objects(p: _Problems, raw: Any, robot: RobotModel | None) -> list[ObjectSpec]:

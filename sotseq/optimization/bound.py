@@ -42,8 +42,9 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
-from sotseq.mission.model import Mission, TaskSpec, rpy_pose
+from sotseq.mission.model import Mission, TaskSpec
 from sotseq.schedule.model import Schedule
+from sotseq.tasks.base import rpy_pose
 
 #: Relations whose paper form (6b), (6c) orders the predecessor's entry first.
 _REGULATED = ("regulated-begin", "regulated-end")

@@ -2,7 +2,7 @@
 
 ``sotseq optimize MISSION --scenarios K --perturb SPEC [--seed N]`` draws K worlds once
 from the perturbation spec (:mod:`sotseq.scene.perturb`, the scene seeds of
-:func:`sotseq.execution.robustness.scene_seeds`, so that ``sotseq robustness --seed N`` replays the
+:func:`sotseq.scene.perturb.scene_seeds`, so that ``sotseq robustness --seed N`` replays the
 same scenes and any other seed gives fresh ones), turns each into a mission
 (:func:`scene_missions`), and stacks each scene's constraints under the nominal ones
 (:func:`~sotseq.optimization.optimize.with_scenes`). The schedule is replayed by its instants in
@@ -33,6 +33,7 @@ from sotseq.scene.perturb import (
     apply_world,
     draw_world,
     parse_perturbation,
+    scene_seeds,
 )
 from sotseq.schedule.model import Schedule
 from sotseq.simulation.result import SimulationResult
@@ -62,8 +63,6 @@ def draw_scenes(mission: Mission, spec_text: str, k: int, seed: int = 0) -> list
             scenes are true worlds: a sensed pose that differs from the true one is not
             modelled by problem (7)).
     """
-    from sotseq.execution.robustness import scene_seeds
-
     spec = parse_perturbation(spec_text, mission)
     noisy = [t.text for t in spec.terms if t.kind == "noise"]
     if noisy:

@@ -50,16 +50,12 @@ from sotseq._jit import internal
 from sotseq.control.linalg import JACOBI_MAX_ROWS, jacobi_rows
 from sotseq.robot.kinematics import _PREC3
 from sotseq.simulation.compiled import _blend_solve, _compute_all, _joint_error, _norm
-from sotseq.simulation.encode import (
-    FRAME_OBJECT,
-    FRAME_ROBOT,
-    TASK_FRAME,
-    TASK_GAZE,
-    TASK_HINGE,
-    TASK_JOINTS,
-)
-from sotseq.tasks.compiled import (
+from sotseq.tasks.compiled import task_error
+from sotseq.tasks.gaze import gaze_tangent_dJ as _gaze_dJ
+from sotseq.tasks.gaze import gaze_tangent_setup as _gaze_setup
+from sotseq.tasks.kernels import (
     STATUS_OK,
+    _cross,
     _hinge_dtheta,
     _mat,
     _mtv,
@@ -74,8 +70,15 @@ from sotseq.tasks.compiled import (
     jlog3_t,
     root_pose,
     slot_pose,
-    task_error,
     update_frame_cache,
+)
+from sotseq.tasks.layout import (
+    FRAME_OBJECT,
+    FRAME_ROBOT,
+    TASK_FRAME,
+    TASK_GAZE,
+    TASK_HINGE,
+    TASK_JOINTS,
 )
 
 __all__ = [
@@ -108,11 +111,6 @@ REQUEST_ANGLE = 5
 REQUEST_GAP = 6
 
 
-@internal
-def _cross(a0, a1, a2, b0, b1, b2):  # type: ignore[no-untyped-def]
-    return a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
-
-
 @njit(cache=True)
 def frame_hessian_column(Jf, j, dJf):  # type: ignore[no-untyped-def]
     """∂J/∂q_j of a ``LOCAL_WORLD_ALIGNED`` frame Jacobian ``Jf`` (6 × nv), into ``dJf``.
@@ -141,105 +139,6 @@ def frame_hessian_column(Jf, j, dJf):  # type: ignore[no-untyped-def]
         dJf[3, c] = y0
         dJf[4, c] = y1
         dJf[5, c] = y2
-
-
-@internal
-def _gaze_setup(tk, P, Jf, pt, Jt, has_t, X, Y, DV, TT, geo, LX):  # type: ignore[no-untyped-def]
-    """Gaze quantities at q (``_gaze_task``), every column of the extended Jacobians.
-
-    X = Rᵀ Jv, Y = Rᵀ Jω of the frame (pose ``P``, Jacobian ``Jf``), TT = Rᵀ Jv of the
-    target point p* (``Jt``; ``has_t`` false: a fixed point), DV = ∂v/∂y = −X + [v]× Y +
-    TT with v = Rᵀ (p* − p); LX = M DV, M = B (I − u uᵀ) / ‖v‖. ``geo``: [v (3), u (3),
-    ‖v‖, M (2 × 3, row-major)].
-    """
-    nz = DV.shape[1]
-    v0, v1, v2 = _mtv(P, (pt[0] - P[9], pt[1] - P[10], pt[2] - P[11]))
-    dist = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
-    u0, u1, u2 = v0 / dist, v1 / dist, v2 / dist
-    B = tk.basis
-    e0 = B[0, 0] * u0 + B[0, 1] * u1 + B[0, 2] * u2
-    e1 = B[1, 0] * u0 + B[1, 1] * u1 + B[1, 2] * u2
-    geo[0], geo[1], geo[2] = v0, v1, v2
-    geo[3], geo[4], geo[5] = u0, u1, u2
-    geo[6] = dist
-    geo[7] = (B[0, 0] - e0 * u0) / dist
-    geo[8] = (B[0, 1] - e0 * u1) / dist
-    geo[9] = (B[0, 2] - e0 * u2) / dist
-    geo[10] = (B[1, 0] - e1 * u0) / dist
-    geo[11] = (B[1, 1] - e1 * u1) / dist
-    geo[12] = (B[1, 2] - e1 * u2) / dist
-    for c in range(nz):
-        X[0, c], X[1, c], X[2, c] = _mtv(P, (Jf[0, c], Jf[1, c], Jf[2, c]))
-        Y[0, c], Y[1, c], Y[2, c] = _mtv(P, (Jf[3, c], Jf[4, c], Jf[5, c]))
-        t0 = t1 = t2 = 0.0
-        if has_t:
-            t0, t1, t2 = _mtv(P, (Jt[0, c], Jt[1, c], Jt[2, c]))
-        TT[0, c], TT[1, c], TT[2, c] = t0, t1, t2
-        c0, c1, c2 = _cross(v0, v1, v2, Y[0, c], Y[1, c], Y[2, c])
-        DV[0, c] = -X[0, c] + c0 + t0
-        DV[1, c] = -X[1, c] + c1 + t1
-        DV[2, c] = -X[2, c] + c2 + t2
-        for r in range(2):
-            LX[r, c] = (
-                geo[7 + 3 * r] * DV[0, c] + geo[8 + 3 * r] * DV[1, c] + geo[9 + 3 * r] * DV[2, c]
-            )
-
-
-@internal
-def _gaze_dJ(tk, P, j, X, Y, DV, TT, geo, dJf, dJt, has_t, dJ):  # type: ignore[no-untyped-def]
-    """∂J/∂y_j of a gaze task (2 × nv) into ``dJ``.
-
-    ``dJf``, ``dJt``: ∂J/∂y_j of the frame and of the target point.
-    """
-    nv = dJ.shape[1]
-    B = tk.basis
-    v0, v1, v2 = geo[0], geo[1], geo[2]
-    u0, u1, u2 = geo[3], geo[4], geo[5]
-    dist = geo[6]
-    dv0, dv1, dv2 = DV[0, j], DV[1, j], DV[2, j]
-    yj0, yj1, yj2 = Y[0, j], Y[1, j], Y[2, j]  # the frame's rotation along y_j
-    ud = u0 * dv0 + u1 * dv1 + u2 * dv2  # δ‖v‖
-    du0 = (dv0 - u0 * ud) / dist
-    du1 = (dv1 - u1 * ud) / dist
-    du2 = (dv2 - u2 * ud) / dist
-    # δM = −B (δu uᵀ + u δuᵀ) / ‖v‖ − M δ‖v‖ / ‖v‖, row r
-    u = (u0, u1, u2)
-    du = (du0, du1, du2)
-    dM = np.empty((2, 3))
-    for r in range(2):
-        bdu = B[r, 0] * du0 + B[r, 1] * du1 + B[r, 2] * du2
-        bu = B[r, 0] * u0 + B[r, 1] * u1 + B[r, 2] * u2
-        for b in range(3):
-            dM[r, b] = -(bdu * u[b] + bu * du[b]) / dist - geo[7 + 3 * r + b] * ud / dist
-    for c in range(nv):
-        # δx_c = −y_j × x_c + Rᵀ δJv_c ; δy_c = −y_j × y_c + Rᵀ δJω_c
-        a0, a1, a2 = _cross(yj0, yj1, yj2, X[0, c], X[1, c], X[2, c])
-        b0, b1, b2 = _cross(yj0, yj1, yj2, Y[0, c], Y[1, c], Y[2, c])
-        rx = _mtv(P, (dJf[0, c], dJf[1, c], dJf[2, c]))
-        ry = _mtv(P, (dJf[3, c], dJf[4, c], dJf[5, c]))
-        dx0, dx1, dx2 = -a0 + rx[0], -a1 + rx[1], -a2 + rx[2]
-        dy0, dy1, dy2 = -b0 + ry[0], -b1 + ry[1], -b2 + ry[2]
-        # δ(dv_c) = −δx_c + δv × y_c + v × δy_c (+ δ(Rᵀ Jt_c) = −y_j × t_c + Rᵀ δJt_c)
-        p0, p1, p2 = _cross(dv0, dv1, dv2, Y[0, c], Y[1, c], Y[2, c])
-        s0, s1, s2 = _cross(v0, v1, v2, dy0, dy1, dy2)
-        g0 = -dx0 + p0 + s0
-        g1 = -dx1 + p1 + s1
-        g2 = -dx2 + p2 + s2
-        if has_t:
-            k0, k1, k2 = _cross(yj0, yj1, yj2, TT[0, c], TT[1, c], TT[2, c])
-            rt = _mtv(P, (dJt[0, c], dJt[1, c], dJt[2, c]))
-            g0 += rt[0] - k0
-            g1 += rt[1] - k1
-            g2 += rt[2] - k2
-        for r in range(2):
-            dJ[r, c] = (
-                dM[r, 0] * DV[0, c]
-                + dM[r, 1] * DV[1, c]
-                + dM[r, 2] * DV[2, c]
-                + geo[7 + 3 * r] * g0
-                + geo[8 + 3 * r] * g1
-                + geo[9 + 3 * r] * g2
-            )
 
 
 @internal

@@ -20,7 +20,14 @@ from typing import Any
 
 import numpy as np
 
-from sotseq.outputs.export import WORLD_FRAME, ExportError, RunData, events, resample_poses, samples
+from sotseq.outputs.recorded import (
+    WORLD_FRAME,
+    ExportError,
+    RunData,
+    events,
+    resample_poses,
+    samples,
+)
 
 
 def object_markers(store: Any, objects: list[dict[str, Any]], stamp: np.ndarray) -> Any:

@@ -233,6 +233,11 @@ def _hinged_root(mission: Mission, name: str) -> str | None:
     return None
 
 
+def scene_seeds(seed: int, n: int) -> list[np.random.SeedSequence]:
+    """The seed of each of ``n`` scenes (independent streams of one root seed)."""
+    return list(np.random.SeedSequence(int(seed)).spawn(int(n)))
+
+
 def draw_world(
     spec: PerturbationSpec, mission: Mission, seed: int | np.random.SeedSequence
 ) -> World:

@@ -52,13 +52,13 @@ from sotseq.simulation.result import (
     integration_points,
     transitions,
 )
-from sotseq.tasks.compiled import (
+from sotseq.tasks.compiled import task_error
+from sotseq.tasks.kernels import (
     STATUS_GAZE_AT_ORIGIN,
     STATUS_OK,
     fire,
     hinge_angle,
     object_pose,
-    task_error,
     update_frame_cache,
 )
 

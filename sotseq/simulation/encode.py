@@ -26,6 +26,7 @@ The tables are NumPy record arrays (one compact argument each for Numba):
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import NamedTuple
 
 import numpy as np
@@ -35,19 +36,24 @@ from sotseq.errors import SotseqError
 from sotseq.mission.model import Mission
 from sotseq.robot.kinematics import build_tree
 from sotseq.scene.model import ObjectFrame, Scene
-from sotseq.simulation.instantiate import _Rows, build_tasks
-from sotseq.tasks import (
-    FixedFrame,
-    GazeTask,
-    JointTask,
-    OrientationTask,
-    PoseTask,
-    PositionTask,
-    RelativeTask,
-    RobotFrame,
+from sotseq.simulation.instantiate import build_tasks
+from sotseq.tasks.base import FixedFrame, Frame, RobotFrame
+from sotseq.tasks.layout import (
+    EVENT_DTYPE,
+    EVENT_ENTRY,
+    EVENT_REGULATED,
+    EVENT_REMOVAL,
+    FRAME_DTYPE,
+    FRAME_FIXED,
+    FRAME_OBJECT,
+    FRAME_ROBOT,
+    OBJECT_DTYPE,
+    TASK_DTYPE,
+    TASK_FRAME,
+    TASK_GAZE,
+    TASK_HINGE,
+    TASK_JOINTS,
 )
-from sotseq.tasks.base import Task
-from sotseq.tasks.hinge import HingeTask
 
 __all__ = [
     "EVENT_DTYPE",
@@ -70,18 +76,6 @@ __all__ = [
     "encode_mission",
 ]
 
-FRAME_ROBOT = 0
-FRAME_OBJECT = 1
-FRAME_FIXED = 2
-
-TASK_JOINTS = 0
-TASK_FRAME = 1
-TASK_GAZE = 2
-TASK_HINGE = 3
-
-EVENT_ENTRY = 0
-EVENT_REGULATED = 1
-EVENT_REMOVAL = 2
 _EVENTS = {"entry": EVENT_ENTRY, "regulated": EVENT_REGULATED, "removal": EVENT_REMOVAL}
 
 
@@ -98,81 +92,6 @@ class Tree(NamedTuple):
     frame_parent: np.ndarray
     frame_rotation: np.ndarray
     frame_translation: np.ndarray
-
-
-#: A frame slot: kind (``FRAME_*``), index ``u`` in the frame cache (robot frames), object
-#: (object frames), and the offset in the object or the fixed world placement.
-FRAME_DTYPE = np.dtype(
-    [
-        ("kind", np.int64),
-        ("u", np.int64),
-        ("obj", np.int64),
-        ("rot", np.float64, (3, 3)),
-        ("pos", np.float64, (3,)),
-    ],
-    align=True,
-)
-
-#: An object: constants (root, placement in the root, initial pose, hinge) and the mutable
-#: state of :class:`~sotseq.scene.model.SceneState` (held, grasp record, hinge angle and pose while
-#: not held; used for roots only). The grasp frame ``g_u`` is a frame-cache index.
-OBJECT_DTYPE = np.dtype(
-    [
-        ("root", np.int64),
-        ("hinged", np.bool_),
-        ("in_root_rot", np.float64, (3, 3)),
-        ("in_root_pos", np.float64, (3,)),
-        ("rot0", np.float64, (3, 3)),
-        ("pos0", np.float64, (3,)),
-        ("axis", np.float64, (3,)),
-        ("point", np.float64, (3,)),
-        ("held", np.bool_),
-        ("g_u", np.int64),
-        ("g_rot", np.float64, (3, 3)),
-        ("g_pos", np.float64, (3,)),
-        ("g_angle", np.float64),
-        ("g_u0", np.float64, (3,)),
-        ("g_rho0", np.float64),
-        ("g_z0", np.float64),
-        ("g_rel", np.float64, (3, 3)),
-        ("angle", np.float64),
-        ("pose_rot", np.float64, (3, 3)),
-        ("pose_pos", np.float64, (3,)),
-    ],
-    align=True,
-)
-
-#: An attach/release action: fired at ``event`` of ``task`` on object ``obj`` by frame ``u``.
-EVENT_DTYPE = np.dtype(
-    [
-        ("task", np.int64),
-        ("event", np.int64),
-        ("obj", np.int64),
-        ("attach", np.bool_),
-        ("u", np.int64),
-    ],
-    align=True,
-)
-
-#: A task (see the module doc); joint tasks index ``jidx/jtarget`` from ``jptr`` on.
-TASK_DTYPE = np.dtype(
-    [
-        ("type", np.int64),
-        ("dim", np.int64),
-        ("tol", np.float64),
-        ("frame", np.int64),
-        ("ref", np.int64),
-        ("row0", np.int64),
-        ("rot", np.float64, (3, 3)),
-        ("pos", np.float64, (3,)),
-        ("jptr", np.int64),
-        ("look", np.int64),
-        ("basis", np.float64, (2, 3)),
-        ("obj", np.int64),
-        ("angle", np.float64),
-    ],
-    align=True,
-)
 
 
 class Tables(NamedTuple):
@@ -250,6 +169,25 @@ class _Frames:
         return out
 
 
+class _Encoding:
+    """The :class:`~sotseq.tasks.base.Encoding` a task fills its record through."""
+
+    def __init__(
+        self, frames: _Frames, objects: list[str], jidx: list[int], jtarget: list[float]
+    ) -> None:
+        self.frames, self.objects, self.jidx, self.jtarget = frames, objects, jidx, jtarget
+
+    def frame(self, frame: Frame) -> int:
+        return self.frames.add(frame)
+
+    def object(self, name: str) -> int:
+        return self.objects.index(name)
+
+    def joints(self, indices: Sequence[int], targets: Sequence[float]) -> None:
+        self.jidx.extend(indices)
+        self.jtarget.extend(targets)
+
+
 def encode_mission(mission: Mission) -> EncodedMission:
     """Turn a mission into the arrays of the compiled simulator.
 
@@ -325,8 +263,8 @@ def encode_mission(mission: Mission) -> EncodedMission:
         rec["frame"] = rec["ref"] = rec["look"] = rec["obj"] = -1
         rec["rot"] = np.eye(3)
         rec["jptr"] = len(jidx)
-        _encode_task(task, rec, frames, names, jidx, jtarget)
-        if rec["dim"] != task.dim:  # pragma: no cover - guarded by _encode_task
+        task.encode(rec, _Encoding(frames, names, jidx, jtarget))
+        if rec["dim"] != task.dim:  # pragma: no cover - guarded by each type's encode
             raise SotseqError(f"task '{task.name}': dimension mismatch in the encoding")
 
     return EncodedMission(
@@ -342,62 +280,3 @@ def encode_mission(mission: Mission) -> EncodedMission:
         ),
         objects=objects,
     )
-
-
-def _encode_task(
-    task: Task,
-    rec: np.void,
-    frames: _Frames,
-    objects: list[str],
-    jidx: list[int],
-    jtarget: list[float],
-) -> None:
-    """Fill the task record ``rec`` from the reference task object."""
-    rows = None
-    if isinstance(task, _Rows):
-        rows, task = task.rows, task.task
-    if isinstance(task, JointTask):  # PostureTask included
-        rec["type"], rec["dim"] = TASK_JOINTS, task.dim
-        jidx.extend(int(i) for i in task.indices)
-        jtarget.extend(float(v) for v in task.target)
-        return
-    if isinstance(task, HingeTask):
-        rec["type"], rec["dim"] = TASK_HINGE, 6
-        rec["obj"] = objects.index(task.obj)
-        rec["angle"] = task.target
-        return
-    if isinstance(task, GazeTask):
-        rec["type"], rec["dim"] = TASK_GAZE, 2
-        rec["frame"] = frames.add(task.frame)
-        if isinstance(task.target, np.ndarray):
-            rec["pos"] = task.target
-        else:
-            rec["look"] = frames.add(task.target)
-        rec["basis"] = task.basis
-        return
-    rec["type"] = TASK_FRAME
-    if isinstance(task, PositionTask):
-        rec["frame"] = frames.add(task.frame)
-        rec["pos"] = task.target
-        rec["row0"], rec["dim"] = 0, 3
-    elif isinstance(task, OrientationTask):
-        rec["frame"] = frames.add(task.frame)
-        rec["rot"] = task.target
-        rec["row0"], rec["dim"] = 3, 3
-    elif isinstance(task, PoseTask | RelativeTask):
-        rec["frame"] = frames.add(task.frame)
-        if isinstance(task, RelativeTask):
-            rec["ref"] = frames.add(task.reference)
-        rec["rot"] = task.target.rotation
-        rec["pos"] = task.target.translation
-        rec["row0"], rec["dim"] = 0, 6
-    else:
-        raise SotseqError(
-            f"task '{task.name}' of type {type(task).__name__} is not supported by the "
-            "compiled simulator"
-        )
-    if rows is not None:
-        start, stop, step = rows.indices(6)
-        if step != 1 or stop - start != 3 or start not in (0, 3):
-            raise SotseqError(f"task '{task.name}': unsupported row selection {rows}")
-        rec["row0"], rec["dim"] = start, 3

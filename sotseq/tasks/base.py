@@ -8,12 +8,14 @@ world object's frame (static, or carried by the robot's hand).
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from typing import Protocol
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any, Protocol
 
 import numpy as np
 import pinocchio as pin
 
-from sotseq.errors import InvalidTarget
+from sotseq.errors import InvalidTarget, SotseqError
 from sotseq.robot.configuration import Configuration
 from sotseq.robot.model import RobotModel
 
@@ -103,6 +105,24 @@ def as_rotation(value: object, what: str) -> np.ndarray:
     return arr
 
 
+def rpy_pose(position: Sequence[float] | np.ndarray, rpy: Sequence[float] | np.ndarray) -> pin.SE3:
+    """SE(3) placement from a position [m] and roll-pitch-yaw angles [rad]."""
+    return pin.SE3(pin.rpy.rpyToMatrix(*map(float, rpy)), np.asarray(position, dtype=float))
+
+
+class Encoding(Protocol):
+    """Where a task writes its compiled record (:func:`sotseq.simulation.encode.encode_mission`)."""
+
+    def frame(self, frame: Frame) -> int:
+        """A new frame slot for ``frame``; its index."""
+
+    def object(self, name: str) -> int:
+        """Index of object ``name`` in mission order."""
+
+    def joints(self, indices: Sequence[int], targets: Sequence[float]) -> None:
+        """Append a joint task's velocity indices and targets."""
+
+
 class Task(ABC):
     """A task function: error e(q) and Jacobian J(q) = ∂e/∂q.
 
@@ -124,5 +144,97 @@ class Task(ABC):
         """Jacobian J = ∂e/∂q, so that ė = J q̇ (eq. 1)."""
         return self.compute(conf)[1]
 
+    def encode(self, rec: Any, enc: Encoding) -> None:
+        """Fill this task's compiled record ``rec`` (:data:`sotseq.tasks.layout.TASK_DTYPE`).
+
+        Raises:
+            SotseqError: The task has no compiled twin.
+        """
+        raise SotseqError(
+            f"task '{self.name}' of type {type(self).__name__} is not supported by the "
+            "compiled simulator"
+        )
+
     def __repr__(self) -> str:
         return f"{type(self).__name__}(name={self.name!r}, dim={self.dim})"
+
+
+# -- task types: what the mission format, the runtime and the compiled path need ----------
+
+
+class ParamCheck(Protocol):
+    """What a task type's parameter check sees (the mission reader implements it).
+
+    Each method records a one-line problem at ``where`` (a path such as ``tasks[2].target``)
+    instead of raising, so that a mission reports every problem at once.
+    """
+
+    @property
+    def joint_names(self) -> Sequence[str]:
+        """The robot's free joints."""
+
+    @property
+    def objects(self) -> Mapping[str, Mapping[str, Any]]:
+        """The mission's objects as read (name → fields)."""
+
+    def add(self, where: str, what: str) -> None:
+        """Record a problem."""
+
+    def keys(
+        self, where: str, data: Mapping[str, Any], allowed: set[str], required: set[str]
+    ) -> None:
+        """Unknown and missing fields of a mapping."""
+
+    def number(self, where: str, value: Any) -> float | None:
+        """A finite number, or None (problem recorded)."""
+
+    def vector(self, where: str, value: Any, size: int) -> np.ndarray | None:
+        """A list of ``size`` finite numbers, or None (problem recorded)."""
+
+    def pose(self, where: str, value: Any) -> pin.SE3 | None:
+        """``{position, rpy}`` (each optional), or None (problem recorded)."""
+
+    def frame(self, where: str, name: Any) -> None:
+        """A robot frame, an object or an object's sub-frame (``can.grasp``)."""
+
+
+class BuildContext(Protocol):
+    """What a task type needs to build its runtime task (:mod:`sotseq.simulation.instantiate`)."""
+
+    @property
+    def robot(self) -> RobotModel:
+        """The mission's robot."""
+
+    @property
+    def q0(self) -> np.ndarray:
+        """The mission's initial configuration."""
+
+    @property
+    def state(self) -> Any:
+        """The run's scene state (:class:`sotseq.scene.model.SceneState`), for object tasks."""
+
+    def frame(self, name: str) -> Frame:
+        """A robot frame, an object or an object's sub-frame, as a :class:`Frame`."""
+
+
+@dataclass(frozen=True)
+class TaskType:
+    """A task type of the mission format: its fields, their check, its runtime task.
+
+    Each type lives in one module of :mod:`sotseq.tasks` (reference e(q) and J(q), its
+    ``encode`` to the compiled tables, its compiled kernel and its tangent derivative), which
+    declares its types in ``TYPES``; :mod:`sotseq.tasks.registry` collects them.
+
+    Attributes:
+        name: The ``type:`` of a mission task.
+        fields: Parameters the type accepts (besides the common ones).
+        required: Parameters it needs.
+        check: ``check(c, where, params)`` records problems of the parameters.
+        build: ``build(ctx, params, name)`` gives the runtime :class:`Task`.
+    """
+
+    name: str
+    fields: frozenset[str]
+    required: frozenset[str]
+    check: Callable[[ParamCheck, str, Mapping[str, Any]], None]
+    build: Callable[[BuildContext, Mapping[str, Any], str], Task]

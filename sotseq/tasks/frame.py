@@ -13,11 +13,27 @@ are decoupled (not the SE(3) log), so each part is the usual 3D task of the fiel
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+from typing import Any
+
 import numpy as np
 import pinocchio as pin
 
+from sotseq.errors import SotseqError
 from sotseq.robot.configuration import Configuration
-from sotseq.tasks.base import Frame, Task, as_rotation, as_vector, skew
+from sotseq.tasks.base import (
+    BuildContext,
+    Encoding,
+    Frame,
+    ParamCheck,
+    Task,
+    TaskType,
+    as_rotation,
+    as_vector,
+    rpy_pose,
+    skew,
+)
+from sotseq.tasks.layout import TASK_FRAME
 
 
 def relative_pose_error(
@@ -75,6 +91,11 @@ class PositionTask(Task):
         oMa = self.frame.placement(conf)
         return oMa.translation - self.target, self.frame.jacobian(conf)[:3].copy()
 
+    def encode(self, rec: Any, enc: Encoding) -> None:
+        """Compiled record: rows 0..3 of the 6D error, target position."""
+        rec["type"], rec["frame"], rec["pos"] = TASK_FRAME, enc.frame(self.frame), self.target
+        rec["row0"], rec["dim"] = 0, 3
+
 
 class OrientationTask(Task):
     """e = log₃(R*ᵀ R(q)): a frame's orientation (3D, in the frame's local axes).
@@ -99,6 +120,11 @@ class OrientationTask(Task):
         e = pin.log3(R_err)
         return e, pin.Jlog3(R_err) @ oMa.rotation.T @ self.frame.jacobian(conf)[3:]
 
+    def encode(self, rec: Any, enc: Encoding) -> None:
+        """Compiled record: rows 3..6 of the 6D error, target rotation."""
+        rec["type"], rec["frame"], rec["rot"] = TASK_FRAME, enc.frame(self.frame), self.target
+        rec["row0"], rec["dim"] = 3, 3
+
 
 class PoseTask(Task):
     """e = [p − p*; log₃(R*ᵀ R)]: a frame's full placement in the world (6D).
@@ -121,6 +147,10 @@ class PoseTask(Task):
     def compute(self, conf: Configuration) -> tuple[np.ndarray, np.ndarray]:
         """6D error and Jacobian (see the module docstring)."""
         return relative_pose_error(conf, self.frame, None, self.target)
+
+    def encode(self, rec: Any, enc: Encoding) -> None:
+        """Compiled record: the 6D error in the world (``ref`` −1)."""
+        _encode_pose(self, rec, enc)
 
 
 class RelativeTask(Task):
@@ -146,3 +176,126 @@ class RelativeTask(Task):
     def compute(self, conf: Configuration) -> tuple[np.ndarray, np.ndarray]:
         """6D relative error and Jacobian (see the module docstring)."""
         return relative_pose_error(conf, self.frame, self.reference, self.target)
+
+    def encode(self, rec: Any, enc: Encoding) -> None:
+        """Compiled record: the 6D error in the reference frame's slot."""
+        _encode_pose(self, rec, enc)
+
+
+def _encode_pose(task: PoseTask | RelativeTask, rec: Any, enc: Encoding) -> None:
+    rec["type"], rec["frame"] = TASK_FRAME, enc.frame(task.frame)
+    if isinstance(task, RelativeTask):
+        rec["ref"] = enc.frame(task.reference)
+    rec["rot"] = task.target.rotation
+    rec["pos"] = task.target.translation
+    rec["row0"], rec["dim"] = 0, 6
+
+
+class TaskRows(Task):
+    """Rows 0..3 or 3..6 of a relative task: a position or orientation target ``{frame: X}``."""
+
+    def __init__(self, task: RelativeTask, rows: slice) -> None:
+        self.task = task
+        self.rows = rows
+        self.name = task.name
+        self.dim = 3
+
+    def compute(self, conf: Any) -> tuple[np.ndarray, np.ndarray]:
+        """The selected rows of the wrapped task's error and Jacobian."""
+        e, J = self.task.compute(conf)
+        return e[self.rows], J[self.rows]
+
+    def encode(self, rec: Any, enc: Encoding) -> None:
+        """The wrapped task's record, restricted to the rows."""
+        self.task.encode(rec, enc)
+        start, stop, step = self.rows.indices(6)
+        if step != 1 or stop - start != 3 or start not in (0, 3):
+            raise SotseqError(f"task '{self.name}': unsupported row selection {self.rows}")
+        rec["row0"], rec["dim"] = start, 3
+
+
+_TARGET_FIELDS = {"position": {"position"}, "orientation": {"rpy"}, "pose": {"position", "rpy"}}
+
+
+def check_world_target(kind: str) -> Any:
+    """The check of a position, orientation or pose task.
+
+    ``target`` is in the world, or ``{frame: X, offset}`` (the target follows frame X).
+    """
+
+    def check(c: ParamCheck, where: str, params: Mapping[str, Any]) -> None:
+        target = params.get("target")
+        if not isinstance(target, Mapping):
+            c.add(f"{where}.target", "must be a mapping: {position, rpy} or {frame}")
+            return
+        if "frame" in target:
+            c.keys(f"{where}.target", target, {"frame", "offset"}, set())
+            c.frame(f"{where}.target.frame", target["frame"])
+            c.pose(f"{where}.target.offset", target.get("offset"))
+        else:
+            need = _TARGET_FIELDS[kind]
+            c.keys(f"{where}.target", target, need, need)
+            c.pose(f"{where}.target", target)
+
+    return check
+
+
+def check_relative(c: ParamCheck, where: str, params: Mapping[str, Any]) -> None:
+    """``target``: the frame's placement in ``reference`` (identity if absent)."""
+    c.pose(f"{where}.target", params.get("target"))
+
+
+def _pose_of(target: Mapping[str, Any]) -> pin.SE3:
+    return rpy_pose(target.get("position", [0, 0, 0]), target.get("rpy", [0, 0, 0]))
+
+
+def build_world_target(kind: str) -> Any:
+    """The builder of a position, orientation or pose task.
+
+    A target ``{frame: X}`` tracks frame X (which may move): the task becomes a relative
+    task, with ``offset`` as target in X (its position or orientation rows).
+    """
+
+    def build(ctx: BuildContext, params: Mapping[str, Any], name: str) -> Task:
+        frame = ctx.frame(params["frame"])
+        target = params["target"]
+        if "frame" in target:
+            ref = ctx.frame(target["frame"])
+            task = RelativeTask(frame, ref, _pose_of(target.get("offset") or {}), name)
+            if kind == "pose":
+                return task
+            return TaskRows(task, slice(0, 3) if kind == "position" else slice(3, 6))
+        if kind == "position":
+            return PositionTask(frame, np.asarray(target["position"], dtype=float), name)
+        if kind == "orientation":
+            return OrientationTask(frame, _pose_of(target).rotation, name)
+        return PoseTask(frame, _pose_of(target), name)
+
+    return build
+
+
+def build_relative(ctx: BuildContext, params: Mapping[str, Any], name: str) -> RelativeTask:
+    """The relative task of a mission task's parameters."""
+    ref = ctx.frame(params["reference"])
+    return RelativeTask(ctx.frame(params["frame"]), ref, _pose_of(params.get("target") or {}), name)
+
+
+TYPES = (
+    *(
+        TaskType(
+            kind,
+            frozenset({"frame", "target"}),
+            frozenset({"frame", "target"}),
+            check_world_target(kind),
+            build_world_target(kind),
+        )
+        for kind in ("position", "orientation", "pose")
+    ),
+    TaskType(
+        "relative",
+        frozenset({"frame", "reference", "target"}),
+        frozenset({"frame", "reference"}),
+        check_relative,
+        build_relative,
+    ),
+)

@@ -2,16 +2,30 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from collections.abc import Mapping
+from typing import Any, Protocol
 
 import numpy as np
 import pinocchio as pin
 
+from sotseq.errors import NotFoundError
 from sotseq.robot.configuration import Configuration
-from sotseq.tasks.base import Task
+from sotseq.tasks.base import BuildContext, Encoding, ParamCheck, Task, TaskType
+from sotseq.tasks.layout import TASK_HINGE
 
-if TYPE_CHECKING:
-    from sotseq.scene.model import SceneState
+
+class HingedScene(Protocol):
+    """What a hinge task reads of the run's scene (:class:`sotseq.scene.model.SceneState`)."""
+
+    #: The grasp record of each held object (frame_id, rel_rotation, rho0, z0).
+    grasp: Mapping[str, Any]
+    #: The scene's constants: ``scene.objects[name]`` has ``hinge`` and ``pose``.
+    scene: Any
+
+    def hinge_geometry(
+        self, obj: str, conf: Configuration
+    ) -> tuple[float, np.ndarray, float, float]:
+        """Angle θ, ∂θ/∂q, radius ρ and height z of the hand about the hinge."""
 
 
 class HingeTask(Task):
@@ -32,7 +46,7 @@ class HingeTask(Task):
 
     dim = 6
 
-    def __init__(self, state: SceneState, obj: str, target: float, name: str = "hinge") -> None:
+    def __init__(self, state: HingedScene, obj: str, target: float, name: str = "hinge") -> None:
         self.name = name
         self.state = state
         self.obj = obj
@@ -65,3 +79,35 @@ class HingeTask(Task):
         J[2] = a @ Jh[:3]
         J[3:] = pin.Jlog3(R_err) @ oMh.rotation.T @ (Jh[3:] - np.outer(a, dtheta))
         return e, J
+
+    def encode(self, rec: Any, enc: Encoding) -> None:
+        """Compiled record: the object and the target angle."""
+        rec["type"], rec["dim"] = TASK_HINGE, 6
+        rec["obj"] = enc.object(self.obj)
+        rec["angle"] = self.target
+
+
+def check_hinge(c: ParamCheck, where: str, params: Mapping[str, Any]) -> None:
+    """``object``: an object with both a hinge and an attach; ``target``: an angle [rad]."""
+    obj = str(params.get("object"))
+    if obj not in c.objects:
+        c.add(f"{where}.object", str(NotFoundError("object", str(obj), c.objects)))
+    elif c.objects[obj].get("hinge") is None or c.objects[obj].get("attach") is None:
+        c.add(f"{where}.object", f"object '{obj}' needs both a hinge and an attach")
+    c.number(f"{where}.target", params.get("target"))
+
+
+def build_hinge(ctx: BuildContext, params: Mapping[str, Any], name: str) -> HingeTask:
+    """The hinge task of a mission task's parameters."""
+    return HingeTask(ctx.state, params["object"], float(params["target"]), name)
+
+
+TYPES = (
+    TaskType(
+        "hinge",
+        frozenset({"object", "target"}),
+        frozenset({"object", "target"}),
+        check_hinge,
+        build_hinge,
+    ),
+)
