@@ -63,8 +63,12 @@ class ModelDataMissing(SotseqError):
     """The example-robot-data files (URDFs, meshes) cannot be located."""
 
 
-class InvalidTarget(SotseqError):
-    """A task target of the wrong shape or value."""
+class InvalidTarget(SotseqError, ValueError):
+    """A task target of the wrong shape or value (a gaze target at its frame's origin)."""
+
+
+class InvalidConfiguration(SotseqError, ValueError):
+    """A configuration q of the wrong size for its robot."""
 
 
 class InvalidGain(SotseqError):
@@ -100,6 +104,10 @@ class SimulationError(SotseqError):
     NumPy ``LinAlgError`` deep inside a run (an SVD that does not converge, a non-finite
     number); :func:`library_errors` turns them into this error at the command's boundary.
     """
+
+
+class RegulationError(SimulationError, ValueError):
+    """The instant where ‖e‖ = ε could not be found within a step (root finding failed)."""
 
 
 #: Exceptions of Python, NumPy, SciPy and Pinocchio that :func:`library_errors` converts.

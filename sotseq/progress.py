@@ -28,8 +28,16 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from typing import Any, TextIO
 
+from sotseq.errors import SotseqError
+
 #: Modes of :func:`configure`.
 MODES = ("auto", "bar", "plain", "quiet")
+
+
+class ProgressModeError(SotseqError, ValueError):
+    """An unknown progress mode."""
+
+
 #: Shortest interval between two plain lines of one progress [s] (or a tenth of the
 #: time elapsed, whichever is longer: a log gets a few dozen lines, however long the run).
 PLAIN_INTERVAL = 5.0
@@ -56,7 +64,7 @@ def configure(mode: str = "auto") -> None:
     """
     global _mode
     if mode not in MODES:
-        raise ValueError(f"unknown progress mode '{mode}'; valid: {', '.join(MODES)}")
+        raise ProgressModeError(f"unknown progress mode '{mode}'; valid: {', '.join(MODES)}")
     _mode = mode
 
 

@@ -258,3 +258,31 @@ def test_an_object_attached_at_a_regulated_event_is_grasped_at_q_of_tr(sim):
     conf.update(result.q[-1])
     expected = (conf.frame_placement(fid) * offset).homogeneous
     np.testing.assert_allclose(result.object_poses[-1, 0], expected, atol=1e-9)
+
+
+@pytest.mark.parametrize("sim", [simulate, simulate_fast])
+def test_a_gaze_at_its_own_frame_is_a_sotseq_error_in_both_simulators(sim, ur5_joints_mission):
+    from sotseq.errors import InvalidTarget
+
+    data = ur5_joints_mission
+    data["tasks"][1] = {
+        "name": "look",
+        "type": "gaze",
+        "frame": "tool0",
+        "target": {"frame": "tool0"},
+        "tolerance": 0.01,
+        "gain": {"lambda_i": 1.0, "lambda_f": 2.0, "beta": 5.0},
+    }
+    data["relations"] = []
+    mission = mission_from_dict(data)
+    schedule = Schedule(np.zeros(2), np.ones(2), np.ones(2), np.full(2, 2.0), np.ones(2), 1.0)
+    with pytest.raises(InvalidTarget, match="'look': the target is at the frame's origin"):
+        sim(mission, schedule)
+    assert issubclass(InvalidTarget, SotseqError) and issubclass(InvalidTarget, ValueError)
+
+
+def test_a_configuration_of_the_wrong_size_is_a_sotseq_error(mission):
+    from sotseq.errors import InvalidConfiguration
+
+    with pytest.raises(InvalidConfiguration, match=r"q has shape \(3,\)"):
+        Configuration(mission.robot, np.zeros(3))

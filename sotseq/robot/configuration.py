@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
+from sotseq.errors import InvalidConfiguration
 from sotseq.robot.model import RobotModel
 
 
@@ -31,7 +32,7 @@ class Configuration:
         """Set q and compute joint Jacobians and frame placements (one Pinocchio pass)."""
         q = np.asarray(q, dtype=float)
         if q.shape != (self.robot.nq,):
-            raise ValueError(f"q has shape {q.shape}, expected ({self.robot.nq},)")
+            raise InvalidConfiguration(f"q has shape {q.shape}, expected ({self.robot.nq},)")
         self.q = q.copy()
         pin.computeJointJacobians(self.model, self.data, self.q)
         pin.updateFramePlacements(self.model, self.data)

@@ -34,7 +34,7 @@ from sotseq._jit import internal
 from sotseq.control.linalg import level_update, project_rows
 from sotseq.control.stack import RANK_THRESHOLD
 from sotseq.control.transition import activation
-from sotseq.errors import SotseqError
+from sotseq.errors import InvalidTarget, RegulationError, SotseqError
 from sotseq.mission.model import Mission
 from sotseq.schedule.model import Schedule
 from sotseq.simulation.encode import (
@@ -685,14 +685,14 @@ class FastModel:
     def _raise(self, status: int, task: int, when: float) -> None:
         name = self.mission.tasks[task].name if 0 <= task < self.n_tasks else "?"
         if status == STATUS_GAZE_AT_ORIGIN:
-            raise ValueError(f"task '{name}': the target is at the frame's origin (t = {when})")
+            raise InvalidTarget(f"task '{name}': the target is at the frame's origin (t = {when})")
         if status == _STATUS_BRENT_SIGN:
-            raise ValueError(
+            raise RegulationError(
                 f"task '{name}': f(a) and f(b) must have different signs (regulation root "
                 f"finding in the step ending at t = {when})"
             )
         if status == _STATUS_BRENT_MAXITER:
-            raise RuntimeError(f"task '{name}': regulation root finding failed to converge")
+            raise RegulationError(f"task '{name}': regulation root finding failed to converge")
         raise SotseqError(f"compiled simulator failed with status {status}")  # pragma: no cover
 
 

@@ -26,7 +26,7 @@ from scipy.optimize import brentq
 from sotseq.control.gain import gain_value
 from sotseq.control.stack import continuous_solve
 from sotseq.control.transition import activation
-from sotseq.errors import SotseqError
+from sotseq.errors import RegulationError, SotseqError
 from sotseq.mission.model import Mission
 from sotseq.robot.configuration import Configuration
 from sotseq.scene.model import Scene, SceneState
@@ -113,7 +113,13 @@ class Run:
         def f(s: float) -> float:
             return self.error_norm_on_line(k, q0, qd, s) - eps
 
-        return t0 + float(brentq(f, 0.0, h, xtol=1e-14, rtol=1e-12))
+        try:
+            return t0 + float(brentq(f, 0.0, h, xtol=1e-14, rtol=1e-12))
+        except (ValueError, RuntimeError) as exc:  # SciPy: no sign change, no convergence
+            name = self.mission.tasks[k].name
+            raise RegulationError(
+                f"task '{name}': {exc} (regulation root finding in the step ending at t = {t0 + h})"
+            ) from exc
 
     def snapshot(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Object poses (n_obj, 4, 4), hinge angles and grasp gaps at the current q."""

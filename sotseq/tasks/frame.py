@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
-from sotseq.errors import SotseqError
+from sotseq.errors import InvalidTarget, SotseqError
 from sotseq.robot.configuration import Configuration
 from sotseq.tasks.base import (
     BuildContext,
@@ -139,7 +139,7 @@ class PoseTask(Task):
 
     def __init__(self, frame: Frame, target: pin.SE3, name: str = "pose") -> None:
         if not isinstance(target, pin.SE3):
-            raise TypeError(f"task '{name}' target must be a pinocchio.SE3")
+            raise InvalidTarget(f"task '{name}' target must be a pinocchio.SE3")
         self.name = name
         self.frame = frame
         self.target = target

@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from sotseq._jit import internal
+from sotseq.errors import InvalidTarget
 from sotseq.robot.configuration import Configuration
 from sotseq.tasks.base import (
     BuildContext,
@@ -75,7 +76,7 @@ class GazeTask(Task):
         )
         a = as_vector(axis if axis is not None else [1.0, 0.0, 0.0], 3, f"task '{name}' axis")
         if np.linalg.norm(a) < 1e-9:
-            raise ValueError(f"task '{name}' axis must be non-zero")
+            raise InvalidTarget(f"task '{name}' axis must be non-zero")
         a = a / np.linalg.norm(a)
         helper = np.array([0.0, 0.0, 1.0]) if abs(a[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
         b1 = np.cross(helper, a)
@@ -96,7 +97,7 @@ class GazeTask(Task):
         v = R.T @ (p_t - oMf.translation)
         dist = float(np.linalg.norm(v))
         if dist < 1e-9:
-            raise ValueError(f"task '{self.name}': the target is at the frame's origin")
+            raise InvalidTarget(f"task '{self.name}': the target is at the frame's origin")
         u = v / dist
         dv = -R.T @ Jf[:3] + skew(v) @ R.T @ Jf[3:]
         if Jt is not None:
