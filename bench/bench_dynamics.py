@@ -5,7 +5,8 @@ schedule with the reference simulator and prints, for q̈ from the Euler steps, 
 largest value and the 99th percentile over the points (of the largest joint at each
 point), by the rule of :mod:`sotseq.constraints.dynamics` (over at least one step dt) and by the
 plain difference of consecutive points (np.diff(qd) / np.diff(t)); and the largest
-|τ| / URDF effort by RNEA, with the mission's object masses and without any payload.
+|τ| / URDF effort by RNEA, with the mission's object masses and without any payload;
+then the time of the run's torques by the compiled RNEA against one ``pin.rnea`` per point.
 
 ``python bench/bench_dynamics.py MISSION --jacobian`` times the exact constraint
 Jacobian at the problem's start (the sequential baseline) with the mission's
@@ -61,7 +62,32 @@ def main() -> None:
             f"  max |τ|/effort {label:<25} {ratio.max():7.2f} ({names[j]}, t = {run.t[n]:.3f} s)"
             f", 99th percentile {np.percentile(ratio.max(axis=1), 99):.2f}"
         )
+    _time_torques(mission, run, qdd)
     print(f"  wall time {time.perf_counter() - t0:.1f} s")
+
+
+def _time_torques(mission, run, qdd):  # type: ignore[no-untyped-def]
+    """The run's torques: one compiled call per held set against one pin.rnea per point."""
+    import pinocchio as pin
+
+    from sotseq.constraints.dynamics import RobotDynamics
+
+    dyn = RobotDynamics(mission)
+    dyn.torques(run, qdd)  # compile (or load the cache)
+    t0 = time.perf_counter()
+    fast = dyn.torques(run, qdd)
+    t1 = time.perf_counter()
+    slow = np.zeros_like(fast)
+    for pts, per_joint in dyn._states(run):
+        dyn._apply(per_joint)
+        for n in pts:
+            slow[n] = pin.rnea(dyn.model, dyn.data, run.q[n], run.qd[n], qdd[n])
+    dyn._apply({})
+    t2 = time.perf_counter()
+    print(
+        f"  torques of the run: compiled RNEA {t1 - t0:.3f} s, pin.rnea per point {t2 - t1:.3f} s"
+        f" ({(t2 - t1) / (t1 - t0):.1f}x), largest difference {np.abs(fast - slow).max():.1e}"
+    )
 
 
 def _time_jacobians(mission):  # type: ignore[no-untyped-def]

@@ -91,8 +91,7 @@ def main() -> None:
     # the same scenes in time mode without the controller's velocity saturation (what
     # the plain simulation of the plan gives), in this process
     from sotseq.execution.execute import Plan, execute
-    from sotseq.scene.perturb import scene_seeds
-    from sotseq.scene.perturb import draw_world, parse_perturbation
+    from sotseq.scene.perturb import draw_world, parse_perturbation, scene_seeds
 
     plain = Plan(mission, schedule, saturate=False)
     spec = parse_perturbation(args.perturb, mission)

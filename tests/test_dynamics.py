@@ -225,3 +225,24 @@ def test_acceleration_and_torque_limits_match_central_differences(accel, torque,
     rows = [i for i, n in enumerate(problem.constraint_names) if n.startswith(("acc", "torque"))]
     assert np.abs(J[rows]).max() > 0
     _assert_matches_central_differences(problem, x, J, (1e-6, 1e-5))
+
+
+@pytest.mark.parametrize("robot_name", ["talos", "panda"])  # panda: prismatic fingers
+def test_the_compiled_rnea_matches_pinocchio_at_random_states(robot_name, request, rng):
+    from sotseq.robot.kinematics import build_tree
+    from sotseq.robot.rnea import body_inertias, rnea_points
+
+    robot = request.getfixturevalue(robot_name)
+    model = pin.Model(robot.model)
+    model.inertias[3] = model.inertias[3] + pin.Inertia.Random()  # a load on a body
+    data = model.createData()
+    n = 50
+    lo, hi = model.lowerPositionLimit, model.upperPositionLimit
+    q = rng.uniform(np.maximum(lo, -3.0), np.minimum(hi, 3.0), (n, model.nq))
+    v, a = rng.normal(size=(n, model.nv)), rng.normal(size=(n, model.nv))
+    tau = rnea_points(
+        build_tree(model), body_inertias(list(model.inertias)), model.gravity.linear, q, v, a
+    )
+    expected = np.array([pin.rnea(model, data, q[k], v[k], a[k]) for k in range(n)])
+    assert np.abs(expected).max() > 1.0
+    np.testing.assert_allclose(tau, expected, rtol=1e-10, atol=1e-10)

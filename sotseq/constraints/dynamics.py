@@ -37,6 +37,8 @@ import numpy as np
 import pinocchio as pin
 
 from sotseq.mission.model import Mission, ObjectSpec
+from sotseq.robot.kinematics import build_tree
+from sotseq.robot.rnea import body_inertias, rnea_points
 from sotseq.simulation.result import MERGE_TOLERANCE, SimulationResult
 
 __all__ = [
@@ -174,6 +176,7 @@ class RobotDynamics:
         self.mission = mission
         self.model = pin.Model(mission.robot.model)  # a copy: loads are added to it
         self.data = self.model.createData()
+        self.tree = build_tree(self.model)
         self.base = [pin.Inertia(i) for i in self.model.inertias]
         self.inertias = [
             pin.Inertia(o.mass, np.zeros(3), shape_inertia(o)) for o in mission.objects
@@ -234,13 +237,20 @@ class RobotDynamics:
 
     # -- torques ----------------------------------------------------------------------
     def torques(self, result: SimulationResult, qdd: np.ndarray | None = None) -> np.ndarray:
-        """τ at every point [N m or N], (N, nv): RNEA(q_n, q̇_n, q̈_n) with the loads."""
+        """τ at every point [N m or N], (N, nv): RNEA(q_n, q̇_n, q̈_n) with the loads.
+
+        One compiled call per set of points with the same held objects
+        (:func:`sotseq.robot.rnea.rnea_points`, held to ``pin.rnea``).
+        """
         qdd = accelerations(result) if qdd is None else qdd
         tau = np.zeros_like(result.qd)
+        gravity = np.asarray(self.model.gravity.linear, dtype=float)
         for pts, per_joint in self._states(result):
             self._apply(per_joint)
-            for n in pts:
-                tau[n] = pin.rnea(self.model, self.data, result.q[n], result.qd[n], qdd[n])
+            inertias = body_inertias(list(self.model.inertias))
+            tau[pts] = rnea_points(
+                self.tree, inertias, gravity, result.q[pts], result.qd[pts], qdd[pts]
+            )
         self._apply({})
         return tau
 
