@@ -124,3 +124,15 @@ def test_page_without_mission_file_or_replay(run, tmp_path):
     assert page_data(text)["mission_file"] is None
     assert "<iframe" not in text and "no 3D replay for this run" in text
     assert [p.name for p in tmp_path.iterdir()] == ["report.html"]  # no temporary file
+
+
+def test_replay_html_is_the_page_the_report_embeds(run, tmp_path):
+    """``write_run(replay=True)`` builds the MeshCat page once for both files."""
+    mission, result, constraints = run.mission, run.result, run.constraints
+    out = write_run(tmp_path / "with_replay", mission, result, constraints, replay=True)
+    replay = (out / "replay.html").read_text(encoding="utf-8")
+    report = (out / "report.html").read_text(encoding="utf-8")
+    embedded = re.search(r'<iframe id="replay" title="3D replay" srcdoc="([^"]*)"', report)
+    assert embedded and "<html" in replay.lower()
+    assert html.unescape(embedded.group(1)) == replay
+    assert not (run.out / "replay.html").exists()  # not asked: not written

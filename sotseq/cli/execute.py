@@ -84,7 +84,7 @@ def _world(args: argparse.Namespace, mission: Mission) -> Any:
 def _execute(args: argparse.Namespace, mission: Mission) -> int:
     from sotseq.constraints.evaluate import evaluate_constraints
     from sotseq.execution.execute import Plan, execute
-    from sotseq.outputs.run import write_replay_html, write_run
+    from sotseq.outputs.run import write_run
     from sotseq.scene.perturb import apply_world
     from sotseq.schedule.model import load_schedule
 
@@ -112,11 +112,11 @@ def _execute(args: argparse.Namespace, mission: Mission) -> int:
             "execution_wall_time": wall,
         },
         schedule_extra={"executed": args.mode, "nominal_duration": schedule.duration},
+        replay=args.replay,
     )
     files = "schedule.json, trajectory.npz, report.json, gantt.png, errors.png, dynamics.png, "
     files += "report.html"
     if args.replay:
-        write_replay_html(args.out / "replay.html", true, ex.result)
         files += ", replay.html"
     status = "success" if ex.success else "FAILED"
     print(

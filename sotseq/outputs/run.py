@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from sotseq._io import atomic_path, write_json
+from sotseq._io import atomic_path, write_json, write_text
 from sotseq.constraints.dynamics import RobotDynamics, accelerations, dynamics_record, effort_limits
 from sotseq.constraints.evaluate import Constraint
 from sotseq.mission.model import Mission
@@ -211,12 +211,14 @@ def write_run(
     camera: Camera | None = None,
     dynamics: tuple[np.ndarray, np.ndarray] | None = None,
     lower_bound: float | None = None,
+    replay: bool = False,
 ) -> Path:
     """Write every file of a run into ``out`` and return it.
 
     ``camera`` is the (position, target) [m] of report.html's 3D replay; default: the
     scene framed automatically. ``dynamics``: q̈ and τ of the run (:func:`run_dynamics`),
     if already computed. ``lower_bound``: the bound on tEnd drawn on the Gantt chart.
+    ``replay``: also write ``replay.html``, the page that report.html embeds (built once).
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -247,7 +249,16 @@ def write_run(
     report.update(report_extra or {})
     write_json(out / "report.json", report)
     write_figures(out, mission, result, title or mission.name, dyn, lower_bound)
-    write_report(out, mission, result, constraints, report, title or mission.name, camera)
+    write_report(
+        out,
+        mission,
+        result,
+        constraints,
+        report,
+        title or mission.name,
+        camera,
+        replay_path=out / "replay.html" if replay else None,
+    )
     return out
 
 
@@ -293,8 +304,12 @@ def write_report(
     report: Mapping[str, Any],
     title: str,
     camera: Camera | None = None,
+    replay_path: Path | None = None,
 ) -> Path:
-    """``report.html``: charts, tables and the embedded 3D replay (:mod:`sotseq.outputs.report`)."""
+    """``report.html``: charts, tables and the embedded 3D replay (:mod:`sotseq.outputs.report`).
+
+    With ``replay_path``, the same replay page is also written there (``replay.html``).
+    """
     from sotseq.outputs.replay import replay_page
     from sotseq.outputs.report import write_report_html
 
@@ -307,6 +322,8 @@ def write_report(
         camera_position=camera[0] if camera else None,
         camera_target=camera[1] if camera else None,
     )
+    if replay_path is not None:
+        write_text(replay_path, replay)
     return write_report_html(out, mission, result, constraints, report, title=title, replay=replay)
 
 
