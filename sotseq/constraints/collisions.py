@@ -41,7 +41,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import coal
 import numpy as np
@@ -223,38 +223,209 @@ def _support_radius(
     )
 
 
+class PairVolumes(NamedTuple):
+    """The first (link) body of every pair, for the compiled bound.
+
+    Attributes:
+        joint: Sub-tree index of the joint that carries the link geometry.
+        body: Index of the pair's second body (an object, then the link bodies).
+        sphere_centre: Bounding sphere centre, in the joint frame, ``(P, 3)``.
+        sphere_radius: Its radius, ``(P,)`` (inf: no bound).
+        obb_centre: Oriented box centre, in the joint frame, ``(P, 3)``.
+        obb_axes: Its axes (columns), in the joint frame, ``(P, 3, 3)``.
+        obb_half: Its half sides, ``(P, 3)``.
+    """
+
+    joint: np.ndarray
+    body: np.ndarray
+    sphere_centre: np.ndarray
+    sphere_radius: np.ndarray
+    obb_centre: np.ndarray
+    obb_axes: np.ndarray
+    obb_half: np.ndarray
+
+
+class BodyPrimitives(NamedTuple):
+    """The second bodies of the pairs, as primitives centred at their frame.
+
+    An object's frame is its pose, a link body's its enclosing box. ``kind``: the code
+    (box, sphere, capsule, unknown); ``param``: its parameters; ``radius``: the radius of
+    a ball about the frame's origin that holds the body.
+    """
+
+    kind: np.ndarray
+    param: np.ndarray
+    radius: np.ndarray
+
+
+@njit(cache=True)
+def _place_volumes(
+    oR: np.ndarray,
+    op: np.ndarray,
+    pairs: PairVolumes,
+    i: int,
+    cw: np.ndarray,
+    bw: np.ndarray,
+    uw: np.ndarray,
+) -> None:
+    """World sphere centre ``cw``, OBB centre ``bw`` and OBB axes ``uw`` of pair i's link."""
+    j = pairs.joint[i]
+    sc = pairs.sphere_centre
+    oc = pairs.obb_centre
+    axes = pairs.obb_axes
+    for a in range(3):
+        cw[a] = op[j, a] + oR[j, a, 0] * sc[i, 0] + oR[j, a, 1] * sc[i, 1] + oR[j, a, 2] * sc[i, 2]
+        bw[a] = op[j, a] + oR[j, a, 0] * oc[i, 0] + oR[j, a, 1] * oc[i, 1] + oR[j, a, 2] * oc[i, 2]
+        for b in range(3):
+            uw[a, b] = (
+                oR[j, a, 0] * axes[i, 0, b]
+                + oR[j, a, 1] * axes[i, 1, b]
+                + oR[j, a, 2] * axes[i, 2, b]
+            )
+
+
+@njit(cache=True)
+def _motion(
+    cw: np.ndarray,
+    uw: np.ndarray,
+    prev_c: np.ndarray,
+    prev_u: np.ndarray,
+    radius: float,
+    pose: np.ndarray,
+    prev_pose: np.ndarray,
+    body_radius: float,
+) -> float:
+    """How far any point of the link and of the body moved in one step (NaN: inf).
+
+    ``|Δ centre| + r ‖ΔR‖_F`` for the link (its sphere) and for the body (its ball).
+    """
+    dc = 0.0
+    dr = 0.0
+    for a in range(3):
+        dc += (cw[a] - prev_c[a]) ** 2
+        for b in range(3):
+            dr += (uw[a, b] - prev_u[a, b]) ** 2
+    move = 0.0
+    if dc > 0.0 or dr > 0.0:
+        move = math.sqrt(dc) + radius * math.sqrt(dr)
+    dc = 0.0
+    dr = 0.0
+    for a in range(3):
+        dc += (pose[a, 3] - prev_pose[a, 3]) ** 2
+        for b in range(3):
+            dr += (pose[a, b] - prev_pose[a, b]) ** 2
+    if dc > 0.0 or dr > 0.0:
+        move += math.sqrt(dc) + body_radius * math.sqrt(dr)
+    if not move >= 0.0:  # NaN
+        move = math.inf
+    return move
+
+
+@njit(cache=True)
+def _sphere_distance(kind: int, p: np.ndarray, d: np.ndarray, closest: np.ndarray) -> float:
+    """Signed distance from point d (in a primitive's frame) to the primitive.
+
+    ``closest`` gets the primitive's point closest to d (for a box: d clamped to it).
+    """
+    if kind == 0:
+        outside = 0.0
+        inside = -math.inf
+        for a in range(3):
+            e = abs(d[a]) - p[a]
+            if e > 0.0:
+                outside += e * e
+            if e > inside:
+                inside = e
+            closest[a] = min(max(d[a], -p[a]), p[a])
+        return math.sqrt(outside) if outside > 0.0 else inside
+    if kind == 1:
+        closest[0] = 0.0
+        closest[1] = 0.0
+        closest[2] = 0.0
+        return math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]) - p[0]
+    closest[0] = 0.0
+    closest[1] = 0.0
+    closest[2] = min(max(d[2], -p[1]), p[1])
+    dz = d[2] - closest[2]
+    return math.sqrt(d[0] * d[0] + d[1] * d[1] + dz * dz) - p[0]
+
+
+@njit(cache=True)
+def _axis_gaps(
+    kind: int,
+    p: np.ndarray,
+    R: np.ndarray,
+    t: np.ndarray,
+    cw: np.ndarray,
+    bw: np.ndarray,
+    uw: np.ndarray,
+    half: np.ndarray,
+    closest: np.ndarray,
+    cand: np.ndarray,
+    best: float,
+) -> float:
+    """The largest of ``best`` and the separating-axis gaps of the OBB and the primitive.
+
+    |n·(c_obb − c_obj)| − r_obb(n) − r_obj(n) ≤ sd for any unit n: along the OBB's axes,
+    the object's, and from the primitive's point closest to the sphere centre towards
+    that centre (``closest``, in the primitive's frame).
+    """
+    na = 0
+    for a in range(3):
+        for b in range(3):
+            cand[na, b] = uw[b, a]
+        na += 1
+    for b in range(3):
+        closest_w = t[b] + R[b, 0] * closest[0] + R[b, 1] * closest[1] + R[b, 2] * closest[2]
+        cand[na, b] = cw[b] - closest_w
+    g = math.sqrt(cand[na, 0] ** 2 + cand[na, 1] ** 2 + cand[na, 2] ** 2)
+    if g > 1e-12:
+        for b in range(3):
+            cand[na, b] /= g
+        na += 1
+    if kind == 0:
+        for a in range(3):
+            for b in range(3):
+                cand[na, b] = R[b, a]
+            na += 1
+    for c in range(na):
+        nx = cand[c, 0]
+        ny = cand[c, 1]
+        nz = cand[c, 2]
+        ra = (
+            half[0] * abs(uw[0, 0] * nx + uw[1, 0] * ny + uw[2, 0] * nz)
+            + half[1] * abs(uw[0, 1] * nx + uw[1, 1] * ny + uw[2, 1] * nz)
+            + half[2] * abs(uw[0, 2] * nx + uw[1, 2] * ny + uw[2, 2] * nz)
+        )
+        centre = abs((bw[0] - t[0]) * nx + (bw[1] - t[1]) * ny + (bw[2] - t[2]) * nz)
+        gap = centre - ra - _support_radius(kind, p, R, nx, ny, nz)
+        if gap > best:
+            best = gap
+    return best
+
+
 @njit(cache=True)
 def _lower_bounds_kernel(
-    parents: np.ndarray,
-    placement_rotation: np.ndarray,
-    placement_translation: np.ndarray,
-    axis: np.ndarray,
-    is_prismatic: np.ndarray,
-    idx_q: np.ndarray,
+    tree: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray],
     q: np.ndarray,
     poses: np.ndarray,
-    pair_joint: np.ndarray,
-    pair_object: np.ndarray,
-    sphere_centre: np.ndarray,
-    sphere_radius: np.ndarray,
-    obb_centre: np.ndarray,
-    obb_axes: np.ndarray,
-    obb_half: np.ndarray,
-    object_kind: np.ndarray,
-    object_param: np.ndarray,
-    object_radius: np.ndarray,
+    pairs: PairVolumes,
+    bodies: BodyPrimitives,
     slack: float,
     out: np.ndarray,
     sweep: np.ndarray,
 ) -> None:
     """Lower bounds and swept lengths of every pair at every point.
 
-    ``out[n, i]`` ≤ signed distance of pair i at point n. ``sweep[n, i]`` is a path length:
-    over the steps up to point n, the sum of bounds on how far any point of the link
-    geometry moved plus how far any point of the object moved, so that the distance at n
-    and at m differs by at most ``|sweep[n, i] − sweep[m, i]|``. Sphere centres, OBB centres
-    and OBB axes are given in the frame of the pair's joint.
+    ``out[n, i]`` ≤ signed distance of pair i at point n: the best of the link sphere's
+    exact signed distance to the body's primitive and the separating-axis gaps of
+    :func:`_axis_gaps`. ``sweep[n, i]`` is a path length: over the steps up to point n,
+    the sum of bounds on how far any point of the link geometry moved plus how far any
+    point of the body moved (:func:`_motion`), so that the distance at n and at m differs
+    by at most ``|sweep[n, i] − sweep[m, i]|``. ``poses``: the bodies' frames
+    (:meth:`FastCollisionModel.body_poses`).
     """
+    parents, placement_rotation, placement_translation, axis, is_prismatic, idx_q = tree
     nj = parents.shape[0]
     oR = np.empty((nj, 3, 3))
     op = np.empty((nj, 3))
@@ -264,144 +435,79 @@ def _lower_bounds_kernel(
     d = np.empty(3)
     closest = np.empty(3)
     cand = np.empty((7, 3))  # separating axes
-    n_pts = q.shape[0]
-    n_pairs = pair_joint.shape[0]
+    n_pairs = pairs.joint.shape[0]
     prev_cw = np.zeros((n_pairs, 3))
     prev_uw = np.zeros((n_pairs, 3, 3))
-    for n in range(n_pts):
+    for n in range(q.shape[0]):
         forward_kinematics(
-            parents,
-            placement_rotation,
-            placement_translation,
-            axis,
-            is_prismatic,
-            idx_q,
-            q[n],
-            oR,
-            op,
-        )
+            parents, placement_rotation, placement_translation, axis, is_prismatic, idx_q,
+            q[n], oR, op,
+        )  # fmt: skip
         for i in range(n_pairs):
-            k = pair_object[i]
-            kind = object_kind[k]
-            j = pair_joint[i]
-            for a in range(3):
-                cw[a] = (
-                    op[j, a]
-                    + oR[j, a, 0] * sphere_centre[i, 0]
-                    + oR[j, a, 1] * sphere_centre[i, 1]
-                    + oR[j, a, 2] * sphere_centre[i, 2]
-                )
-                bw[a] = (
-                    op[j, a]
-                    + oR[j, a, 0] * obb_centre[i, 0]
-                    + oR[j, a, 1] * obb_centre[i, 1]
-                    + oR[j, a, 2] * obb_centre[i, 2]
-                )
-                for b in range(3):
-                    uw[a, b] = (
-                        oR[j, a, 0] * obb_axes[i, 0, b]
-                        + oR[j, a, 1] * obb_axes[i, 1, b]
-                        + oR[j, a, 2] * obb_axes[i, 2, b]
-                    )
-            # -- swept length: |Δ centre| + r ‖ΔR‖_F for the link and for the object
+            k = pairs.body[i]
+            kind = bodies.kind[k]
+            _place_volumes(oR, op, pairs, i, cw, bw, uw)
             if n == 0:
                 sweep[n, i] = 0.0
             else:
-                dc = 0.0
-                dr = 0.0
-                for a in range(3):
-                    dc += (cw[a] - prev_cw[i, a]) ** 2
-                    for b in range(3):
-                        dr += (uw[a, b] - prev_uw[i, a, b]) ** 2
-                move = 0.0
-                if dc > 0.0 or dr > 0.0:
-                    move = math.sqrt(dc) + sphere_radius[i] * math.sqrt(dr)
-                dc = 0.0
-                dr = 0.0
-                for a in range(3):
-                    dc += (poses[n, k, a, 3] - poses[n - 1, k, a, 3]) ** 2
-                    for b in range(3):
-                        dr += (poses[n, k, a, b] - poses[n - 1, k, a, b]) ** 2
-                if dc > 0.0 or dr > 0.0:
-                    move += math.sqrt(dc) + object_radius[k] * math.sqrt(dr)
-                if not move >= 0.0:  # NaN
-                    move = math.inf
-                sweep[n, i] = sweep[n - 1, i] + move
-            for a in range(3):
-                prev_cw[i, a] = cw[a]
-                for b in range(3):
-                    prev_uw[i, a, b] = uw[a, b]
-            if kind < 0 or not math.isfinite(sphere_radius[i]):
+                sweep[n, i] = sweep[n - 1, i] + _motion(
+                    cw, uw, prev_cw[i], prev_uw[i], pairs.sphere_radius[i],
+                    poses[n, k], poses[n - 1, k], bodies.radius[k],
+                )  # fmt: skip
+            prev_cw[i] = cw
+            prev_uw[i] = uw
+            if kind < 0 or not math.isfinite(pairs.sphere_radius[i]):
                 out[n, i] = -math.inf
                 continue
             R = poses[n, k, :3, :3]
             t = poses[n, k, :3, 3]
-            p = object_param[k]
-            # -- sphere centre in the object frame, closest point of the primitive, sd
+            p = bodies.param[k]
+            # the sphere centre in the body's frame
             for a in range(3):
                 d[a] = (
                     R[0, a] * (cw[0] - t[0]) + R[1, a] * (cw[1] - t[1]) + R[2, a] * (cw[2] - t[2])
                 )
-            if kind == 0:
-                outside = 0.0
-                inside = -math.inf
-                for a in range(3):
-                    e = abs(d[a]) - p[a]
-                    if e > 0.0:
-                        outside += e * e
-                    if e > inside:
-                        inside = e
-                    closest[a] = min(max(d[a], -p[a]), p[a])
-                sd = math.sqrt(outside) if outside > 0.0 else inside
-            elif kind == 1:
-                closest[0] = 0.0
-                closest[1] = 0.0
-                closest[2] = 0.0
-                sd = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]) - p[0]
-            else:
-                closest[0] = 0.0
-                closest[1] = 0.0
-                closest[2] = min(max(d[2], -p[1]), p[1])
-                dz = d[2] - closest[2]
-                sd = math.sqrt(d[0] * d[0] + d[1] * d[1] + dz * dz) - p[0]
-            best = sd - sphere_radius[i]
-            # -- separating-axis gaps |n·(c_obb − c_obj)| − r_obb(n) − r_obj(n) ≤ sd for any
-            # unit n: along the OBB's axes, the object's, and from the primitive's point
-            # closest to the sphere centre towards that centre
-            na = 0
-            for a in range(3):
-                for b in range(3):
-                    cand[na, b] = uw[b, a]
-                na += 1
-            for b in range(3):
-                closest_w = (
-                    t[b] + R[b, 0] * closest[0] + R[b, 1] * closest[1] + R[b, 2] * closest[2]
-                )
-                cand[na, b] = cw[b] - closest_w
-            g = math.sqrt(cand[na, 0] ** 2 + cand[na, 1] ** 2 + cand[na, 2] ** 2)
-            if g > 1e-12:
-                for b in range(3):
-                    cand[na, b] /= g
-                na += 1
-            if kind == 0:
-                for a in range(3):
-                    for b in range(3):
-                        cand[na, b] = R[b, a]
-                    na += 1
-            for c in range(na):
-                nx = cand[c, 0]
-                ny = cand[c, 1]
-                nz = cand[c, 2]
-                ra = (
-                    obb_half[i, 0] * abs(uw[0, 0] * nx + uw[1, 0] * ny + uw[2, 0] * nz)
-                    + obb_half[i, 1] * abs(uw[0, 1] * nx + uw[1, 1] * ny + uw[2, 1] * nz)
-                    + obb_half[i, 2] * abs(uw[0, 2] * nx + uw[1, 2] * ny + uw[2, 2] * nz)
-                )
-                centre = abs((bw[0] - t[0]) * nx + (bw[1] - t[1]) * ny + (bw[2] - t[2]) * nz)
-                gap = centre - ra - _support_radius(kind, p, R, nx, ny, nz)
-                if gap > best:
-                    best = gap
+            best = _sphere_distance(kind, p, d, closest) - pairs.sphere_radius[i]
+            best = _axis_gaps(kind, p, R, t, cw, bw, uw, pairs.obb_half[i], closest, cand, best)
             out[n, i] = best - slack
+
+
+@njit(cache=True)
+def _body_poses_kernel(
+    parents: np.ndarray,
+    placement_rotation: np.ndarray,
+    placement_translation: np.ndarray,
+    axis: np.ndarray,
+    is_prismatic: np.ndarray,
+    idx_q: np.ndarray,
+    q: np.ndarray,
+    body_joint: np.ndarray,
+    body_frame: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """World frames of the link bodies, after the objects in ``out[:, :n_objects]``.
+
+    Body m is placed at ``body_frame[m]`` in the frame of sub-tree joint ``body_joint[m]``.
+    """
+    nj = parents.shape[0]
+    oR = np.empty((nj, 3, 3))
+    op = np.empty((nj, 3))
+    first = out.shape[1] - body_joint.shape[0]
+    for n in range(q.shape[0]):
+        forward_kinematics(
+            parents, placement_rotation, placement_translation, axis, is_prismatic, idx_q,
+            q[n], oR, op,
+        )  # fmt: skip
+        for m in range(body_joint.shape[0]):
+            j = body_joint[m]
+            F = body_frame[m]
+            k = first + m
+            for a in range(3):
+                for b in range(4):
+                    x = oR[j, a, 0] * F[0, b] + oR[j, a, 1] * F[1, b] + oR[j, a, 2] * F[2, b]
+                    out[n, k, a, b] = x + op[j, a] if b == 3 else x
+                out[n, k, 3, a] = 0.0
+            out[n, k, 3, 3] = 1.0
 
 
 @njit(cache=True)
@@ -845,17 +951,36 @@ class FastCollisionModel:
         self.slack = float(slack)
         self.labels = [label for label, _, _ in self.reference.specs]
         self.n_objects = len(mission.objects)
+        self._pairs()
+        self._primitives()
+        # the compiled kinematics only need the joints that carry a pair's bodies, and
+        # their ancestors: a sub-tree, in Pinocchio's (topological) order
+        body_joints = [int(j) for j, _ in self.reference.link_bodies]
+        remap = self._subtree([*self._joint.tolist(), *body_joints])
+        self._sub_joint = np.array([remap[int(j)] for j in self._joint], dtype=np.int64)
+        self._body_joint = np.array([remap[j] for j in body_joints], dtype=np.int64)
+        self._geo = (
+            self._sub_joint,
+            self._object,
+            self._hull_pts,
+            self._hull_start,
+            self._hull_count,
+            self._object_kind,
+            self._object_param,
+        )
+        self._chain = self._chains(body_joints)
+        self.stats = CollisionStats()
+        self.exact_calls = 0
+        self._fk_q: np.ndarray | None = None
+
+    def _pairs(self) -> None:
+        """Flatten the reference's pairs; enclosing volumes of their first (link) body."""
         joints: list[int] = []
         objects: list[int] = []
         margins: list[float] = []
-        placements: list[pin.SE3] = []
-        shapes: list[coal.CollisionGeometry] = []
-        sc: list[np.ndarray] = []
-        sr: list[float] = []
-        oc: list[np.ndarray] = []
-        oa: list[np.ndarray] = []
-        oh: list[np.ndarray] = []
-        hulls: list[np.ndarray] = []
+        self._placement: list[pin.SE3] = []
+        self._shape: list[coal.CollisionGeometry] = []
+        sc, sr, oc, oa, oh, hulls = [], [], [], [], [], []
         self.spec_pairs: list[np.ndarray] = []
         volumes: dict[int, tuple[np.ndarray, float, np.ndarray, np.ndarray, np.ndarray]] = {}
         for _, pairs, margin in self.reference.specs:
@@ -865,8 +990,8 @@ class FastCollisionModel:
                 joints.append(int(joint))
                 objects.append(int(k))
                 margins.append(float(margin))
-                placements.append(placement)
-                shapes.append(shape)
+                self._placement.append(placement)
+                self._shape.append(shape)
                 if id(shape) not in volumes:
                     volumes[id(shape)] = _enclosing_volumes(shape)
                 c, r, bc, axes, half = volumes[id(shape)]
@@ -882,15 +1007,28 @@ class FastCollisionModel:
         self._joint = np.array(joints, dtype=np.int64)
         self._object = np.array(objects, dtype=np.int64)
         self._margin = np.array(margins, dtype=float)
-        self._placement = placements
-        self._shape = shapes
         self._sphere_centre = np.array(sc, dtype=float).reshape(-1, 3)
         self._sphere_radius = np.array(sr, dtype=float)
         self._obb_centre = np.array(oc, dtype=float).reshape(-1, 3)
         self._obb_axes = np.ascontiguousarray(np.array(oa, dtype=float).reshape(-1, 3, 3))
         self._obb_half = np.array(oh, dtype=float).reshape(-1, 3)
+        counts = np.array([h.shape[0] for h in hulls], dtype=np.int64)
+        self._hull_count = counts
+        self._hull_start = np.concatenate(([0], np.cumsum(counts)[:-1])).astype(np.int64)
+        self._hull_pts = np.ascontiguousarray(
+            np.concatenate(hulls) if hulls else np.zeros((0, 3)), dtype=float
+        ).reshape(-1, 3)
+
+    def _primitives(self) -> None:
+        """The second bodies as the compiled bound sees them: a primitive and its frame.
+
+        An object is its own primitive at its pose. A robot link body (self-collision) is
+        the oriented box that encloses its hull, placed at ``_body_frame`` in its joint's
+        frame (the box centre and axes): it moves with q as a held object moves with the
+        hand, so the bounds, swept lengths and hull-vertex gaps treat it like an object.
+        """
         kinds, params, radii = [], [], []
-        for shape in self.reference.object_shapes:
+        for shape in self.reference.object_shapes[: self.n_objects]:
             kind, param = _object_primitive(shape)
             kinds.append(kind)
             params.append(param)
@@ -902,26 +1040,27 @@ class FastCollisionModel:
                 radii.append(float(param[0] + param[1]))
             else:
                 radii.append(math.inf)
+        frames = []
+        for (_, placement), shape in zip(
+            self.reference.link_bodies, self.reference.object_shapes[self.n_objects :], strict=True
+        ):
+            _, _, centre, axes, half = _enclosing_volumes(shape)
+            finite = bool(np.all(np.isfinite(half)))
+            kinds.append(_BOX if finite else _UNKNOWN)
+            params.append(half if finite else np.zeros(3))
+            radii.append(float(np.linalg.norm(half)) if finite else math.inf)
+            axes = axes * np.sign(np.linalg.det(axes))  # a rotation, not a reflection
+            frame = np.eye(4)
+            frame[:3, :3] = np.asarray(placement.rotation) @ axes
+            frame[:3, 3] = np.asarray(placement.rotation) @ centre + placement.translation
+            frames.append(frame)
         self._object_kind = np.array(kinds, dtype=np.int64)
         self._object_param = np.array(params, dtype=float).reshape(-1, 3)
         self._object_radius = np.array(radii, dtype=float)
-        counts = np.array([h.shape[0] for h in hulls], dtype=np.int64)
-        self._hull_count = counts
-        self._hull_start = np.concatenate(([0], np.cumsum(counts)[:-1])).astype(np.int64)
-        self._hull_pts = np.ascontiguousarray(
-            np.concatenate(hulls) if hulls else np.zeros((0, 3)), dtype=float
-        ).reshape(-1, 3)
-        self._geo = (
-            self._joint,
-            self._object,
-            self._hull_pts,
-            self._hull_start,
-            self._hull_count,
-            self._object_kind,
-            self._object_param,
-        )
-        # the compiled kinematics only need the joints that carry a pair's link, and their
-        # ancestors: a sub-tree, in Pinocchio's (topological) order
+        self._body_frame = np.array(frames, dtype=float).reshape(-1, 4, 4)
+
+    def _subtree(self, joints: list[int]) -> dict[int, int]:
+        """Set ``_tree`` to the joints and their ancestors; returns joint -> sub-tree index."""
         t = self.tree
         needed = {0}
         for j in joints:
@@ -938,22 +1077,29 @@ class FastCollisionModel:
             np.ascontiguousarray(t.is_prismatic[sub]),
             np.ascontiguousarray(t.idx_q[sub]),
         )
-        self._sub_joint = np.array([remap[j] for j in joints], dtype=np.int64)
-        self._geo = (self._sub_joint, *self._geo[1:])
-        chains = []
-        for j in joints:
-            chain = []
+        return remap
+
+    def _chains(self, body_joints: list[int]) -> np.ndarray:
+        """Per pair, the q indices that place its bodies (padded with −1)."""
+
+        def chain(j: int) -> list[int]:
+            out = []
             while j > 0:
-                chain.append(int(self.tree.idx_q[j]))
+                out.append(int(self.tree.idx_q[j]))
                 j = int(self.tree.parents[j])
-            chains.append(chain)
+            return out
+
+        chains = []
+        for j, k in zip(self._joint.tolist(), self._object.tolist(), strict=True):
+            own = chain(j)
+            if k >= self.n_objects:  # a link body: its chain too
+                own += [v for v in chain(body_joints[k - self.n_objects]) if v not in own]
+            chains.append(own)
         width = max((len(c) for c in chains), default=0)
-        self._chain = np.full((self.n_pairs, max(width, 1)), -1, dtype=np.int64)
-        for i, chain in enumerate(chains):
-            self._chain[i, : len(chain)] = chain
-        self.stats = CollisionStats()
-        self.exact_calls = 0
-        self._fk_q: np.ndarray | None = None
+        out = np.full((self.n_pairs, max(width, 1)), -1, dtype=np.int64)
+        for i, c in enumerate(chains):
+            out[i, : len(c)] = c
+        return out
 
     # -- bounds ---------------------------------------------------------------------------
     def bounds(self, q: np.ndarray, object_poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -968,6 +1114,10 @@ class FastCollisionModel:
             where no bound is known); the distance of a pair changes by at most
             ``|sweep[n] − sweep[m]|`` between points n and m (up to coal's own error).
         """
+        qa, poses = self._checked(q, object_poses)
+        return self._bounds(qa, self.body_poses(qa, poses))
+
+    def _checked(self, q: np.ndarray, object_poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         qa = np.ascontiguousarray(q, dtype=np.float64)
         poses = np.ascontiguousarray(object_poses, dtype=np.float64)
         if qa.ndim != 2 or qa.shape[1] != self.tree.nq:
@@ -977,14 +1127,30 @@ class FastCollisionModel:
                 f"object_poses has shape {poses.shape}, expected "
                 f"({qa.shape[0]}, {self.n_objects}, 4, 4)"
             )
+        return qa, poses
+
+    def body_poses(self, q: np.ndarray, object_poses: np.ndarray) -> np.ndarray:
+        """The second bodies' bound frames at every point, ``(N, n_bodies, 4, 4)``.
+
+        The objects' poses, then (self-collision) each link body's enclosing box, placed
+        by the compiled forward kinematics. With no link body: ``object_poses`` itself.
+        """
+        if self._body_joint.size == 0:
+            return object_poses
+        n_pts = q.shape[0]
+        out = np.empty((n_pts, self.n_objects + self._body_joint.size, 4, 4))
+        out[:, : self.n_objects] = object_poses
+        if n_pts:
+            _body_poses_kernel(*self._tree, q, self._body_joint, self._body_frame, out)
+        return out
+
+    def _bounds(self, qa: np.ndarray, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`bounds` with the bodies' poses of :meth:`body_poses`."""
         lb = np.empty((qa.shape[0], self.n_pairs))
         sweep = np.empty((qa.shape[0], self.n_pairs))
         if self.n_pairs == 0 or qa.shape[0] == 0:
             return lb, sweep
-        _lower_bounds_kernel(
-            *self._tree,
-            qa,
-            poses,
+        pairs = PairVolumes(
             self._sub_joint,
             self._object,
             self._sphere_centre,
@@ -992,13 +1158,9 @@ class FastCollisionModel:
             self._obb_centre,
             self._obb_axes,
             self._obb_half,
-            self._object_kind,
-            self._object_param,
-            self._object_radius,
-            self.slack,
-            lb,
-            sweep,
         )
+        bodies = BodyPrimitives(self._object_kind, self._object_param, self._object_radius)
+        _lower_bounds_kernel(self._tree, qa, poses, pairs, bodies, self.slack, lb, sweep)
         return lb, sweep
 
     def lower_bounds(self, q: np.ndarray, object_poses: np.ndarray) -> np.ndarray:
@@ -1013,6 +1175,9 @@ class FastCollisionModel:
         """
         qa = np.ascontiguousarray(q, dtype=np.float64)
         poses = np.ascontiguousarray(object_poses, dtype=np.float64)
+        return self._repeats(qa, self.body_poses(qa, poses))
+
+    def _repeats(self, qa: np.ndarray, poses: np.ndarray) -> np.ndarray:
         out = np.zeros((qa.shape[0], self.n_pairs), dtype=np.bool_)
         if self.n_pairs and qa.shape[0]:
             _repeats_kernel(qa, poses, self._chain, self._object, out)
@@ -1041,9 +1206,8 @@ class FastCollisionModel:
         oMg = self.data.oMi[int(self._joint[pair])] * self._placement[pair]
         T1 = coal.Transform3s(oMg.rotation, oMg.translation)
         k = int(self._object[pair])
-        pose = object_poses[k]
-        T2 = coal.Transform3s(pose[:3, :3], pose[:3, 3])
         ref = self.reference
+        T2 = ref.body_transform(self.data, object_poses, k)
         ref.result.clear()
         self.exact_calls += 1
         return float(
@@ -1165,13 +1329,15 @@ class FastCollisionModel:
     def distance_gradient(
         self, q: np.ndarray, object_poses: np.ndarray, pair: int
     ) -> tuple[np.ndarray, int, np.ndarray]:
-        """∂(margin − d)/∂q of a pair through its link, and the object's witness.
+        """∂(margin − d)/∂q of a pair through its robot bodies, and an object's witness.
 
-        From coal's witness points p₁ (link) and p₂ (object) and its normal n (from the
-        link to the object): moving p₁ by δp changes d by −nᵀ δp, so the link's part of
-        the gradient is nᵀ J(p₁), with J(p₁) the Jacobian of the link point p₁
-        (Pinocchio). Moving p₂ by δp changes d by nᵀ δp: returned as (object index,
-        [n, p₂]) for a caller whose objects move.
+        From coal's witness points p₁ (link) and p₂ (second body) and its normal n (from
+        the link to the body): moving p₁ by δp changes d by −nᵀ δp, moving p₂ by δp
+        changes it by nᵀ δp. The link's part of the gradient is nᵀ J_a(p₁), with J_a(p₁)
+        the Jacobian of the link point p₁ (Pinocchio). A robot link body
+        (self-collision) adds −nᵀ J_b(p₂): the gradient is nᵀ (J_a(p₁) − J_b(p₂)), and
+        the object index returned is −1. For an object, its part is returned as (object
+        index, [n, p₂]) for a caller whose objects move.
         """
         model, data = self.model, self.data
         pin.computeJointJacobians(model, data, q)
@@ -1180,9 +1346,8 @@ class FastCollisionModel:
         oMg = data.oMi[joint] * self._placement[pair]
         T1 = coal.Transform3s(oMg.rotation, oMg.translation)
         k = int(self._object[pair])
-        pose = object_poses[k]
-        T2 = coal.Transform3s(pose[:3, :3], pose[:3, 3])
         ref = self.reference
+        T2 = ref.body_transform(data, object_poses, k)
         res = coal.DistanceResult()
         coal.distance(self._shape[pair], T1, ref.object_shapes[k], T2, ref.request, res)
         p1 = np.asarray(res.getNearestPoint1(), dtype=float)
@@ -1190,10 +1355,19 @@ class FastCollisionModel:
         gap = p2 - p1
         dist = float(np.linalg.norm(gap))
         normal = gap / dist if res.min_distance > 0 and dist > 0 else np.asarray(res.normal)
-        J = pin.getJointJacobian(model, data, joint, pin.LOCAL_WORLD_ALIGNED)
-        r = p1 - data.oMi[joint].translation
-        Jp = J[:3] - pin.skew(r) @ J[3:]
-        return np.asarray(normal @ Jp, dtype=float), k, np.concatenate([normal, p2])
+        grad = normal @ _point_jacobian(model, data, joint, p1)
+        if k >= self.n_objects:
+            body_joint = ref.link_bodies[k - self.n_objects][0]
+            grad = grad - normal @ _point_jacobian(model, data, body_joint, p2)
+            return np.asarray(grad, dtype=float), -1, np.concatenate([normal, p2])
+        return np.asarray(grad, dtype=float), k, np.concatenate([normal, p2])
+
+
+def _point_jacobian(model: pin.Model, data: pin.Data, joint: int, point: np.ndarray) -> np.ndarray:
+    """∂p/∂q of a world point p fixed to a joint (after ``computeJointJacobians``)."""
+    J = pin.getJointJacobian(model, data, joint, pin.LOCAL_WORLD_ALIGNED)
+    r = point - data.oMi[joint].translation
+    return J[:3] - pin.skew(r) @ J[3:]
 
 
 class _Spec:
@@ -1260,8 +1434,10 @@ class _Work:
     def __init__(self, model: FastCollisionModel, result: SimulationResult) -> None:
         self.model = model
         self.result = result
-        lb, sweep = model.bounds(result.q, result.object_poses)
-        same = model.repeats(result.q, result.object_poses)
+        q = np.ascontiguousarray(result.q, dtype=np.float64)
+        bodies = model.body_poses(q, np.ascontiguousarray(result.object_poses, dtype=np.float64))
+        lb, sweep = model._bounds(q, bodies)
+        same = model._repeats(q, bodies)
         self.specs = [
             _Spec(ids, model._margin[ids], lb[:, ids], sweep[:, ids], same[:, ids])
             for ids in model.spec_pairs
@@ -1280,8 +1456,8 @@ class _Work:
         self._scratch = (
             model._tree,
             model._geo,
-            np.ascontiguousarray(result.q, dtype=np.float64),
-            np.ascontiguousarray(result.object_poses, dtype=np.float64),
+            q,
+            bodies,
             np.empty((nj, 3, 3)),
             np.empty((nj, 3)),
             np.full(1, -1, dtype=np.int64),  # the point whose kinematics are in oR, op
@@ -1298,11 +1474,10 @@ class _Work:
         oMg = model.data.oMi[int(model._joint[pair])] * model._placement[pair]
         T1 = coal.Transform3s(oMg.rotation, oMg.translation)
         k = int(model._object[pair])
+        ref = model.reference
         T2 = self._static.get(k)
         if T2 is None:
-            pose = self.result.object_poses[n, k]
-            T2 = coal.Transform3s(pose[:3, :3], pose[:3, 3])
-        ref = model.reference
+            T2 = ref.body_transform(model.data, self.result.object_poses[n], k)
         ref.result.clear()
         self.exact_calls += 1
         return float(

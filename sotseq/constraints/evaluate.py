@@ -22,7 +22,7 @@ import coal
 import numpy as np
 import pinocchio as pin
 
-from sotseq.mission.model import Mission
+from sotseq.mission.model import CollisionSpec, Mission
 from sotseq.simulation.result import SimulationResult
 
 #: A constraint holds when its value is at most this (the solver's feasibility tolerance).
@@ -75,7 +75,14 @@ class Constraint:
 
 
 class CollisionModel:
-    """Coal distance queries between robot links (convex hulls) and mission objects."""
+    """Coal distance queries between robot links (convex hulls) and mission objects.
+
+    A pair is ``(joint, placement, hull, k)``: a link geometry (its joint and placement
+    in it) and the second body ``k``. Bodies ``k < n_objects`` are the mission's objects,
+    placed by ``result.object_poses``; the others are robot link geometries of
+    self-collision constraints (``link_bodies[k − n_objects]``: joint and placement),
+    placed by the forward kinematics like the first body.
+    """
 
     def __init__(self, mission: Mission) -> None:
         robot = mission.robot
@@ -90,8 +97,13 @@ class CollisionModel:
         from sotseq.scene.model import coal_shape
 
         self.object_shapes = [coal_shape(o) for o in mission.objects]
+        self.n_objects = len(mission.objects)
+        self.link_bodies: list[tuple[int, pin.SE3]] = []
         hulls: dict[int, coal.CollisionGeometry] = {}
         for spec in mission.constraints.collisions:
+            if spec.is_self:
+                self._add_self(spec, geom, hulls)
+                continue
             pairs = []
             for link in spec.links:
                 for gid in robot.link_geometries(link):
@@ -119,8 +131,7 @@ class CollisionModel:
                 for joint, placement, shape, k in pairs:
                     oMg = self.data.oMi[joint] * placement
                     T1 = coal.Transform3s(oMg.rotation, oMg.translation)
-                    pose = result.object_poses[n, k]
-                    T2 = coal.Transform3s(pose[:3, :3], pose[:3, 3])
+                    T2 = self.body_transform(self.data, result.object_poses[n], k)
                     self.result.clear()
                     d = coal.distance(
                         shape, T1, self.object_shapes[k], T2, self.request, self.result
@@ -128,6 +139,46 @@ class CollisionModel:
                     worst = max(worst, margin - d)
                 out[label][n] = worst
         return out
+
+
+    def _add_self(
+        self, spec: CollisionSpec, geom: Any, hulls: dict[int, coal.CollisionGeometry]
+    ) -> None:
+        """The pairs of a self-collision constraint: links against ``link_bodies``."""
+        from sotseq.robot.collision_pairs import self_collision_pairs
+
+        objects = geom.geometryObjects
+        bodies: dict[int, int] = {}  # geometry -> body index
+        pairs = []
+        for ga, gb in self_collision_pairs(self.mission.robot, spec.links, spec.other_links):
+            for gid in (ga, gb):
+                if gid not in hulls:
+                    hulls[gid] = _convex(objects[gid].geometry)
+            if gb not in bodies:
+                bodies[gb] = self.n_objects + len(self.link_bodies)
+                self.link_bodies.append((int(objects[gb].parentJoint), objects[gb].placement))
+                self.object_shapes.append(hulls[gb])
+            a = objects[ga]
+            pairs.append((a.parentJoint, a.placement, hulls[ga], bodies[gb]))
+        label = f"collision:{_names(spec.other_links)}|{_names(spec.links)}"
+        if any(label == other for other, _, _ in self.specs):
+            label += f"#{len(self.specs)}"
+        self.specs.append((label, pairs, spec.margin))
+
+    def body_transform(self, data: pin.Data, object_poses: np.ndarray, k: int) -> coal.Transform3s:
+        """Placement of the second body k of a pair at one point.
+
+        Args:
+            data: Pinocchio data holding the point's forward kinematics (link bodies).
+            object_poses: The point's object poses, ``(n_objects, 4, 4)``.
+            k: Body index (an object, or a link body from ``n_objects`` on).
+        """
+        if k < self.n_objects:
+            pose = object_poses[k]
+            return coal.Transform3s(pose[:3, :3], pose[:3, 3])
+        joint, placement = self.link_bodies[k - self.n_objects]
+        oMg = data.oMi[joint] * placement
+        return coal.Transform3s(oMg.rotation, oMg.translation)
 
 
 def _names(names: tuple[str, ...]) -> str:

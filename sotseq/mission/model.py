@@ -162,11 +162,27 @@ class Relation:
 
 @dataclass(frozen=True)
 class CollisionSpec:
-    """Robot links that must keep ``margin`` away from some objects, eq. (11c)."""
+    """Robot links that must keep ``margin`` away from some objects or links, eq. (11c).
+
+    Attributes:
+        links: Robot links (those with collision geometry).
+        objects: Mission objects they are checked against (environment collision).
+        margin: Smallest distance allowed [m].
+        other_links: Robot links they are checked against instead (self-collision,
+            ``robot_other``); the pairs are those of
+            :func:`sotseq.robot.collision_pairs.self_collision_pairs` (SRDF-disabled and
+            adjacent pairs left out).
+    """
 
     links: tuple[str, ...]
     objects: tuple[str, ...]
     margin: float
+    other_links: tuple[str, ...] = ()
+
+    @property
+    def is_self(self) -> bool:
+        """Whether this is a self-collision constraint (robot links on both sides)."""
+        return bool(self.other_links)
 
 
 @dataclass(frozen=True)
@@ -1098,38 +1114,62 @@ def _parse_constraints(
         p.add("constraints.collisions", "must be a list of {robot: [links], object, margin}")
         raw_collisions = []
     for k, col in enumerate(raw_collisions):
-        where = f"constraints.collisions[{k}]"
-        if not isinstance(col, Mapping):
-            p.add(where, "must be {robot: [links], object: name, margin}")
-            continue
-        p.keys(where, col, {"robot", "object", "margin"}, {"robot", "object"})
-        links = col.get("robot")
-        links = [links] if isinstance(links, str) else links
-        objs = col.get("object")
-        objs = [objs] if isinstance(objs, str) else objs
-        if not isinstance(links, list) or not isinstance(objs, list):
-            p.add(where, "robot and object must be names or lists of names")
-            continue
-        for o in objs:
-            if str(o) not in object_names:
-                p.add(f"{where}.object", str(NotFoundError("object", str(o), object_names)))
-        if robot is not None:
-            for link in links:
-                try:
-                    robot.link_geometries(str(link))
-                except NotFoundError as exc:
-                    p.add(f"{where}.robot", f"link without collision geometry: {exc}")
-                except SotseqError as exc:
-                    p.add(f"{where}.robot", str(exc))
-        margin = _number(p, f"{where}.margin", col.get("margin", 0.0), nonnegative=True)
-        collisions.append(
-            CollisionSpec(tuple(map(str, links)), tuple(map(str, objs)), margin or 0.0)
-        )
+        spec = _collision(p, f"constraints.collisions[{k}]", col, object_names, robot)
+        if spec is not None:
+            collisions.append(spec)
     accel = _joint_bounds(
         p, "constraints.acceleration_limits", raw.get("acceleration_limits"), robot
     )
     torque = _joint_bounds(p, "constraints.torque_limits", raw.get("torque_limits"), robot, True)
     return ConstraintSpec(bool(jl), scale, tuple(collisions), gap or 0.01, accel, torque)
+
+
+def _collision(
+    p: _Problems, where: str, col: Any, object_names: Sequence[str], robot: RobotModel | None
+) -> CollisionSpec | None:
+    """One entry of ``constraints.collisions``: links against objects or other links."""
+    usage = "must be {robot: [links], object: name or [names] | robot_other: [links], margin}"
+    if not isinstance(col, Mapping):
+        p.add(where, usage)
+        return None
+    p.keys(where, col, {"robot", "object", "robot_other", "margin"}, {"robot"})
+    if ("object" in col) == ("robot_other" in col):
+        p.add(where, "give exactly one of 'object' (environment) or 'robot_other' (self-collision)")
+        return None
+    groups = {}
+    for key in ("robot", "object", "robot_other"):
+        value = col.get(key, [])
+        value = [value] if isinstance(value, str) else value
+        if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
+            p.add(f"{where}.{key}", f"must be a name or a list of names, got {_shown(value)}")
+            return None
+        groups[key] = tuple(value)
+    for o in groups["object"]:
+        if o not in object_names:
+            p.add(f"{where}.object", str(NotFoundError("object", o, object_names)))
+    margin = _number(p, f"{where}.margin", col.get("margin", 0.0), nonnegative=True)
+    spec = CollisionSpec(groups["robot"], groups["object"], margin or 0.0, groups["robot_other"])
+    if robot is None:
+        return spec
+    valid = True
+    for key in ("robot", "robot_other"):
+        for link in groups[key]:
+            try:
+                robot.link_geometries(link)
+            except NotFoundError as exc:
+                p.add(f"{where}.{key}", f"link without collision geometry: {exc}")
+                valid = False
+            except SotseqError as exc:
+                p.add(f"{where}.{key}", str(exc))
+                valid = False
+    if valid and spec.is_self:
+        from sotseq.robot.collision_pairs import self_collision_pairs
+
+        try:
+            self_collision_pairs(robot, spec.links, spec.other_links)
+        except SotseqError as exc:
+            p.add(f"{where}.robot_other", str(exc))
+    return spec
 
 
 def _joint_bounds(

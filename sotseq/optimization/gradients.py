@@ -900,7 +900,7 @@ def _collision_requests(
                 if (i, pair) not in parts:
                     grad, k, witness = model.distance_gradient(sub.q[i], sub.object_poses[i], pair)
                     parts[i, pair] = [((REQUEST_VECTOR, 0, grad), 1.0)]
-                    if roots[k] in moving:  # the object's witness moves with it
+                    if k >= 0 and roots[k] in moving:  # the object's witness moves with it
                         geo = np.concatenate([[k], witness])
                         parts[i, pair].append(((REQUEST_OBJECT, 0, geo), -1.0))
                 left = 0.5 * (sub.t[i] - sub.t[i - 1]) if i > 0 else 0.0

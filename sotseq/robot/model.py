@@ -98,6 +98,7 @@ class RobotModel:
         q_reference: Reference configuration of the free joints (SRDF posture or neutral).
         name: Robot name (example-robot-data name or URDF stem).
         base_placement: Placement of the robot's root link in the world.
+        srdf_path: The robot's SRDF (its disabled collision pairs), if it has one.
     """
 
     model: pin.Model
@@ -107,6 +108,7 @@ class RobotModel:
     q_reference: np.ndarray
     name: str
     base_placement: pin.SE3 = field(default_factory=pin.SE3.Identity)
+    srdf_path: Path | None = None
 
     # -- sizes and names ---------------------------------------------------------------
     @property
@@ -252,6 +254,7 @@ def load_robot(
     *,
     package_dirs: Sequence[str] | None = None,
     base_placement: pin.SE3 | None = None,
+    srdf: str | os.PathLike[str] | None = None,
 ) -> RobotModel:
     """Load a robot by example-robot-data name or URDF path, with some joints locked.
 
@@ -263,6 +266,8 @@ def load_robot(
         package_dirs: Extra folders that resolve ``package://`` URIs.
         base_placement: Placement of the root link in the world. Defaults to the robot's
             standing height for humanoids (Talos: its half-sitting base height).
+        srdf: An SRDF path whose disabled collision pairs self-collision constraints
+            respect; a named robot's own SRDF by default.
 
     Raises:
         RobotNotFound: Unknown name.
@@ -276,13 +281,15 @@ def load_robot(
     except (ValueError, RuntimeError) as exc:
         raise SotseqError(f"cannot parse URDF {urdf}: {exc}") from exc
     q_full = pin.neutral(full)
-    if entry.srdf is not None and entry.reference is not None:
-        srdf = urdf.parents[len(Path(entry.urdf).parts) - 1] / entry.srdf
-        if srdf.is_file():
-            pin.loadReferenceConfigurations(full, str(srdf), False)
-            refs = {item.key(): item.data() for item in full.referenceConfigurations}
-            if entry.reference in refs:
-                q_full = np.asarray(refs[entry.reference]).copy()
+    own_srdf: Path | None = None
+    if entry.srdf is not None:
+        own_srdf = urdf.parents[len(Path(entry.urdf).parts) - 1] / entry.srdf
+        own_srdf = own_srdf if own_srdf.is_file() else None
+    if own_srdf is not None and entry.reference is not None:
+        pin.loadReferenceConfigurations(full, str(own_srdf), False)
+        refs = {item.key(): item.data() for item in full.referenceConfigurations}
+        if entry.reference in refs:
+            q_full = np.asarray(refs[entry.reference]).copy()
     base = (
         base_placement
         if base_placement is not None
@@ -331,4 +338,5 @@ def load_robot(
         q_reference=q_ref,
         name=name,
         base_placement=base,
+        srdf_path=Path(srdf) if srdf is not None else own_srdf,
     )
