@@ -140,7 +140,6 @@ class CollisionModel:
                 out[label][n] = worst
         return out
 
-
     def _add_self(
         self, spec: CollisionSpec, geom: Any, hulls: dict[int, coal.CollisionGeometry]
     ) -> None:
