@@ -52,6 +52,32 @@ EDITS = [
     ("huge int dt", lambda d: d.update(dt=HUGE), "mission.dt: must be a number"),
     ("huge int target", lambda d: task(d, "a").update(target=[HUGE]), "task 'a'.target"),
     ("huge int margin", lambda d: d["constraints"]["collisions"][0].update(margin=HUGE), "margin"),
+    (
+        "unknown self-collision link",
+        lambda d: d["constraints"]["collisions"].append(
+            {"robot": ["wrist_3_link"], "robot_other": ["base_lnk"]}
+        ),
+        "constraints.collisions[1].robot_other: link without collision geometry",
+    ),
+    (
+        "self-collision links as a number",
+        lambda d: d["constraints"]["collisions"].append(
+            {"robot": ["wrist_3_link"], "robot_other": 3}
+        ),
+        "constraints.collisions[1].robot_other: must be a name or a list of names",
+    ),
+    (
+        "object and robot_other both",
+        lambda d: d["constraints"]["collisions"][0].update(robot_other=["base_link"]),
+        "constraints.collisions[0]: give exactly one of 'object'",
+    ),
+    (
+        "adjacent links only",
+        lambda d: d["constraints"]["collisions"].append(
+            {"robot": ["forearm_link"], "robot_other": ["upper_arm_link", "wrist_1_link"]}
+        ),
+        "constraints.collisions[1].robot_other: no pair to check",
+    ),
     ("NaN joint target", lambda d: task(d, "a").update(target=[NAN]), "task 'a'.target"),
     (
         "inf position target",

@@ -305,9 +305,8 @@ def _summary(mission: Mission) -> str:
             span = f"{min(finite):g} to {max(finite):g}" if finite else "none"
             lines.append(f"  {label} limits: {len(finite)} of {len(bound)} joints, {span}")
     for col in c.collisions:
-        lines.append(
-            f"  {', '.join(col.links)} <-> {', '.join(col.objects)} (margin {col.margin} m)"
-        )
+        other = f"robot {', '.join(col.other_links)}" if col.is_self else ", ".join(col.objects)
+        lines.append(f"  {', '.join(col.links)} <-> {other} (margin {col.margin} m)")
     massive = [f"{o.name} {o.mass:g} kg" for o in mission.objects if o.mass > 0]
     if massive:
         lines.append(f"  masses: {', '.join(massive)}")
