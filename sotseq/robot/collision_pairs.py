@@ -36,7 +36,7 @@ def urdf_adjacent_links(urdf: Path) -> frozenset[frozenset[str]]:
     except (ET.ParseError, OSError) as exc:
         raise SotseqError(f"cannot read the links of {urdf}: {exc}") from exc
     out = set()
-    for joint in root.iter("joint"):
+    for joint in root.findall("joint"):
         parent, child = joint.find("parent"), joint.find("child")
         if parent is not None and child is not None:
             out.add(frozenset((str(parent.get("link")), str(child.get("link")))))
