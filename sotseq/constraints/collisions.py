@@ -41,7 +41,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, NamedTuple
+from typing import NamedTuple
 
 import coal
 import numpy as np
@@ -652,51 +652,195 @@ def _finish(
         n -= 1
 
 
+class SearchArrays(NamedTuple):
+    """The search state of one collision constraint over one run (its pairs are local).
+
+    Attributes:
+        pending: Points to evaluate, filled by :func:`_step`.
+        ub: c_ub per point. bound: per (point, pair), ≥ margin − d (tightened in place).
+        margin: Per pair. sweep: swept lengths, per (point, pair).
+        lower: Distance lower bounds at the evaluated points (NaN elsewhere).
+        dist: coal's distances where queried (NaN elsewhere).
+        state: Per point: 0 unknown, 1 c = cval, 2 c ≤ cval. cval: that value.
+        prev_eval, next_eval: Per point, the nearest evaluated point before and after it.
+        tb, order: Per pending point, its pair bounds and its pairs by decreasing bound.
+        ids: The pairs' indices in the model's flattened pairs.
+        refined: Per (point, pair), the nearest evaluated points last used by
+            :func:`_refine` (−2: never).
+        normals: coal's normals where queried.
+    """
+
+    pending: np.ndarray
+    ub: np.ndarray
+    bound: np.ndarray
+    margin: np.ndarray
+    sweep: np.ndarray
+    lower: np.ndarray
+    dist: np.ndarray
+    state: np.ndarray
+    cval: np.ndarray
+    prev_eval: np.ndarray
+    next_eval: np.ndarray
+    tb: np.ndarray
+    order: np.ndarray
+    ids: np.ndarray
+    refined: np.ndarray
+    normals: np.ndarray
+
+
+class RunGeometry(NamedTuple):
+    """What :func:`_refine` places the hulls with, for one run.
+
+    Attributes:
+        tree: The compiled kinematic sub-tree.
+        geo: Per pair its sub-tree joint and body, the hulls' vertices (start, count) in
+            the joint frames, and the bodies' primitive codes and parameters.
+        q: Configurations of the run. poses: the bodies' frames at every point.
+        oR, op: Forward kinematics of point ``fk_at[0]`` (−1: none yet).
+        slack: Subtracted from every lower bound.
+    """
+
+    tree: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+    geo: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+    q: np.ndarray
+    poses: np.ndarray
+    oR: np.ndarray
+    op: np.ndarray
+    fk_at: np.ndarray
+    slack: float
+
+
 @njit(cache=True)
-def _refine(
-    n: int,
-    li: int,
-    ids: np.ndarray,
-    margin: np.ndarray,
-    bound: np.ndarray,
-    refined: np.ndarray,
-    normals: np.ndarray,
-    prev_eval: np.ndarray,
-    next_eval: np.ndarray,
-    tree: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray],
-    geo: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray],
-    q: np.ndarray,
-    poses: np.ndarray,
-    oR: np.ndarray,
-    op: np.ndarray,
-    fk_at: np.ndarray,
-    slack: float,
-) -> None:
+def _kinematics_at(n: int, run: RunGeometry) -> None:
+    """The compiled forward kinematics of point n in ``run.oR``, ``run.op`` (cached)."""
+    if run.fk_at[0] == n:
+        return
+    parents, placement_rotation, placement_translation, axis, is_prismatic, idx_q = run.tree
+    forward_kinematics(
+        parents, placement_rotation, placement_translation, axis, is_prismatic, idx_q,
+        run.q[n], run.oR, run.op,
+    )  # fmt: skip
+    run.fk_at[0] = n
+
+
+@njit(cache=True)
+def _hull_in_body(
+    oR: np.ndarray, op: np.ndarray, j: int, pose: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """(M, o): hull vertices x in joint j's frame are y = M x + o in the body's frame."""
+    M = np.empty((3, 3))
+    o = np.empty(3)
+    for a in range(3):
+        o[a] = 0.0
+        for c in range(3):
+            o[a] += pose[c, a] * (op[j, c] - pose[c, 3])
+            M[a, c] = pose[0, a] * oR[j, 0, c] + pose[1, a] * oR[j, 1, c] + pose[2, a] * oR[j, 2, c]
+    return M, o
+
+
+@njit(cache=True)
+def _box_gap(hull: np.ndarray, M: np.ndarray, o: np.ndarray, kind: int, p: np.ndarray) -> float:
+    """Signed distance of the hull's box to the primitive's box, both on the body's axes."""
+    lo = np.full(3, math.inf)
+    hi = np.full(3, -math.inf)
+    for v in range(hull.shape[0]):
+        x0 = hull[v, 0]
+        x1 = hull[v, 1]
+        x2 = hull[v, 2]
+        for a in range(3):
+            y = M[a, 0] * x0 + M[a, 1] * x1 + M[a, 2] * x2 + o[a]
+            if y < lo[a]:
+                lo[a] = y
+            if y > hi[a]:
+                hi[a] = y
+    out2 = 0.0
+    inner = -math.inf
+    for a in range(3):
+        if kind == 0:
+            h = p[a]
+        elif kind == 1 or a < 2:
+            h = p[0]
+        else:
+            h = p[1] + p[0]
+        sep = max(lo[a] - h, -hi[a] - h)
+        if sep > 0.0:
+            out2 += sep * sep
+        if sep > inner:
+            inner = sep
+    return math.sqrt(out2) if out2 > 0.0 else inner
+
+
+@njit(cache=True)
+def _direction_gap(
+    hull: np.ndarray,
+    M: np.ndarray,
+    o: np.ndarray,
+    kind: int,
+    p: np.ndarray,
+    pose_m: np.ndarray,
+    normal: np.ndarray,
+) -> float:
+    """Separating-axis gap along coal's world normal at another point m (−inf: none).
+
+    The direction is taken in the body's frame at m (``pose_m``), where the body was.
+    """
+    nx = normal[0]
+    ny = normal[1]
+    nz = normal[2]
+    ux = pose_m[0, 0] * nx + pose_m[1, 0] * ny + pose_m[2, 0] * nz
+    uy = pose_m[0, 1] * nx + pose_m[1, 1] * ny + pose_m[2, 1] * nz
+    uz = pose_m[0, 2] * nx + pose_m[1, 2] * ny + pose_m[2, 2] * nz
+    g = math.sqrt(ux * ux + uy * uy + uz * uz)
+    if not g > 1e-9:
+        return -math.inf
+    ux /= g
+    uy /= g
+    uz /= g
+    # u·y = w·x + u·o with w = Mᵀ u
+    w0 = M[0, 0] * ux + M[1, 0] * uy + M[2, 0] * uz
+    w1 = M[0, 1] * ux + M[1, 1] * uy + M[2, 1] * uz
+    w2 = M[0, 2] * ux + M[1, 2] * uy + M[2, 2] * uz
+    uo = ux * o[0] + uy * o[1] + uz * o[2]
+    low = math.inf
+    high = -math.inf
+    for v in range(hull.shape[0]):
+        y = w0 * hull[v, 0] + w1 * hull[v, 1] + w2 * hull[v, 2]
+        if y < low:
+            low = y
+        if y > high:
+            high = y
+    h = _support(kind, p, ux, uy, uz)
+    return max(low + uo - h, -(high + uo) - h)  # along u and along −u
+
+
+@njit(cache=True)
+def _refine(n: int, li: int, s: SearchArrays, run: RunGeometry) -> None:
     """Tighten the bound of pair li at point n with the hull's own vertices.
 
-    For any unit u, min over the hull of u·y − max over the object of u·b is a lower bound
-    of the signed distance (a separating-axis gap). The directions tried, in the object's
+    For any unit u, min over the hull of u·y − max over the body of u·b is a lower bound
+    of the signed distance (a separating-axis gap). The directions tried, in the body's
     frame: the separating directions coal found at the nearest evaluated points (whenever
     those change; near-optimal when the motion in between is small), else, once, the
-    object's axes (the hull's axis-aligned box against the primitive's).
-    ``refined[n, li]`` records the nearest evaluated points last used (−2: never).
+    body's axes (the hull's axis-aligned box against the primitive's).
+    ``s.refined[n, li]`` records the nearest evaluated points last used (−2: never).
     """
-    pm = prev_eval[n]
-    nm = next_eval[n]
-    was_prev = refined[n, li, 0]
-    was_next = refined[n, li, 1]
+    pm = s.prev_eval[n]
+    nm = s.next_eval[n]
+    was_prev = s.refined[n, li, 0]
+    was_next = s.refined[n, li, 1]
     first = was_prev == -2
     if not first and was_prev == pm and was_next == nm:
         return
-    refined[n, li, 0] = pm
-    refined[n, li, 1] = nm
-    pair_joint, pair_object, hull_pts, hull_start, hull_count, object_kind, object_param = geo
-    i = ids[li]
+    s.refined[n, li, 0] = pm
+    s.refined[n, li, 1] = nm
+    pair_joint, pair_object, hull_pts, hull_start, hull_count, object_kind, object_param = run.geo
+    i = s.ids[li]
     count = hull_count[i]
     k = pair_object[i]
     kind = object_kind[k]
     if count == 0 or kind < 0:
         return
+    normals = s.normals
     use_prev = pm >= 0 and normals[pm, li, 0] == normals[pm, li, 0]
     use_next = nm >= 0 and normals[nm, li, 0] == normals[nm, li, 0]
     if not first:  # directions already tried
@@ -705,104 +849,58 @@ def _refine(
     use_axes = first and not (use_prev or use_next)
     if not (use_prev or use_next or use_axes):
         return
-    if fk_at[0] != n:
-        parents, placement_rotation, placement_translation, axis, is_prismatic, idx_q = tree
-        forward_kinematics(
-            parents,
-            placement_rotation,
-            placement_translation,
-            axis,
-            is_prismatic,
-            idx_q,
-            q[n],
-            oR,
-            op,
-        )
-        fk_at[0] = n
-    j = pair_joint[i]
+    _kinematics_at(n, run)
     p = object_param[k]
-    start = hull_start[i]
-    # hull vertices x (joint frame) in the object frame: y = M x + o
-    M = np.empty((3, 3))
-    o = np.empty(3)
-    for a in range(3):
-        o[a] = 0.0
-        for c in range(3):
-            o[a] += poses[n, k, c, a] * (op[j, c] - poses[n, k, c, 3])
-            M[a, c] = (
-                poses[n, k, 0, a] * oR[j, 0, c]
-                + poses[n, k, 1, a] * oR[j, 1, c]
-                + poses[n, k, 2, a] * oR[j, 2, c]
-            )
-    lbv = -math.inf
-    if use_axes:
-        lo = np.full(3, math.inf)
-        hi = np.full(3, -math.inf)
-        for v in range(start, start + count):
-            x0 = hull_pts[v, 0]
-            x1 = hull_pts[v, 1]
-            x2 = hull_pts[v, 2]
-            for a in range(3):
-                y = M[a, 0] * x0 + M[a, 1] * x1 + M[a, 2] * x2 + o[a]
-                if y < lo[a]:
-                    lo[a] = y
-                if y > hi[a]:
-                    hi[a] = y
-        # signed distance of the hull's box to the primitive's box (both axis-aligned)
-        out2 = 0.0
-        inner = -math.inf
-        for a in range(3):
-            if kind == 0:
-                h = p[a]
-            elif kind == 1 or a < 2:
-                h = p[0]
-            else:
-                h = p[1] + p[0]
-            sep = max(lo[a] - h, -hi[a] - h)
-            if sep > 0.0:
-                out2 += sep * sep
-            if sep > inner:
-                inner = sep
-        lbv = math.sqrt(out2) if out2 > 0.0 else inner
+    hull = hull_pts[hull_start[i] : hull_start[i] + count]
+    M, o = _hull_in_body(run.oR, run.op, pair_joint[i], run.poses[n, k])
+    lbv = _box_gap(hull, M, o, kind, p) if use_axes else -math.inf
     for m in (pm, nm):
         if (m == pm and not use_prev) or (m == nm and m != pm and not use_next) or m < 0:
             continue
         if m == nm and m == pm and not (use_prev or use_next):
             continue
-        nx = normals[m, li, 0]
-        ny = normals[m, li, 1]
-        nz = normals[m, li, 2]
-        # the direction in the object's frame at m
-        ux = poses[m, k, 0, 0] * nx + poses[m, k, 1, 0] * ny + poses[m, k, 2, 0] * nz
-        uy = poses[m, k, 0, 1] * nx + poses[m, k, 1, 1] * ny + poses[m, k, 2, 1] * nz
-        uz = poses[m, k, 0, 2] * nx + poses[m, k, 1, 2] * ny + poses[m, k, 2, 2] * nz
-        g = math.sqrt(ux * ux + uy * uy + uz * uz)
-        if not g > 1e-9:
-            continue
-        ux /= g
-        uy /= g
-        uz /= g
-        # u·y = w·x + u·o with w = Mᵀ u
-        w0 = M[0, 0] * ux + M[1, 0] * uy + M[2, 0] * uz
-        w1 = M[0, 1] * ux + M[1, 1] * uy + M[2, 1] * uz
-        w2 = M[0, 2] * ux + M[1, 2] * uy + M[2, 2] * uz
-        uo = ux * o[0] + uy * o[1] + uz * o[2]
-        low = math.inf
-        high = -math.inf
-        for v in range(start, start + count):
-            y = w0 * hull_pts[v, 0] + w1 * hull_pts[v, 1] + w2 * hull_pts[v, 2]
-            if y < low:
-                low = y
-            if y > high:
-                high = y
-        h = _support(kind, p, ux, uy, uz)
-        gap = max(low + uo - h, -(high + uo) - h)  # along u and along −u
+        gap = _direction_gap(hull, M, o, kind, p, run.poses[m, k], normals[m, li])
         if gap > lbv:
             lbv = gap
     if lbv > -math.inf:
-        b = margin[li] - (lbv - slack)
-        if b < bound[n, li]:
-            bound[n, li] = b
+        b = s.margin[li] - (lbv - run.slack)
+        if b < s.bound[n, li]:
+            s.bound[n, li] = b
+
+
+@njit(cache=True)
+def _passed_over(n: int, floor: float, row: int, s: SearchArrays, run: RunGeometry) -> bool:
+    """Whether point n's bound is at most the floor (n not yet exactly known).
+
+    Its bound: c_ub, a value it is known to stay under, the Lipschitz bounds from the
+    nearest evaluated points, then, per pair above the floor, the bound from the hull's
+    vertices of :func:`_refine`, until one pair stays above the floor.
+    """
+    b = s.ub[n]
+    if s.state[n] == 2 and s.cval[n] < b:
+        b = s.cval[n]
+    if b > floor:
+        b = min(b, _lipschitz(n, s.prev_eval[n], s.lower, s.sweep, s.margin))
+    if b > floor:
+        b = min(b, _lipschitz(n, s.next_eval[n], s.lower, s.sweep, s.margin))
+    if (
+        b > floor
+        and _surely_above(n, s.prev_eval[n], s.dist, s.sweep, s.margin) <= floor
+        and _surely_above(n, s.next_eval[n], s.dist, s.sweep, s.margin) <= floor
+    ):
+        # per pair, tighten the bounds above the floor until one stays above it
+        tbr = s.tb[row]
+        _plan(n, s.bound, s.margin, s.sweep, s.lower, s.prev_eval, s.next_eval, tbr, s.order[row])
+        b = -math.inf
+        for r in range(s.margin.shape[0]):
+            li = s.order[row, r]
+            if tbr[li] <= floor:
+                break
+            _refine(n, li, s, run)
+            if s.bound[n, li] > floor and tbr[li] > floor:
+                b = s.bound[n, li]
+                break
+    return b <= floor
 
 
 @njit(cache=True)
@@ -812,39 +910,16 @@ def _step(
     best: float,
     positive: bool,
     n_pending: int,
-    pending: np.ndarray,
-    ub: np.ndarray,
-    bound: np.ndarray,
-    margin: np.ndarray,
-    sweep: np.ndarray,
-    lower: np.ndarray,
-    dist: np.ndarray,
-    state: np.ndarray,
-    cval: np.ndarray,
-    prev_eval: np.ndarray,
-    next_eval: np.ndarray,
-    tb: np.ndarray,
-    order: np.ndarray,
-    ids: np.ndarray,
-    refined: np.ndarray,
-    normals: np.ndarray,
-    tree: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray],
-    geo: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray],
-    q: np.ndarray,
-    poses: np.ndarray,
-    oR: np.ndarray,
-    op: np.ndarray,
-    fk_at: np.ndarray,
-    slack: float,
+    s: SearchArrays,
+    run: RunGeometry,
 ) -> tuple[int, float, int]:
     """Walk the candidates (decreasing c_ub) to the next point that needs exact distances.
 
     ``positive``: find every point where c may be > 0 (floor 0); else find the largest c
     (floor: the best exact value so far, updated here from the points already known).
-    A point is passed over once its bound (c_ub, the Lipschitz bounds from the nearest
-    evaluated points, a value it is known to stay under, the bound from the hull's
-    vertices of :func:`_refine`) is at most the floor. The points evaluated since the
-    last call, ``pending[:n_pending]``, are recorded first.
+    A point is passed over once its bound (:func:`_passed_over`) is at most the floor.
+    The points evaluated since the last call, ``s.pending[:n_pending]``, are recorded
+    first.
 
     Returns:
         ``(pos, best, count)``: where the walk stopped, the best value, and how many points
@@ -853,70 +928,31 @@ def _step(
         raises the floor); for the violations, up to ``pending.size`` at a time.
     """
     for r in range(n_pending):
-        _finish(pending[r], margin, dist, tb[r], lower, prev_eval, next_eval)
+        _finish(s.pending[r], s.margin, s.dist, s.tb[r], s.lower, s.prev_eval, s.next_eval)
     count = 0
     while pos < cand.shape[0]:
         n = cand[pos]
         floor = 0.0 if positive else best
-        if not positive and ub[n] <= best:
+        if not positive and s.ub[n] <= best:
             return pos, best, count
-        if state[n] == 1:
-            if not positive and cval[n] > best:
-                best = cval[n]
+        if s.state[n] == 1:
+            if not positive and s.cval[n] > best:
+                best = s.cval[n]
             pos += 1
             continue
-        b = ub[n]
-        if state[n] == 2 and cval[n] < b:
-            b = cval[n]
-        if b > floor:
-            b = min(b, _lipschitz(n, prev_eval[n], lower, sweep, margin))
-        if b > floor:
-            b = min(b, _lipschitz(n, next_eval[n], lower, sweep, margin))
-        if (
-            b > floor
-            and _surely_above(n, prev_eval[n], dist, sweep, margin) <= floor
-            and _surely_above(n, next_eval[n], dist, sweep, margin) <= floor
-        ):
-            # per pair, tighten the bounds above the floor until one stays above it
-            tbr = tb[count]
-            _plan(n, bound, margin, sweep, lower, prev_eval, next_eval, tbr, order[count])
-            b = -math.inf
-            for r in range(margin.shape[0]):
-                li = order[count, r]
-                if tbr[li] <= floor:
-                    break
-                _refine(
-                    n,
-                    li,
-                    ids,
-                    margin,
-                    bound,
-                    refined,
-                    normals,
-                    prev_eval,
-                    next_eval,
-                    tree,
-                    geo,
-                    q,
-                    poses,
-                    oR,
-                    op,
-                    fk_at,
-                    slack,
-                )
-                if bound[n, li] > floor and tbr[li] > floor:
-                    b = bound[n, li]
-                    break
-        if b <= floor:
+        if _passed_over(n, floor, count, s, run):
             pos += 1
             continue
-        _plan(n, bound, margin, sweep, lower, prev_eval, next_eval, tb[count], order[count])
-        pending[count] = n
+        _plan(
+            n, s.bound, s.margin, s.sweep, s.lower, s.prev_eval, s.next_eval,
+            s.tb[count], s.order[count],
+        )  # fmt: skip
+        s.pending[count] = n
         count += 1
         if not positive:
             return pos, best, count  # evaluated, then seen again: it may raise best
         pos += 1
-        if count == pending.shape[0]:
+        if count == s.pending.shape[0]:
             return pos, best, count
     return pos, best, count
 
@@ -1219,7 +1255,7 @@ class FastCollisionModel:
     ) -> dict[str, np.ndarray]:
         """Exact c at some points, per collision constraint (pairs pruned by the bounds)."""
         pts = np.asarray(points, dtype=np.int64).reshape(-1)
-        work = _Work(self, result)
+        work = _RunSearch(self, result)
         out = {
             label: np.array([work.value(s, int(n)) for n in pts])
             for s, label in enumerate(self.labels)
@@ -1265,7 +1301,7 @@ class FastCollisionModel:
                 raise SotseqError(f"a mask must be a boolean array of shape ({n_pts},)")
             idx.append(np.flatnonzero(mask))
         weights = step_weights(result)
-        work = _Work(self, result)
+        work = _RunSearch(self, result)
         out = {
             label: [work.reduce(s, pts, weights) for pts in idx]
             for s, label in enumerate(self.labels)
@@ -1296,7 +1332,7 @@ class FastCollisionModel:
         """
         n_pts = result.t.size
         weights = step_weights(result)
-        work = _Work(self, result)
+        work = _RunSearch(self, result)
         out: dict[str, list[tuple[bool, list[tuple[int, int, float]]]]] = {}
         for s, label in enumerate(self.labels):
             sp = work.specs[s]
@@ -1370,7 +1406,7 @@ def _point_jacobian(model: pin.Model, data: pin.Data, joint: int, point: np.ndar
     return J[:3] - pin.skew(r) @ J[3:]
 
 
-class _Spec:
+class _ConstraintSearch:
     """Search state of one collision constraint over one run (pair indices are local)."""
 
     def __init__(
@@ -1406,9 +1442,9 @@ class _Spec:
         self.refined = np.full((n_pts, ns, 2), -2, dtype=np.int64)  # see _refine
         self.normals = np.full((n_pts, ns, 3), np.nan)  # coal's normals, where queried
 
-    def arrays(self) -> tuple[np.ndarray, ...]:
-        """The arguments of :func:`_step` from ``pending`` to ``normals``."""
-        return (
+    def arrays(self) -> SearchArrays:
+        """The state as the compiled walk (:func:`_step`) takes it."""
+        return SearchArrays(
             self.pending,
             self.ub,
             self.bound,
@@ -1428,8 +1464,8 @@ class _Spec:
         )
 
 
-class _Work:
-    """Bounds, exact distances and search state of one run."""
+class _RunSearch:
+    """The search of one run: its bounds, exact distances and every constraint's state."""
 
     def __init__(self, model: FastCollisionModel, result: SimulationResult) -> None:
         self.model = model
@@ -1439,7 +1475,7 @@ class _Work:
         lb, sweep = model._bounds(q, bodies)
         same = model._repeats(q, bodies)
         self.specs = [
-            _Spec(ids, model._margin[ids], lb[:, ids], sweep[:, ids], same[:, ids])
+            _ConstraintSearch(ids, model._margin[ids], lb[:, ids], sweep[:, ids], same[:, ids])
             for ids in model.spec_pairs
         ]
         self.exact_calls = 0
@@ -1453,7 +1489,7 @@ class _Work:
             ):
                 self._static[k] = coal.Transform3s(poses[0, k, :3, :3], poses[0, k, :3, 3])
         nj = model._tree[0].shape[0]
-        self._scratch = (
+        self._geometry = RunGeometry(
             model._tree,
             model._geo,
             q,
@@ -1536,10 +1572,10 @@ class _Work:
 
     def _walk(self, s: int, cand: np.ndarray, positive: bool) -> float:
         sp = self.specs[s]
-        args: tuple[Any, ...] = sp.arrays() + self._scratch
+        arrays = sp.arrays()
         pos, best, count = 0, -math.inf, 0
         while True:
-            pos, best, count = _step(cand, pos, best, positive, count, *args)
+            pos, best, count = _step(cand, pos, best, positive, count, arrays, self._geometry)
             if count == 0:
                 return best
             floor = 0.0 if positive else best

@@ -252,3 +252,27 @@ constraints:
     - robot: [base_link, torso_2_link]
       object: door
       margin: 0.01
+    # Self-collision (11c, the paper evaluates "both collision with the environment and
+    # self-collision of the robot"): each arm against the (locked) torso, and the arms
+    # against each other. Pairs the SRDF disables or that one URDF joint joins (the
+    # shoulders on the torso) are left out. In half-sitting the upper arms hang 2.0-2.2 cm
+    # from the torso hulls; the hands stay more than 21 cm apart.
+    - robot: &left_arm [arm_left_3_link, arm_left_4_link, arm_left_5_link, arm_left_6_link,
+                        arm_left_7_link, wrist_left_ft_link, gripper_left_base_link,
+                        gripper_left_motor_double_link, gripper_left_motor_single_link,
+                        gripper_left_inner_double_link, gripper_left_inner_single_link,
+                        gripper_left_fingertip_1_link, gripper_left_fingertip_2_link,
+                        gripper_left_fingertip_3_link]
+      robot_other: &torso [torso_1_link, torso_2_link, base_link]
+      margin: 0.01
+    - robot: &right_arm [arm_right_3_link, arm_right_4_link, arm_right_5_link,
+                         arm_right_6_link, arm_right_7_link, wrist_right_ft_link,
+                         gripper_right_base_link, gripper_right_motor_double_link,
+                         gripper_right_motor_single_link, gripper_right_inner_double_link,
+                         gripper_right_inner_single_link, gripper_right_fingertip_1_link,
+                         gripper_right_fingertip_2_link, gripper_right_fingertip_3_link]
+      robot_other: *torso
+      margin: 0.01
+    - robot: *left_arm
+      robot_other: *right_arm
+      margin: 0.05
