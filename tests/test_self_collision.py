@@ -267,3 +267,30 @@ def test_a_mission_file_with_self_pairs_loads(tmp_path) -> None:
     a = mission_from_dict(raw, base_dir=EXAMPLES).constraints.collisions[-1]
     b = mission_from_dict(raw2, base_dir=EXAMPLES).constraints.collisions[-1]
     assert a == b and a.is_self and a.objects == () and a.other_links == ("arm_right_7_link",)
+
+
+def test_a_urdf_robot_takes_its_srdf_from_the_mission(ur5_scene_mission, tmp_path) -> None:
+    """robot.srdf (relative to the mission file) disables pairs, as MoveIt's SRDF does."""
+    from sotseq.mission.model import load_mission
+
+    data = ur5_scene_mission
+    data["constraints"]["collisions"].append(
+        {"robot": ["forearm_link", "wrist_3_link"], "robot_other": ["base_link", "shoulder_link"]}
+    )
+    path = tmp_path / "m.yaml"
+    path.write_text(yaml.safe_dump(data))
+    plain = CollisionModel(load_mission(path)).specs[-1][1]
+    (tmp_path / "ur5.srdf").write_text(
+        '<robot name="ur5"><disable_collisions link1="wrist_3_link" link2="base_link" '
+        'reason="Never"/></robot>'
+    )
+    data["robot"]["srdf"] = "ur5.srdf"
+    path.write_text(yaml.safe_dump(data))
+    mission = load_mission(path)
+    assert mission.robot.srdf_path == tmp_path / "ur5.srdf"
+    pairs = CollisionModel(mission).specs[-1][1]
+    assert len(pairs) == len(plain) - 1 == 3  # forearm–base, forearm–shoulder, wrist_3–shoulder
+    data["robot"]["srdf"] = "missing.srdf"
+    path.write_text(yaml.safe_dump(data))
+    with pytest.raises(SotseqError, match=r"robot\.srdf: must be an SRDF file"):
+        load_mission(path)

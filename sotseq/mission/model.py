@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 import os
 import reprlib
-from collections.abc import Mapping, Sequence
+from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -292,7 +292,7 @@ _TOP = {
 }
 #: Mission-wide default of the tasks' ``transition`` [s] (0: the paper's hard switch).
 DEFAULT_TRANSITION = 0.0
-_ROBOT = {"model", "urdf", "package_dirs", "locked_joints", "initial", "base"}
+_ROBOT = {"model", "urdf", "srdf", "package_dirs", "locked_joints", "initial", "base"}
 _OBJECT = {
     "name",
     "shape",
@@ -499,12 +499,17 @@ def _load_robot(p: _Problems, spec: Any, base_dir: Path) -> RobotModel | None:
             p.add(f"robot.{key}", f"must be a name, got {_shown(spec[key])}")
             return None
     source = spec.get("model") if "model" in spec else str(base_dir / str(spec["urdf"]))
+    srdf = spec.get("srdf")
+    if srdf is not None and (not isinstance(srdf, str) or not (base_dir / srdf).is_file()):
+        p.add("robot.srdf", f"must be an SRDF file (relative to the mission), got {_shown(srdf)}")
+        return None
     try:
         robot = load_robot(
             str(source),
             locked or None,
             base_placement=base,
             package_dirs=[str(base_dir / d) for d in dirs],
+            srdf=base_dir / srdf if srdf is not None else None,
         )
     except NotFoundError as exc:
         p.add("robot.model" if exc.kind == "robot" else "robot.locked_joints", str(exc))
@@ -1125,7 +1130,7 @@ def _parse_constraints(
 
 
 def _collision(
-    p: _Problems, where: str, col: Any, object_names: Sequence[str], robot: RobotModel | None
+    p: _Problems, where: str, col: Any, object_names: Collection[str], robot: RobotModel | None
 ) -> CollisionSpec | None:
     """One entry of ``constraints.collisions``: links against objects or other links."""
     usage = "must be {robot: [links], object: name or [names] | robot_other: [links], margin}"
