@@ -258,7 +258,7 @@ class BodyPrimitives(NamedTuple):
     radius: np.ndarray
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _place_volumes(
     oR: np.ndarray,
     op: np.ndarray,
@@ -284,36 +284,39 @@ def _place_volumes(
             )
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _motion(
     cw: np.ndarray,
     uw: np.ndarray,
-    prev_c: np.ndarray,
-    prev_u: np.ndarray,
+    prev_cw: np.ndarray,
+    prev_uw: np.ndarray,
+    i: int,
     radius: float,
-    pose: np.ndarray,
-    prev_pose: np.ndarray,
+    poses: np.ndarray,
+    n: int,
+    k: int,
     body_radius: float,
 ) -> float:
-    """How far any point of the link and of the body moved in one step (NaN: inf).
+    """How far any point of pair i's link and of its body k moved from point n − 1 to n.
 
-    ``|Δ centre| + r ‖ΔR‖_F`` for the link (its sphere) and for the body (its ball).
+    ``|Δ centre| + r ‖ΔR‖_F`` for the link (its sphere, last at ``prev_cw[i]``,
+    ``prev_uw[i]``) and for the body (its ball); NaN gives inf.
     """
     dc = 0.0
     dr = 0.0
     for a in range(3):
-        dc += (cw[a] - prev_c[a]) ** 2
+        dc += (cw[a] - prev_cw[i, a]) ** 2
         for b in range(3):
-            dr += (uw[a, b] - prev_u[a, b]) ** 2
+            dr += (uw[a, b] - prev_uw[i, a, b]) ** 2
     move = 0.0
     if dc > 0.0 or dr > 0.0:
         move = math.sqrt(dc) + radius * math.sqrt(dr)
     dc = 0.0
     dr = 0.0
     for a in range(3):
-        dc += (pose[a, 3] - prev_pose[a, 3]) ** 2
+        dc += (poses[n, k, a, 3] - poses[n - 1, k, a, 3]) ** 2
         for b in range(3):
-            dr += (pose[a, b] - prev_pose[a, b]) ** 2
+            dr += (poses[n, k, a, b] - poses[n - 1, k, a, b]) ** 2
     if dc > 0.0 or dr > 0.0:
         move += math.sqrt(dc) + body_radius * math.sqrt(dr)
     if not move >= 0.0:  # NaN
@@ -321,7 +324,7 @@ def _motion(
     return move
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _sphere_distance(kind: int, p: np.ndarray, d: np.ndarray, closest: np.ndarray) -> float:
     """Signed distance from point d (in a primitive's frame) to the primitive.
 
@@ -350,7 +353,7 @@ def _sphere_distance(kind: int, p: np.ndarray, d: np.ndarray, closest: np.ndarra
     return math.sqrt(d[0] * d[0] + d[1] * d[1] + dz * dz) - p[0]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _axis_gaps(
     kind: int,
     p: np.ndarray,
@@ -360,15 +363,18 @@ def _axis_gaps(
     bw: np.ndarray,
     uw: np.ndarray,
     half: np.ndarray,
+    i: int,
     closest: np.ndarray,
     cand: np.ndarray,
     best: float,
 ) -> float:
     """The largest of ``best`` and the separating-axis gaps of the OBB and the primitive.
 
-    |n·(c_obb − c_obj)| − r_obb(n) − r_obj(n) ≤ sd for any unit n: along the OBB's axes,
-    the object's, and from the primitive's point closest to the sphere centre towards
-    that centre (``closest``, in the primitive's frame).
+    The OBB's half sides are ``half[i]``. |n·(c_obb − c_obj)| − r_obb(n) − r_obj(n) ≤ sd
+    for any unit n: along the OBB's axes, the object's, and from the primitive's point
+    closest to the sphere centre towards that centre (``closest``, in the primitive's
+    frame). Inlined (as are the kernel's other helpers): a call per pair and point costs
+    as much as the bound.
     """
     na = 0
     for a in range(3):
@@ -393,9 +399,9 @@ def _axis_gaps(
         ny = cand[c, 1]
         nz = cand[c, 2]
         ra = (
-            half[0] * abs(uw[0, 0] * nx + uw[1, 0] * ny + uw[2, 0] * nz)
-            + half[1] * abs(uw[0, 1] * nx + uw[1, 1] * ny + uw[2, 1] * nz)
-            + half[2] * abs(uw[0, 2] * nx + uw[1, 2] * ny + uw[2, 2] * nz)
+            half[i, 0] * abs(uw[0, 0] * nx + uw[1, 0] * ny + uw[2, 0] * nz)
+            + half[i, 1] * abs(uw[0, 1] * nx + uw[1, 1] * ny + uw[2, 1] * nz)
+            + half[i, 2] * abs(uw[0, 2] * nx + uw[1, 2] * ny + uw[2, 2] * nz)
         )
         centre = abs((bw[0] - t[0]) * nx + (bw[1] - t[1]) * ny + (bw[2] - t[2]) * nz)
         gap = centre - ra - _support_radius(kind, p, R, nx, ny, nz)
@@ -451,11 +457,13 @@ def _lower_bounds_kernel(
                 sweep[n, i] = 0.0
             else:
                 sweep[n, i] = sweep[n - 1, i] + _motion(
-                    cw, uw, prev_cw[i], prev_uw[i], pairs.sphere_radius[i],
-                    poses[n, k], poses[n - 1, k], bodies.radius[k],
+                    cw, uw, prev_cw, prev_uw, i, pairs.sphere_radius[i],
+                    poses, n, k, bodies.radius[k],
                 )  # fmt: skip
-            prev_cw[i] = cw
-            prev_uw[i] = uw
+            for a in range(3):
+                prev_cw[i, a] = cw[a]
+                for b in range(3):
+                    prev_uw[i, a, b] = uw[a, b]
             if kind < 0 or not math.isfinite(pairs.sphere_radius[i]):
                 out[n, i] = -math.inf
                 continue
@@ -468,7 +476,7 @@ def _lower_bounds_kernel(
                     R[0, a] * (cw[0] - t[0]) + R[1, a] * (cw[1] - t[1]) + R[2, a] * (cw[2] - t[2])
                 )
             best = _sphere_distance(kind, p, d, closest) - pairs.sphere_radius[i]
-            best = _axis_gaps(kind, p, R, t, cw, bw, uw, pairs.obb_half[i], closest, cand, best)
+            best = _axis_gaps(kind, p, R, t, cw, bw, uw, pairs.obb_half, i, closest, cand, best)
             out[n, i] = best - slack
 
 
