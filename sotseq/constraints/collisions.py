@@ -41,7 +41,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import NamedTuple
 
 import coal
 import numpy as np
@@ -223,38 +223,215 @@ def _support_radius(
     )
 
 
+class PairVolumes(NamedTuple):
+    """The first (link) body of every pair, for the compiled bound.
+
+    Attributes:
+        joint: Sub-tree index of the joint that carries the link geometry.
+        body: Index of the pair's second body (an object, then the link bodies).
+        sphere_centre: Bounding sphere centre, in the joint frame, ``(P, 3)``.
+        sphere_radius: Its radius, ``(P,)`` (inf: no bound).
+        obb_centre: Oriented box centre, in the joint frame, ``(P, 3)``.
+        obb_axes: Its axes (columns), in the joint frame, ``(P, 3, 3)``.
+        obb_half: Its half sides, ``(P, 3)``.
+    """
+
+    joint: np.ndarray
+    body: np.ndarray
+    sphere_centre: np.ndarray
+    sphere_radius: np.ndarray
+    obb_centre: np.ndarray
+    obb_axes: np.ndarray
+    obb_half: np.ndarray
+
+
+class BodyPrimitives(NamedTuple):
+    """The second bodies of the pairs, as primitives centred at their frame.
+
+    An object's frame is its pose, a link body's its enclosing box. ``kind``: the code
+    (box, sphere, capsule, unknown); ``param``: its parameters; ``radius``: the radius of
+    a ball about the frame's origin that holds the body.
+    """
+
+    kind: np.ndarray
+    param: np.ndarray
+    radius: np.ndarray
+
+
+@njit(cache=True, inline="always")
+def _place_volumes(
+    oR: np.ndarray,
+    op: np.ndarray,
+    pairs: PairVolumes,
+    i: int,
+    cw: np.ndarray,
+    bw: np.ndarray,
+    uw: np.ndarray,
+) -> None:
+    """World sphere centre ``cw``, OBB centre ``bw`` and OBB axes ``uw`` of pair i's link."""
+    j = pairs.joint[i]
+    sc = pairs.sphere_centre
+    oc = pairs.obb_centre
+    axes = pairs.obb_axes
+    for a in range(3):
+        cw[a] = op[j, a] + oR[j, a, 0] * sc[i, 0] + oR[j, a, 1] * sc[i, 1] + oR[j, a, 2] * sc[i, 2]
+        bw[a] = op[j, a] + oR[j, a, 0] * oc[i, 0] + oR[j, a, 1] * oc[i, 1] + oR[j, a, 2] * oc[i, 2]
+        for b in range(3):
+            uw[a, b] = (
+                oR[j, a, 0] * axes[i, 0, b]
+                + oR[j, a, 1] * axes[i, 1, b]
+                + oR[j, a, 2] * axes[i, 2, b]
+            )
+
+
+@njit(cache=True, inline="always")
+def _motion(
+    cw: np.ndarray,
+    uw: np.ndarray,
+    prev_cw: np.ndarray,
+    prev_uw: np.ndarray,
+    i: int,
+    radius: float,
+    poses: np.ndarray,
+    n: int,
+    k: int,
+    body_radius: float,
+) -> float:
+    """How far any point of pair i's link and of its body k moved from point n − 1 to n.
+
+    ``|Δ centre| + r ‖ΔR‖_F`` for the link (its sphere, last at ``prev_cw[i]``,
+    ``prev_uw[i]``) and for the body (its ball); NaN gives inf.
+    """
+    dc = 0.0
+    dr = 0.0
+    for a in range(3):
+        dc += (cw[a] - prev_cw[i, a]) ** 2
+        for b in range(3):
+            dr += (uw[a, b] - prev_uw[i, a, b]) ** 2
+    move = 0.0
+    if dc > 0.0 or dr > 0.0:
+        move = math.sqrt(dc) + radius * math.sqrt(dr)
+    dc = 0.0
+    dr = 0.0
+    for a in range(3):
+        dc += (poses[n, k, a, 3] - poses[n - 1, k, a, 3]) ** 2
+        for b in range(3):
+            dr += (poses[n, k, a, b] - poses[n - 1, k, a, b]) ** 2
+    if dc > 0.0 or dr > 0.0:
+        move += math.sqrt(dc) + body_radius * math.sqrt(dr)
+    if not move >= 0.0:  # NaN
+        move = math.inf
+    return move
+
+
+@njit(cache=True, inline="always")
+def _sphere_distance(kind: int, p: np.ndarray, d: np.ndarray, closest: np.ndarray) -> float:
+    """Signed distance from point d (in a primitive's frame) to the primitive.
+
+    ``closest`` gets the primitive's point closest to d (for a box: d clamped to it).
+    """
+    if kind == 0:
+        outside = 0.0
+        inside = -math.inf
+        for a in range(3):
+            e = abs(d[a]) - p[a]
+            if e > 0.0:
+                outside += e * e
+            if e > inside:
+                inside = e
+            closest[a] = min(max(d[a], -p[a]), p[a])
+        return math.sqrt(outside) if outside > 0.0 else inside
+    if kind == 1:
+        closest[0] = 0.0
+        closest[1] = 0.0
+        closest[2] = 0.0
+        return math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]) - p[0]
+    closest[0] = 0.0
+    closest[1] = 0.0
+    closest[2] = min(max(d[2], -p[1]), p[1])
+    dz = d[2] - closest[2]
+    return math.sqrt(d[0] * d[0] + d[1] * d[1] + dz * dz) - p[0]
+
+
+@njit(cache=True, inline="always")
+def _axis_gaps(
+    kind: int,
+    p: np.ndarray,
+    R: np.ndarray,
+    t: np.ndarray,
+    cw: np.ndarray,
+    bw: np.ndarray,
+    uw: np.ndarray,
+    half: np.ndarray,
+    i: int,
+    closest: np.ndarray,
+    cand: np.ndarray,
+    best: float,
+) -> float:
+    """The largest of ``best`` and the separating-axis gaps of the OBB and the primitive.
+
+    The OBB's half sides are ``half[i]``. |n·(c_obb − c_obj)| − r_obb(n) − r_obj(n) ≤ sd
+    for any unit n: along the OBB's axes, the object's, and from the primitive's point
+    closest to the sphere centre towards that centre (``closest``, in the primitive's
+    frame). Inlined (as are the kernel's other helpers): a call per pair and point costs
+    as much as the bound.
+    """
+    na = 0
+    for a in range(3):
+        for b in range(3):
+            cand[na, b] = uw[b, a]
+        na += 1
+    for b in range(3):
+        closest_w = t[b] + R[b, 0] * closest[0] + R[b, 1] * closest[1] + R[b, 2] * closest[2]
+        cand[na, b] = cw[b] - closest_w
+    g = math.sqrt(cand[na, 0] ** 2 + cand[na, 1] ** 2 + cand[na, 2] ** 2)
+    if g > 1e-12:
+        for b in range(3):
+            cand[na, b] /= g
+        na += 1
+    if kind == 0:
+        for a in range(3):
+            for b in range(3):
+                cand[na, b] = R[b, a]
+            na += 1
+    for c in range(na):
+        nx = cand[c, 0]
+        ny = cand[c, 1]
+        nz = cand[c, 2]
+        ra = (
+            half[i, 0] * abs(uw[0, 0] * nx + uw[1, 0] * ny + uw[2, 0] * nz)
+            + half[i, 1] * abs(uw[0, 1] * nx + uw[1, 1] * ny + uw[2, 1] * nz)
+            + half[i, 2] * abs(uw[0, 2] * nx + uw[1, 2] * ny + uw[2, 2] * nz)
+        )
+        centre = abs((bw[0] - t[0]) * nx + (bw[1] - t[1]) * ny + (bw[2] - t[2]) * nz)
+        gap = centre - ra - _support_radius(kind, p, R, nx, ny, nz)
+        if gap > best:
+            best = gap
+    return best
+
+
 @njit(cache=True)
 def _lower_bounds_kernel(
-    parents: np.ndarray,
-    placement_rotation: np.ndarray,
-    placement_translation: np.ndarray,
-    axis: np.ndarray,
-    is_prismatic: np.ndarray,
-    idx_q: np.ndarray,
+    tree: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray],
     q: np.ndarray,
     poses: np.ndarray,
-    pair_joint: np.ndarray,
-    pair_object: np.ndarray,
-    sphere_centre: np.ndarray,
-    sphere_radius: np.ndarray,
-    obb_centre: np.ndarray,
-    obb_axes: np.ndarray,
-    obb_half: np.ndarray,
-    object_kind: np.ndarray,
-    object_param: np.ndarray,
-    object_radius: np.ndarray,
+    pairs: PairVolumes,
+    bodies: BodyPrimitives,
     slack: float,
     out: np.ndarray,
     sweep: np.ndarray,
 ) -> None:
     """Lower bounds and swept lengths of every pair at every point.
 
-    ``out[n, i]`` ≤ signed distance of pair i at point n. ``sweep[n, i]`` is a path length:
-    over the steps up to point n, the sum of bounds on how far any point of the link
-    geometry moved plus how far any point of the object moved, so that the distance at n
-    and at m differs by at most ``|sweep[n, i] − sweep[m, i]|``. Sphere centres, OBB centres
-    and OBB axes are given in the frame of the pair's joint.
+    ``out[n, i]`` ≤ signed distance of pair i at point n: the best of the link sphere's
+    exact signed distance to the body's primitive and the separating-axis gaps of
+    :func:`_axis_gaps`. ``sweep[n, i]`` is a path length: over the steps up to point n,
+    the sum of bounds on how far any point of the link geometry moved plus how far any
+    point of the body moved (:func:`_motion`), so that the distance at n and at m differs
+    by at most ``|sweep[n, i] − sweep[m, i]|``. ``poses``: the bodies' frames
+    (:meth:`FastCollisionModel.body_poses`).
     """
+    parents, placement_rotation, placement_translation, axis, is_prismatic, idx_q = tree
     nj = parents.shape[0]
     oR = np.empty((nj, 3, 3))
     op = np.empty((nj, 3))
@@ -264,144 +441,81 @@ def _lower_bounds_kernel(
     d = np.empty(3)
     closest = np.empty(3)
     cand = np.empty((7, 3))  # separating axes
-    n_pts = q.shape[0]
-    n_pairs = pair_joint.shape[0]
+    n_pairs = pairs.joint.shape[0]
     prev_cw = np.zeros((n_pairs, 3))
     prev_uw = np.zeros((n_pairs, 3, 3))
-    for n in range(n_pts):
+    for n in range(q.shape[0]):
         forward_kinematics(
-            parents,
-            placement_rotation,
-            placement_translation,
-            axis,
-            is_prismatic,
-            idx_q,
-            q[n],
-            oR,
-            op,
-        )
+            parents, placement_rotation, placement_translation, axis, is_prismatic, idx_q,
+            q[n], oR, op,
+        )  # fmt: skip
         for i in range(n_pairs):
-            k = pair_object[i]
-            kind = object_kind[k]
-            j = pair_joint[i]
-            for a in range(3):
-                cw[a] = (
-                    op[j, a]
-                    + oR[j, a, 0] * sphere_centre[i, 0]
-                    + oR[j, a, 1] * sphere_centre[i, 1]
-                    + oR[j, a, 2] * sphere_centre[i, 2]
-                )
-                bw[a] = (
-                    op[j, a]
-                    + oR[j, a, 0] * obb_centre[i, 0]
-                    + oR[j, a, 1] * obb_centre[i, 1]
-                    + oR[j, a, 2] * obb_centre[i, 2]
-                )
-                for b in range(3):
-                    uw[a, b] = (
-                        oR[j, a, 0] * obb_axes[i, 0, b]
-                        + oR[j, a, 1] * obb_axes[i, 1, b]
-                        + oR[j, a, 2] * obb_axes[i, 2, b]
-                    )
-            # -- swept length: |Δ centre| + r ‖ΔR‖_F for the link and for the object
+            k = pairs.body[i]
+            kind = bodies.kind[k]
+            _place_volumes(oR, op, pairs, i, cw, bw, uw)
             if n == 0:
                 sweep[n, i] = 0.0
             else:
-                dc = 0.0
-                dr = 0.0
-                for a in range(3):
-                    dc += (cw[a] - prev_cw[i, a]) ** 2
-                    for b in range(3):
-                        dr += (uw[a, b] - prev_uw[i, a, b]) ** 2
-                move = 0.0
-                if dc > 0.0 or dr > 0.0:
-                    move = math.sqrt(dc) + sphere_radius[i] * math.sqrt(dr)
-                dc = 0.0
-                dr = 0.0
-                for a in range(3):
-                    dc += (poses[n, k, a, 3] - poses[n - 1, k, a, 3]) ** 2
-                    for b in range(3):
-                        dr += (poses[n, k, a, b] - poses[n - 1, k, a, b]) ** 2
-                if dc > 0.0 or dr > 0.0:
-                    move += math.sqrt(dc) + object_radius[k] * math.sqrt(dr)
-                if not move >= 0.0:  # NaN
-                    move = math.inf
-                sweep[n, i] = sweep[n - 1, i] + move
+                sweep[n, i] = sweep[n - 1, i] + _motion(
+                    cw, uw, prev_cw, prev_uw, i, pairs.sphere_radius[i],
+                    poses, n, k, bodies.radius[k],
+                )  # fmt: skip
             for a in range(3):
                 prev_cw[i, a] = cw[a]
                 for b in range(3):
                     prev_uw[i, a, b] = uw[a, b]
-            if kind < 0 or not math.isfinite(sphere_radius[i]):
+            if kind < 0 or not math.isfinite(pairs.sphere_radius[i]):
                 out[n, i] = -math.inf
                 continue
             R = poses[n, k, :3, :3]
             t = poses[n, k, :3, 3]
-            p = object_param[k]
-            # -- sphere centre in the object frame, closest point of the primitive, sd
+            p = bodies.param[k]
+            # the sphere centre in the body's frame
             for a in range(3):
                 d[a] = (
                     R[0, a] * (cw[0] - t[0]) + R[1, a] * (cw[1] - t[1]) + R[2, a] * (cw[2] - t[2])
                 )
-            if kind == 0:
-                outside = 0.0
-                inside = -math.inf
-                for a in range(3):
-                    e = abs(d[a]) - p[a]
-                    if e > 0.0:
-                        outside += e * e
-                    if e > inside:
-                        inside = e
-                    closest[a] = min(max(d[a], -p[a]), p[a])
-                sd = math.sqrt(outside) if outside > 0.0 else inside
-            elif kind == 1:
-                closest[0] = 0.0
-                closest[1] = 0.0
-                closest[2] = 0.0
-                sd = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]) - p[0]
-            else:
-                closest[0] = 0.0
-                closest[1] = 0.0
-                closest[2] = min(max(d[2], -p[1]), p[1])
-                dz = d[2] - closest[2]
-                sd = math.sqrt(d[0] * d[0] + d[1] * d[1] + dz * dz) - p[0]
-            best = sd - sphere_radius[i]
-            # -- separating-axis gaps |n·(c_obb − c_obj)| − r_obb(n) − r_obj(n) ≤ sd for any
-            # unit n: along the OBB's axes, the object's, and from the primitive's point
-            # closest to the sphere centre towards that centre
-            na = 0
-            for a in range(3):
-                for b in range(3):
-                    cand[na, b] = uw[b, a]
-                na += 1
-            for b in range(3):
-                closest_w = (
-                    t[b] + R[b, 0] * closest[0] + R[b, 1] * closest[1] + R[b, 2] * closest[2]
-                )
-                cand[na, b] = cw[b] - closest_w
-            g = math.sqrt(cand[na, 0] ** 2 + cand[na, 1] ** 2 + cand[na, 2] ** 2)
-            if g > 1e-12:
-                for b in range(3):
-                    cand[na, b] /= g
-                na += 1
-            if kind == 0:
-                for a in range(3):
-                    for b in range(3):
-                        cand[na, b] = R[b, a]
-                    na += 1
-            for c in range(na):
-                nx = cand[c, 0]
-                ny = cand[c, 1]
-                nz = cand[c, 2]
-                ra = (
-                    obb_half[i, 0] * abs(uw[0, 0] * nx + uw[1, 0] * ny + uw[2, 0] * nz)
-                    + obb_half[i, 1] * abs(uw[0, 1] * nx + uw[1, 1] * ny + uw[2, 1] * nz)
-                    + obb_half[i, 2] * abs(uw[0, 2] * nx + uw[1, 2] * ny + uw[2, 2] * nz)
-                )
-                centre = abs((bw[0] - t[0]) * nx + (bw[1] - t[1]) * ny + (bw[2] - t[2]) * nz)
-                gap = centre - ra - _support_radius(kind, p, R, nx, ny, nz)
-                if gap > best:
-                    best = gap
+            best = _sphere_distance(kind, p, d, closest) - pairs.sphere_radius[i]
+            best = _axis_gaps(kind, p, R, t, cw, bw, uw, pairs.obb_half, i, closest, cand, best)
             out[n, i] = best - slack
+
+
+@njit(cache=True)
+def _body_poses_kernel(
+    parents: np.ndarray,
+    placement_rotation: np.ndarray,
+    placement_translation: np.ndarray,
+    axis: np.ndarray,
+    is_prismatic: np.ndarray,
+    idx_q: np.ndarray,
+    q: np.ndarray,
+    body_joint: np.ndarray,
+    body_frame: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """World frames of the link bodies, after the objects in ``out[:, :n_objects]``.
+
+    Body m is placed at ``body_frame[m]`` in the frame of sub-tree joint ``body_joint[m]``.
+    """
+    nj = parents.shape[0]
+    oR = np.empty((nj, 3, 3))
+    op = np.empty((nj, 3))
+    first = out.shape[1] - body_joint.shape[0]
+    for n in range(q.shape[0]):
+        forward_kinematics(
+            parents, placement_rotation, placement_translation, axis, is_prismatic, idx_q,
+            q[n], oR, op,
+        )  # fmt: skip
+        for m in range(body_joint.shape[0]):
+            j = body_joint[m]
+            F = body_frame[m]
+            k = first + m
+            for a in range(3):
+                for b in range(4):
+                    x = oR[j, a, 0] * F[0, b] + oR[j, a, 1] * F[1, b] + oR[j, a, 2] * F[2, b]
+                    out[n, k, a, b] = x + op[j, a] if b == 3 else x
+                out[n, k, 3, a] = 0.0
+            out[n, k, 3, 3] = 1.0
 
 
 @njit(cache=True)
@@ -546,51 +660,195 @@ def _finish(
         n -= 1
 
 
+class SearchArrays(NamedTuple):
+    """The search state of one collision constraint over one run (its pairs are local).
+
+    Attributes:
+        pending: Points to evaluate, filled by :func:`_step`.
+        ub: c_ub per point. bound: per (point, pair), ≥ margin − d (tightened in place).
+        margin: Per pair. sweep: swept lengths, per (point, pair).
+        lower: Distance lower bounds at the evaluated points (NaN elsewhere).
+        dist: coal's distances where queried (NaN elsewhere).
+        state: Per point: 0 unknown, 1 c = cval, 2 c ≤ cval. cval: that value.
+        prev_eval, next_eval: Per point, the nearest evaluated point before and after it.
+        tb, order: Per pending point, its pair bounds and its pairs by decreasing bound.
+        ids: The pairs' indices in the model's flattened pairs.
+        refined: Per (point, pair), the nearest evaluated points last used by
+            :func:`_refine` (−2: never).
+        normals: coal's normals where queried.
+    """
+
+    pending: np.ndarray
+    ub: np.ndarray
+    bound: np.ndarray
+    margin: np.ndarray
+    sweep: np.ndarray
+    lower: np.ndarray
+    dist: np.ndarray
+    state: np.ndarray
+    cval: np.ndarray
+    prev_eval: np.ndarray
+    next_eval: np.ndarray
+    tb: np.ndarray
+    order: np.ndarray
+    ids: np.ndarray
+    refined: np.ndarray
+    normals: np.ndarray
+
+
+class RunGeometry(NamedTuple):
+    """What :func:`_refine` places the hulls with, for one run.
+
+    Attributes:
+        tree: The compiled kinematic sub-tree.
+        geo: Per pair its sub-tree joint and body, the hulls' vertices (start, count) in
+            the joint frames, and the bodies' primitive codes and parameters.
+        q: Configurations of the run. poses: the bodies' frames at every point.
+        oR, op: Forward kinematics of point ``fk_at[0]`` (−1: none yet).
+        slack: Subtracted from every lower bound.
+    """
+
+    tree: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+    geo: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+    q: np.ndarray
+    poses: np.ndarray
+    oR: np.ndarray
+    op: np.ndarray
+    fk_at: np.ndarray
+    slack: float
+
+
 @njit(cache=True)
-def _refine(
-    n: int,
-    li: int,
-    ids: np.ndarray,
-    margin: np.ndarray,
-    bound: np.ndarray,
-    refined: np.ndarray,
-    normals: np.ndarray,
-    prev_eval: np.ndarray,
-    next_eval: np.ndarray,
-    tree: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray],
-    geo: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray],
-    q: np.ndarray,
-    poses: np.ndarray,
-    oR: np.ndarray,
-    op: np.ndarray,
-    fk_at: np.ndarray,
-    slack: float,
-) -> None:
+def _kinematics_at(n: int, run: RunGeometry) -> None:
+    """The compiled forward kinematics of point n in ``run.oR``, ``run.op`` (cached)."""
+    if run.fk_at[0] == n:
+        return
+    parents, placement_rotation, placement_translation, axis, is_prismatic, idx_q = run.tree
+    forward_kinematics(
+        parents, placement_rotation, placement_translation, axis, is_prismatic, idx_q,
+        run.q[n], run.oR, run.op,
+    )  # fmt: skip
+    run.fk_at[0] = n
+
+
+@njit(cache=True)
+def _hull_in_body(
+    oR: np.ndarray, op: np.ndarray, j: int, pose: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """(M, o): hull vertices x in joint j's frame are y = M x + o in the body's frame."""
+    M = np.empty((3, 3))
+    o = np.empty(3)
+    for a in range(3):
+        o[a] = 0.0
+        for c in range(3):
+            o[a] += pose[c, a] * (op[j, c] - pose[c, 3])
+            M[a, c] = pose[0, a] * oR[j, 0, c] + pose[1, a] * oR[j, 1, c] + pose[2, a] * oR[j, 2, c]
+    return M, o
+
+
+@njit(cache=True)
+def _box_gap(hull: np.ndarray, M: np.ndarray, o: np.ndarray, kind: int, p: np.ndarray) -> float:
+    """Signed distance of the hull's box to the primitive's box, both on the body's axes."""
+    lo = np.full(3, math.inf)
+    hi = np.full(3, -math.inf)
+    for v in range(hull.shape[0]):
+        x0 = hull[v, 0]
+        x1 = hull[v, 1]
+        x2 = hull[v, 2]
+        for a in range(3):
+            y = M[a, 0] * x0 + M[a, 1] * x1 + M[a, 2] * x2 + o[a]
+            if y < lo[a]:
+                lo[a] = y
+            if y > hi[a]:
+                hi[a] = y
+    out2 = 0.0
+    inner = -math.inf
+    for a in range(3):
+        if kind == 0:
+            h = p[a]
+        elif kind == 1 or a < 2:
+            h = p[0]
+        else:
+            h = p[1] + p[0]
+        sep = max(lo[a] - h, -hi[a] - h)
+        if sep > 0.0:
+            out2 += sep * sep
+        if sep > inner:
+            inner = sep
+    return math.sqrt(out2) if out2 > 0.0 else inner
+
+
+@njit(cache=True)
+def _direction_gap(
+    hull: np.ndarray,
+    M: np.ndarray,
+    o: np.ndarray,
+    kind: int,
+    p: np.ndarray,
+    pose_m: np.ndarray,
+    normal: np.ndarray,
+) -> float:
+    """Separating-axis gap along coal's world normal at another point m (−inf: none).
+
+    The direction is taken in the body's frame at m (``pose_m``), where the body was.
+    """
+    nx = normal[0]
+    ny = normal[1]
+    nz = normal[2]
+    ux = pose_m[0, 0] * nx + pose_m[1, 0] * ny + pose_m[2, 0] * nz
+    uy = pose_m[0, 1] * nx + pose_m[1, 1] * ny + pose_m[2, 1] * nz
+    uz = pose_m[0, 2] * nx + pose_m[1, 2] * ny + pose_m[2, 2] * nz
+    g = math.sqrt(ux * ux + uy * uy + uz * uz)
+    if not g > 1e-9:
+        return -math.inf
+    ux /= g
+    uy /= g
+    uz /= g
+    # u·y = w·x + u·o with w = Mᵀ u
+    w0 = M[0, 0] * ux + M[1, 0] * uy + M[2, 0] * uz
+    w1 = M[0, 1] * ux + M[1, 1] * uy + M[2, 1] * uz
+    w2 = M[0, 2] * ux + M[1, 2] * uy + M[2, 2] * uz
+    uo = ux * o[0] + uy * o[1] + uz * o[2]
+    low = math.inf
+    high = -math.inf
+    for v in range(hull.shape[0]):
+        y = w0 * hull[v, 0] + w1 * hull[v, 1] + w2 * hull[v, 2]
+        if y < low:
+            low = y
+        if y > high:
+            high = y
+    h = _support(kind, p, ux, uy, uz)
+    return max(low + uo - h, -(high + uo) - h)  # along u and along −u
+
+
+@njit(cache=True)
+def _refine(n: int, li: int, s: SearchArrays, run: RunGeometry) -> None:
     """Tighten the bound of pair li at point n with the hull's own vertices.
 
-    For any unit u, min over the hull of u·y − max over the object of u·b is a lower bound
-    of the signed distance (a separating-axis gap). The directions tried, in the object's
+    For any unit u, min over the hull of u·y − max over the body of u·b is a lower bound
+    of the signed distance (a separating-axis gap). The directions tried, in the body's
     frame: the separating directions coal found at the nearest evaluated points (whenever
     those change; near-optimal when the motion in between is small), else, once, the
-    object's axes (the hull's axis-aligned box against the primitive's).
-    ``refined[n, li]`` records the nearest evaluated points last used (−2: never).
+    body's axes (the hull's axis-aligned box against the primitive's).
+    ``s.refined[n, li]`` records the nearest evaluated points last used (−2: never).
     """
-    pm = prev_eval[n]
-    nm = next_eval[n]
-    was_prev = refined[n, li, 0]
-    was_next = refined[n, li, 1]
+    pm = s.prev_eval[n]
+    nm = s.next_eval[n]
+    was_prev = s.refined[n, li, 0]
+    was_next = s.refined[n, li, 1]
     first = was_prev == -2
     if not first and was_prev == pm and was_next == nm:
         return
-    refined[n, li, 0] = pm
-    refined[n, li, 1] = nm
-    pair_joint, pair_object, hull_pts, hull_start, hull_count, object_kind, object_param = geo
-    i = ids[li]
+    s.refined[n, li, 0] = pm
+    s.refined[n, li, 1] = nm
+    pair_joint, pair_object, hull_pts, hull_start, hull_count, object_kind, object_param = run.geo
+    i = s.ids[li]
     count = hull_count[i]
     k = pair_object[i]
     kind = object_kind[k]
     if count == 0 or kind < 0:
         return
+    normals = s.normals
     use_prev = pm >= 0 and normals[pm, li, 0] == normals[pm, li, 0]
     use_next = nm >= 0 and normals[nm, li, 0] == normals[nm, li, 0]
     if not first:  # directions already tried
@@ -599,104 +857,58 @@ def _refine(
     use_axes = first and not (use_prev or use_next)
     if not (use_prev or use_next or use_axes):
         return
-    if fk_at[0] != n:
-        parents, placement_rotation, placement_translation, axis, is_prismatic, idx_q = tree
-        forward_kinematics(
-            parents,
-            placement_rotation,
-            placement_translation,
-            axis,
-            is_prismatic,
-            idx_q,
-            q[n],
-            oR,
-            op,
-        )
-        fk_at[0] = n
-    j = pair_joint[i]
+    _kinematics_at(n, run)
     p = object_param[k]
-    start = hull_start[i]
-    # hull vertices x (joint frame) in the object frame: y = M x + o
-    M = np.empty((3, 3))
-    o = np.empty(3)
-    for a in range(3):
-        o[a] = 0.0
-        for c in range(3):
-            o[a] += poses[n, k, c, a] * (op[j, c] - poses[n, k, c, 3])
-            M[a, c] = (
-                poses[n, k, 0, a] * oR[j, 0, c]
-                + poses[n, k, 1, a] * oR[j, 1, c]
-                + poses[n, k, 2, a] * oR[j, 2, c]
-            )
-    lbv = -math.inf
-    if use_axes:
-        lo = np.full(3, math.inf)
-        hi = np.full(3, -math.inf)
-        for v in range(start, start + count):
-            x0 = hull_pts[v, 0]
-            x1 = hull_pts[v, 1]
-            x2 = hull_pts[v, 2]
-            for a in range(3):
-                y = M[a, 0] * x0 + M[a, 1] * x1 + M[a, 2] * x2 + o[a]
-                if y < lo[a]:
-                    lo[a] = y
-                if y > hi[a]:
-                    hi[a] = y
-        # signed distance of the hull's box to the primitive's box (both axis-aligned)
-        out2 = 0.0
-        inner = -math.inf
-        for a in range(3):
-            if kind == 0:
-                h = p[a]
-            elif kind == 1 or a < 2:
-                h = p[0]
-            else:
-                h = p[1] + p[0]
-            sep = max(lo[a] - h, -hi[a] - h)
-            if sep > 0.0:
-                out2 += sep * sep
-            if sep > inner:
-                inner = sep
-        lbv = math.sqrt(out2) if out2 > 0.0 else inner
+    hull = hull_pts[hull_start[i] : hull_start[i] + count]
+    M, o = _hull_in_body(run.oR, run.op, pair_joint[i], run.poses[n, k])
+    lbv = _box_gap(hull, M, o, kind, p) if use_axes else -math.inf
     for m in (pm, nm):
         if (m == pm and not use_prev) or (m == nm and m != pm and not use_next) or m < 0:
             continue
         if m == nm and m == pm and not (use_prev or use_next):
             continue
-        nx = normals[m, li, 0]
-        ny = normals[m, li, 1]
-        nz = normals[m, li, 2]
-        # the direction in the object's frame at m
-        ux = poses[m, k, 0, 0] * nx + poses[m, k, 1, 0] * ny + poses[m, k, 2, 0] * nz
-        uy = poses[m, k, 0, 1] * nx + poses[m, k, 1, 1] * ny + poses[m, k, 2, 1] * nz
-        uz = poses[m, k, 0, 2] * nx + poses[m, k, 1, 2] * ny + poses[m, k, 2, 2] * nz
-        g = math.sqrt(ux * ux + uy * uy + uz * uz)
-        if not g > 1e-9:
-            continue
-        ux /= g
-        uy /= g
-        uz /= g
-        # u·y = w·x + u·o with w = Mᵀ u
-        w0 = M[0, 0] * ux + M[1, 0] * uy + M[2, 0] * uz
-        w1 = M[0, 1] * ux + M[1, 1] * uy + M[2, 1] * uz
-        w2 = M[0, 2] * ux + M[1, 2] * uy + M[2, 2] * uz
-        uo = ux * o[0] + uy * o[1] + uz * o[2]
-        low = math.inf
-        high = -math.inf
-        for v in range(start, start + count):
-            y = w0 * hull_pts[v, 0] + w1 * hull_pts[v, 1] + w2 * hull_pts[v, 2]
-            if y < low:
-                low = y
-            if y > high:
-                high = y
-        h = _support(kind, p, ux, uy, uz)
-        gap = max(low + uo - h, -(high + uo) - h)  # along u and along −u
+        gap = _direction_gap(hull, M, o, kind, p, run.poses[m, k], normals[m, li])
         if gap > lbv:
             lbv = gap
     if lbv > -math.inf:
-        b = margin[li] - (lbv - slack)
-        if b < bound[n, li]:
-            bound[n, li] = b
+        b = s.margin[li] - (lbv - run.slack)
+        if b < s.bound[n, li]:
+            s.bound[n, li] = b
+
+
+@njit(cache=True)
+def _passed_over(n: int, floor: float, row: int, s: SearchArrays, run: RunGeometry) -> bool:
+    """Whether point n's bound is at most the floor (n not yet exactly known).
+
+    Its bound: c_ub, a value it is known to stay under, the Lipschitz bounds from the
+    nearest evaluated points, then, per pair above the floor, the bound from the hull's
+    vertices of :func:`_refine`, until one pair stays above the floor.
+    """
+    b = s.ub[n]
+    if s.state[n] == 2 and s.cval[n] < b:
+        b = s.cval[n]
+    if b > floor:
+        b = min(b, _lipschitz(n, s.prev_eval[n], s.lower, s.sweep, s.margin))
+    if b > floor:
+        b = min(b, _lipschitz(n, s.next_eval[n], s.lower, s.sweep, s.margin))
+    if (
+        b > floor
+        and _surely_above(n, s.prev_eval[n], s.dist, s.sweep, s.margin) <= floor
+        and _surely_above(n, s.next_eval[n], s.dist, s.sweep, s.margin) <= floor
+    ):
+        # per pair, tighten the bounds above the floor until one stays above it
+        tbr = s.tb[row]
+        _plan(n, s.bound, s.margin, s.sweep, s.lower, s.prev_eval, s.next_eval, tbr, s.order[row])
+        b = -math.inf
+        for r in range(s.margin.shape[0]):
+            li = s.order[row, r]
+            if tbr[li] <= floor:
+                break
+            _refine(n, li, s, run)
+            if s.bound[n, li] > floor and tbr[li] > floor:
+                b = s.bound[n, li]
+                break
+    return b <= floor
 
 
 @njit(cache=True)
@@ -706,39 +918,16 @@ def _step(
     best: float,
     positive: bool,
     n_pending: int,
-    pending: np.ndarray,
-    ub: np.ndarray,
-    bound: np.ndarray,
-    margin: np.ndarray,
-    sweep: np.ndarray,
-    lower: np.ndarray,
-    dist: np.ndarray,
-    state: np.ndarray,
-    cval: np.ndarray,
-    prev_eval: np.ndarray,
-    next_eval: np.ndarray,
-    tb: np.ndarray,
-    order: np.ndarray,
-    ids: np.ndarray,
-    refined: np.ndarray,
-    normals: np.ndarray,
-    tree: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray],
-    geo: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray],
-    q: np.ndarray,
-    poses: np.ndarray,
-    oR: np.ndarray,
-    op: np.ndarray,
-    fk_at: np.ndarray,
-    slack: float,
+    s: SearchArrays,
+    run: RunGeometry,
 ) -> tuple[int, float, int]:
     """Walk the candidates (decreasing c_ub) to the next point that needs exact distances.
 
     ``positive``: find every point where c may be > 0 (floor 0); else find the largest c
     (floor: the best exact value so far, updated here from the points already known).
-    A point is passed over once its bound (c_ub, the Lipschitz bounds from the nearest
-    evaluated points, a value it is known to stay under, the bound from the hull's
-    vertices of :func:`_refine`) is at most the floor. The points evaluated since the
-    last call, ``pending[:n_pending]``, are recorded first.
+    A point is passed over once its bound (:func:`_passed_over`) is at most the floor.
+    The points evaluated since the last call, ``s.pending[:n_pending]``, are recorded
+    first.
 
     Returns:
         ``(pos, best, count)``: where the walk stopped, the best value, and how many points
@@ -747,70 +936,31 @@ def _step(
         raises the floor); for the violations, up to ``pending.size`` at a time.
     """
     for r in range(n_pending):
-        _finish(pending[r], margin, dist, tb[r], lower, prev_eval, next_eval)
+        _finish(s.pending[r], s.margin, s.dist, s.tb[r], s.lower, s.prev_eval, s.next_eval)
     count = 0
     while pos < cand.shape[0]:
         n = cand[pos]
         floor = 0.0 if positive else best
-        if not positive and ub[n] <= best:
+        if not positive and s.ub[n] <= best:
             return pos, best, count
-        if state[n] == 1:
-            if not positive and cval[n] > best:
-                best = cval[n]
+        if s.state[n] == 1:
+            if not positive and s.cval[n] > best:
+                best = s.cval[n]
             pos += 1
             continue
-        b = ub[n]
-        if state[n] == 2 and cval[n] < b:
-            b = cval[n]
-        if b > floor:
-            b = min(b, _lipschitz(n, prev_eval[n], lower, sweep, margin))
-        if b > floor:
-            b = min(b, _lipschitz(n, next_eval[n], lower, sweep, margin))
-        if (
-            b > floor
-            and _surely_above(n, prev_eval[n], dist, sweep, margin) <= floor
-            and _surely_above(n, next_eval[n], dist, sweep, margin) <= floor
-        ):
-            # per pair, tighten the bounds above the floor until one stays above it
-            tbr = tb[count]
-            _plan(n, bound, margin, sweep, lower, prev_eval, next_eval, tbr, order[count])
-            b = -math.inf
-            for r in range(margin.shape[0]):
-                li = order[count, r]
-                if tbr[li] <= floor:
-                    break
-                _refine(
-                    n,
-                    li,
-                    ids,
-                    margin,
-                    bound,
-                    refined,
-                    normals,
-                    prev_eval,
-                    next_eval,
-                    tree,
-                    geo,
-                    q,
-                    poses,
-                    oR,
-                    op,
-                    fk_at,
-                    slack,
-                )
-                if bound[n, li] > floor and tbr[li] > floor:
-                    b = bound[n, li]
-                    break
-        if b <= floor:
+        if _passed_over(n, floor, count, s, run):
             pos += 1
             continue
-        _plan(n, bound, margin, sweep, lower, prev_eval, next_eval, tb[count], order[count])
-        pending[count] = n
+        _plan(
+            n, s.bound, s.margin, s.sweep, s.lower, s.prev_eval, s.next_eval,
+            s.tb[count], s.order[count],
+        )  # fmt: skip
+        s.pending[count] = n
         count += 1
         if not positive:
             return pos, best, count  # evaluated, then seen again: it may raise best
         pos += 1
-        if count == pending.shape[0]:
+        if count == s.pending.shape[0]:
             return pos, best, count
     return pos, best, count
 
@@ -845,17 +995,36 @@ class FastCollisionModel:
         self.slack = float(slack)
         self.labels = [label for label, _, _ in self.reference.specs]
         self.n_objects = len(mission.objects)
+        self._pairs()
+        self._primitives()
+        # the compiled kinematics only need the joints that carry a pair's bodies, and
+        # their ancestors: a sub-tree, in Pinocchio's (topological) order
+        body_joints = [int(j) for j, _ in self.reference.link_bodies]
+        remap = self._subtree([*self._joint.tolist(), *body_joints])
+        self._sub_joint = np.array([remap[int(j)] for j in self._joint], dtype=np.int64)
+        self._body_joint = np.array([remap[j] for j in body_joints], dtype=np.int64)
+        self._geo = (
+            self._sub_joint,
+            self._object,
+            self._hull_pts,
+            self._hull_start,
+            self._hull_count,
+            self._object_kind,
+            self._object_param,
+        )
+        self._chain = self._chains(body_joints)
+        self.stats = CollisionStats()
+        self.exact_calls = 0
+        self._fk_q: np.ndarray | None = None
+
+    def _pairs(self) -> None:
+        """Flatten the reference's pairs; enclosing volumes of their first (link) body."""
         joints: list[int] = []
         objects: list[int] = []
         margins: list[float] = []
-        placements: list[pin.SE3] = []
-        shapes: list[coal.CollisionGeometry] = []
-        sc: list[np.ndarray] = []
-        sr: list[float] = []
-        oc: list[np.ndarray] = []
-        oa: list[np.ndarray] = []
-        oh: list[np.ndarray] = []
-        hulls: list[np.ndarray] = []
+        self._placement: list[pin.SE3] = []
+        self._shape: list[coal.CollisionGeometry] = []
+        sc, sr, oc, oa, oh, hulls = [], [], [], [], [], []
         self.spec_pairs: list[np.ndarray] = []
         volumes: dict[int, tuple[np.ndarray, float, np.ndarray, np.ndarray, np.ndarray]] = {}
         for _, pairs, margin in self.reference.specs:
@@ -865,8 +1034,8 @@ class FastCollisionModel:
                 joints.append(int(joint))
                 objects.append(int(k))
                 margins.append(float(margin))
-                placements.append(placement)
-                shapes.append(shape)
+                self._placement.append(placement)
+                self._shape.append(shape)
                 if id(shape) not in volumes:
                     volumes[id(shape)] = _enclosing_volumes(shape)
                 c, r, bc, axes, half = volumes[id(shape)]
@@ -882,15 +1051,28 @@ class FastCollisionModel:
         self._joint = np.array(joints, dtype=np.int64)
         self._object = np.array(objects, dtype=np.int64)
         self._margin = np.array(margins, dtype=float)
-        self._placement = placements
-        self._shape = shapes
         self._sphere_centre = np.array(sc, dtype=float).reshape(-1, 3)
         self._sphere_radius = np.array(sr, dtype=float)
         self._obb_centre = np.array(oc, dtype=float).reshape(-1, 3)
         self._obb_axes = np.ascontiguousarray(np.array(oa, dtype=float).reshape(-1, 3, 3))
         self._obb_half = np.array(oh, dtype=float).reshape(-1, 3)
+        counts = np.array([h.shape[0] for h in hulls], dtype=np.int64)
+        self._hull_count = counts
+        self._hull_start = np.concatenate(([0], np.cumsum(counts)[:-1])).astype(np.int64)
+        self._hull_pts = np.ascontiguousarray(
+            np.concatenate(hulls) if hulls else np.zeros((0, 3)), dtype=float
+        ).reshape(-1, 3)
+
+    def _primitives(self) -> None:
+        """The second bodies as the compiled bound sees them: a primitive and its frame.
+
+        An object is its own primitive at its pose. A robot link body (self-collision) is
+        the oriented box that encloses its hull, placed at ``_body_frame`` in its joint's
+        frame (the box centre and axes): it moves with q as a held object moves with the
+        hand, so the bounds, swept lengths and hull-vertex gaps treat it like an object.
+        """
         kinds, params, radii = [], [], []
-        for shape in self.reference.object_shapes:
+        for shape in self.reference.object_shapes[: self.n_objects]:
             kind, param = _object_primitive(shape)
             kinds.append(kind)
             params.append(param)
@@ -902,26 +1084,27 @@ class FastCollisionModel:
                 radii.append(float(param[0] + param[1]))
             else:
                 radii.append(math.inf)
+        frames = []
+        for (_, placement), shape in zip(
+            self.reference.link_bodies, self.reference.object_shapes[self.n_objects :], strict=True
+        ):
+            _, _, centre, axes, half = _enclosing_volumes(shape)
+            finite = bool(np.all(np.isfinite(half)))
+            kinds.append(_BOX if finite else _UNKNOWN)
+            params.append(half if finite else np.zeros(3))
+            radii.append(float(np.linalg.norm(half)) if finite else math.inf)
+            axes = axes * np.sign(np.linalg.det(axes))  # a rotation, not a reflection
+            frame = np.eye(4)
+            frame[:3, :3] = np.asarray(placement.rotation) @ axes
+            frame[:3, 3] = np.asarray(placement.rotation) @ centre + placement.translation
+            frames.append(frame)
         self._object_kind = np.array(kinds, dtype=np.int64)
         self._object_param = np.array(params, dtype=float).reshape(-1, 3)
         self._object_radius = np.array(radii, dtype=float)
-        counts = np.array([h.shape[0] for h in hulls], dtype=np.int64)
-        self._hull_count = counts
-        self._hull_start = np.concatenate(([0], np.cumsum(counts)[:-1])).astype(np.int64)
-        self._hull_pts = np.ascontiguousarray(
-            np.concatenate(hulls) if hulls else np.zeros((0, 3)), dtype=float
-        ).reshape(-1, 3)
-        self._geo = (
-            self._joint,
-            self._object,
-            self._hull_pts,
-            self._hull_start,
-            self._hull_count,
-            self._object_kind,
-            self._object_param,
-        )
-        # the compiled kinematics only need the joints that carry a pair's link, and their
-        # ancestors: a sub-tree, in Pinocchio's (topological) order
+        self._body_frame = np.array(frames, dtype=float).reshape(-1, 4, 4)
+
+    def _subtree(self, joints: list[int]) -> dict[int, int]:
+        """Set ``_tree`` to the joints and their ancestors; returns joint -> sub-tree index."""
         t = self.tree
         needed = {0}
         for j in joints:
@@ -938,22 +1121,29 @@ class FastCollisionModel:
             np.ascontiguousarray(t.is_prismatic[sub]),
             np.ascontiguousarray(t.idx_q[sub]),
         )
-        self._sub_joint = np.array([remap[j] for j in joints], dtype=np.int64)
-        self._geo = (self._sub_joint, *self._geo[1:])
-        chains = []
-        for j in joints:
-            chain = []
+        return remap
+
+    def _chains(self, body_joints: list[int]) -> np.ndarray:
+        """Per pair, the q indices that place its bodies (padded with −1)."""
+
+        def chain(j: int) -> list[int]:
+            out = []
             while j > 0:
-                chain.append(int(self.tree.idx_q[j]))
+                out.append(int(self.tree.idx_q[j]))
                 j = int(self.tree.parents[j])
-            chains.append(chain)
+            return out
+
+        chains = []
+        for j, k in zip(self._joint.tolist(), self._object.tolist(), strict=True):
+            own = chain(j)
+            if k >= self.n_objects:  # a link body: its chain too
+                own += [v for v in chain(body_joints[k - self.n_objects]) if v not in own]
+            chains.append(own)
         width = max((len(c) for c in chains), default=0)
-        self._chain = np.full((self.n_pairs, max(width, 1)), -1, dtype=np.int64)
-        for i, chain in enumerate(chains):
-            self._chain[i, : len(chain)] = chain
-        self.stats = CollisionStats()
-        self.exact_calls = 0
-        self._fk_q: np.ndarray | None = None
+        out = np.full((self.n_pairs, max(width, 1)), -1, dtype=np.int64)
+        for i, c in enumerate(chains):
+            out[i, : len(c)] = c
+        return out
 
     # -- bounds ---------------------------------------------------------------------------
     def bounds(self, q: np.ndarray, object_poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -968,6 +1158,10 @@ class FastCollisionModel:
             where no bound is known); the distance of a pair changes by at most
             ``|sweep[n] − sweep[m]|`` between points n and m (up to coal's own error).
         """
+        qa, poses = self._checked(q, object_poses)
+        return self._bounds(qa, self.body_poses(qa, poses))
+
+    def _checked(self, q: np.ndarray, object_poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         qa = np.ascontiguousarray(q, dtype=np.float64)
         poses = np.ascontiguousarray(object_poses, dtype=np.float64)
         if qa.ndim != 2 or qa.shape[1] != self.tree.nq:
@@ -977,14 +1171,30 @@ class FastCollisionModel:
                 f"object_poses has shape {poses.shape}, expected "
                 f"({qa.shape[0]}, {self.n_objects}, 4, 4)"
             )
+        return qa, poses
+
+    def body_poses(self, q: np.ndarray, object_poses: np.ndarray) -> np.ndarray:
+        """The second bodies' bound frames at every point, ``(N, n_bodies, 4, 4)``.
+
+        The objects' poses, then (self-collision) each link body's enclosing box, placed
+        by the compiled forward kinematics. With no link body: ``object_poses`` itself.
+        """
+        if self._body_joint.size == 0:
+            return object_poses
+        n_pts = q.shape[0]
+        out = np.empty((n_pts, self.n_objects + self._body_joint.size, 4, 4))
+        out[:, : self.n_objects] = object_poses
+        if n_pts:
+            _body_poses_kernel(*self._tree, q, self._body_joint, self._body_frame, out)
+        return out
+
+    def _bounds(self, qa: np.ndarray, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`bounds` with the bodies' poses of :meth:`body_poses`."""
         lb = np.empty((qa.shape[0], self.n_pairs))
         sweep = np.empty((qa.shape[0], self.n_pairs))
         if self.n_pairs == 0 or qa.shape[0] == 0:
             return lb, sweep
-        _lower_bounds_kernel(
-            *self._tree,
-            qa,
-            poses,
+        pairs = PairVolumes(
             self._sub_joint,
             self._object,
             self._sphere_centre,
@@ -992,13 +1202,9 @@ class FastCollisionModel:
             self._obb_centre,
             self._obb_axes,
             self._obb_half,
-            self._object_kind,
-            self._object_param,
-            self._object_radius,
-            self.slack,
-            lb,
-            sweep,
         )
+        bodies = BodyPrimitives(self._object_kind, self._object_param, self._object_radius)
+        _lower_bounds_kernel(self._tree, qa, poses, pairs, bodies, self.slack, lb, sweep)
         return lb, sweep
 
     def lower_bounds(self, q: np.ndarray, object_poses: np.ndarray) -> np.ndarray:
@@ -1013,6 +1219,9 @@ class FastCollisionModel:
         """
         qa = np.ascontiguousarray(q, dtype=np.float64)
         poses = np.ascontiguousarray(object_poses, dtype=np.float64)
+        return self._repeats(qa, self.body_poses(qa, poses))
+
+    def _repeats(self, qa: np.ndarray, poses: np.ndarray) -> np.ndarray:
         out = np.zeros((qa.shape[0], self.n_pairs), dtype=np.bool_)
         if self.n_pairs and qa.shape[0]:
             _repeats_kernel(qa, poses, self._chain, self._object, out)
@@ -1041,9 +1250,8 @@ class FastCollisionModel:
         oMg = self.data.oMi[int(self._joint[pair])] * self._placement[pair]
         T1 = coal.Transform3s(oMg.rotation, oMg.translation)
         k = int(self._object[pair])
-        pose = object_poses[k]
-        T2 = coal.Transform3s(pose[:3, :3], pose[:3, 3])
         ref = self.reference
+        T2 = ref.body_transform(self.data, object_poses, k)
         ref.result.clear()
         self.exact_calls += 1
         return float(
@@ -1055,7 +1263,7 @@ class FastCollisionModel:
     ) -> dict[str, np.ndarray]:
         """Exact c at some points, per collision constraint (pairs pruned by the bounds)."""
         pts = np.asarray(points, dtype=np.int64).reshape(-1)
-        work = _Work(self, result)
+        work = _RunSearch(self, result)
         out = {
             label: np.array([work.value(s, int(n)) for n in pts])
             for s, label in enumerate(self.labels)
@@ -1101,7 +1309,7 @@ class FastCollisionModel:
                 raise SotseqError(f"a mask must be a boolean array of shape ({n_pts},)")
             idx.append(np.flatnonzero(mask))
         weights = step_weights(result)
-        work = _Work(self, result)
+        work = _RunSearch(self, result)
         out = {
             label: [work.reduce(s, pts, weights) for pts in idx]
             for s, label in enumerate(self.labels)
@@ -1132,7 +1340,7 @@ class FastCollisionModel:
         """
         n_pts = result.t.size
         weights = step_weights(result)
-        work = _Work(self, result)
+        work = _RunSearch(self, result)
         out: dict[str, list[tuple[bool, list[tuple[int, int, float]]]]] = {}
         for s, label in enumerate(self.labels):
             sp = work.specs[s]
@@ -1165,13 +1373,15 @@ class FastCollisionModel:
     def distance_gradient(
         self, q: np.ndarray, object_poses: np.ndarray, pair: int
     ) -> tuple[np.ndarray, int, np.ndarray]:
-        """∂(margin − d)/∂q of a pair through its link, and the object's witness.
+        """∂(margin − d)/∂q of a pair through its robot bodies, and an object's witness.
 
-        From coal's witness points p₁ (link) and p₂ (object) and its normal n (from the
-        link to the object): moving p₁ by δp changes d by −nᵀ δp, so the link's part of
-        the gradient is nᵀ J(p₁), with J(p₁) the Jacobian of the link point p₁
-        (Pinocchio). Moving p₂ by δp changes d by nᵀ δp: returned as (object index,
-        [n, p₂]) for a caller whose objects move.
+        From coal's witness points p₁ (link) and p₂ (second body) and its normal n (from
+        the link to the body): moving p₁ by δp changes d by −nᵀ δp, moving p₂ by δp
+        changes it by nᵀ δp. The link's part of the gradient is nᵀ J_a(p₁), with J_a(p₁)
+        the Jacobian of the link point p₁ (Pinocchio). A robot link body
+        (self-collision) adds −nᵀ J_b(p₂): the gradient is nᵀ (J_a(p₁) − J_b(p₂)), and
+        the object index returned is −1. For an object, its part is returned as (object
+        index, [n, p₂]) for a caller whose objects move.
         """
         model, data = self.model, self.data
         pin.computeJointJacobians(model, data, q)
@@ -1180,9 +1390,8 @@ class FastCollisionModel:
         oMg = data.oMi[joint] * self._placement[pair]
         T1 = coal.Transform3s(oMg.rotation, oMg.translation)
         k = int(self._object[pair])
-        pose = object_poses[k]
-        T2 = coal.Transform3s(pose[:3, :3], pose[:3, 3])
         ref = self.reference
+        T2 = ref.body_transform(data, object_poses, k)
         res = coal.DistanceResult()
         coal.distance(self._shape[pair], T1, ref.object_shapes[k], T2, ref.request, res)
         p1 = np.asarray(res.getNearestPoint1(), dtype=float)
@@ -1190,13 +1399,22 @@ class FastCollisionModel:
         gap = p2 - p1
         dist = float(np.linalg.norm(gap))
         normal = gap / dist if res.min_distance > 0 and dist > 0 else np.asarray(res.normal)
-        J = pin.getJointJacobian(model, data, joint, pin.LOCAL_WORLD_ALIGNED)
-        r = p1 - data.oMi[joint].translation
-        Jp = J[:3] - pin.skew(r) @ J[3:]
-        return np.asarray(normal @ Jp, dtype=float), k, np.concatenate([normal, p2])
+        grad = normal @ _point_jacobian(model, data, joint, p1)
+        if k >= self.n_objects:
+            body_joint = ref.link_bodies[k - self.n_objects][0]
+            grad = grad - normal @ _point_jacobian(model, data, body_joint, p2)
+            return np.asarray(grad, dtype=float), -1, np.concatenate([normal, p2])
+        return np.asarray(grad, dtype=float), k, np.concatenate([normal, p2])
 
 
-class _Spec:
+def _point_jacobian(model: pin.Model, data: pin.Data, joint: int, point: np.ndarray) -> np.ndarray:
+    """∂p/∂q of a world point p fixed to a joint (after ``computeJointJacobians``)."""
+    J = pin.getJointJacobian(model, data, joint, pin.LOCAL_WORLD_ALIGNED)
+    r = point - data.oMi[joint].translation
+    return J[:3] - pin.skew(r) @ J[3:]
+
+
+class _ConstraintSearch:
     """Search state of one collision constraint over one run (pair indices are local)."""
 
     def __init__(
@@ -1232,9 +1450,9 @@ class _Spec:
         self.refined = np.full((n_pts, ns, 2), -2, dtype=np.int64)  # see _refine
         self.normals = np.full((n_pts, ns, 3), np.nan)  # coal's normals, where queried
 
-    def arrays(self) -> tuple[np.ndarray, ...]:
-        """The arguments of :func:`_step` from ``pending`` to ``normals``."""
-        return (
+    def arrays(self) -> SearchArrays:
+        """The state as the compiled walk (:func:`_step`) takes it."""
+        return SearchArrays(
             self.pending,
             self.ub,
             self.bound,
@@ -1254,16 +1472,18 @@ class _Spec:
         )
 
 
-class _Work:
-    """Bounds, exact distances and search state of one run."""
+class _RunSearch:
+    """The search of one run: its bounds, exact distances and every constraint's state."""
 
     def __init__(self, model: FastCollisionModel, result: SimulationResult) -> None:
         self.model = model
         self.result = result
-        lb, sweep = model.bounds(result.q, result.object_poses)
-        same = model.repeats(result.q, result.object_poses)
+        q = np.ascontiguousarray(result.q, dtype=np.float64)
+        bodies = model.body_poses(q, np.ascontiguousarray(result.object_poses, dtype=np.float64))
+        lb, sweep = model._bounds(q, bodies)
+        same = model._repeats(q, bodies)
         self.specs = [
-            _Spec(ids, model._margin[ids], lb[:, ids], sweep[:, ids], same[:, ids])
+            _ConstraintSearch(ids, model._margin[ids], lb[:, ids], sweep[:, ids], same[:, ids])
             for ids in model.spec_pairs
         ]
         self.exact_calls = 0
@@ -1277,11 +1497,11 @@ class _Work:
             ):
                 self._static[k] = coal.Transform3s(poses[0, k, :3, :3], poses[0, k, :3, 3])
         nj = model._tree[0].shape[0]
-        self._scratch = (
+        self._geometry = RunGeometry(
             model._tree,
             model._geo,
-            np.ascontiguousarray(result.q, dtype=np.float64),
-            np.ascontiguousarray(result.object_poses, dtype=np.float64),
+            q,
+            bodies,
             np.empty((nj, 3, 3)),
             np.empty((nj, 3)),
             np.full(1, -1, dtype=np.int64),  # the point whose kinematics are in oR, op
@@ -1298,11 +1518,10 @@ class _Work:
         oMg = model.data.oMi[int(model._joint[pair])] * model._placement[pair]
         T1 = coal.Transform3s(oMg.rotation, oMg.translation)
         k = int(model._object[pair])
+        ref = model.reference
         T2 = self._static.get(k)
         if T2 is None:
-            pose = self.result.object_poses[n, k]
-            T2 = coal.Transform3s(pose[:3, :3], pose[:3, 3])
-        ref = model.reference
+            T2 = ref.body_transform(model.data, self.result.object_poses[n], k)
         ref.result.clear()
         self.exact_calls += 1
         return float(
@@ -1361,10 +1580,10 @@ class _Work:
 
     def _walk(self, s: int, cand: np.ndarray, positive: bool) -> float:
         sp = self.specs[s]
-        args: tuple[Any, ...] = sp.arrays() + self._scratch
+        arrays = sp.arrays()
         pos, best, count = 0, -math.inf, 0
         while True:
-            pos, best, count = _step(cand, pos, best, positive, count, *args)
+            pos, best, count = _step(cand, pos, best, positive, count, arrays, self._geometry)
             if count == 0:
                 return best
             floor = 0.0 if positive else best
