@@ -44,12 +44,14 @@ s = Schedule(np.arange(n, dtype=float), np.arange(n, dtype=float) + 1.0, np.ones
 t1 = time.perf_counter()
 simulate_fast(m, s)
 t2 = time.perf_counter()
-from sotseq.optimization.optimize import build_problem
+from sotseq.optimization import build_problem
+from sotseq.optimization import Workspace
 from sotseq.optimization.gradients import ExactGradient
 p = build_problem(m, start=s)
-p.evaluate(p.x0)
+ws = Workspace(p)
+ws.evaluate(p.x0)
 t3 = time.perf_counter()
-ExactGradient(1)(p, p.x0)
+ExactGradient(1)(ws, p.x0)
 t4 = time.perf_counter()
 print(t2 - t1, t4 - t3, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
 """
@@ -84,8 +86,8 @@ def main() -> None:
     from sotseq.constraints.collisions import FastCollisionModel
     from sotseq.constraints.evaluate import CollisionModel, evaluate_constraints
     from sotseq.mission.model import load_mission
+    from sotseq.optimization import FiniteDifferences, Workspace, build_problem
     from sotseq.optimization.gradients import ExactGradient
-    from sotseq.optimization.optimize import FiniteDifferences, build_problem
     from sotseq.simulation.baseline import sequential_baseline
     from sotseq.simulation.compiled import simulate_fast
     from sotseq.simulation.reference import simulate
@@ -118,19 +120,20 @@ def main() -> None:
         )
         problem = build_problem(m, simulator="fast", start=sched)
         x = problem.x0
+        ws = Workspace(problem)
         t_fd = {}
         for workers in (1, os.cpu_count() or 1):
             fd = FiniteDifferences("forward", workers)
-            fd(problem, x)  # start the workers
-            t_fd[workers] = timed(lambda fd=fd: fd(problem, x))
+            fd(ws, x)  # start the workers
+            t_fd[workers] = timed(lambda fd=fd: fd(ws, x))
             fd.close()
             print(
                 f"jacobian     forward differences, {workers} process(es): {t_fd[workers]:7.3f} s "
                 f"({problem.n_variables} parameters x {problem.n_constraints} constraints)"
             )
         exact = ExactGradient(1)
-        exact(problem, x)  # compile
-        t_ex = timed(lambda: exact(problem, x), repeat=5)
+        exact(ws, x)  # compile
+        t_ex = timed(lambda: exact(ws, x), repeat=5)
         parallel = t_fd[max(t_fd)]
         print(
             f"jacobian     exact (forward sensitivities, 1 process): {t_ex:7.3f} s   "

@@ -67,8 +67,8 @@ def main() -> None:
 def _time_jacobians(mission):  # type: ignore[no-untyped-def]
     from dataclasses import replace
 
+    from sotseq.optimization import Workspace, build_problem
     from sotseq.optimization.gradients import ExactGradient
-    from sotseq.optimization.optimize import build_problem
 
     off = replace(
         mission,
@@ -76,11 +76,12 @@ def _time_jacobians(mission):  # type: ignore[no-untyped-def]
     )
     for label, m in (("without the dynamics limits", off), ("with them", mission)):
         problem = build_problem(m)
+        ws = Workspace(problem)
         grad = ExactGradient(workers=1)
-        grad.raw(problem, problem.x0)
+        grad.raw(ws, problem.x0)
         t0 = time.perf_counter()
         for _ in range(2):
-            grad.raw(problem, problem.x0)
+            grad.raw(ws, problem.x0)
         wall = (time.perf_counter() - t0) / 2
         size = f"{problem.n_constraints} x {problem.n_variables}"
         print(f"  exact Jacobian {label}: {size}, {wall:.2f} s")

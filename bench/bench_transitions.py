@@ -18,8 +18,8 @@ from pathlib import Path
 import numpy as np
 
 from sotseq.mission.model import load_mission
+from sotseq.optimization import Workspace, build_problem
 from sotseq.optimization.gradients import ExactGradient
-from sotseq.optimization.optimize import build_problem
 from sotseq.schedule.model import load_schedule
 from sotseq.simulation.baseline import sequential_baseline
 from sotseq.simulation.compiled import simulate_fast
@@ -71,8 +71,9 @@ def main() -> None:
             run = simulate_fast(mission, sched)
             per_step = timed(lambda m=mission, s=sched: simulate_fast(m, s), args.repeat)
             problem = build_problem(mission, start=sched)
+            ws = Workspace(problem)
             grad = ExactGradient(workers=1)
-            grad(problem, problem.x0)  # compiled
+            grad(ws, problem.x0)  # compiled
             jac = timed(lambda p=problem, g=grad: g(p, p.x0), args.repeat)
             grad.close()
             step, when, amax, a99 = smoothness(run)

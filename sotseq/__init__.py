@@ -28,7 +28,9 @@ if TYPE_CHECKING:
     from sotseq.errors import SotseqError
     from sotseq.mission.model import Mission, load_mission
     from sotseq.optimization.bound import lower_bound
-    from sotseq.optimization.optimize import Problem, build_problem, solve
+    from sotseq.optimization.build import build_problem
+    from sotseq.optimization.problem import Problem
+    from sotseq.optimization.solvers import solve
     from sotseq.optimization.verify import verify
     from sotseq.outputs.run import write_run
     from sotseq.robot.configuration import Configuration
@@ -45,13 +47,13 @@ _EXPORTS = {
     "AdaptiveGain": "sotseq.control.gain",
     "Configuration": "sotseq.robot.configuration",
     "Mission": "sotseq.mission.model",
-    "Problem": "sotseq.optimization.optimize",
+    "Problem": "sotseq.optimization.problem",
     "RobotModel": "sotseq.robot.model",
     "Schedule": "sotseq.schedule.model",
     "SimulationResult": "sotseq.simulation.result",
     "SotseqError": "sotseq.errors",
     "Stack": "sotseq.control.stack",
-    "build_problem": "sotseq.optimization.optimize",
+    "build_problem": "sotseq.optimization.build",
     "get_simulator": "sotseq.simulation",
     "hierarchical_solve": "sotseq.control.stack",
     "load_mission": "sotseq.mission.model",
@@ -62,7 +64,7 @@ _EXPORTS = {
     "sequential_baseline": "sotseq.simulation.baseline",
     "simulate": "sotseq.simulation.reference",
     "simulate_fast": "sotseq.simulation.compiled",
-    "solve": "sotseq.optimization.optimize",
+    "solve": "sotseq.optimization.solvers",
     "verify": "sotseq.optimization.verify",
     "write_run": "sotseq.outputs.run",
 }

@@ -8,7 +8,8 @@ import numpy as np
 import yaml
 
 from sotseq.mission.model import Mission, mission_from_dict
-from sotseq.optimization.optimize import (
+from sotseq.optimization import (
+    Workspace,
     build_problem,
 )
 from sotseq.schedule.model import Schedule
@@ -210,9 +211,10 @@ def _assert_matches_central_differences(problem, x, J, steps, floor=1e-6, rough_
     than the tolerance they are no reference: such an entry need only agree with one of
     them, and at most ``rough_share`` of the entries may be such.
     """
+    ws = Workspace(problem)
 
     def values(z):
-        return np.array([c.value for c in problem.evaluate(z).constraints])
+        return np.array([c.value for c in ws.evaluate(z).constraints])
 
     v0 = values(x)
     row_scale = np.maximum(np.abs(J).max(axis=1), floor)

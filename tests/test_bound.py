@@ -9,9 +9,9 @@ import pytest
 from support import _carry_mission, _pose_mission, joint_task, mission
 
 from sotseq.mission.model import load_mission
+from sotseq.optimization import FEASIBILITY, Workspace, build_problem, perturb, solve
 from sotseq.optimization.bound import _Kinematics, keeps_order, lower_bound
 from sotseq.optimization.gradients import ExactGradient
-from sotseq.optimization.optimize import FEASIBILITY, _perturb, build_problem, solve
 from sotseq.optimization.workflow import optimize_mission
 from sotseq.scenes.fridge import fridge_mission_path
 from sotseq.simulation.baseline import sequential_baseline
@@ -104,23 +104,24 @@ def test_the_baseline_and_random_feasible_points_are_never_shorter(name):
     base = sequential_baseline(m, simulator="fast")
     assert keeps_order(m, base) and base.duration >= bound.value
     problem = build_problem(m, start=base)
+    ws = Workspace(problem)
     rng = np.random.default_rng(3)
     feasible = 0
     for k in range(8):  # random starts: slower, or the baseline slowed down, gains moved
         if k % 2:
-            x = _perturb(problem, rng, slower=True)
+            x = perturb(problem, rng, slower=True)
         else:
             x = problem.stretched(problem.x0, rng.uniform(1.0, 1.5))
             for i, var in enumerate(problem.variable_names):
                 if var.startswith(("lambda", "beta")):
                     x[i] *= rng.uniform(0.97, 1.03)
             x[problem.end_index] = np.max(problem.schedule(x).removal)
-        ev = problem.evaluate(x)
+        ev = ws.evaluate(x)
         if ev.max_violation <= FEASIBILITY:
             feasible += 1
             assert ev.schedule.duration >= bound.for_schedule(m, ev.schedule) - 1e-9
     # the pose mission's baseline breaks a joint limit: no feasible point to test there
-    assert feasible > 0 or problem.evaluate(problem.x0).max_violation > FEASIBILITY
+    assert feasible > 0 or ws.evaluate(problem.x0).max_violation > FEASIBILITY
 
 
 def test_search_polish_and_slsqp_are_never_shorter_than_the_bound(tmp_path):

@@ -16,8 +16,8 @@ from sotseq.constraints.dynamics import RobotDynamics, accelerations, shape_iner
 from sotseq.constraints.evaluate import evaluate_constraints
 from sotseq.errors import MissionError
 from sotseq.mission.model import mission_from_dict
+from sotseq.optimization import Workspace, build_problem
 from sotseq.optimization.gradients import ExactGradient
-from sotseq.optimization.optimize import build_problem
 from sotseq.outputs.run import write_run
 from sotseq.simulation.reference import simulate
 
@@ -217,11 +217,12 @@ def test_acceleration_and_torque_limits_match_central_differences(accel, torque,
     problem = build_problem(
         mission_from_dict(_carry_data(acceleration_limits=accel, torque_limits=torque))
     )
+    ws = Workspace(problem)
     x = _carry_point(problem)
-    cons = {c.name: c for c in problem.evaluate(x).constraints}
+    cons = {c.name: c for c in ws.evaluate(x).constraints}
     assert (cons["torque_limits"].value > 0) == violated
     assert (cons["acceleration_limits"].value > 0) == violated
-    J = ExactGradient(workers=1).raw(problem, x)
+    J = ExactGradient(workers=1).raw(ws, x)
     rows = [i for i, n in enumerate(problem.constraint_names) if n.startswith(("acc", "torque"))]
     assert np.abs(J[rows]).max() > 0
     _assert_matches_central_differences(problem, x, J, (1e-6, 1e-5))

@@ -8,7 +8,7 @@ import pytest
 from sotseq.constraints.collisions import FastCollisionModel
 from sotseq.constraints.evaluate import evaluate_constraints
 from sotseq.mission.model import load_mission
-from sotseq.optimization.optimize import FiniteDifferences, build_problem, solve
+from sotseq.optimization import FiniteDifferences, build_problem, solve
 from sotseq.scenes.fridge import fridge_mission_path
 from sotseq.simulation.baseline import sequential_baseline
 from sotseq.simulation.compiled import simulate_fast

@@ -7,10 +7,11 @@ import pytest
 from support import joint_task, mission
 
 from sotseq.errors import SotseqError
-from sotseq.optimization.optimize import (
+from sotseq.optimization import (
     FEASIBILITY,
     FiniteDifferences,
     ParallelEvaluator,
+    Workspace,
     build_problem,
     solve,
 )
@@ -139,18 +140,19 @@ def test_every_search_iterate_is_feasible_and_the_result_holds_at_a_finer_step()
     assert all(h.max_violation <= FEASIBILITY for h in r.history)
     assert r.schedule.duration < 0.8 * p.x0[p.end_index]
     # the search previews the dt/5 verification: its result holds there too
-    assert p.holds_finer(r.x)
+    assert Workspace(p).holds_finer(r.x)
 
 
 def test_parallel_evaluations_match_this_process_and_follow_new_margins():
     p = build_problem(mission(), simulator="fast", margin=0.02)
+    ws = Workspace(p)
     xs = [p.x0, p.stretched(p.x0, 0.8), p.stretched(p.x0, 1.2)]
     ev = ParallelEvaluator(workers=2)
     try:
-        for margins in (p.margins, p.margins + 0.5):  # the workers must see the new margins
-            p.set_margins(margins)
-            expected = [p.evaluate(x).g for x in xs]
-            for got, want in zip(ev.g(p, xs), expected, strict=True):
+        for margins in (p.base_margins, p.base_margins + 0.5):  # the workers see new margins
+            ws.set_margins(margins)
+            expected = [ws.evaluate(x).g for x in xs]
+            for got, want in zip(ev.g(ws, xs), expected, strict=True):
                 np.testing.assert_array_equal(got, want)
     finally:
         ev.close()
@@ -163,4 +165,4 @@ def test_multi_start_search_reports_each_start_and_keeps_the_best():
     assert len(r.starts) == 2 and r.feasible
     held = [s["objective"] for s in r.starts if s["max_violation"] <= FEASIBILITY]
     assert held and r.schedule.duration <= min(held) + 1e-9
-    assert problem.holds_finer(r.x)
+    assert Workspace(problem).holds_finer(r.x)

@@ -13,8 +13,8 @@ from sotseq.constraints.evaluate import evaluate_constraints
 from sotseq.execution.execute import Plan, execute
 from sotseq.execution.robustness import run_robustness
 from sotseq.mission.model import load_mission
+from sotseq.optimization import Workspace, build_problem, scene_prefix, with_scenes, world_dependent
 from sotseq.optimization.gradients import ExactGradient
-from sotseq.optimization.optimize import build_problem, scene_prefix, with_scenes, world_dependent
 from sotseq.optimization.robust import draw_scenes, scene_missions
 from sotseq.optimization.workflow import optimize_mission
 from sotseq.simulation.baseline import sequential_baseline
@@ -60,23 +60,24 @@ def test_stacked_rows_are_each_scenes_problem_and_their_exact_jacobian():
     scenes = scene_missions(mission, worlds)
     problem = build_problem(mission)
     n0 = problem.n_constraints
-    with_scenes(problem, scenes)
+    problem = with_scenes(problem, scenes)
+    ws = Workspace(problem)
     x = _smooth_point(problem)
-    ev = problem.evaluate(x)
+    ev = ws.evaluate(x)
     assert ev.max_violation <= 0
     names = problem.constraint_names
-    assert names[:n0] == [c.name for c in ev.constraints[:n0]]
+    assert list(names[:n0]) == [c.name for c in ev.constraints[:n0]]
     values = dict(zip(names, (c.value for c in ev.constraints), strict=True))
     for k, scene in enumerate(scenes):
         alone = build_problem(scene, start=problem.schedule(problem.x0), stretch=0.0)
-        own = alone.evaluate(x).constraints
+        own = Workspace(alone).evaluate(x).constraints
         kept = [c for c in own if world_dependent(c)]
         assert kept and len(kept) < len(own)  # the linear rows are not repeated
         for c in kept:
             assert values[scene_prefix(k) + c.name] == c.value
         # the scene differs from the nominal world
         assert any(values[scene_prefix(k) + c.name] != values[c.name] for c in kept)
-    J = ExactGradient(workers=1).raw(problem, x)
+    J = ExactGradient(workers=1).raw(ws, x)
     assert J.shape == (problem.n_constraints, problem.n_variables)
     _assert_matches_central_differences(problem, x, J, (1e-5, 1e-6), floor=1e-12)
 

@@ -18,8 +18,8 @@ from sotseq.control.stack import continuous_solve, hierarchical_solve
 from sotseq.control.transition import activation, smoothstep
 from sotseq.errors import MissionError
 from sotseq.mission.model import Mission, load_mission, mission_from_dict
+from sotseq.optimization import Workspace, build_problem
 from sotseq.optimization.gradients import ExactGradient, state_sensitivity
-from sotseq.optimization.optimize import build_problem
 from sotseq.simulation.baseline import sequential_baseline
 from sotseq.simulation.compiled import simulate_fast
 from sotseq.simulation.reference import simulate
@@ -164,18 +164,20 @@ def test_the_baseline_uses_the_transitions():
 @pytest.fixture(scope="module")
 def smooth_two_hands():
     problem = build_problem(_two_hands(0.3))
+    ws = Workspace(problem)
     x = _smooth_point(problem)
-    assert problem.evaluate(x).max_violation <= 0
+    assert ws.evaluate(x).max_violation <= 0
     return problem, x
 
 
 def test_state_sensitivity_with_transitions_matches_differences(smooth_two_hands):
     problem, x = smooth_two_hands
-    run = problem.evaluate(x).result
+    ws = Workspace(problem)
+    run = ws.evaluate(x).result
     dt = problem.dt
     grid = np.flatnonzero(np.abs(np.round(run.t / dt) * dt - run.t) < 1e-12)
     points = np.append(grid[:: max(1, grid.size // 6)], run.t.size - 1)
-    S = state_sensitivity(problem, x, points)
+    S = state_sensitivity(ws, x, points)
     h = 1e-6
     for k, name in enumerate(problem.variable_names):
         if not problem.lower[k] <= x[k] - h:
@@ -184,7 +186,7 @@ def test_state_sensitivity_with_transitions_matches_differences(smooth_two_hands
         for s in (1, -1):
             e = np.zeros_like(x)
             e[k] = s * h
-            other = problem.evaluate(x + e).result
+            other = ws.evaluate(x + e).result
             idx = np.append(np.searchsorted(other.t, run.t[points[:-1]] - 1e-12), other.t.size - 1)
             qs.append(other.q[idx])
         fd = (qs[0] - qs[1]) / (2 * h)
@@ -194,7 +196,8 @@ def test_state_sensitivity_with_transitions_matches_differences(smooth_two_hands
 
 def test_exact_jacobian_with_transitions_matches_central_differences(smooth_two_hands):
     problem, x = smooth_two_hands
-    J = ExactGradient(workers=1).raw(problem, x)
+    ws = Workspace(problem)
+    J = ExactGradient(workers=1).raw(ws, x)
     _assert_matches_central_differences(problem, x, J, (1e-5, 1e-6), floor=1e-12)
 
 
@@ -203,11 +206,10 @@ def test_exact_jacobian_with_transitions_and_objects_matches_central_differences
 ):
     """Grasps, a hinged door, releases and a gaze at a carried can, every task ramping."""
     problem, x = _every_task_point(every_task_mission)
-    problem = build_problem(
-        problem.mission.with_transition(0.2), start=problem.evaluate(x).schedule
-    )
+    ws = Workspace(problem)
+    problem = build_problem(problem.mission.with_transition(0.2), start=ws.evaluate(x).schedule)
     x = problem.x0
-    J = ExactGradient(workers=1).raw(problem, x)
+    J = ExactGradient(workers=1).raw(Workspace(problem), x)
     _assert_matches_central_differences(problem, x, J, (1e-6, 1e-5, 1e-7))
 
 
@@ -227,12 +229,13 @@ def test_the_hard_switch_is_bitwise_the_code_before_transitions():
     r = simulate_fast(mission, base)
     assert digest(r.t, r.q, r.qd, r.errors, r.regulation) == "bc6e2d4e7215c43b"
     problem = build_problem(mission, start=base)
+    ws = Workspace(problem)
     rng = np.random.default_rng(0)
     x = np.clip(
         problem.x0 * (1 + 0.05 * rng.standard_normal(problem.x0.size)), problem.lower, problem.upper
     )
-    assert digest(ExactGradient(1).raw(problem, x)) == "610d33c8495e1df7"
-    run = problem.evaluate(x).result
+    assert digest(ExactGradient(1).raw(ws, x)) == "610d33c8495e1df7"
+    run = ws.evaluate(x).result
     assert digest(run.q, run.qd) == "a1a631922fde1236"
 
 

@@ -8,8 +8,14 @@ import numpy as np
 
 from sotseq.errors import SimulationError, library_errors
 from sotseq.mission.model import mission_from_dict
-from sotseq.optimization import optimize
-from sotseq.optimization.optimize import FAILED_TRIAL, FEASIBILITY, build_problem, solve
+from sotseq.optimization import (
+    FAILED_TRIAL,
+    FEASIBILITY,
+    Workspace,
+    build_problem,
+    evaluation,
+    solve,
+)
 from sotseq.simulation.reference import simulate
 
 
@@ -18,6 +24,7 @@ def test_a_trial_that_raises_counts_as_infeasible_and_the_search_goes_on(
 ):
     mission = mission_from_dict(ur5_joints_mission)
     problem = build_problem(mission, simulator="reference")
+    ws = Workspace(problem)
     calls = [0]
 
     def flaky(m, sched, dt=None):
@@ -26,8 +33,8 @@ def test_a_trial_that_raises_counts_as_infeasible_and_the_search_goes_on(
             raise np.linalg.LinAlgError("SVD did not converge")
         return simulate(m, sched, dt)
 
-    monkeypatch.setattr(optimize, "get_simulator", lambda _name: flaky)
-    with caplog.at_level(logging.WARNING, logger="sotseq.optimization.optimize"):
+    monkeypatch.setattr(evaluation, "get_simulator", lambda _name: flaky)
+    with caplog.at_level(logging.WARNING, logger="sotseq.optimization"):
         result = solve(problem, max_iter=2, method="search")
     assert calls[0] >= 6  # several trials failed...
     failed = [r for r in caplog.records if "SVD did not converge" in r.getMessage()]
@@ -38,7 +45,7 @@ def test_a_trial_that_raises_counts_as_infeasible_and_the_search_goes_on(
     x = problem.x0.copy()
     x[problem.end_index] *= 1.01
     calls[0] = 2  # the next call raises
-    ev = problem.evaluate(x)
+    ev = ws.evaluate(x)
     assert np.all(ev.g == FAILED_TRIAL) and ev.max_violation == FAILED_TRIAL
 
 

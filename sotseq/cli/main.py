@@ -402,7 +402,7 @@ def _dispatch(args: argparse.Namespace) -> int:
     if out is not None and out.exists() and not out.is_dir():
         raise SotseqError(f"--out {out} exists and is not a folder")
     if args.command == "demo":
-        from sotseq.optimization.workflow import print_summary, run_demo
+        from sotseq.optimization.demo import print_summary, run_demo
 
         outcome = run_demo(args.out, max_iter=args.max_iter, workers=args.workers)
         print_summary(outcome)
@@ -439,7 +439,8 @@ def _dispatch(args: argparse.Namespace) -> int:
             baseline = baseline_with_progress(mission, args.dt)
         return _run_and_write(mission, baseline, args.dt, args.out, "baseline")
     if args.command == "optimize":
-        from sotseq.optimization.workflow import optimize_mission, print_summary
+        from sotseq.optimization.demo import print_summary
+        from sotseq.optimization.workflow import optimize_mission
         from sotseq.schedule.model import load_schedule
 
         start = load_schedule(mission, args.start) if args.start else None

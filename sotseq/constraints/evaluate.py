@@ -15,8 +15,9 @@ is reduced over the whole run and, per task, over the time that task is in the s
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Any
+import enum
+from dataclasses import dataclass, field
+from typing import Protocol, runtime_checkable
 
 import coal
 import numpy as np
@@ -47,6 +48,33 @@ def reduce_semi_infinite(c: np.ndarray, weights: np.ndarray) -> float:
     return float(np.sum(weights * np.maximum(c, 0.0)))
 
 
+class ConstraintFamily(enum.Enum):
+    """What a constraint of problem (7) bounds; the value is its name's prefix."""
+
+    RELATION = "relation"  #: (6a), (6d), (6e), and (9)–(10) for regulated relations
+    TERMINATION = "termination"  #: (8b), a main task regulated at its removal
+    ENTRY_AFTER_START = "entry_after_start"  #: (8a), 0 ≤ tI
+    REMOVAL_AFTER_ENTRY = "removal_after_entry"  #: (8a), tI ≤ tF
+    REMOVAL_BEFORE_END = "removal_before_end"  #: (7e), tF ≤ tEnd
+    GAINS = "gains"  #: (8c), λI ≤ λF
+    JOINT_LIMITS = "joint_limits"  #: (11)
+    VELOCITY_LIMITS = "velocity_limits"  #: (11)
+    ACCELERATION_LIMITS = "acceleration_limits"  #: q̈ from the Euler steps
+    TORQUE_LIMITS = "torque_limits"  #: RNEA with the held objects' loads
+    HINGE_RANGE = "hinge_range"  #: a held hinged object within its range
+    GRASP_GAP = "grasp_gap"  #: the hand on a held hinged object's handle
+    COLLISION = "collision"  #: (11), distances to the objects
+
+    @classmethod
+    def of_label(cls, label: str) -> ConstraintFamily:
+        """The family of a robot signal's label (``hinge_range:door`` → HINGE_RANGE).
+
+        The labels are made here and by the collision models, with the family as their
+        prefix; this is where a label's family is read, once, as the constraint is made.
+        """
+        return cls(label.partition(":")[0])
+
+
 @dataclass(frozen=True)
 class Constraint:
     """One named constraint value g ≤ 0.
@@ -59,6 +87,9 @@ class Constraint:
         task: Task whose stack time the value is reduced over (per-task sets), if any.
         natural_scale: A meaningful magnitude of the value (the tolerance ε for error
             constraints), used as the floor of the optimizer's scaling.
+        family: What it bounds (set for every constraint of :func:`evaluate_constraints`;
+            ``None`` for a free-standing value).
+        relation: The relation type of a ``RELATION`` constraint (``begin-begin``...).
     """
 
     name: str
@@ -67,6 +98,8 @@ class Constraint:
     unit: str
     task: str | None = None
     natural_scale: float | None = None
+    family: ConstraintFamily | None = field(default=None, kw_only=True)
+    relation: str | None = field(default=None, kw_only=True)
 
     @property
     def holds(self) -> bool:
@@ -217,8 +250,23 @@ def step_weights(result: SimulationResult) -> np.ndarray:
     return 0.5 * (np.append(dt, 0.0) + np.insert(dt, 0, 0.0))
 
 
+@runtime_checkable
+class CollisionReductions(Protocol):
+    """A collision model that reduces its own constraints (a culling model).
+
+    Such as :class:`sotseq.constraints.collisions.FastCollisionModel`, which gives the
+    values of :class:`CollisionModel` from a few exact distance queries.
+    """
+
+    def task_reductions(self, result: SimulationResult) -> dict[str, list[float]]:
+        """c_V of each collision label: over the whole run, then per task's stack time."""
+        ...
+
+
 def evaluate_constraints(
-    mission: Mission, result: SimulationResult, collisions: Any = None
+    mission: Mission,
+    result: SimulationResult,
+    collisions: CollisionModel | CollisionReductions | None = None,
 ) -> list[Constraint]:
     """Every constraint of problem (7) for a simulated schedule, as named values g ≤ 0.
 
@@ -226,9 +274,10 @@ def evaluate_constraints(
         mission: The mission.
         result: A simulation of one of its schedules.
         collisions: A prepared :class:`CollisionModel` (sampled at every point), or a
-            model with ``task_reductions(result)`` such as
-            :class:`sotseq.constraints.collisions.FastCollisionModel`, which gives the same
-            values from a few exact distance queries. Default: a fresh CollisionModel.
+            :class:`CollisionReductions` model such as
+            :class:`sotseq.constraints.collisions.FastCollisionModel`, which gives the
+            same values from a few exact distance queries. Default: a fresh
+            CollisionModel.
     """
     sched = result.schedule
     names = mission.task_names
@@ -261,6 +310,8 @@ def evaluate_constraints(
                 "sequencing",
                 unit,
                 natural_scale=eps if unit == "error" else None,
+                family=ConstraintFamily.RELATION,
+                relation=r.type,
             )
         )
     for k, spec in enumerate(mission.tasks):
@@ -273,11 +324,18 @@ def evaluate_constraints(
                     "sequencing",
                     "error",
                     natural_scale=spec.tolerance,
+                    family=ConstraintFamily.TERMINATION,
                 )
             )
     for k, spec in enumerate(mission.tasks):
         out.append(
-            Constraint(f"entry_after_start:{spec.name}", -float(sched.entry[k]), "sequencing", "s")
+            Constraint(
+                f"entry_after_start:{spec.name}",
+                -float(sched.entry[k]),
+                "sequencing",
+                "s",
+                family=ConstraintFamily.ENTRY_AFTER_START,
+            )
         )  # (8a) 0 ≤ tI
         out.append(
             Constraint(
@@ -285,6 +343,7 @@ def evaluate_constraints(
                 float(sched.entry[k] - sched.removal[k]),
                 "sequencing",
                 "s",
+                family=ConstraintFamily.REMOVAL_AFTER_ENTRY,
             )
         )
         out.append(
@@ -293,6 +352,7 @@ def evaluate_constraints(
                 float(sched.removal[k] - sched.end),  # (7e) tF ≤ tEnd
                 "sequencing",
                 "s",
+                family=ConstraintFamily.REMOVAL_BEFORE_END,
             )
         )
         out.append(
@@ -301,17 +361,18 @@ def evaluate_constraints(
                 float(sched.lambda_i[k] - sched.lambda_f[k]),
                 "sequencing",
                 "1/s",
+                family=ConstraintFamily.GAINS,
             )
         )  # (8c)
 
     # -- robot, whole run and per task ----------------------------------------------------
     weights = step_weights(result)
-    reduced = getattr(collisions, "task_reductions", None)  # a culling model reduces itself
+    reducer = collisions if isinstance(collisions, CollisionReductions) else None
     signals = robot_signals(
         mission,
         result,
-        None if reduced else collisions,
-        with_collisions=reduced is None,
+        collisions if isinstance(collisions, CollisionModel) else None,
+        with_collisions=reducer is None,  # a culling model reduces itself
     )
     masks = [result.active[:, k] for k in range(len(mission.tasks))]
     values: dict[str, tuple[list[float], str]] = {
@@ -322,13 +383,16 @@ def evaluate_constraints(
         )
         for label, (c, unit) in signals.items()
     }
-    if reduced is not None:
-        values.update({label: (list(v), "m") for label, v in reduced(result).items()})
+    if reducer is not None:
+        values.update(
+            {label: (list(v), "m") for label, v in reducer.task_reductions(result).items()}
+        )
+    families = {label: ConstraintFamily.of_label(label) for label in values}
     for label, (v, unit) in values.items():
-        out.append(Constraint(label, float(v[0]), "robot", unit))
+        out.append(Constraint(label, float(v[0]), "robot", unit, family=families[label]))
     for k, spec in enumerate(mission.tasks):
         for label, (v, unit) in values.items():
-            out.append(
-                Constraint(f"{label}@{spec.name}", float(v[k + 1]), "robot", unit, spec.name)
-            )
+            name = f"{label}@{spec.name}"
+            c = Constraint(name, float(v[k + 1]), "robot", unit, spec.name, family=families[label])
+            out.append(c)
     return out

@@ -1,6 +1,6 @@
 """Exact gradients of problem (7): the constraint Jacobian by forward sensitivities.
 
-:class:`ExactGradient` is a :class:`~sotseq.optimization.optimize.GradientMethod`. For a
+:class:`ExactGradient` is a :class:`~sotseq.optimization.parallel.GradientMethod`. For a
 schedule x it
 takes the problem's (cached) primal run and propagates ∂q_n/∂x along it with the compiled
 tangent kernel (:mod:`sotseq.optimization.tangent`), then assembles the derivative of every
@@ -60,7 +60,9 @@ from sotseq.control.stack import RANK_THRESHOLD
 from sotseq.control.transition import activation
 from sotseq.errors import SotseqError
 from sotseq.mission.model import Mission
-from sotseq.optimization.optimize import ParallelEvaluator, Problem, world_dependent
+from sotseq.optimization.evaluation import SampledCollisions, world_dependent
+from sotseq.optimization.parallel import ParallelEvaluator
+from sotseq.optimization.problem import Problem
 from sotseq.optimization.tangent import (
     REQUEST_ANGLE,
     REQUEST_DQ,
@@ -73,6 +75,7 @@ from sotseq.optimization.tangent import (
     tangent_kernel,
     velocity_at,
 )
+from sotseq.optimization.workspace import Workspace
 from sotseq.schedule.model import Schedule, _relative_order, predecessors
 from sotseq.simulation.compiled import _frame_cache, _new_work, fast_model
 from sotseq.simulation.encode import (
@@ -236,7 +239,7 @@ _Part = tuple[int, int, "np.ndarray | None"]
 class ExactGradient:
     """∂g/∂x of problem (7) by forward sensitivities of the compiled simulation.
 
-    A :class:`~sotseq.optimization.optimize.GradientMethod`; one primal run (the problem's, cached)
+    A :class:`~sotseq.optimization.parallel.GradientMethod`; one primal run (the problem's, cached)
     and one tangent pass per call.
 
     Args:
@@ -262,35 +265,43 @@ class ExactGradient:
         """Shut the search's worker processes down."""
         self.evaluator.close()
 
-    def __call__(self, problem: Problem, x: np.ndarray) -> np.ndarray:
+    def __call__(self, ws: Workspace, x: np.ndarray) -> np.ndarray:
         """∂g/∂x at x (scaled constraints, margins constant)."""
         t0 = time.perf_counter()
-        raw = self.raw(problem, x)
+        raw = self.raw(ws, x)
         self.calls += 1
         self.time += time.perf_counter() - t0
-        return raw / problem.scale[:, None]
+        return raw / ws.problem.scale[:, None]
 
-    def raw(self, problem: Problem, x: np.ndarray) -> np.ndarray:
+    def raw(self, ws: Workspace, x: np.ndarray) -> np.ndarray:
         """∂(constraint values)/∂x at x, unscaled, rows in ``problem.constraint_names``."""
+        problem, sampled = ws.problem, ws.collisions
         x = np.clip(np.array(x, dtype=float), problem.lower, problem.upper)
-        ev = problem.evaluate(x)
+        ev = ws.evaluate(x)
         if not problem.scenes:
-            return _jacobian(problem, ev.schedule, ev.result, ev.constraints)
+            return _jacobian(problem, sampled[0], ev.schedule, ev.result, ev.constraints)
         # stacked scenes (optimize.with_scenes): each scene's rows from its own run
         if not ev.scene_runs:  # a trial that raised: no slope to follow
             return np.zeros((problem.n_constraints, problem.n_variables))
         n0 = problem.nominal_constraints
-        blocks = [_jacobian(problem, ev.schedule, ev.result, ev.constraints[:n0])]
-        for scene, (run, cons) in zip(problem.scenes, ev.scene_runs, strict=True):
+        blocks = [_jacobian(problem, sampled[0], ev.schedule, ev.result, ev.constraints[:n0])]
+        for k, (scene, (run, cons)) in enumerate(zip(problem.scenes, ev.scene_runs, strict=True)):
             keep = [i for i, c in enumerate(cons) if world_dependent(c)]
-            blocks.append(_jacobian(scene, ev.schedule, run, cons)[keep])
+            blocks.append(_jacobian(scene, sampled[k + 1], ev.schedule, run, cons)[keep])
         return np.vstack(blocks)
 
 
 def _jacobian(
-    problem: Problem, sched: Schedule, result: SimulationResult, cons: list[Any]
+    problem: Problem,
+    sampled: SampledCollisions,
+    sched: Schedule,
+    result: SimulationResult,
+    cons: list[Any],
 ) -> np.ndarray:
-    """∂(constraint values)/∂x of one run, rows in the order of ``cons``."""
+    """∂(constraint values)/∂x of one run, rows in the order of ``cons``.
+
+    ``sampled``: the collision samples of the run's world (as its values were reduced).
+    """
     S_entry, S_removal, S_end, gain_cols = schedule_slopes(problem, sched)
     rows = {c.name: i for i, c in enumerate(cons)}
     J = np.zeros((len(cons), problem.n_variables))
@@ -301,7 +312,7 @@ def _jacobian(
     terms = _Terms()
     _limit_requests(problem.mission, result, sw, rows, req, J, terms)
     _dynamics_requests(problem.mission, result, sw, rows, req, J)
-    _collision_requests(problem, result, sw, rows, req, J, terms)
+    _collision_requests(problem, sampled, result, sw, rows, req, J, terms)
     out, req_g, position = _run(problem, sched, result, gain_cols, sw, req, len(cons))
     J += out
     for rq, row, key in err_requests:  # each error at its own event's sub-point
@@ -815,12 +826,13 @@ def _grasp_fixes(sw: _Switching, nv: int, nx: int) -> np.ndarray:
     return fix
 
 
-def state_sensitivity(problem: Problem, x: np.ndarray, points: np.ndarray) -> np.ndarray:
+def state_sensitivity(ws: Workspace, x: np.ndarray, points: np.ndarray) -> np.ndarray:
     """∂q_n/∂x at some points of the run of x, (len(points), nv, n_x).
 
     At a point where events meet, the state of its last sub-point (see :func:`_switching`).
     """
-    ev = problem.evaluate(np.clip(np.array(x, dtype=float), problem.lower, problem.upper))
+    problem = ws.problem
+    ev = ws.evaluate(np.clip(np.array(x, dtype=float), problem.lower, problem.upper))
     sched, result = ev.schedule, ev.result
     S_entry, S_removal, S_end, gain_cols = schedule_slopes(problem, sched)
     sw = _switching(problem, sched, result, S_entry, S_removal, S_end)
@@ -870,6 +882,7 @@ def _weight_slopes(first: np.ndarray, last: np.ndarray) -> np.ndarray:
 
 def _collision_requests(
     problem: Problem,
+    sampled: SampledCollisions,
     result: SimulationResult,
     sw: _Switching,
     rows: dict[str, int],
@@ -878,8 +891,7 @@ def _collision_requests(
     terms: _Terms,
 ) -> None:
     """Requests of the collision constraints, reduced on the problem's sampled points."""
-    sampled = problem.collisions
-    if sampled is None or not problem.mission.constraints.collisions:
+    if not problem.mission.constraints.collisions:
         return
     model = sampled.model
     pts = sampled.points(result)

@@ -5,7 +5,7 @@ from the perturbation spec (:mod:`sotseq.scene.perturb`, the scene seeds of
 :func:`sotseq.execution.robustness.scene_seeds`, so that ``sotseq robustness --seed N`` replays the
 same scenes and any other seed gives fresh ones), turns each into a mission
 (:func:`scene_missions`), and stacks each scene's constraints under the nominal ones
-(:func:`~sotseq.optimization.optimize.with_scenes`). The schedule is replayed by its instants in
+(:func:`~sotseq.optimization.build.with_scenes`). The schedule is replayed by its instants in
 every
 scene, as ``sotseq execute --mode time`` does. The dt/5 verification checks every scene
 too (:func:`verify_stacked`).
@@ -25,7 +25,9 @@ from typing import Any
 
 from sotseq.errors import SotseqError
 from sotseq.mission.model import Mission
-from sotseq.optimization.optimize import Problem, scene_prefix, world_dependent
+from sotseq.optimization.evaluation import scene_prefix, world_dependent
+from sotseq.optimization.margins import FINER_FACTOR
+from sotseq.optimization.problem import Problem
 from sotseq.optimization.verify import verify
 from sotseq.scene.perturb import (
     PerturbationError,
@@ -95,7 +97,7 @@ def verify_stacked(
     problem: Problem,
     schedule: Schedule,
     coarse: SimulationResult | None = None,
-    factor: int = 5,
+    factor: int = FINER_FACTOR,
 ) -> dict[str, Any]:
     """:func:`sotseq.optimization.verify.verify` of the nominal mission and of every scene.
 

@@ -13,8 +13,9 @@ from typing import Any
 import numpy as np
 
 from sotseq.constraints.collisions import FastCollisionModel
-from sotseq.constraints.evaluate import evaluate_constraints
+from sotseq.constraints.evaluate import ConstraintFamily, evaluate_constraints
 from sotseq.mission.model import Mission
+from sotseq.optimization.margins import FINER_FACTOR
 from sotseq.schedule.model import Schedule
 from sotseq.simulation.reference import simulate
 from sotseq.simulation.result import SimulationResult
@@ -31,7 +32,7 @@ def verify(
     mission: Mission,
     schedule: Schedule,
     dt: float | None = None,
-    factor: int = 5,
+    factor: int = FINER_FACTOR,
     coarse: SimulationResult | None = None,
 ) -> dict[str, Any]:
     """Re-simulate ``schedule`` with the reference simulator at dt / ``factor``.
@@ -53,7 +54,7 @@ def verify(
     fine = simulate(mission, schedule, fine_dt)
     cons = evaluate_constraints(mission, fine, FastCollisionModel(mission))  # exact, culled
     violated = [c.name for c in cons if not c.holds]
-    termination = [c for c in cons if c.name.startswith("termination:")]
+    termination = [c for c in cons if c.family is ConstraintFamily.TERMINATION]
     record: dict[str, Any] = {
         "dt": fine_dt,
         "factor": factor,

@@ -1,0 +1,113 @@
+"""The command jobs around :func:`~sotseq.optimization.workflow.optimize_mission`.
+
+``sotseq demo`` (:func:`run_demo`, the paper's experiment end to end) and the summary
+table printed after an optimization (:func:`print_summary`).
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from sotseq.optimization.solvers import Result
+from sotseq.optimization.workflow import FRIDGE_CAMERA, Outcome, optimize_mission
+from sotseq.progress import progress as progress_bar
+
+
+def print_summary(outcome: Outcome, stream: Any = None) -> None:
+    """The short table printed after an optimization (default: on stdout)."""
+    stream = stream if stream is not None else sys.stdout
+    s = outcome.summary
+    rows = [
+        ("baseline duration", f"{s['baseline_duration']:.2f} s"),
+        ("optimized duration", f"{s['optimized_duration']:.2f} s"),
+        ("ratio", f"{s['ratio']:.3f}"),
+        ("lower bound, gap", f"{s['lower_bound']:.2f} s, {_gap(s['gap'])}"),
+        ("parameters / constraints", f"{s['parameters']} / {s['constraints']}"),
+        ("optimization wall time", f"{s['optimization_wall_time']:.1f} s"),
+        ("verification wall time", f"{s['verification_wall_time']:.1f} s"),
+        ("iterations / simulations", f"{s['iterations']} / {s['simulations']}"),
+        ("solver status", f"{s['status']} ({s['method']})"),
+        ("polish", _polish_line(s.get("polish", {}))),
+        ("verification at dt/5", "passed" if s["verified"] else "FAILED"),
+    ]
+    if "max_acceleration" in s:
+        rows.append(
+            ("largest |q̈|", f"{s['max_acceleration']:.1f} rad/s² ({s['max_acceleration_joint']})")
+        )
+        rows.append(("largest |τ|/effort", f"{s['torque_ratio']:.2f} ({s['torque_ratio_joint']})"))
+    if s["method"] != "search":  # the search needs no gradient
+        rows.insert(6, ("gradients", f"{s['gradient']}, {s['gradient_time']:.1f} s"))
+    width = max(len(r[0]) for r in rows)
+    for name, value in rows:
+        print(f"  {name:<{width}}  {value}", file=stream)
+    if s.get("binding"):
+        print("  binding constraint of each task (entry / removal / gains):", file=stream)
+        tw = max(len(t) for t in s["binding"])
+        for task, b in s["binding"].items():
+            print(f"    {task:<{tw}}  {b['entry']} / {b['removal']} / {b['gains']}", file=stream)
+
+
+def _polish_line(record: dict[str, Any]) -> str:
+    if not record.get("tried"):
+        return "not run"
+    end = record.get("end")
+    found = f"{end:.2f} s" if end is not None else "no feasible point"
+    return (
+        f"{'kept' if record['kept'] else 'not kept'} ({record['start']:.2f} s -> {found}, "
+        f"{record.get('iterations', 0)} iterations, {record.get('wall_time', 0.0):.1f} s)"
+    )
+
+
+def _gap(gap: float | None) -> str:
+    return f"{gap:.2f}x" if gap is not None else "none (the bound is 0)"
+
+
+def run_demo(
+    out: str | os.PathLike[str],
+    *,
+    max_iter: int = 40,
+    workers: int | None = None,
+    mission_path: Path | None = None,
+) -> Outcome:
+    """The paper's experiment end to end: the fridge mission on Talos.
+
+    Validates the packaged mission, builds and simulates the sequential baseline (into
+    ``out/baseline``), optimizes, verifies at dt/5, writes the figures and ``replay.html``.
+    """
+    from sotseq.mission.model import load_mission
+    from sotseq.outputs.run import write_replay_html
+    from sotseq.scenes.fridge import fridge_mission_path
+
+    out = Path(out)
+    t0 = time.perf_counter()
+    mission = load_mission(mission_path or fridge_mission_path())
+    print(
+        f"mission '{mission.name}': {len(mission.tasks)} tasks, {len(mission.relations)} "
+        f"relations, {mission.robot.nv} DOF"
+    )
+
+    def replay(folder: Path, result: Result) -> None:
+        with progress_bar(None, "writing replay.html"):
+            write_replay_html(
+                folder / "replay.html",
+                mission,
+                result.evaluation.result,
+                title=f"{mission.name}: optimized, {result.schedule.duration:.1f} s",
+                camera=FRIDGE_CAMERA,
+            )
+
+    outcome = optimize_mission(
+        mission,
+        out,
+        max_iter=max_iter,
+        workers=workers,
+        baseline_out=out / "baseline",
+        camera=FRIDGE_CAMERA,
+        extra_files=replay,
+    )
+    outcome.summary["demo_wall_time"] = time.perf_counter() - t0
+    return outcome

@@ -1,0 +1,245 @@
+"""One evaluation of problem (7): simulate a point, reduce and scale its constraints.
+
+Every value the optimizer sees comes from :func:`stacked_run` (the nominal run, then the
+same schedule in every stacked scene) and :func:`simulate_and_scale` (g = value/scale +
+margins; a trial whose simulation raises is infeasible by :data:`FAILED_TRIAL`). Inside
+the optimization the collision distances are sampled every :data:`COLLISION_PERIOD`
+(:class:`SampledCollisions`).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from sotseq.constraints.collisions import FastCollisionModel
+from sotseq.constraints.evaluate import Constraint, ConstraintFamily, evaluate_constraints
+from sotseq.errors import SotseqError
+from sotseq.mission.model import Mission
+from sotseq.optimization.problem import Problem
+from sotseq.schedule.model import Schedule
+from sotseq.simulation import get_simulator
+from sotseq.simulation.result import MERGE_TOLERANCE, SimulationResult
+
+if TYPE_CHECKING:
+    from sotseq.optimization.workspace import Workspace
+
+#: Logger of the failed trials (a trial that raises counts as infeasible).
+LOG = logging.getLogger("sotseq.optimization")
+
+#: Largest scaled violation that counts as feasible.
+FEASIBILITY = 1e-6
+#: Collision distances are sampled this often inside the optimization [s].
+COLLISION_PERIOD = 0.04
+#: Scaled value of every constraint of a trial whose simulation raised (infeasible).
+FAILED_TRIAL = 1e6
+#: What a trial may raise without stopping the optimization (it counts as infeasible).
+TRIAL_ERRORS = (
+    SotseqError,
+    ValueError,
+    RuntimeError,
+    TypeError,
+    ArithmeticError,
+    np.linalg.LinAlgError,
+)
+#: Units of the constraints that depend on the schedule alone: the same in every scene,
+#: so a scene does not repeat them.
+SCHEDULE_UNITS = ("s", "1/s")
+#: Relations replaced by the bounds (14)–(15) in the relative parameterization, as in
+#: the paper, with tI ≥ 0 and (8a): eq. (12) puts tI after its begin-begin (6a) and
+#: end-begin (6d) predecessors whenever dtI ≥ 0.
+_RELATIONS_IMPLIED_BY_BOUNDS = ("begin-begin", "end-begin")
+_FAMILIES_IMPLIED_BY_BOUNDS = (
+    ConstraintFamily.ENTRY_AFTER_START,
+    ConstraintFamily.REMOVAL_AFTER_ENTRY,
+)
+
+
+class Interrupted(Exception):
+    """Raised inside an evaluation when SIGINT or SIGTERM asked the solver to stop."""
+
+
+@dataclass
+class Evaluation:
+    """One simulation of a candidate x.
+
+    Attributes:
+        x: The free variables.
+        schedule: Its absolute schedule.
+        result: The simulation.
+        constraints: Every named constraint value (raw units).
+        g: The scaled constraint vector of the problem, g ≤ 0 (margin included).
+        scene_runs: With scenes: each scene's run and all its constraints under their own
+            names (``constraints`` holds the nominal ones, then each scene's
+            world-dependent ones, prefixed ``sceneK/``).
+    """
+
+    x: np.ndarray
+    schedule: Schedule
+    result: SimulationResult
+    constraints: list[Constraint]
+    g: np.ndarray
+    scene_runs: list[tuple[SimulationResult, list[Constraint]]] = field(default_factory=list)
+
+    @property
+    def objective(self) -> float:
+        """The objective, tEnd [s]."""
+        return float(self.schedule.end)
+
+    @property
+    def max_violation(self) -> float:
+        """Largest scaled constraint value (≤ 0 when feasible)."""
+        return float(np.max(self.g)) if self.g.size else 0.0
+
+
+class SampledCollisions:
+    """Collision reductions on the grid points k·dt, k a multiple of ``stride`` (and the end).
+
+    Inside the optimization only: distances change slowly, so sampling them every
+    :data:`COLLISION_PERIOD` seconds changes c_V by a fraction of a millimetre (measured
+    0.6 mm on the fridge mission at 40 ms) for a tenth of the cost. The samples are fixed
+    in time, so moving an event (which inserts a point) does not move them (a task's
+    stack time still gains or loses a sample when its entry or removal crosses one).
+    Every reported value and the dt/5 verification use every point.
+    """
+
+    def __init__(self, model: FastCollisionModel, stride: int) -> None:
+        self.model = model
+        self.stride = stride
+
+    @classmethod
+    def of(cls, mission: Mission, dt: float) -> SampledCollisions:
+        """The mission's exact model (hulls, bounds, coal shapes), sampled at dt."""
+        return cls(FastCollisionModel(mission), max(1, round(COLLISION_PERIOD / dt)))
+
+    def finer(self, refinement: int) -> SampledCollisions:
+        """The same sampling period in time at dt / ``refinement``."""
+        if refinement == 1:
+            return self
+        return SampledCollisions(self.model, self.stride * refinement)
+
+    def points(self, result: SimulationResult) -> np.ndarray:
+        """Indices of the sampled points of a run."""
+        k = np.round(result.t / result.dt)
+        on_grid = np.abs(k * result.dt - result.t) <= MERGE_TOLERANCE
+        keep = on_grid & (k.astype(np.int64) % self.stride == 0)
+        keep[-1] = True
+        return np.flatnonzero(keep)
+
+    def task_reductions(self, result: SimulationResult) -> dict[str, list[float]]:
+        """Reductions of the culling model over the sampled points."""
+        return dict(self.model.task_reductions(result.select(self.points(result))))
+
+
+def implied_by_bounds(c: Constraint) -> bool:
+    """Whether a constraint always holds under relative timing (bounds 14–15)."""
+    if c.family in _FAMILIES_IMPLIED_BY_BOUNDS:
+        return True
+    return c.family is ConstraintFamily.RELATION and c.relation in _RELATIONS_IMPLIED_BY_BOUNDS
+
+
+def raw_values(
+    problem: Problem, result: SimulationResult, collisions: SampledCollisions
+) -> list[Constraint]:
+    """The problem's constraints of a run (collisions sampled by ``collisions``)."""
+    cons = evaluate_constraints(problem.mission, result, collisions)
+    relative = problem.timing == "relative"
+    return [c for c in cons if not (relative and implied_by_bounds(c))]
+
+
+def scene_prefix(k: int) -> str:
+    """Prefix of the constraint names of scene ``k`` (0-based) in a stacked problem."""
+    return f"scene{k + 1}/"
+
+
+def world_dependent(c: Constraint) -> bool:
+    """Whether a constraint's value depends on the world (it is stacked per scene)."""
+    return c.unit not in SCHEDULE_UNITS
+
+
+def stacked_run(
+    problem: Problem,
+    collisions: list[SampledCollisions],
+    sched: Schedule,
+    dt: float,
+    refinement: int = 1,
+) -> tuple[SimulationResult, list[Constraint], list[tuple[SimulationResult, list[Constraint]]]]:
+    """The nominal run and its constraints, then each scene's (same schedule, stacked).
+
+    Args:
+        problem: The problem.
+        collisions: The samplers of the nominal world, then of each scene (at the
+            problem's step).
+        sched: The schedule.
+        dt: The step of the runs (dt / ``refinement``).
+        refinement: The factor of a finer step (the samplers keep their period).
+
+    Returns:
+        The nominal run; the constraints in the order of ``problem.constraint_names``
+        (the nominal ones, then each scene's world-dependent ones, prefixed); each
+        scene's run with all its constraints under their own names.
+    """
+    simulate = get_simulator(problem.simulator)
+    result = simulate(problem.mission, sched, dt)
+    cons = raw_values(problem, result, collisions[0].finer(refinement))
+    runs = []
+    for k, scene in enumerate(problem.scenes):
+        run = simulate(scene.mission, sched, dt)
+        own = raw_values(scene, run, collisions[k + 1].finer(refinement))
+        runs.append((run, own))
+        prefix = scene_prefix(k)
+        cons += [replace(c, name=prefix + c.name) for c in own if world_dependent(c)]
+    return result, cons, runs
+
+
+def failed_run(mission: Mission, sched: Schedule, dt: float) -> SimulationResult:
+    """A one-point stand-in for the run of a trial that raised (nothing moved)."""
+    n, nh = len(mission.tasks), sum(o.hinge is not None for o in mission.objects)
+    poses = np.array([o.pose.homogeneous for o in mission.objects]).reshape(1, -1, 4, 4)
+    return SimulationResult(
+        t=np.zeros(1),
+        q=mission.q0[None].copy(),
+        qd=np.zeros((1, mission.robot.nv)),
+        errors=np.full((1, n), np.nan),
+        active=np.zeros((1, n), dtype=bool),
+        regulation=np.full(n, np.nan),
+        entry_index=np.zeros(n, dtype=int),
+        removal_index=np.zeros(n, dtype=int),
+        object_poses=poses,
+        hinge_angles=np.zeros((1, nh)),
+        grasp_gap=np.zeros((1, nh)),
+        schedule=sched,
+        dt=dt,
+    )
+
+
+def log_failed_trial(what: str, exc: BaseException) -> None:
+    """Log a trial that raised (it counts as infeasible)."""
+    first = (str(exc).strip().splitlines() or [""])[0]
+    LOG.warning("%s failed and counts as infeasible: %s: %s", what, type(exc).__name__, first)
+
+
+def simulate_and_scale(ws: Workspace, x: np.ndarray) -> Evaluation:
+    """Simulate x and scale its constraints; a trial that raises is infeasible.
+
+    The cause is logged (logger ``sotseq.optimization``) and every constraint gets
+    :data:`FAILED_TRIAL`, so that a solver moves away from it; the optimization goes on.
+    """
+    problem = ws.problem
+    sched = problem.schedule(x)
+    t0 = time.perf_counter()
+    try:
+        result, cons, scene_runs = stacked_run(problem, ws.collisions, sched, problem.dt)
+    except TRIAL_ERRORS as exc:
+        ws.simulation_time += time.perf_counter() - t0
+        log_failed_trial("a trial schedule", exc)
+        g = np.full(problem.scale.size, FAILED_TRIAL)
+        return Evaluation(x, sched, failed_run(problem.mission, sched, problem.dt), [], g)
+    ws.simulation_time += time.perf_counter() - t0
+    values = np.array([c.value for c in cons])
+    g = values / problem.scale + ws.margins
+    return Evaluation(x, sched, result, cons, g, scene_runs)

@@ -1,0 +1,266 @@
+"""Solve, verify at dt/5, refine the margins, polish: the loop behind ``sotseq optimize``.
+
+:func:`refine` solves problem (7) in one :class:`~sotseq.optimization.workspace.Workspace`
+and checks the result at dt/5 (the verification given by the caller). When the check
+fails, the margins grow by the rule of :func:`sotseq.optimization.margins.after_verification`
+and the problem is solved again, at most :data:`REFINEMENTS` times. A verified search
+result is then polished by SLSQP (:meth:`_Refiner.polish`).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+
+from sotseq.interrupts import Stopped
+from sotseq.optimization.margins import after_verification, skipped_verification
+from sotseq.optimization.moves import fine_restore
+from sotseq.optimization.parallel import GradientMethod
+from sotseq.optimization.solvers import IterationRecord, Result, solve
+from sotseq.optimization.workspace import Workspace
+
+#: Re-optimizations with tightened margins when the dt/5 verification fails.
+REFINEMENTS = 2
+#: Polish: SLSQP iterations from the search's result.
+POLISH_ITERATIONS = 20
+#: Time factors tried on the previous result before a re-solve, per solver.
+_SQP_RESTARTS = (1.02, 1.05)
+_SEARCH_RESTARTS = (1.05, 1.1, 1.2, 1.4, 1.8)
+
+
+@dataclass(frozen=True)
+class RefineOptions:
+    """How to solve: ``method`` and its iterations, starts, and the SLSQP polish."""
+
+    method: str = "search"
+    max_iter: int = 60
+    starts: int = 1
+    polish: bool = True
+
+
+@dataclass(frozen=True)
+class Hooks:
+    """What the command around the loop provides.
+
+    Attributes:
+        verify: The dt/5 verification of a result (a record with ``passed``,
+            ``violated`` and ``constraints``; see
+            :func:`sotseq.optimization.robust.verify_stacked`).
+        log: Prints one line.
+        report: Called after each iteration of the main solves.
+        progress: Called after each iteration of the polish.
+        stopping: Whether a signal asked the command to stop.
+    """
+
+    verify: Callable[[Result], dict[str, Any]]
+    log: Callable[[str], None]
+    report: Callable[[IterationRecord], None] | None = None
+    progress: Callable[[IterationRecord], None] | None = None
+    stopping: Callable[[], bool] = lambda: False
+
+
+@dataclass
+class Refined:
+    """What :func:`refine` found.
+
+    Attributes:
+        result: The result (verified unless ``check`` says otherwise).
+        check: Its dt/5 verification (``constraints`` included).
+        iterations: Iterations of every solve.
+        last_method: The method of the last solve that counts.
+        polish: The polish record for report.json (``tried`` False if not run).
+        timed: Wall times [s] of ``solve``, ``verify`` and ``gradient``.
+    """
+
+    result: Result | None = None
+    check: dict[str, Any] = field(default_factory=dict)
+    iterations: int = 0
+    last_method: str = ""
+    polish: dict[str, Any] = field(default_factory=lambda: {"tried": False})
+    timed: dict[str, float] = field(
+        default_factory=lambda: {"solve": 0.0, "verify": 0.0, "gradient": 0.0}
+    )
+
+
+def refine(ws: Workspace, grad: GradientMethod, options: RefineOptions, hooks: Hooks) -> Refined:
+    """Solve, verify at dt/5, re-solve with grown margins, polish (see the module).
+
+    Signals: a :class:`~sotseq.interrupts.Stopped` between two verifications keeps what
+    was found, written as not verified (re-raised if nothing was).
+    """
+    return _Refiner(ws, grad, options, hooks).run()
+
+
+@dataclass
+class _Refiner:
+    ws: Workspace
+    grad: GradientMethod
+    options: RefineOptions
+    hooks: Hooks
+    out: Refined = field(default_factory=Refined)
+
+    def run(self) -> Refined:
+        out, opts = self.out, self.options
+        try:
+            result = self.solve(
+                opts.method, max_iter=opts.max_iter, starts=opts.starts, progress=self.hooks.report
+            )
+            out.result, out.last_method = result, opts.method
+            out.check = self.checked(result)
+            out.iterations = result.nit
+            for round_ in range(REFINEMENTS):
+                if out.check["passed"] or not self._may_go_on():
+                    break
+                if not self.refine_round(round_):
+                    break
+            if opts.polish and opts.method == "search" and out.check["passed"]:
+                if out.result.status != "interrupted" and not self.hooks.stopping():
+                    self.polish()
+        except Stopped:  # a second signal between two verifications: keep what was found
+            if out.result is None:
+                raise
+            self.hooks.log("stopped: the result of the search is written as not verified")
+            out.check = skipped_verification(self.ws.problem.dt)
+        return out
+
+    def _may_go_on(self) -> bool:
+        r = self.out.result
+        assert r is not None
+        return r.feasible and r.status != "interrupted" and not self.hooks.stopping()
+
+    def solve(self, method: str, **kw: Any) -> Result:
+        """One solve in the workspace, its times counted."""
+        r = solve(self.ws.problem, gradient=self.grad, method=method, workspace=self.ws, **kw)
+        self.out.timed["solve"] += r.wall_time
+        self.out.timed["gradient"] += r.gradient_time
+        return r
+
+    def checked(self, r: Result) -> dict[str, Any]:
+        """The dt/5 verification of r, its time counted."""
+        t = time.perf_counter()
+        out = self.hooks.verify(r)
+        self.out.timed["verify"] += time.perf_counter() - t
+        return out
+
+    def refine_round(self, round_: int) -> bool:
+        """Grow the margins that the verification broke and solve again.
+
+        An SQP method, which cannot climb back from a much slower point, restarts from
+        its result (slowed down a little if that meets the new margins); if it finds no
+        feasible point, the search goes on from the result slowed down just enough, else
+        from the start (it needs a feasible point). Returns False when no re-solve found
+        a feasible point (the unverified result is kept rather than nothing).
+        """
+        ws, out, method = self.ws, self.out, self.options.method
+        previous, previous_method = out.result, out.last_method
+        assert previous is not None
+        ws.set_margins(after_verification(ws, previous.x, out.check))
+        self.hooks.log(
+            f"verification at dt/5 failed ({', '.join(out.check['violated'])}): "
+            f"re-optimizing with larger margins on them ({round_ + 1}/{REFINEMENTS})"
+        )
+        tries: list[tuple[str, tuple[float, ...], np.ndarray]] = []
+        if method != "search":
+            tries.append((method, _SQP_RESTARTS, previous.x))
+        tries.append(("search", _SEARCH_RESTARTS, ws.problem.x0))
+        for solver, factors, fallback in tries:
+            candidates = [ws.problem.stretched(previous.x, f) for f in factors]
+            x_start = next((x for x in candidates if ws.feasible(x)), fallback)
+            if solver != method:
+                self.hooks.log(
+                    f"{method} found no feasible point: the search goes on from its result"
+                )
+            result = self.solve(
+                solver,
+                max_iter=max(10, self.options.max_iter // 3),
+                progress=self.hooks.report,
+                x_start=x_start,
+            )
+            out.result, out.last_method = result, solver
+            out.iterations += result.nit
+            if result.feasible:
+                break
+        if not result.feasible:
+            out.result, out.last_method = previous, previous_method
+            return False
+        out.check = self.checked(result)
+        return True
+
+    def polish(self) -> None:
+        """SLSQP from the search's verified result; kept only if it verifies at dt/5.
+
+        The search stops where no coordinate move holds; SLSQP, with the constraint
+        Jacobian of the gradient method (exact forward sensitivities by default), moves
+        every variable at once along the active constraints. Its best point feasible at
+        dt (under the margins the search grew) is previewed at dt/5 (fast simulator); if
+        the preview fails, the furthest point towards it from the search's result that
+        holds is taken. That point replaces the search's result only if it is shorter
+        and passes the dt/5 verification (reference simulator). Ctrl-C during the
+        polish keeps the search's verified result.
+        """
+        ws, out, log = self.ws, self.out, self.hooks.log
+        result = out.result
+        assert result is not None
+        t0 = time.perf_counter()
+        start = result.schedule.duration
+        record: dict[str, Any] = {
+            "tried": True,
+            "kept": False,
+            "start": start,
+            "simulations_before": result.nfev,
+        }
+        out.polish = record
+        log(f"polish: SLSQP from the search's {start:.3f} s")
+        # the best point so far is the search's result (a point of the search that failed
+        # its dt/5 preview is not one); evaluations are cached, so it is set here
+        ws.best = ws.evaluate(result.x)
+        polished = self.solve(
+            "slsqp",
+            max_iter=POLISH_ITERATIONS,
+            progress=self.hooks.progress,
+            x_start=result.x,
+        )
+        record.update(
+            iterations=polished.nit,
+            status=polished.status,
+            end=polished.schedule.duration if polished.feasible else None,
+            simulations=polished.nfev,
+            solve_wall_time=polished.wall_time,
+        )
+        if polished.status == "interrupted":
+            ws.stop_requested = False
+            record["interrupted"] = True
+            log("polish interrupted: the search's verified result stands")
+        elif not polished.feasible or polished.schedule.duration >= start - 0.5 * ws.problem.dt:
+            log("polish: no shorter feasible point; the search's result stands")
+        else:
+            self._keep_polished(polished, start, record)
+        record["wall_time"] = time.perf_counter() - t0
+        out.iterations += int(record.get("iterations", 0))
+
+    def _keep_polished(self, polished: Result, start: float, record: dict[str, Any]) -> None:
+        """The polished point (or the furthest that holds at dt/5), if it verifies."""
+        ws, out, log = self.ws, self.out, self.hooks.log
+        assert out.result is not None
+        x = polished.x
+        if not ws.holds_finer(x):
+            x = fine_restore(ws, out.result.x, x)
+        ev = ws.evaluate(x)
+        if ev.objective >= start - 0.5 * ws.problem.dt:
+            log("polish: no shorter point holds at dt/5; the search's result stands")
+            return
+        candidate = replace(polished, x=x, schedule=ev.schedule, evaluation=ev)
+        verdict = self.checked(candidate)
+        if verdict["passed"]:
+            out.result, out.check = candidate, verdict
+            record.update(kept=True, end=ev.objective)
+            log(f"polish: {ev.objective:.3f} s, verified at dt/5")
+        else:
+            log(
+                f"polish: {ev.objective:.3f} s fails at dt/5 "
+                f"({', '.join(verdict['violated'])}); the search's result stands"
+            )
