@@ -9,7 +9,7 @@ The command line installs one :class:`SignalGuard` for the whole command. Its mo
 - inside :meth:`SignalGuard.deferred` (writing a run folder) signals wait until the
   block ends, so that a folder is always the old set of files or the whole new one.
 
-The search itself installs its own handler (``sotseq.optimization.optimize``), which stops at the
+The search itself installs its own handler (``sotseq.optimization.solvers``), which stops at the
 next simulation and keeps the best feasible point.
 """
 

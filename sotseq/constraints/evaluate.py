@@ -279,6 +279,13 @@ def evaluate_constraints(
             same values from a few exact distance queries. Default: a fresh
             CollisionModel.
     """
+    return _sequencing_constraints(mission, result) + _robot_constraints(
+        mission, result, collisions
+    )
+
+
+def _sequencing_constraints(mission: Mission, result: SimulationResult) -> list[Constraint]:
+    """Relations (6), (9)–(10), terminations (8b), times (8a), (7e) and gains (8c)."""
     sched = result.schedule
     names = mission.task_names
     idx = {n: k for k, n in enumerate(names)}
@@ -364,7 +371,16 @@ def evaluate_constraints(
                 family=ConstraintFamily.GAINS,
             )
         )  # (8c)
+    return out
 
+
+def _robot_constraints(
+    mission: Mission,
+    result: SimulationResult,
+    collisions: CollisionModel | CollisionReductions | None,
+) -> list[Constraint]:
+    """Robot constraints (11), reduced over the whole run, then per task's stack time."""
+    out: list[Constraint] = []
     # -- robot, whole run and per task ----------------------------------------------------
     weights = step_weights(result)
     reducer = collisions if isinstance(collisions, CollisionReductions) else None

@@ -48,7 +48,7 @@ from typing import Any
 import numpy as np
 
 from sotseq.constraints.collisions import FastCollisionModel
-from sotseq.constraints.evaluate import FEASIBILITY_TOLERANCE, robot_signals
+from sotseq.constraints.evaluate import FEASIBILITY_TOLERANCE, ConstraintFamily, robot_signals
 from sotseq.errors import SotseqError
 from sotseq.mission.model import Mission
 from sotseq.scene.perturb import World, apply_world, fixed_to
@@ -416,7 +416,7 @@ def _limit_failures(mission: Mission, result: SimulationResult) -> list[Failure]
     for label, (sig, unit) in robot_signals(mission, result, with_collisions=False).items():
         n = _first(sig, result.t)
         if n is not None:
-            cause = label.partition(":")[0]
+            cause = ConstraintFamily.of_label(label).value
             out.append(
                 Failure(cause, float(result.t[n]), f"{label} exceeded by {sig[n]:.3g} {unit}")
             )

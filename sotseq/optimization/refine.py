@@ -213,7 +213,6 @@ class _Refiner:
             "start": start,
             "simulations_before": result.nfev,
         }
-        out.polish = record
         log(f"polish: SLSQP from the search's {start:.3f} s")
         # the best point so far is the search's result (a point of the search that failed
         # its dt/5 preview is not one); evaluations are cached, so it is set here
@@ -231,6 +230,7 @@ class _Refiner:
             simulations=polished.nfev,
             solve_wall_time=polished.wall_time,
         )
+        kept = None
         if polished.status == "interrupted":
             ws.stop_requested = False
             record["interrupted"] = True
@@ -238,12 +238,17 @@ class _Refiner:
         elif not polished.feasible or polished.schedule.duration >= start - 0.5 * ws.problem.dt:
             log("polish: no shorter feasible point; the search's result stands")
         else:
-            self._keep_polished(polished, start, record)
+            kept = self._verified_polish(polished, start, record)
         record["wall_time"] = time.perf_counter() - t0
+        if kept is not None:
+            out.result, out.check = kept
+        out.polish = record
         out.iterations += int(record.get("iterations", 0))
 
-    def _keep_polished(self, polished: Result, start: float, record: dict[str, Any]) -> None:
-        """The polished point (or the furthest that holds at dt/5), if it verifies."""
+    def _verified_polish(
+        self, polished: Result, start: float, record: dict[str, Any]
+    ) -> tuple[Result, dict[str, Any]] | None:
+        """The polished point (or the furthest holding at dt/5) and its check, if it verifies."""
         ws, out, log = self.ws, self.out, self.hooks.log
         assert out.result is not None
         x = polished.x
@@ -252,15 +257,15 @@ class _Refiner:
         ev = ws.evaluate(x)
         if ev.objective >= start - 0.5 * ws.problem.dt:
             log("polish: no shorter point holds at dt/5; the search's result stands")
-            return
+            return None
         candidate = replace(polished, x=x, schedule=ev.schedule, evaluation=ev)
         verdict = self.checked(candidate)
         if verdict["passed"]:
-            out.result, out.check = candidate, verdict
             record.update(kept=True, end=ev.objective)
             log(f"polish: {ev.objective:.3f} s, verified at dt/5")
-        else:
-            log(
-                f"polish: {ev.objective:.3f} s fails at dt/5 "
-                f"({', '.join(verdict['violated'])}); the search's result stands"
-            )
+            return candidate, verdict
+        log(
+            f"polish: {ev.objective:.3f} s fails at dt/5 "
+            f"({', '.join(verdict['violated'])}); the search's result stands"
+        )
+        return None

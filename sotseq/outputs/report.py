@@ -39,7 +39,7 @@ MAX_CURVE_POINTS = 1500
 
 # Magnitudes that make constraint values of different units comparable: the task's
 # tolerance ε for an error, else one of these (times in steps dt); as in the optimizer's
-# scaling (sotseq.optimization.optimize._UNIT_FLOORS).
+# scaling (sotseq.optimization.build._UNIT_FLOORS).
 _UNIT_SCALE = {"rad": 1e-2, "ratio": 1e-2, "m": 1e-2, "1/s": 1e-1}
 
 
