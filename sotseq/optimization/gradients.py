@@ -273,8 +273,12 @@ class ExactGradient:
         self.time += time.perf_counter() - t0
         return raw / ws.problem.scale[:, None]
 
-    def raw(self, ws: Workspace, x: np.ndarray) -> np.ndarray:
-        """∂(constraint values)/∂x at x, unscaled, rows in ``problem.constraint_names``."""
+    def raw(self, ws: Workspace | Problem, x: np.ndarray) -> np.ndarray:
+        """∂(constraint values)/∂x at x, unscaled, rows in ``problem.constraint_names``.
+
+        ``ws``: the workspace of a solve, or a problem (inspected in a fresh workspace).
+        """
+        ws = ws if isinstance(ws, Workspace) else Workspace(ws)
         problem, sampled = ws.problem, ws.collisions
         x = np.clip(np.array(x, dtype=float), problem.lower, problem.upper)
         ev = ws.evaluate(x)
