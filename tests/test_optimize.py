@@ -166,3 +166,23 @@ def test_multi_start_search_reports_each_start_and_keeps_the_best():
     held = [s["objective"] for s in r.starts if s["max_violation"] <= FEASIBILITY]
     assert held and r.schedule.duration <= min(held) + 1e-9
     assert Workspace(problem).holds_finer(r.x)
+
+
+def test_a_solve_leaves_the_problem_unchanged_and_a_second_solve_repeats_it():
+    p = build_problem(mission(), simulator="reference", margin=0.02)
+    before = (p.x0.copy(), p.scale.copy(), p.base_margins.copy(), p.constraint_names)
+    with pytest.raises(ValueError):  # the description is read-only
+        p.x0[0] = 1.0
+    grad = FiniteDifferences(workers=1)
+    first, second = (solve(p, gradient=grad, max_iter=3) for _ in range(2))
+    np.testing.assert_array_equal(first.x, second.x)  # a fresh workspace each time
+    assert first.nfev == second.nfev
+    np.testing.assert_array_equal(p.x0, before[0])
+    np.testing.assert_array_equal(p.scale, before[1])
+    np.testing.assert_array_equal(p.base_margins, before[2])
+    assert p.constraint_names == before[3]
+    ws = Workspace(p)  # a workspace carries its state into the next solve
+    solve(p, gradient=grad, max_iter=3, workspace=ws)
+    assert ws.evaluations > 0 and ws.best is not None
+    with pytest.raises(SotseqError, match="another problem"):
+        solve(build_problem(mission(), simulator="reference"), workspace=ws)
