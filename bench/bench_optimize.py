@@ -31,8 +31,8 @@ def run(
     gradient: str = "exact",
     polish: bool = True,
 ) -> dict:
+    from sotseq.jobs.optimize import optimize_mission
     from sotseq.mission.model import load_mission
-    from sotseq.optimization.workflow import optimize_mission
 
     m = load_mission(path)
     with tempfile.TemporaryDirectory() as out:

@@ -55,7 +55,7 @@ def main() -> None:
     mission = load_mission(FRIDGE)
     sched_path = args.schedule
     if sched_path is None:
-        from sotseq.optimization.workflow import optimize_mission
+        from sotseq.jobs.optimize import optimize_mission
 
         tmp = Path(tempfile.mkdtemp(prefix="bench-robustness-"))
         t0 = time.perf_counter()
@@ -116,7 +116,7 @@ def main() -> None:
 def _robust(args: argparse.Namespace, mission: Mission, nominal: RobustnessReport) -> None:
     """Optimize on --robust scenes, then the same fresh batch on the robust schedule."""
     from sotseq.execution.robustness import format_table, run_robustness
-    from sotseq.optimization.workflow import optimize_mission
+    from sotseq.jobs.optimize import optimize_mission
 
     tmp = Path(tempfile.mkdtemp(prefix="bench-robust-"))
     t0 = time.perf_counter()

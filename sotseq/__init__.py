@@ -3,7 +3,7 @@
 The pipeline, one package per stage::
 
     robot → tasks → control → mission → scene → schedule → simulation → constraints
-          → optimization → execution → outputs → cli
+          → optimization → execution → outputs → jobs → cli
 
 The main API, importable from here::
 

@@ -8,11 +8,11 @@ import pinocchio as pin
 import pytest
 from support import _carry_mission, _pose_mission, joint_task, mission
 
+from sotseq.jobs.optimize import optimize_mission
 from sotseq.mission.model import load_mission
 from sotseq.optimization import FEASIBILITY, Workspace, build_problem, perturb, solve
 from sotseq.optimization.bound import _Kinematics, keeps_order, lower_bound
 from sotseq.optimization.gradients import ExactGradient
-from sotseq.optimization.workflow import optimize_mission
 from sotseq.scenes.fridge import fridge_mission_path
 from sotseq.simulation.baseline import sequential_baseline
 

@@ -37,6 +37,7 @@ STAGES = [
     "optimization",
     "execution",
     "outputs",
+    "jobs",
     "cli",
 ]
 #: The longest function allowed [lines, decorators excluded].
@@ -56,11 +57,27 @@ def _modules() -> dict[str, Path]:
 MODULES = _modules()
 
 
+def _runtime_nodes(tree: ast.AST) -> list[ast.AST]:
+    """Every node, except those under ``if TYPE_CHECKING:`` (annotations only, never run)."""
+    out, todo = [], [tree]
+    while todo:
+        node = todo.pop()
+        out.append(node)
+        if isinstance(node, ast.If) and getattr(node.test, "id", None) == "TYPE_CHECKING":
+            todo.extend(node.orelse)
+            continue
+        todo.extend(ast.iter_child_nodes(node))
+    return out
+
+
 def _imports() -> dict[str, set[tuple[str, str | None]]]:
-    """Each module's sotseq imports (module-level and local): (module, imported name)."""
+    """Each module's sotseq imports that run (module-level and local): (module, name).
+
+    Imports under ``if TYPE_CHECKING:`` serve annotations only and are left out.
+    """
     graph: dict[str, set[tuple[str, str | None]]] = defaultdict(set)
     for name, path in MODULES.items():
-        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        for node in _runtime_nodes(ast.parse(path.read_text(encoding="utf-8"))):
             if (
                 isinstance(node, ast.ImportFrom)
                 and node.module

@@ -7,6 +7,7 @@ import pytest
 from support import joint_task, mission
 
 from sotseq.errors import SotseqError
+from sotseq.jobs.optimize import optimize_mission
 from sotseq.optimization import (
     FEASIBILITY,
     FiniteDifferences,
@@ -15,7 +16,6 @@ from sotseq.optimization import (
     build_problem,
     solve,
 )
-from sotseq.optimization.workflow import optimize_mission
 from sotseq.simulation.reference import simulate
 
 pytestmark = pytest.mark.slow  # compiled kernels, Talos, optimizations

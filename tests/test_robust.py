@@ -12,11 +12,11 @@ from sotseq.constraints.collisions import FastCollisionModel
 from sotseq.constraints.evaluate import evaluate_constraints
 from sotseq.execution.execute import Plan, execute
 from sotseq.execution.robustness import run_robustness
+from sotseq.jobs.optimize import optimize_mission
 from sotseq.mission.model import load_mission
 from sotseq.optimization import Workspace, build_problem, scene_prefix, with_scenes, world_dependent
 from sotseq.optimization.gradients import ExactGradient
 from sotseq.optimization.robust import draw_scenes, scene_missions
-from sotseq.optimization.workflow import optimize_mission
 from sotseq.simulation.baseline import sequential_baseline
 from sotseq.simulation.reference import simulate
 

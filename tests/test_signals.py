@@ -22,7 +22,7 @@ import yaml
 from support import RUN_FILES
 
 from sotseq.cli.main import main
-from sotseq.optimization import workflow
+from sotseq.jobs import optimize as workflow
 from sotseq.outputs import run as outputs
 
 pytestmark = pytest.mark.slow

@@ -401,7 +401,7 @@ def _dispatch(args: argparse.Namespace) -> int:
     if out is not None and out.exists() and not out.is_dir():
         raise SotseqError(f"--out {out} exists and is not a folder")
     if args.command == "demo":
-        from sotseq.optimization.demo import print_summary, run_demo
+        from sotseq.jobs.demo import print_summary, run_demo
 
         outcome = run_demo(args.out, max_iter=args.max_iter, workers=args.workers)
         print_summary(outcome)
@@ -428,8 +428,8 @@ def _dispatch(args: argparse.Namespace) -> int:
             check_points(schedule.duration, args.dt, "--dt")
         return _run_and_write(mission, schedule, args.dt, args.out, "simulate")
     if args.command == "baseline":
+        from sotseq.jobs.optimize import baseline_with_progress
         from sotseq.limits import check_points
-        from sotseq.optimization.workflow import baseline_with_progress
         from sotseq.simulation.baseline import MAX_TASK_TIME
 
         longest = (MAX_TASK_TIME + 1.0) * len(mission.tasks)  # the trials' length at most
@@ -438,8 +438,8 @@ def _dispatch(args: argparse.Namespace) -> int:
             baseline = baseline_with_progress(mission, args.dt)
         return _run_and_write(mission, baseline, args.dt, args.out, "baseline")
     if args.command == "optimize":
-        from sotseq.optimization.demo import print_summary
-        from sotseq.optimization.workflow import optimize_mission
+        from sotseq.jobs.demo import print_summary
+        from sotseq.jobs.optimize import optimize_mission
         from sotseq.schedule.model import load_schedule
 
         start = load_schedule(mission, args.start) if args.start else None

@@ -23,8 +23,9 @@ optimization of it (as Pinocchio keeps ``model`` apart from ``data``):
 - :mod:`~sotseq.optimization.verify`: re-simulation at dt/5;
 - :mod:`~sotseq.optimization.robust`: the scenario approach;
 - :mod:`~sotseq.optimization.refine`: solve, verify, refine the margins, polish;
-- :mod:`~sotseq.optimization.workflow`, :mod:`~sotseq.optimization.demo`: the jobs of
-  ``sotseq optimize`` and ``sotseq demo``.
+
+The jobs that also write run folders (``sotseq optimize``, ``sotseq demo``) are in
+:mod:`sotseq.jobs`, after :mod:`sotseq.outputs`.
 
 The names below are imported on first use.
 """

@@ -25,7 +25,7 @@ from sotseq.mission.model import Mission
 from sotseq.schedule.model import Schedule, from_relative
 
 if TYPE_CHECKING:
-    from sotseq.optimization.evaluation import Evaluation
+    pass
 
 TIMINGS = ("relative", "absolute")
 
@@ -196,16 +196,6 @@ class Problem:
             cols[:, 4].copy(),
             float(p[-1]),
         )
-
-    def evaluate(self, x: np.ndarray) -> Evaluation:
-        """Simulate x and scale its constraints with the base margins (for inspection).
-
-        In a fresh :class:`~sotseq.optimization.workspace.Workspace`: nothing is cached
-        or kept (a solve evaluates in its own workspace).
-        """
-        from sotseq.optimization.workspace import Workspace
-
-        return Workspace(self).evaluate(x)
 
     def values(self, constraints: list[Constraint]) -> np.ndarray:
         """value/scale of each of the problem's constraints (no margin), by name."""

@@ -1,4 +1,4 @@
-"""The command jobs around :func:`~sotseq.optimization.workflow.optimize_mission`.
+"""The command jobs around :func:`~sotseq.jobs.optimize.optimize_mission`.
 
 ``sotseq demo`` (:func:`run_demo`, the paper's experiment end to end) and the summary
 table printed after an optimization (:func:`print_summary`).
@@ -12,8 +12,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from sotseq.jobs.optimize import FRIDGE_CAMERA, Outcome, optimize_mission
 from sotseq.optimization.solvers import Result
-from sotseq.optimization.workflow import FRIDGE_CAMERA, Outcome, optimize_mission
 from sotseq.progress import progress as progress_bar
 
 
