@@ -25,8 +25,8 @@ from sotseq.constraints.collisions import (
 from sotseq.constraints.evaluate import CollisionModel, reduce_semi_infinite, step_weights
 from sotseq.errors import SotseqError
 from sotseq.mission.model import Mission, mission_from_dict
+from sotseq.optimization import build_problem
 from sotseq.optimization.gradients import ExactGradient
-from sotseq.optimization.optimize import build_problem
 from sotseq.robot.collision_pairs import self_collision_pairs
 from sotseq.simulation.baseline import sequential_baseline
 from sotseq.simulation.reference import simulate
