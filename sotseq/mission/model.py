@@ -599,115 +599,140 @@ def _parse_objects(p: _Problems, raw: Any, robot: RobotModel | None) -> list[Obj
     out: list[ObjectSpec] = []
     names: set[str] = set()
     for k, obj in enumerate(raw):
-        where = f"objects[{k}]"
-        if not isinstance(obj, Mapping):
-            p.add(where, "must be a mapping")
-            continue
-        name = obj.get("name")
-        where = f"object '{name}'" if isinstance(name, str) else where
-        p.keys(where, obj, _OBJECT, {"name", "shape"})
-        if not isinstance(name, str) or not name or "." in name:
-            p.add(where, "needs a 'name' without dots")
-            continue
-        if name in names:
-            p.add(where, "duplicate object name")
-        names.add(name)
-        shape = obj.get("shape")
-        kind, size = None, None
-        if not isinstance(shape, Mapping) or len(shape) != 1:
-            p.add(f"{where}.shape", f"must be one of: {', '.join(SHAPES)} (e.g. box: [x, y, z])")
-        else:
-            kind, value = next(iter(shape.items()))
-            expected = {"box": 3, "sphere": 1, "capsule": 2, "cylinder": 2}.get(kind)
-            if expected is None:
-                p.add(f"{where}.shape", f"unknown shape '{kind}'; valid: {', '.join(SHAPES)}")
-            else:
-                vec = _vector(
-                    p,
-                    f"{where}.shape.{kind}",
-                    [value] if isinstance(value, int | float) else value,
-                    expected,
-                )
-                if vec is not None and np.any(vec <= 0):
-                    p.add(f"{where}.shape.{kind}", "sizes must be > 0")
-                elif vec is not None:
-                    size = tuple(float(v) for v in vec)
-        pose = _pose(p, f"{where}.pose", obj.get("pose"))
-        frames: dict[str, pin.SE3] = {}
-        raw_frames = obj.get("frames") or {}
-        if not isinstance(raw_frames, Mapping):
-            p.add(f"{where}.frames", "must map frame names to {position, rpy}")
-        else:
-            for fname, fpose in raw_frames.items():
-                sub = _pose(p, f"{where}.frames.{fname}", fpose)
-                if sub is not None:
-                    frames[str(fname)] = sub
-        hinge = None
-        if obj.get("hinge") is not None:
-            h = obj["hinge"]
-            if not isinstance(h, Mapping):
-                p.add(f"{where}.hinge", "must be {axis, point, range}")
-            else:
-                p.keys(f"{where}.hinge", h, {"axis", "point", "range"}, {"axis", "point"})
-                axis = _vector(p, f"{where}.hinge.axis", h.get("axis"), 3)
-                point = _vector(p, f"{where}.hinge.point", h.get("point"), 3)
-                rng = _vector(p, f"{where}.hinge.range", h.get("range", [-math.pi, math.pi]), 2)
-                if axis is not None and np.linalg.norm(axis) < 1e-9:
-                    p.add(f"{where}.hinge.axis", "must be non-zero")
-                elif rng is not None and rng[0] >= rng[1]:
-                    p.add(f"{where}.hinge.range", "must be [min, max] with min < max")
-                elif axis is not None and point is not None and rng is not None:
-                    hinge = Hinge(axis / np.linalg.norm(axis), point, (rng[0], rng[1]))
-        attach = None
-        if obj.get("attach") is not None:
-            a = obj["attach"]
-            if not isinstance(a, Mapping):
-                p.add(f"{where}.attach", "must be {frame, from, until}")
-            else:
-                p.keys(f"{where}.attach", a, {"frame", "from", "until"}, {"frame", "from"})
-                if (
-                    robot is not None
-                    and "frame" in a
-                    and not robot.model.existFrame(str(a["frame"]))
-                ):
-                    p.add(
-                        f"{where}.attach.frame",
-                        str(NotFoundError("frame", str(a["frame"]), robot.frame_names)),
-                    )
-                start = _event(p, f"{where}.attach.from", a.get("from"))
-                until = a.get("until", "end")
-                end = None if until == "end" else _event(p, f"{where}.attach.until", until)
-                if start is not None:
-                    attach = Attachment(str(a.get("frame")), start, end)
-        color = obj.get("color", (0.7, 0.7, 0.75, 1.0))
-        col = _vector(p, f"{where}.color", color, 4)
-        if col is not None and not np.all((col >= 0) & (col <= 1)):
-            p.add(f"{where}.color", f"RGBA values must be in [0, 1], got {_shown(color)}")
-        parent = obj.get("parent")
-        if parent is not None and (not isinstance(parent, str) or not parent):
-            p.add(f"{where}.parent", f"must be an object name, got {_shown(parent)}")
-            continue
-        mass = _number(p, f"{where}.mass", obj.get("mass", 0.0), nonnegative=True) or 0.0
-        inertia = _inertia(p, f"{where}.inertia", obj.get("inertia"))
-        if kind in SHAPES and size is not None and pose is not None:
-            out.append(
-                ObjectSpec(
-                    name=name,
-                    shape=kind,
-                    size=size,
-                    pose=pose,
-                    frames=frames,
-                    hinge=hinge,
-                    attach=attach,
-                    parent=obj.get("parent"),
-                    color=tuple(col) if col is not None else (0.7, 0.7, 0.75, 1.0),
-                    mass=mass,
-                    inertia=inertia,
-                )
-            )
-    known = {o.name for o in out}
-    parents = {o.name: o.parent for o in out}
-    for o in out:
+        spec = _parse_object(p, f"objects[{k}]", obj, robot, names)
+        if spec is not None:
+            out.append(spec)
+    _check_parents(p, out)
+    return out
+
+
+def _parse_object(
+    p: _Problems, where: str, obj: Any, robot: RobotModel | None, names: set[str]
+) -> ObjectSpec | None:
+    """One entry of ``objects``; None if it has a problem (reported), or no shape or pose.
+
+    ``names`` are those of the objects before it; the object's own is added.
+    """
+    if not isinstance(obj, Mapping):
+        p.add(where, "must be a mapping")
+        return None
+    name = obj.get("name")
+    where = f"object '{name}'" if isinstance(name, str) else where
+    p.keys(where, obj, _OBJECT, {"name", "shape"})
+    if not isinstance(name, str) or not name or "." in name:
+        p.add(where, "needs a 'name' without dots")
+        return None
+    if name in names:
+        p.add(where, "duplicate object name")
+    names.add(name)
+    kind, size = _parse_shape(p, f"{where}.shape", obj.get("shape"))
+    pose = _pose(p, f"{where}.pose", obj.get("pose"))
+    frames = _parse_frames(p, f"{where}.frames", obj.get("frames") or {})
+    hinge = (
+        _parse_hinge(p, f"{where}.hinge", obj["hinge"]) if obj.get("hinge") is not None else None
+    )
+    attach = None
+    if obj.get("attach") is not None:
+        attach = _parse_attach(p, f"{where}.attach", obj["attach"], robot)
+    color = obj.get("color", (0.7, 0.7, 0.75, 1.0))
+    col = _vector(p, f"{where}.color", color, 4)
+    if col is not None and not np.all((col >= 0) & (col <= 1)):
+        p.add(f"{where}.color", f"RGBA values must be in [0, 1], got {_shown(color)}")
+    parent = obj.get("parent")
+    if parent is not None and (not isinstance(parent, str) or not parent):
+        p.add(f"{where}.parent", f"must be an object name, got {_shown(parent)}")
+        return None
+    mass = _number(p, f"{where}.mass", obj.get("mass", 0.0), nonnegative=True) or 0.0
+    inertia = _inertia(p, f"{where}.inertia", obj.get("inertia"))
+    if kind not in SHAPES or size is None or pose is None:
+        return None
+    return ObjectSpec(
+        name=name,
+        shape=kind,
+        size=size,
+        pose=pose,
+        frames=frames,
+        hinge=hinge,
+        attach=attach,
+        parent=obj.get("parent"),
+        color=tuple(col) if col is not None else (0.7, 0.7, 0.75, 1.0),
+        mass=mass,
+        inertia=inertia,
+    )
+
+
+def _parse_shape(p: _Problems, where: str, shape: Any) -> tuple[Any, tuple[float, ...] | None]:
+    """An object's ``shape: {kind: sizes}``: (kind, sizes [m]); sizes None if invalid."""
+    if not isinstance(shape, Mapping) or len(shape) != 1:
+        p.add(where, f"must be one of: {', '.join(SHAPES)} (e.g. box: [x, y, z])")
+        return None, None
+    kind, value = next(iter(shape.items()))
+    expected = {"box": 3, "sphere": 1, "capsule": 2, "cylinder": 2}.get(kind)
+    if expected is None:
+        p.add(where, f"unknown shape '{kind}'; valid: {', '.join(SHAPES)}")
+        return kind, None
+    vec = _vector(
+        p,
+        f"{where}.{kind}",
+        [value] if isinstance(value, int | float) else value,
+        expected,
+    )
+    if vec is not None and np.any(vec <= 0):
+        p.add(f"{where}.{kind}", "sizes must be > 0")
+        return kind, None
+    return kind, None if vec is None else tuple(float(v) for v in vec)
+
+
+def _parse_frames(p: _Problems, where: str, raw: Any) -> dict[str, pin.SE3]:
+    """An object's named sub-frames ``{name: {position, rpy}}``, in its coordinates."""
+    frames: dict[str, pin.SE3] = {}
+    if not isinstance(raw, Mapping):
+        p.add(where, "must map frame names to {position, rpy}")
+        return frames
+    for fname, fpose in raw.items():
+        sub = _pose(p, f"{where}.{fname}", fpose)
+        if sub is not None:
+            frames[str(fname)] = sub
+    return frames
+
+
+def _parse_hinge(p: _Problems, where: str, h: Any) -> Hinge | None:
+    """An object's ``hinge: {axis, point, range}``; None if invalid."""
+    if not isinstance(h, Mapping):
+        p.add(where, "must be {axis, point, range}")
+        return None
+    p.keys(where, h, {"axis", "point", "range"}, {"axis", "point"})
+    axis = _vector(p, f"{where}.axis", h.get("axis"), 3)
+    point = _vector(p, f"{where}.point", h.get("point"), 3)
+    rng = _vector(p, f"{where}.range", h.get("range", [-math.pi, math.pi]), 2)
+    if axis is not None and np.linalg.norm(axis) < 1e-9:
+        p.add(f"{where}.axis", "must be non-zero")
+    elif rng is not None and rng[0] >= rng[1]:
+        p.add(f"{where}.range", "must be [min, max] with min < max")
+    elif axis is not None and point is not None and rng is not None:
+        return Hinge(axis / np.linalg.norm(axis), point, (rng[0], rng[1]))
+    return None
+
+
+def _parse_attach(p: _Problems, where: str, a: Any, robot: RobotModel | None) -> Attachment | None:
+    """An object's ``attach: {frame, from, until}``; None if invalid."""
+    if not isinstance(a, Mapping):
+        p.add(where, "must be {frame, from, until}")
+        return None
+    p.keys(where, a, {"frame", "from", "until"}, {"frame", "from"})
+    if robot is not None and "frame" in a and not robot.model.existFrame(str(a["frame"])):
+        p.add(f"{where}.frame", str(NotFoundError("frame", str(a["frame"]), robot.frame_names)))
+    start = _event(p, f"{where}.from", a.get("from"))
+    until = a.get("until", "end")
+    end = None if until == "end" else _event(p, f"{where}.until", until)
+    return None if start is None else Attachment(str(a.get("frame")), start, end)
+
+
+def _check_parents(p: _Problems, objects: list[ObjectSpec]) -> None:
+    """Each parent is a known object, parents form no cycle, a child has no hinge/attach."""
+    known = {o.name for o in objects}
+    parents = {o.name: o.parent for o in objects}
+    for o in objects:
         if o.parent is not None and o.parent not in known:
             p.add(f"object '{o.name}'.parent", str(NotFoundError("object", o.parent, known)))
         chain, r = [o.name], o.parent
@@ -725,7 +750,6 @@ def _parse_objects(p: _Problems, raw: Any, robot: RobotModel | None) -> list[Obj
                 f"object '{o.name}'",
                 "an object with a parent moves with it: give hinge/attach to the parent only",
             )
-    return out
 
 
 def _parse_gain(p: _Problems, where: str, raw: Any, dt: float) -> AdaptiveGain:
@@ -758,6 +782,169 @@ def _parse_gain(p: _Problems, where: str, raw: Any, dt: float) -> AdaptiveGain:
     return AdaptiveGain(li, lf, beta)
 
 
+def _initial_configuration(p: _Problems, robot: RobotModel | None, robot_spec: Any) -> np.ndarray:
+    """q0: the robot's reference configuration, with ``robot.initial``'s joint values."""
+    q0 = robot.q_reference.copy() if robot is not None else np.zeros(0)
+    initial = robot_spec.get("initial", {}) if robot_spec else {}
+    if robot is None:
+        return q0
+    if not isinstance(initial, Mapping):
+        p.add("robot.initial", "must map joint names to values [rad]")
+        return q0
+    for j, v in initial.items():
+        if j not in robot.joint_names:
+            p.add("robot.initial", str(NotFoundError("joint", str(j), robot.joint_names)))
+        elif _number(p, f"robot.initial.{j}", v) is not None:
+            i = robot.joint_index(j)
+            lo, hi = robot.model.lowerPositionLimit[i], robot.model.upperPositionLimit[i]
+            if not lo <= float(v) <= hi:
+                p.add(
+                    f"robot.initial.{j}",
+                    f"{v} is outside the joint limits [{lo:g}, {hi:g}]",
+                )
+            q0[i] = float(v)
+    return q0
+
+
+@dataclass(frozen=True)
+class _TaskContext:
+    """What the tasks of a mission are checked against.
+
+    Attributes:
+        robot: The robot, None if it could not be loaded (task fields go unchecked).
+        object_frames: Object names and their ``object.frame`` sub-frames.
+        raw_objects: Each object's entry as written, by name.
+        dt: The mission's Euler step [s] (gains must keep λ·dt ≤ 1).
+        transition: The mission's default activation ramp τ [s]; None if invalid.
+    """
+
+    robot: RobotModel | None
+    object_frames: set[str]
+    raw_objects: dict[str, Any]
+    dt: float
+    transition: float | None
+
+
+def _parse_tasks(
+    p: _Problems, data: Mapping[str, Any], ctx: _TaskContext
+) -> tuple[list[TaskSpec], list[str]]:
+    """The mission's ``tasks`` by priority (highest first, distinct), and the known names.
+
+    Tasks with a problem of their own are left out of the list, but their names are
+    known (listed after the others), so that a reference to one adds no misleading line.
+    """
+    raw_tasks = data.get("tasks")
+    tasks: list[TaskSpec] = []
+    if not isinstance(raw_tasks, list) or not raw_tasks:
+        if "tasks" in data:
+            p.add("mission.tasks", "must be a non-empty list")
+        raw_tasks = []
+    seen: set[str] = set()
+    for k, raw in enumerate(raw_tasks):
+        spec = _parse_task(p, k, raw, ctx, seen)
+        if spec is not None:
+            tasks.append(spec)
+    prios = [t.priority for t in tasks]
+    if len(set(prios)) != len(prios):
+        dup = sorted({t.name for t in tasks if prios.count(t.priority) > 1})
+        p.add("tasks", f"tasks {', '.join(dup)} share a priority; priorities must be distinct")
+    tasks.sort(key=lambda t: t.priority)
+    task_names = [t.name for t in tasks]
+    return tasks, task_names + sorted(seen - set(task_names))
+
+
+def _parse_task(
+    p: _Problems, k: int, raw: Any, ctx: _TaskContext, seen: set[str]
+) -> TaskSpec | None:
+    """Task ``k`` of ``tasks``; None if it has no valid name or type (reported).
+
+    ``seen`` holds the names of the tasks before it; the task's own is added.
+    """
+    where = f"tasks[{k}]"
+    if not isinstance(raw, Mapping):
+        p.add(where, "must be a mapping")
+        return None
+    tname = raw.get("name")
+    if not isinstance(tname, str) or not tname or "." in tname:
+        p.add(where, "needs a 'name' without dots")
+        return None
+    where = f"task '{tname}'"
+    if tname in seen:
+        p.add(where, "duplicate task name")
+    seen.add(tname)
+    ttype = raw.get("type")
+    if ttype not in TASK_TYPES:
+        p.add(
+            f"{where}.type",
+            f"unknown task type {_shown(ttype)}; valid: {', '.join(TASK_TYPES)}",
+        )
+        return None
+    p.keys(where, raw, _TASK_COMMON | _TASK_FIELDS[ttype], {"name", "type"} | _REQUIRED[ttype])
+    params = {key: raw[key] for key in _TASK_FIELDS[ttype] if key in raw}
+    if ctx.robot is not None:
+        _check_task_params(p, where, ttype, params, ctx.robot, ctx.object_frames, ctx.raw_objects)
+    tol = _number(p, f"{where}.tolerance", raw.get("tolerance", 0.01), positive=True)
+    prio = raw.get("priority", k)
+    if isinstance(prio, bool) or not isinstance(prio, int) or prio < 0:
+        p.add(f"{where}.priority", f"must be an integer >= 0, got {_shown(prio)}")
+        prio = k
+    optional = raw.get("optional", False)
+    if not isinstance(optional, bool):
+        p.add(f"{where}.optional", "must be true or false")
+        optional = False
+    gain = _parse_gain(p, f"{where}.gain", raw.get("gain"), ctx.dt)
+    entry, removal = _parse_task_schedule(p, f"{where}.schedule", raw.get("schedule"))
+    fixed = raw.get("fixed", [])
+    valid_fixed = (*TIMING_PARAMETERS, *GAIN_PARAMETERS)
+    if not isinstance(fixed, list) or any(f not in valid_fixed for f in fixed):
+        p.add(f"{where}.fixed", f"must be a list among: {', '.join(valid_fixed)}")
+        fixed = []
+    group = raw.get("group", _default_group(ttype, params))
+    if not isinstance(group, str):
+        p.add(f"{where}.group", f"must be a label, got {_shown(group)}")
+    tau = raw.get("transition", ctx.transition)
+    tau = _number(p, f"{where}.transition", tau, nonnegative=True) if tau is not None else 0.0
+    return TaskSpec(
+        name=tname,
+        type=ttype,
+        priority=int(prio),
+        tolerance=tol or 0.01,
+        optional=optional,
+        gain=gain,
+        entry=entry,
+        removal=removal,
+        fixed=tuple(fixed),
+        params=params,
+        group=str(group),
+        transition=tau or 0.0,
+    )
+
+
+def _parse_task_schedule(p: _Problems, where: str, sched: Any) -> tuple[float | None, float | None]:
+    """A task's initial ``schedule: {entry, removal}`` [s], (None, None) if not given."""
+    if sched is None:
+        return None, None
+    if not isinstance(sched, Mapping):
+        p.add(where, "must be {entry, removal} [s]")
+        return None, None
+    p.keys(where, sched, {"entry", "removal"}, {"entry", "removal"})
+    entry = _number(p, f"{where}.entry", sched.get("entry"), nonnegative=True)
+    removal = _number(p, f"{where}.removal", sched.get("removal"), positive=True)
+    if entry is not None and removal is not None and removal <= entry:
+        p.add(where, f"removal ({removal}) must come after entry ({entry}), eq. (8a)")
+    return entry, removal
+
+
+def _check_attachments(p: _Problems, objects: list[ObjectSpec], known_tasks: list[str]) -> None:
+    """The events that grasp and release an object name known tasks."""
+    for o in objects:
+        if o.attach is None:
+            continue
+        for ev in (o.attach.start, o.attach.end):
+            if ev is not None and ev[0] not in known_tasks:
+                p.add(f"object '{o.name}'.attach", str(NotFoundError("task", ev[0], known_tasks)))
+
+
 def mission_from_dict(data: Any, base_dir: Path = Path("."), source: Path | None = None) -> Mission:
     """Validate and build a mission from its parsed YAML content.
 
@@ -778,26 +965,8 @@ def mission_from_dict(data: Any, base_dir: Path = Path("."), source: Path | None
     )
     end = data.get("end")
     end_value = _number(p, "mission.end", end, positive=True) if end is not None else None
-
-    q0 = robot.q_reference.copy() if robot is not None else np.zeros(0)
     robot_spec = data.get("robot") if isinstance(data.get("robot"), Mapping) else {}
-    initial = robot_spec.get("initial", {}) if robot_spec else {}
-    if robot is not None:
-        if not isinstance(initial, Mapping):
-            p.add("robot.initial", "must map joint names to values [rad]")
-        else:
-            for j, v in initial.items():
-                if j not in robot.joint_names:
-                    p.add("robot.initial", str(NotFoundError("joint", str(j), robot.joint_names)))
-                elif _number(p, f"robot.initial.{j}", v) is not None:
-                    i = robot.joint_index(j)
-                    lo, hi = robot.model.lowerPositionLimit[i], robot.model.upperPositionLimit[i]
-                    if not lo <= float(v) <= hi:
-                        p.add(
-                            f"robot.initial.{j}",
-                            f"{v} is outside the joint limits [{lo:g}, {hi:g}]",
-                        )
-                    q0[i] = float(v)
+    q0 = _initial_configuration(p, robot, robot_spec)
 
     objects = _parse_objects(p, data.get("objects"), robot)
     object_names = {o.name for o in objects}
@@ -805,107 +974,9 @@ def mission_from_dict(data: Any, base_dir: Path = Path("."), source: Path | None
     listed = data.get("objects")
     listed = listed if isinstance(listed, list) else []
     raw_objects = {str(o.get("name")): o for o in listed if isinstance(o, Mapping)}
-
-    # -- tasks ------------------------------------------------------------------------
-    raw_tasks = data.get("tasks")
-    tasks: list[TaskSpec] = []
-    if not isinstance(raw_tasks, list) or not raw_tasks:
-        if "tasks" in data:
-            p.add("mission.tasks", "must be a non-empty list")
-        raw_tasks = []
-    seen: set[str] = set()
-    for k, raw in enumerate(raw_tasks):
-        where = f"tasks[{k}]"
-        if not isinstance(raw, Mapping):
-            p.add(where, "must be a mapping")
-            continue
-        tname = raw.get("name")
-        if not isinstance(tname, str) or not tname or "." in tname:
-            p.add(where, "needs a 'name' without dots")
-            continue
-        where = f"task '{tname}'"
-        if tname in seen:
-            p.add(where, "duplicate task name")
-        seen.add(tname)
-        ttype = raw.get("type")
-        if ttype not in TASK_TYPES:
-            p.add(
-                f"{where}.type",
-                f"unknown task type {_shown(ttype)}; valid: {', '.join(TASK_TYPES)}",
-            )
-            continue
-        p.keys(where, raw, _TASK_COMMON | _TASK_FIELDS[ttype], {"name", "type"} | _REQUIRED[ttype])
-        params = {key: raw[key] for key in _TASK_FIELDS[ttype] if key in raw}
-        if robot is not None:
-            _check_task_params(p, where, ttype, params, robot, object_frames, raw_objects)
-        tol = _number(p, f"{where}.tolerance", raw.get("tolerance", 0.01), positive=True)
-        prio = raw.get("priority", k)
-        if isinstance(prio, bool) or not isinstance(prio, int) or prio < 0:
-            p.add(f"{where}.priority", f"must be an integer >= 0, got {_shown(prio)}")
-            prio = k
-        optional = raw.get("optional", False)
-        if not isinstance(optional, bool):
-            p.add(f"{where}.optional", "must be true or false")
-            optional = False
-        gain = _parse_gain(p, f"{where}.gain", raw.get("gain"), float(dt))
-        entry = removal = None
-        sched = raw.get("schedule")
-        if sched is not None:
-            if not isinstance(sched, Mapping):
-                p.add(f"{where}.schedule", "must be {entry, removal} [s]")
-            else:
-                p.keys(f"{where}.schedule", sched, {"entry", "removal"}, {"entry", "removal"})
-                entry = _number(p, f"{where}.schedule.entry", sched.get("entry"), nonnegative=True)
-                removal = _number(
-                    p, f"{where}.schedule.removal", sched.get("removal"), positive=True
-                )
-                if entry is not None and removal is not None and removal <= entry:
-                    p.add(
-                        f"{where}.schedule",
-                        f"removal ({removal}) must come after entry ({entry}), eq. (8a)",
-                    )
-        fixed = raw.get("fixed", [])
-        valid_fixed = (*TIMING_PARAMETERS, *GAIN_PARAMETERS)
-        if not isinstance(fixed, list) or any(f not in valid_fixed for f in fixed):
-            p.add(f"{where}.fixed", f"must be a list among: {', '.join(valid_fixed)}")
-            fixed = []
-        group = raw.get("group", _default_group(ttype, params))
-        if not isinstance(group, str):
-            p.add(f"{where}.group", f"must be a label, got {_shown(group)}")
-        tau = raw.get("transition", transition)
-        tau = _number(p, f"{where}.transition", tau, nonnegative=True) if tau is not None else 0.0
-        tasks.append(
-            TaskSpec(
-                name=tname,
-                type=ttype,
-                priority=int(prio),
-                tolerance=tol or 0.01,
-                optional=optional,
-                gain=gain,
-                entry=entry,
-                removal=removal,
-                fixed=tuple(fixed),
-                params=params,
-                group=str(group),
-                transition=tau or 0.0,
-            )
-        )
-    prios = [t.priority for t in tasks]
-    if len(set(prios)) != len(prios):
-        dup = sorted({t.name for t in tasks if prios.count(t.priority) > 1})
-        p.add("tasks", f"tasks {', '.join(dup)} share a priority; priorities must be distinct")
-    tasks.sort(key=lambda t: t.priority)
-    task_names = [t.name for t in tasks]
-    # tasks with a problem of their own still count as names (no misleading second line)
-    known_tasks = task_names + sorted(seen - set(task_names))
-
-    # -- attachments refer to tasks ---------------------------------------------------
-    for o in objects:
-        if o.attach is None:
-            continue
-        for ev in (o.attach.start, o.attach.end):
-            if ev is not None and ev[0] not in known_tasks:
-                p.add(f"object '{o.name}'.attach", str(NotFoundError("task", ev[0], known_tasks)))
+    ctx = _TaskContext(robot, object_frames, raw_objects, float(dt), transition)
+    tasks, known_tasks = _parse_tasks(p, data, ctx)
+    _check_attachments(p, objects, known_tasks)  # attachments refer to tasks
 
     relations = _parse_relations(p, data.get("relations"), known_tasks)
     if not p.lines:

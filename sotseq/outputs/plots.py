@@ -16,7 +16,7 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -164,6 +164,262 @@ def _save(fig: Figure, path: str | os.PathLike[str], dpi: int) -> Path:
     return Path(path)
 
 
+def _check_gantt_input(
+    rows: Sequence[GanttRow],
+    relations: Sequence[tuple[str, str, str]],
+    duration: float | None,
+    lower_bound: float | None,
+) -> tuple[list[GanttRow], list[tuple[str, str, str]]]:
+    """The rows and the relations (types normalized) of a chart, checked."""
+    rows = list(rows)
+    if not rows:
+        raise SotseqError("plot_gantt needs at least one task row")
+    for row in rows:
+        if not isinstance(row, GanttRow):
+            raise SotseqError(f"plot_gantt rows must be GanttRow, got {type(row).__name__}")
+    index: dict[str, int] = {}
+    for i, row in enumerate(rows):
+        if row.name in index:
+            raise SotseqError(f"duplicate task name '{row.name}' in gantt rows")
+        index[row.name] = i
+    rels: list[tuple[str, str, str]] = []
+    for k, rel in enumerate(relations):
+        if len(rel) != 3:
+            raise SotseqError(f"relation #{k} must be (before, after, type), got {rel!r}")
+        before, after, kind = rel
+        for name in (before, after):
+            if name not in index:
+                raise SotseqError(
+                    f"relation #{k} {rel!r}: unknown task '{name}'; valid: {_choices(index)}"
+                )
+        rels.append((before, after, _normalize_relation_type(kind)))
+    if duration is not None and not math.isfinite(duration):
+        raise SotseqError(f"duration must be a finite time [s], got {duration!r}")
+    if lower_bound is not None and not math.isfinite(lower_bound):
+        raise SotseqError(f"lower_bound must be a finite time [s], got {lower_bound!r}")
+    return rows, rels
+
+
+@dataclass(frozen=True)
+class _Chart:
+    """The axes of a Gantt chart and what places its marks.
+
+    Attributes:
+        ax: The chart's axes (time along x, one row per task, the first at the top).
+        rows: The tasks, in display order.
+        index: Row of each task name.
+        span: Time span of the chart [s] (marks are sized relative to it).
+    """
+
+    ax: Any
+    rows: list[GanttRow]
+    index: dict[str, int]
+    span: float
+
+
+def _draw_bar(chart: _Chart, i: int, row: GanttRow) -> None:
+    """Row ``i``: [tI, tR] dark and [tR, tF] light, or one hatched bar if never regulated."""
+    ax, span = chart.ax, chart.span
+    dark, light = (_OPT_DARK, _OPT_LIGHT) if row.optional else (_MAIN_DARK, _MAIN_LIGHT)
+    y0 = i - _BAR_HEIGHT / 2
+    if row.regulation is None:
+        ax.broken_barh(
+            [(row.entry, row.removal - row.entry)],
+            (y0, _BAR_HEIGHT),
+            facecolors=dark,
+            edgecolors="white",
+            hatch="///",
+            linewidth=0.0,
+            zorder=2,
+        )
+        ax.broken_barh(
+            [(row.entry, row.removal - row.entry)],
+            (y0, _BAR_HEIGHT),
+            facecolors="none",
+            edgecolors="black",
+            linewidth=0.8,
+            zorder=3,
+        )
+        ax.text(
+            row.removal + 0.01 * span,
+            i,
+            "not regulated",
+            va="center",
+            ha="left",
+            fontsize=8,
+            style="italic",
+            color=dark,
+            zorder=4,
+        )
+    else:
+        ax.broken_barh(
+            [
+                (row.entry, row.regulation - row.entry),
+                (row.regulation, row.removal - row.regulation),
+            ],
+            (y0, _BAR_HEIGHT),
+            facecolors=[dark, light],
+            edgecolors="black",
+            linewidth=0.8,
+            zorder=2,
+        )
+    if row.removal - row.entry < 0.004 * span:  # keep an instantaneous task visible
+        ax.plot([row.entry], [i], marker="D", color=dark, markersize=5, zorder=4)
+
+
+def _draw_groups(chart: _Chart) -> None:
+    """Group separators, alternate shading, and the group labels on a right-hand axis."""
+    groups = [r.group for r in chart.rows]
+    if not any(groups):
+        return
+    ax = chart.ax
+    blocks: list[tuple[str, int, int]] = []  # (group, first row, last row)
+    for i, g in enumerate(groups):
+        if blocks and blocks[-1][0] == g:
+            blocks[-1] = (g, blocks[-1][1], i)
+        else:
+            blocks.append((g, i, i))
+    for k, (_g, first, last) in enumerate(blocks):
+        if k % 2 == 1:
+            ax.axhspan(first - 0.5, last + 0.5, color="#f0f0f0", zorder=0)
+        if k > 0:
+            ax.axhline(first - 0.5, color="#999999", linewidth=0.8, zorder=1)
+    gax = ax.twinx()
+    gax.set_ylim(len(groups) - 0.5, -0.5)
+    gax.set_yticks([(first + last) / 2 for _, first, last in blocks])
+    gax.set_yticklabels([g for g, _, _ in blocks], fontsize=9, style="italic", color="#444444")
+    gax.tick_params(axis="y", length=0)
+
+
+def _draw_relation(chart: _Chart, before: str, after: str, kind: str) -> tuple[str, bool]:
+    """The arrow of one relation of eq. (6); its line in the list and whether it is unmet.
+
+    The arrow goes from the event instant of ``before`` to that of ``after``, dashed if
+    the schedule violates the relation or ``before`` was never regulated (the arrow then
+    starts at its removal).
+    """
+    ev_b, ev_a = RELATION_TYPES[kind]
+    yb, ya = chart.index[before], chart.index[after]
+    rb, ra = chart.rows[yb], chart.rows[ya]
+    t_src = rb.event(ev_b)
+    t_dst = float(ra.entry if ev_a == "I" else ra.removal)
+    colour, _ = _RELATION_STYLE[kind]
+    missing = t_src is None
+    if t_src is None:  # no regulation instant: start the arrow at the removal
+        t_src = float(rb.removal)
+    violated = missing or t_src > t_dst + _SLACK * max(1.0, abs(t_dst))
+    half = _BAR_HEIGHT / 2
+    if ya > yb:
+        start, end, rad = (t_src, yb + half), (t_dst, ya - half), 0.0
+    elif ya < yb:
+        start, end, rad = (t_src, yb - half), (t_dst, ya + half), 0.0
+    else:  # relation of a task with itself: arc above its bar
+        start, end, rad = (t_src, yb - half), (t_dst, ya - half), -0.5
+    arrow = FancyArrowPatch(
+        start,
+        end,
+        arrowstyle="-|>",
+        mutation_scale=9,
+        linewidth=1.0,
+        color=colour,
+        linestyle="--" if violated else "-",
+        connectionstyle=f"arc3,rad={rad}",
+        shrinkA=0.0,
+        shrinkB=0.0,
+        zorder=5,
+    )
+    chart.ax.add_patch(arrow)
+    chart.ax.plot([start[0]], [start[1]], marker="o", markersize=3, color=colour, zorder=6)
+    flag = ""
+    if missing:
+        flag = "  ✗ never regulated"
+    elif violated:
+        flag = "  ✗ violated"
+    sym_b, sym_a = _EVENT_SYMBOL[ev_b], _EVENT_SYMBOL[ev_a]
+    return f"{sym_b}({before}) ≤ {sym_a}({after}){flag}", violated
+
+
+def _draw_time_marks(ax: Any, n: int, duration: float | None, lower_bound: float | None) -> None:
+    """The mission end tEnd (dotted) and a lower bound on it (dashed), if given."""
+    if duration is not None:
+        ax.axvline(duration, color="black", linestyle=":", linewidth=1.2, zorder=4)
+        ax.text(
+            duration,
+            -0.5,
+            f" tEnd = {duration:.3g} s",
+            va="bottom",
+            ha="center",
+            fontsize=8,
+            clip_on=False,
+        )
+    if lower_bound is not None:
+        ax.axvline(lower_bound, color="#2a7f2a", linestyle="--", linewidth=1.2, zorder=4)
+        ax.text(
+            lower_bound,
+            n - 0.5,
+            f" lower bound {lower_bound:.3g} s",
+            va="top",
+            ha="left",
+            fontsize=8,
+            color="#2a7f2a",
+            clip_on=False,
+        )
+
+
+def _gantt_legend(
+    fig: Figure, rows: list[GanttRow], rels: list[tuple[str, str, str]], violated_any: bool
+) -> None:
+    """The legend under the chart: bar colours, the relation types drawn, dashed = unmet."""
+    handles: list[Any] = [
+        Patch(facecolor=_MAIN_DARK, edgecolor="black", label="main: achievement [tI, tR]"),
+        Patch(facecolor=_MAIN_LIGHT, edgecolor="black", label="main: kept in SoT [tR, tF]"),
+    ]
+    if any(r.optional for r in rows):
+        handles += [
+            Patch(facecolor=_OPT_DARK, edgecolor="black", label="optional: achievement"),
+            Patch(facecolor=_OPT_LIGHT, edgecolor="black", label="optional: kept in SoT"),
+        ]
+    if any(r.regulation is None for r in rows):
+        handles.append(
+            Patch(facecolor="#777777", edgecolor="white", hatch="///", label="not regulated")
+        )
+    for kind in RELATION_TYPES:
+        if any(k == kind for _, _, k in rels):
+            colour, short = _RELATION_STYLE[kind]
+            handles.append(Line2D([], [], color=colour, marker=">", label=f"{kind} ({short})"))
+    if violated_any:
+        handles.append(Line2D([], [], color="#555555", linestyle="--", label="violated / unmet"))
+    fig.legend(
+        handles=handles,
+        loc="outside lower center",
+        ncols=min(4, len(handles)),
+        fontsize=8,
+        frameon=False,
+    )
+
+
+def _relation_list(side: Any, notes: list[tuple[str, str]], height: float) -> None:
+    """The list of relations beside the chart, in columns, coloured by type."""
+    side.set_axis_off()
+    side.set_title(f"relations ({len(notes)})", fontsize=9, loc="left")
+    per_col = max(8, int((height - 1.2) / 0.17))
+    n_col = math.ceil(len(notes) / per_col)
+    fontsize = 7.5 if n_col <= 1 else 6.5
+    for j, (line, kind) in enumerate(notes):
+        col, pos = divmod(j, per_col)
+        side.text(
+            col / n_col,
+            1.0 - pos / per_col,
+            line,
+            transform=side.transAxes,
+            va="top",
+            ha="left",
+            fontsize=fontsize,
+            color=_RELATION_STYLE[kind][0],
+            family="DejaVu Sans",
+        )
+
+
 def plot_gantt(
     path: str | os.PathLike[str],
     rows: Sequence[GanttRow],
@@ -206,33 +462,7 @@ def plot_gantt(
         SotseqError: No rows, duplicate task names, a relation naming an unknown task
             or type, or a non-finite duration.
     """
-    rows = list(rows)
-    if not rows:
-        raise SotseqError("plot_gantt needs at least one task row")
-    for row in rows:
-        if not isinstance(row, GanttRow):
-            raise SotseqError(f"plot_gantt rows must be GanttRow, got {type(row).__name__}")
-    index: dict[str, int] = {}
-    for i, row in enumerate(rows):
-        if row.name in index:
-            raise SotseqError(f"duplicate task name '{row.name}' in gantt rows")
-        index[row.name] = i
-    rels: list[tuple[str, str, str]] = []
-    for k, rel in enumerate(relations):
-        if len(rel) != 3:
-            raise SotseqError(f"relation #{k} must be (before, after, type), got {rel!r}")
-        before, after, kind = rel
-        for name in (before, after):
-            if name not in index:
-                raise SotseqError(
-                    f"relation #{k} {rel!r}: unknown task '{name}'; valid: {_choices(index)}"
-                )
-        rels.append((before, after, _normalize_relation_type(kind)))
-    if duration is not None and not math.isfinite(duration):
-        raise SotseqError(f"duration must be a finite time [s], got {duration!r}")
-    if lower_bound is not None and not math.isfinite(lower_bound):
-        raise SotseqError(f"lower_bound must be a finite time [s], got {lower_bound!r}")
-
+    rows, rels = _check_gantt_input(rows, relations, duration, lower_bound)
     n = len(rows)
     t_min = min(0.0, *(r.entry for r in rows))
     t_max = max([r.removal for r in rows] + ([duration] if duration is not None else []))
@@ -243,148 +473,22 @@ def plot_gantt(
             right = max(right, r.removal + 0.17 * span)
 
     height = max(3.2, 0.4 * n + 2.2)
-    width = 12.5 if rels else 10.0
-    fig = Figure(figsize=(width, height), layout="constrained")
+    fig = Figure(figsize=(12.5 if rels else 10.0, height), layout="constrained")
     if rels:
         ax, side = fig.subplots(1, 2, width_ratios=[3.2, 1.0])
     else:
         ax, side = fig.subplots(1, 1), None
-
-    groups = [r.group for r in rows]
+    chart = _Chart(ax, rows, {row.name: i for i, row in enumerate(rows)}, span)
     for i, row in enumerate(rows):
-        dark, light = (_OPT_DARK, _OPT_LIGHT) if row.optional else (_MAIN_DARK, _MAIN_LIGHT)
-        y0 = i - _BAR_HEIGHT / 2
-        if row.regulation is None:
-            ax.broken_barh(
-                [(row.entry, row.removal - row.entry)],
-                (y0, _BAR_HEIGHT),
-                facecolors=dark,
-                edgecolors="white",
-                hatch="///",
-                linewidth=0.0,
-                zorder=2,
-            )
-            ax.broken_barh(
-                [(row.entry, row.removal - row.entry)],
-                (y0, _BAR_HEIGHT),
-                facecolors="none",
-                edgecolors="black",
-                linewidth=0.8,
-                zorder=3,
-            )
-            ax.text(
-                row.removal + 0.01 * span,
-                i,
-                "not regulated",
-                va="center",
-                ha="left",
-                fontsize=8,
-                style="italic",
-                color=dark,
-                zorder=4,
-            )
-        else:
-            ax.broken_barh(
-                [
-                    (row.entry, row.regulation - row.entry),
-                    (row.regulation, row.removal - row.regulation),
-                ],
-                (y0, _BAR_HEIGHT),
-                facecolors=[dark, light],
-                edgecolors="black",
-                linewidth=0.8,
-                zorder=2,
-            )
-        if row.removal - row.entry < 0.004 * span:  # keep an instantaneous task visible
-            ax.plot([row.entry], [i], marker="D", color=dark, markersize=5, zorder=4)
-
-    # Group separators and labels on the right-hand axis.
-    if any(groups):
-        blocks: list[tuple[str, int, int]] = []  # (group, first row, last row)
-        for i, g in enumerate(groups):
-            if blocks and blocks[-1][0] == g:
-                blocks[-1] = (g, blocks[-1][1], i)
-            else:
-                blocks.append((g, i, i))
-        for k, (_g, first, last) in enumerate(blocks):
-            if k % 2 == 1:
-                ax.axhspan(first - 0.5, last + 0.5, color="#f0f0f0", zorder=0)
-            if k > 0:
-                ax.axhline(first - 0.5, color="#999999", linewidth=0.8, zorder=1)
-        gax = ax.twinx()
-        gax.set_ylim(n - 0.5, -0.5)
-        gax.set_yticks([(first + last) / 2 for _, first, last in blocks])
-        gax.set_yticklabels([g for g, _, _ in blocks], fontsize=9, style="italic", color="#444444")
-        gax.tick_params(axis="y", length=0)
-
+        _draw_bar(chart, i, row)
+    _draw_groups(chart)
     notes: list[tuple[str, str]] = []  # (line, relation type)
     violated_any = False
     for before, after, kind in rels:
-        ev_b, ev_a = RELATION_TYPES[kind]
-        rb, ra = rows[index[before]], rows[index[after]]
-        t_src = rb.event(ev_b)
-        t_dst = float(ra.entry if ev_a == "I" else ra.removal)
-        colour, _ = _RELATION_STYLE[kind]
-        missing = t_src is None
-        if t_src is None:  # no regulation instant: start the arrow at the removal
-            t_src = float(rb.removal)
-        violated = missing or t_src > t_dst + _SLACK * max(1.0, abs(t_dst))
+        line, violated = _draw_relation(chart, before, after, kind)
         violated_any |= violated
-        yb, ya = index[before], index[after]
-        half = _BAR_HEIGHT / 2
-        if ya > yb:
-            start, end, rad = (t_src, yb + half), (t_dst, ya - half), 0.0
-        elif ya < yb:
-            start, end, rad = (t_src, yb - half), (t_dst, ya + half), 0.0
-        else:  # relation of a task with itself: arc above its bar
-            start, end, rad = (t_src, yb - half), (t_dst, ya - half), -0.5
-        arrow = FancyArrowPatch(
-            start,
-            end,
-            arrowstyle="-|>",
-            mutation_scale=9,
-            linewidth=1.0,
-            color=colour,
-            linestyle="--" if violated else "-",
-            connectionstyle=f"arc3,rad={rad}",
-            shrinkA=0.0,
-            shrinkB=0.0,
-            zorder=5,
-        )
-        ax.add_patch(arrow)
-        ax.plot([start[0]], [start[1]], marker="o", markersize=3, color=colour, zorder=6)
-        sym_b, sym_a = _EVENT_SYMBOL[ev_b], _EVENT_SYMBOL[ev_a]
-        flag = ""
-        if missing:
-            flag = "  ✗ never regulated"
-        elif violated:
-            flag = "  ✗ violated"
-        notes.append((f"{sym_b}({before}) ≤ {sym_a}({after}){flag}", kind))
-
-    if duration is not None:
-        ax.axvline(duration, color="black", linestyle=":", linewidth=1.2, zorder=4)
-        ax.text(
-            duration,
-            -0.5,
-            f" tEnd = {duration:.3g} s",
-            va="bottom",
-            ha="center",
-            fontsize=8,
-            clip_on=False,
-        )
-
-    if lower_bound is not None:
-        ax.axvline(lower_bound, color="#2a7f2a", linestyle="--", linewidth=1.2, zorder=4)
-        ax.text(
-            lower_bound,
-            n - 0.5,
-            f" lower bound {lower_bound:.3g} s",
-            va="top",
-            ha="left",
-            fontsize=8,
-            color="#2a7f2a",
-            clip_on=False,
-        )
+        notes.append((line, kind))
+    _draw_time_marks(ax, n, duration, lower_bound)
 
     ax.set_ylim(n - 0.5, -0.5)
     ax.set_yticks(range(n))
@@ -396,53 +500,9 @@ def plot_gantt(
     ax.set_axisbelow(True)
     if title:
         fig.suptitle(title)
-
-    handles: list[Any] = [
-        Patch(facecolor=_MAIN_DARK, edgecolor="black", label="main: achievement [tI, tR]"),
-        Patch(facecolor=_MAIN_LIGHT, edgecolor="black", label="main: kept in SoT [tR, tF]"),
-    ]
-    if any(r.optional for r in rows):
-        handles += [
-            Patch(facecolor=_OPT_DARK, edgecolor="black", label="optional: achievement"),
-            Patch(facecolor=_OPT_LIGHT, edgecolor="black", label="optional: kept in SoT"),
-        ]
-    if any(r.regulation is None for r in rows):
-        handles.append(
-            Patch(facecolor="#777777", edgecolor="white", hatch="///", label="not regulated")
-        )
-    for kind in RELATION_TYPES:
-        if any(k == kind for _, _, k in rels):
-            colour, short = _RELATION_STYLE[kind]
-            handles.append(Line2D([], [], color=colour, marker=">", label=f"{kind} ({short})"))
-    if violated_any:
-        handles.append(Line2D([], [], color="#555555", linestyle="--", label="violated / unmet"))
-    fig.legend(
-        handles=handles,
-        loc="outside lower center",
-        ncols=min(4, len(handles)),
-        fontsize=8,
-        frameon=False,
-    )
-
+    _gantt_legend(fig, rows, rels, violated_any)
     if side is not None:
-        side.set_axis_off()
-        side.set_title(f"relations ({len(notes)})", fontsize=9, loc="left")
-        per_col = max(8, int((height - 1.2) / 0.17))
-        n_col = math.ceil(len(notes) / per_col)
-        fontsize = 7.5 if n_col <= 1 else 6.5
-        for j, (line, kind) in enumerate(notes):
-            col, pos = divmod(j, per_col)
-            side.text(
-                col / n_col,
-                1.0 - pos / per_col,
-                line,
-                transform=side.transAxes,
-                va="top",
-                ha="left",
-                fontsize=fontsize,
-                color=_RELATION_STYLE[kind][0],
-                family="DejaVu Sans",
-            )
+        _relation_list(side, notes, height)
     return _save(fig, path, dpi)
 
 
@@ -451,6 +511,170 @@ def _as_float_array(value: npt.ArrayLike, label: str) -> np.ndarray:
         return np.asarray(value, dtype=float)
     except (TypeError, ValueError) as e:
         raise SotseqError(f"{label} must be numeric: {e}") from e
+
+
+@dataclass(frozen=True)
+class _ErrorSeries:
+    """The checked inputs of :func:`plot_errors`.
+
+    Attributes:
+        t: Time samples (T,) [s].
+        errors: Error norms ‖e_i(t)‖ (T, n).
+        active: Whether task i is in the stack at sample k (T, n).
+        names: Task names (n).
+        tolerances: Tolerance ε_i of each task (n,).
+        shown: The errors as drawn (T, n): NaN where the task is not in the stack, and
+            on a log axis, values ≤ 0 raised to ``floor``.
+        floor: Value drawn for an error ≤ 0 on a log axis; 0 on a linear one.
+    """
+
+    t: np.ndarray
+    errors: np.ndarray
+    active: np.ndarray
+    names: list[str]
+    tolerances: np.ndarray
+    shown: np.ndarray
+    floor: float = 0.0
+
+
+def _check_error_series(
+    t: npt.ArrayLike,
+    errors: npt.ArrayLike,
+    active: npt.ArrayLike,
+    names: Sequence[str],
+    tolerances: Sequence[float],
+) -> _ErrorSeries:
+    """The arguments of :func:`plot_errors` as arrays, checked (shapes, signs, finiteness)."""
+    tt = _as_float_array(t, "t")
+    err = _as_float_array(errors, "errors")
+    try:
+        act_raw = np.asarray(active)
+    except (TypeError, ValueError) as e:
+        raise SotseqError(f"active must be a boolean array: {e}") from e
+    names = [str(x) for x in names]
+    tol = _as_float_array(tolerances, "tolerances")
+    n = len(names)
+
+    if tt.ndim != 1 or tt.size == 0:
+        raise SotseqError(f"t must be a non-empty 1-D array, got shape {tt.shape}")
+    if not np.all(np.isfinite(tt)):
+        raise SotseqError("t must contain only finite times [s]")
+    if tt.size > 1 and np.any(np.diff(tt) < 0):
+        raise SotseqError("t must be non-decreasing")
+    if n == 0:
+        raise SotseqError("plot_errors needs at least one task name")
+    if err.shape != (tt.size, n):
+        raise SotseqError(
+            f"errors must have shape (len(t), len(names)) = ({tt.size}, {n}), got {err.shape}"
+        )
+    if act_raw.shape != (tt.size, n):
+        raise SotseqError(
+            f"active must have shape (len(t), len(names)) = ({tt.size}, {n}), got {act_raw.shape}"
+        )
+    if act_raw.dtype != bool and not np.all(np.isin(act_raw, (0, 1))):
+        raise SotseqError("active must be boolean (or 0/1)")
+    act = act_raw.astype(bool)
+    if tol.shape != (n,):
+        raise SotseqError(f"tolerances must have one value per task ({n}), got shape {tol.shape}")
+    if not np.all(np.isfinite(tol)) or np.any(tol < 0):
+        raise SotseqError(f"tolerances must be finite and non-negative, got {tol.tolist()}")
+    if len(set(names)) != n:
+        dup = sorted({x for x in names if names.count(x) > 1})
+        raise SotseqError(f"duplicate task names: {', '.join(dup)}")
+    shown = np.where(act, err, np.nan)
+    if np.any(shown < 0):  # NaN compares False
+        bad = [names[i] for i in np.unique(np.nonzero(shown < 0)[1])]
+        raise SotseqError(f"error norms must be non-negative; negative for: {', '.join(bad)}")
+    return _ErrorSeries(tt, err, act, names, tol, shown)
+
+
+def _error_panels(
+    groups: Mapping[str, Sequence[str]] | None, names: list[str]
+) -> list[tuple[str, list[int]]]:
+    """(title, task columns) of each panel: one per group, then "other" for the rest."""
+    n = len(names)
+    if groups is None:
+        return [("", list(range(n)))]
+    if not groups:
+        raise SotseqError("groups is empty; pass None for a single panel")
+    col = {name: i for i, name in enumerate(names)}
+    panels: list[tuple[str, list[int]]] = []
+    seen: set[int] = set()
+    for gname, members in groups.items():
+        if isinstance(members, str):
+            raise SotseqError(f"group '{gname}' must list task names, got the string {members!r}")
+        idx = []
+        for m in members:
+            if m not in col:
+                raise SotseqError(f"group '{gname}': unknown task '{m}'; valid: {_choices(names)}")
+            idx.append(col[m])
+        if not idx:
+            raise SotseqError(f"group '{gname}' lists no task")
+        seen.update(idx)
+        panels.append((str(gname), idx))
+    rest = [i for i in range(n) if i not in seen]
+    if rest:
+        panels.append(("other", rest))
+    return panels
+
+
+def _on_log_axis(series: _ErrorSeries) -> _ErrorSeries:
+    """The series with errors ≤ 0 raised to a floor a decade under the smallest value."""
+    shown, tol = series.shown, series.tolerances
+    positive = shown[np.isfinite(shown) & (shown > 0)]
+    pos_tol = tol[tol > 0]
+    candidates = np.concatenate([positive, pos_tol])
+    smallest = float(candidates.min()) if candidates.size else 1.0
+    floor = 10.0 ** (math.floor(math.log10(smallest)) - 1)
+    shown = np.where(np.isfinite(shown) & (shown <= 0), floor, shown)
+    return replace(series, shown=shown, floor=floor)
+
+
+def _draw_error_curve(ax: Any, series: _ErrorSeries, i: int, colour: Any, log: bool) -> None:
+    """Task i's ‖e‖ while in the stack, its tolerance (dashed) and a dot at tR."""
+    tt, err, tol = series.t, series.errors, series.tolerances
+    on = np.nonzero(series.active[:, i])[0]
+    label = f"{series.names[i]}  (ε={tol[i]:.2g})"
+    if on.size == 0:
+        label += " — never active"
+    ax.plot(tt, series.shown[:, i], color=colour, linewidth=1.4, label=label)
+    if on.size and (tol[i] > 0 or not log):
+        ax.hlines(
+            tol[i],
+            tt[on[0]],
+            tt[on[-1]],
+            colors=[colour],
+            linestyles="--",
+            linewidth=0.9,
+        )
+    reached = on[err[on, i] <= tol[i]] if on.size else on
+    if reached.size:
+        k = reached[0]
+        ax.plot(
+            [tt[k]],
+            [max(float(err[k, i]), series.floor) if log else err[k, i]],
+            marker="o",
+            markersize=4,
+            color=colour,
+            linestyle="none",
+        )
+
+
+def _clip_log_axis(ax: Any, series: _ErrorSeries, idx: list[int]) -> None:
+    """Bottom of a log panel: its smallest error, at most three decades under its tolerances.
+
+    Errors far below every tolerance carry no information: the interesting range stays
+    readable even if an error decays towards machine precision.
+    """
+    data = series.shown[:, idx][series.active[:, idx]]
+    data = data[np.isfinite(data) & (data > 0)]
+    tol = series.tolerances
+    tols = tol[idx][tol[idx] > 0]
+    if data.size:
+        bottom = float(data.min())
+        if tols.size:
+            bottom = max(bottom, 1e-3 * float(tols.min()))
+        ax.set_ylim(bottom=bottom / 1.5)
 
 
 def plot_errors(
@@ -495,136 +719,26 @@ def plot_errors(
         SotseqError: Mismatched shapes, duplicate or unknown names, an empty group,
             non-finite times or negative errors or tolerances.
     """
-    tt = _as_float_array(t, "t")
-    err = _as_float_array(errors, "errors")
-    try:
-        act_raw = np.asarray(active)
-    except (TypeError, ValueError) as e:
-        raise SotseqError(f"active must be a boolean array: {e}") from e
-    names = [str(x) for x in names]
-    tol = _as_float_array(tolerances, "tolerances")
-    n = len(names)
-
-    if tt.ndim != 1 or tt.size == 0:
-        raise SotseqError(f"t must be a non-empty 1-D array, got shape {tt.shape}")
-    if not np.all(np.isfinite(tt)):
-        raise SotseqError("t must contain only finite times [s]")
-    if tt.size > 1 and np.any(np.diff(tt) < 0):
-        raise SotseqError("t must be non-decreasing")
-    if n == 0:
-        raise SotseqError("plot_errors needs at least one task name")
-    if err.shape != (tt.size, n):
-        raise SotseqError(
-            f"errors must have shape (len(t), len(names)) = ({tt.size}, {n}), got {err.shape}"
-        )
-    if act_raw.shape != (tt.size, n):
-        raise SotseqError(
-            f"active must have shape (len(t), len(names)) = ({tt.size}, {n}), got {act_raw.shape}"
-        )
-    if act_raw.dtype != bool and not np.all(np.isin(act_raw, (0, 1))):
-        raise SotseqError("active must be boolean (or 0/1)")
-    act = act_raw.astype(bool)
-    if tol.shape != (n,):
-        raise SotseqError(f"tolerances must have one value per task ({n}), got shape {tol.shape}")
-    if not np.all(np.isfinite(tol)) or np.any(tol < 0):
-        raise SotseqError(f"tolerances must be finite and non-negative, got {tol.tolist()}")
-    if len(set(names)) != n:
-        dup = sorted({x for x in names if names.count(x) > 1})
-        raise SotseqError(f"duplicate task names: {', '.join(dup)}")
-    shown = np.where(act, err, np.nan)
-    if np.any(shown < 0):  # NaN compares False
-        bad = [names[i] for i in np.unique(np.nonzero(shown < 0)[1])]
-        raise SotseqError(f"error norms must be non-negative; negative for: {', '.join(bad)}")
-
-    col = {name: i for i, name in enumerate(names)}
-    panels: list[tuple[str, list[int]]] = []
-    if groups is None:
-        panels.append(("", list(range(n))))
-    else:
-        if not groups:
-            raise SotseqError("groups is empty; pass None for a single panel")
-        seen: set[int] = set()
-        for gname, members in groups.items():
-            if isinstance(members, str):
-                raise SotseqError(
-                    f"group '{gname}' must list task names, got the string {members!r}"
-                )
-            idx = []
-            for m in members:
-                if m not in col:
-                    raise SotseqError(
-                        f"group '{gname}': unknown task '{m}'; valid: {_choices(names)}"
-                    )
-                idx.append(col[m])
-            if not idx:
-                raise SotseqError(f"group '{gname}' lists no task")
-            seen.update(idx)
-            panels.append((str(gname), idx))
-        rest = [i for i in range(n) if i not in seen]
-        if rest:
-            panels.append(("other", rest))
-
-    floor = 0.0
+    series = _check_error_series(t, errors, active, names, tolerances)
+    panels = _error_panels(groups, series.names)
     if log:
-        positive = shown[np.isfinite(shown) & (shown > 0)]
-        pos_tol = tol[tol > 0]
-        candidates = np.concatenate([positive, pos_tol])
-        smallest = float(candidates.min()) if candidates.size else 1.0
-        floor = 10.0 ** (math.floor(math.log10(smallest)) - 1)
-        shown = np.where(np.isfinite(shown) & (shown <= 0), floor, shown)
-
+        series = _on_log_axis(series)
     fig = Figure(figsize=(11.0, 0.9 + 2.5 * len(panels)), layout="constrained")
     axes = fig.subplots(len(panels), 1, sharex=True, squeeze=False)[:, 0]
     for ax, (gname, idx) in zip(axes, panels, strict=True):
         cmap_name = "tab10" if len(idx) <= 10 else "tab20"
-        colours = _colours(cmap_name, len(idx))
-        for colour, i in zip(colours, idx, strict=True):
-            y = shown[:, i]
-            on = np.nonzero(act[:, i])[0]
-            label = f"{names[i]}  (ε={tol[i]:.2g})"
-            if on.size == 0:
-                label += " — never active"
-            ax.plot(tt, y, color=colour, linewidth=1.4, label=label)
-            if on.size and (tol[i] > 0 or not log):
-                ax.hlines(
-                    tol[i],
-                    tt[on[0]],
-                    tt[on[-1]],
-                    colors=[colour],
-                    linestyles="--",
-                    linewidth=0.9,
-                )
-            reached = on[err[on, i] <= tol[i]] if on.size else on
-            if reached.size:
-                k = reached[0]
-                ax.plot(
-                    [tt[k]],
-                    [max(float(err[k, i]), floor) if log else err[k, i]],
-                    marker="o",
-                    markersize=4,
-                    color=colour,
-                    linestyle="none",
-                )
+        for colour, i in zip(_colours(cmap_name, len(idx)), idx, strict=True):
+            _draw_error_curve(ax, series, i, colour, log)
         if log:
             ax.set_yscale("log")
-            # Errors far below every tolerance carry no information: clip the axis
-            # three decades under the smallest one so the interesting range stays
-            # readable even if an error decays towards machine precision.
-            data = shown[:, idx][act[:, idx]]
-            data = data[np.isfinite(data) & (data > 0)]
-            tols = tol[idx][tol[idx] > 0]
-            if data.size:
-                bottom = float(data.min())
-                if tols.size:
-                    bottom = max(bottom, 1e-3 * float(tols.min()))
-                ax.set_ylim(bottom=bottom / 1.5)
+            _clip_log_axis(ax, series, idx)
         else:
             ax.set_ylim(bottom=0.0)
         ax.set_ylabel("‖e‖")
         if gname:
             ax.set_title(gname, fontsize=10, loc="left")
         _grid_and_legend(ax)
-    return _finish_time_panels(fig, axes, tt, title, path, dpi)
+    return _finish_time_panels(fig, axes, series.t, title, path, dpi)
 
 
 def plot_dynamics(

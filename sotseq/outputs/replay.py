@@ -26,7 +26,7 @@ import os
 import re
 import warnings
 from collections.abc import Iterator, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -513,6 +513,137 @@ def write_replay(
     return dest
 
 
+@dataclass
+class _SceneNodes:
+    """What a replay draws, computed (and checked) before the MeshCat server starts.
+
+    Attributes:
+        shapes: (node path, geometry, material, pose in the node) of every shape.
+        statics: (node path, fixed pose) of every node that does not move.
+        clips: (node path, positions (M, 3), quaternions (M, 4)) of every moving node,
+            one row per replay frame.
+        points: World points the camera frames (joints, geometries, objects).
+    """
+
+    shapes: list[tuple[str, Any, Any, np.ndarray]] = field(default_factory=list)
+    statics: list[tuple[str, np.ndarray]] = field(default_factory=list)
+    clips: list[tuple[str, np.ndarray, np.ndarray]] = field(default_factory=list)
+    points: list[np.ndarray] = field(default_factory=list)
+
+
+def _joint_poses(robot: RobotModel, qs: np.ndarray) -> np.ndarray:
+    """World poses (M, njoints, 4, 4) of every joint at each configuration."""
+    model = robot.model
+    data = robot.create_data()
+    joint_poses = np.empty((len(qs), int(model.njoints), 4, 4))
+    for k, q in enumerate(qs):
+        pin.forwardKinematics(model, data, q)
+        for j in range(int(model.njoints)):
+            joint_poses[k, j] = _se3_matrix(data.oMi[j])
+    return joint_poses
+
+
+def _add_robot(nodes: _SceneNodes, robot: RobotModel, qs: np.ndarray) -> None:
+    """The robot's collision geometry, one node per joint animated along ``qs``."""
+    import meshcat.geometry as mg
+
+    model = robot.model
+    joint_poses = _joint_poses(robot, qs)
+    robot_material = _material(ROBOT_COLOR)
+    used_joints: set[int] = set()
+    nodes.points.append(joint_poses[:, :, :3, 3].reshape(-1, 3))  # to frame the scene
+    for gobj in robot.collision_model.geometryObjects:
+        geometry = _coal_geometry(gobj.geometry, gobj.name)
+        if geometry is None:
+            continue
+        if isinstance(geometry, tuple):
+            vertices, faces = geometry
+            if np.prod(np.asarray(gobj.meshScale, dtype=float)) < 0:
+                faces = faces[:, ::-1]  # mirrored mesh: keep the faces outward
+            geometry = mg.TriangularMeshGeometry(
+                np.asarray(vertices, dtype=np.float32), np.asarray(faces, dtype=np.uint32)
+            )
+        transform = _se3_matrix(gobj.placement)
+        if isinstance(geometry, mg.Cylinder):
+            transform = transform @ _z_axis_to_y()
+        joint = int(gobj.parentJoint)
+        nodes.points.append((joint_poses[:, joint] @ _se3_matrix(gobj.placement))[:, :3, 3])
+        nodes.shapes.append(
+            (
+                f"robot/{_node_name(model.names[joint])}/{_node_name(gobj.name)}",
+                geometry,
+                robot_material,
+                transform,
+            )
+        )
+        used_joints.add(joint)
+    for joint in sorted(used_joints):
+        node = f"robot/{_node_name(model.names[joint])}"
+        if joint == 0:
+            nodes.statics.append((node, joint_poses[0, 0]))
+        else:
+            nodes.clips.append(
+                (node, joint_poses[:, joint, :3, 3], _quaternions(joint_poses[:, joint, :3, :3]))
+            )
+
+
+def _add_objects(
+    nodes: _SceneNodes,
+    objects: Sequence[ReplayObject],
+    times: np.ndarray,
+    grid: np.ndarray | None,
+) -> None:
+    """Each object's shape, its pose resampled on the replay's frames ``grid``.
+
+    ``grid`` is ``None`` for a motion of a single instant: objects at their first pose.
+    """
+    for obj in objects:
+        poses = _object_poses(obj, times.size)
+        geometry, intrinsic = _shape_geometry(obj.shape, f"object '{obj.name}'")
+        nodes.shapes.append(
+            (f"objects/{obj.name}/shape", geometry, _material(obj.color), intrinsic)
+        )
+        if grid is not None:
+            positions, quats = _resample_poses(times, poses, grid)
+        else:
+            positions, quats = poses[:1, :3, 3], _quaternions(poses[:1, :3, :3])
+        nodes.clips.append((f"objects/{obj.name}", positions, quats))
+        nodes.points.append(positions)
+
+
+def _render(
+    nodes: _SceneNodes, view: tuple[np.ndarray, np.ndarray], frames: np.ndarray, fps: float
+) -> str:
+    """MeshCat's static HTML of the scene, seen from ``view`` = (eye, look-at point)."""
+    from meshcat.animation import Animation
+
+    eye, look = view
+    with _meshcat_visualizer() as vis:
+        root = vis[_ROOT]
+        for node, geometry, material, transform in nodes.shapes:
+            root[node].set_object(geometry, material)
+            root[node].set_transform(transform)
+        for node, transform in nodes.statics:
+            root[node].set_transform(transform)
+        # MeshCat's orbit controls always look at the world origin: move the scene (and
+        # the grid and the axes) so that the look-at point is there.
+        shift = np.eye(4)
+        shift[:3, 3] = -look
+        for item in (root, vis["/Grid"], vis["/Axes"]):
+            item.set_transform(shift)
+        offset = eye - look
+        # The camera's parent frame is y-up: world (x, y, z) -> local (x, z, -y).
+        vis["/Cameras/default/rotated/<object>"].set_property(
+            "position", [float(offset[0]), float(offset[2]), float(-offset[1])]
+        )
+        animation = Animation(default_framerate=fps)
+        for node, positions, quats in nodes.clips:
+            _add_clip(animation, root[node].path, frames, positions, quats, fps)
+        if animation.clips:
+            vis.set_animation(animation, play=True, repetitions=1)
+        return str(vis.static_html())
+
+
 def replay_page(
     robot: RobotModel,
     times: np.ndarray,
@@ -555,9 +686,6 @@ def replay_page(
             object names.
     """
     _import_meshcat()
-    import meshcat.geometry as mg
-    from meshcat.animation import Animation
-
     times = np.asarray(times, dtype=float)
     qs = np.asarray(qs, dtype=float)
     _check_inputs(robot, times, qs, objects, fps)
@@ -565,90 +693,9 @@ def replay_page(
     grid = _sample_times(times, fps) if moving else times[:1]
     qs_grid = _interp_rows(times, qs, grid) if moving else qs[:1]
     frames = (grid - grid[0]) * fps  # MeshCat's key times are in frames
-
     # Everything is computed (and checked) before the MeshCat server is started.
-    shapes: list[tuple[str, Any, Any, np.ndarray]] = []  # path, geometry, material, pose
-    statics: list[tuple[str, np.ndarray]] = []  # path, fixed pose
-    clips: list[tuple[str, np.ndarray, np.ndarray]] = []  # path, positions, quaternions
-
-    model = robot.model
-    data = robot.create_data()
-    joint_poses = np.empty((len(grid), int(model.njoints), 4, 4))
-    for k, q in enumerate(qs_grid):
-        pin.forwardKinematics(model, data, q)
-        for j in range(int(model.njoints)):
-            joint_poses[k, j] = _se3_matrix(data.oMi[j])
-    robot_material = _material(ROBOT_COLOR)
-    used_joints: set[int] = set()
-    points = [joint_poses[:, :, :3, 3].reshape(-1, 3)]  # to frame the scene
-    for gobj in robot.collision_model.geometryObjects:
-        geometry = _coal_geometry(gobj.geometry, gobj.name)
-        if geometry is None:
-            continue
-        if isinstance(geometry, tuple):
-            vertices, faces = geometry
-            if np.prod(np.asarray(gobj.meshScale, dtype=float)) < 0:
-                faces = faces[:, ::-1]  # mirrored mesh: keep the faces outward
-            geometry = mg.TriangularMeshGeometry(
-                np.asarray(vertices, dtype=np.float32), np.asarray(faces, dtype=np.uint32)
-            )
-        transform = _se3_matrix(gobj.placement)
-        if isinstance(geometry, mg.Cylinder):
-            transform = transform @ _z_axis_to_y()
-        joint = int(gobj.parentJoint)
-        points.append((joint_poses[:, joint] @ _se3_matrix(gobj.placement))[:, :3, 3])
-        shapes.append(
-            (
-                f"robot/{_node_name(model.names[joint])}/{_node_name(gobj.name)}",
-                geometry,
-                robot_material,
-                transform,
-            )
-        )
-        used_joints.add(joint)
-    for joint in sorted(used_joints):
-        node = f"robot/{_node_name(model.names[joint])}"
-        if joint == 0:
-            statics.append((node, joint_poses[0, 0]))
-        else:
-            clips.append(
-                (node, joint_poses[:, joint, :3, 3], _quaternions(joint_poses[:, joint, :3, :3]))
-            )
-
-    for obj in objects:
-        poses = _object_poses(obj, times.size)
-        geometry, intrinsic = _shape_geometry(obj.shape, f"object '{obj.name}'")
-        shapes.append((f"objects/{obj.name}/shape", geometry, _material(obj.color), intrinsic))
-        if moving:
-            positions, quats = _resample_poses(times, poses, grid)
-        else:
-            positions, quats = poses[:1, :3, 3], _quaternions(poses[:1, :3, :3])
-        clips.append((f"objects/{obj.name}", positions, quats))
-        points.append(positions)
-    eye, look = _camera(np.concatenate(points), camera_position, camera_target)
-
-    with _meshcat_visualizer() as vis:
-        root = vis[_ROOT]
-        for node, geometry, material, transform in shapes:
-            root[node].set_object(geometry, material)
-            root[node].set_transform(transform)
-        for node, transform in statics:
-            root[node].set_transform(transform)
-        # MeshCat's orbit controls always look at the world origin: move the scene (and
-        # the grid and the axes) so that the look-at point is there.
-        shift = np.eye(4)
-        shift[:3, 3] = -look
-        for item in (root, vis["/Grid"], vis["/Axes"]):
-            item.set_transform(shift)
-        offset = eye - look
-        # The camera's parent frame is y-up: world (x, y, z) -> local (x, z, -y).
-        vis["/Cameras/default/rotated/<object>"].set_property(
-            "position", [float(offset[0]), float(offset[2]), float(-offset[1])]
-        )
-        animation = Animation(default_framerate=fps)
-        for node, positions, quats in clips:
-            _add_clip(animation, root[node].path, frames, positions, quats, fps)
-        if animation.clips:
-            vis.set_animation(animation, play=True, repetitions=1)
-        page = vis.static_html()
-    return _finish_html(page, title)
+    nodes = _SceneNodes()
+    _add_robot(nodes, robot, qs_grid)
+    _add_objects(nodes, objects, times, grid if moving else None)
+    view = _camera(np.concatenate(nodes.points), camera_position, camera_target)
+    return _finish_html(_render(nodes, view, frames, fps), title)

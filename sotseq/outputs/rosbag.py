@@ -15,6 +15,7 @@ import shutil
 import tempfile
 import xml.etree.ElementTree as ET
 from collections.abc import Callable
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -164,6 +165,196 @@ def quaternions(rotations: np.ndarray) -> np.ndarray:
     return out.reshape(*rotations.shape[:-2], 4)
 
 
+def _header(store: Any, stamp: np.ndarray, frame: str) -> Any:
+    """A ``std_msgs/msg/Header`` at the first ``stamp`` (a ``_stamps`` record)."""
+    T = store.types
+    sec, ns = int(stamp["s"][0]), int(stamp["ns"][0])
+    return T["std_msgs/msg/Header"](
+        stamp=T["builtin_interfaces/msg/Time"](sec=sec, nanosec=ns), frame_id=frame
+    )
+
+
+def _transform(store: Any, stamp: np.ndarray, child: str, values: np.ndarray) -> Any:
+    """A ``geometry_msgs/msg/TransformStamped`` of ``child`` in the world.
+
+    ``values`` is (x, y, z, qx, qy, qz, qw).
+    """
+    T = store.types
+    x, y, z, qx, qy, qz, qw = values.tolist()
+    return T["geometry_msgs/msg/TransformStamped"](
+        header=_header(store, stamp, WORLD_FRAME),
+        child_frame_id=child,
+        transform=T["geometry_msgs/msg/Transform"](
+            translation=T["geometry_msgs/msg/Vector3"](x=x, y=y, z=z),
+            rotation=T["geometry_msgs/msg/Quaternion"](x=qx, y=qy, z=qz, w=qw),
+        ),
+    )
+
+
+def _joint_state_rows(
+    store: Any, run: RunData, motion: tuple[np.ndarray, np.ndarray, np.ndarray]
+) -> np.ndarray:
+    """The CDR bytes of every ``/joint_states`` message, one row per stamp.
+
+    ``motion`` is (stamps [ns], q, qd): the free joints' positions and velocities; the
+    locked joints follow at their value, with zero velocity.
+    """
+    T = store.types
+    stamps, q, qd = motion
+    nq = q.shape[1]
+    pos_marker = np.arange(nq, dtype="<f8") + 7.1e12
+    vel_marker = np.arange(nq, dtype="<f8") + 7.2e12
+    locked = np.array(list(run.locked_joints.values()), dtype=float)
+    layout = _Layout(
+        store,
+        "sensor_msgs/msg/JointState",
+        T["sensor_msgs/msg/JointState"](
+            header=_header(store, _time_marker(0), ""),
+            name=run.joint_names + list(run.locked_joints),
+            position=np.concatenate([pos_marker, locked]),
+            velocity=np.concatenate([vel_marker, np.zeros(len(run.locked_joints))]),
+            effort=np.zeros(0),
+        ),
+        {"stamp": _time_marker(0), "q": pos_marker, "qd": vel_marker},
+    )
+    return layout.build({"stamp": _stamps(stamps), "q": q.astype("<f8"), "qd": qd.astype("<f8")})
+
+
+def _tf_rows(store: Any, run: RunData, stamps: np.ndarray, poses: np.ndarray) -> np.ndarray | None:
+    """The CDR bytes of every ``/tf`` message, one row per stamp; None without objects.
+
+    Each message holds every object's pose in the world.
+    """
+    n_obj = len(run.object_names)
+    if not n_obj:
+        return None
+    pose7 = np.concatenate([poses[..., :3, 3], quaternions(poses[..., :3, :3])], axis=-1)
+    markers = [np.arange(7, dtype="<f8") + 7.3e12 + 8 * j for j in range(n_obj)]
+    layout = _Layout(
+        store,
+        "tf2_msgs/msg/TFMessage",
+        store.types["tf2_msgs/msg/TFMessage"](
+            transforms=[
+                _transform(store, _time_marker(j), name, markers[j])
+                for j, name in enumerate(run.object_names)
+            ]
+        ),
+        {f"stamp{j}": _time_marker(j) for j in range(n_obj)}
+        | {f"pose{j}": markers[j] for j in range(n_obj)},
+    )
+    st = _stamps(stamps)
+    return layout.build(
+        {f"stamp{j}": st for j in range(n_obj)}
+        | {f"pose{j}": pose7[:, j].astype("<f8") for j in range(n_obj)}
+    )
+
+
+def _latched() -> Any:
+    """The QoS of a latched topic: keep last 1, reliable, transient local."""
+    from rosbags.interfaces import (
+        Qos,
+        QosDurability,
+        QosHistory,
+        QosLiveliness,
+        QosReliability,
+        QosTime,
+    )
+
+    no_time = QosTime(0, 0)
+    return Qos(
+        QosHistory.KEEP_LAST,
+        1,
+        QosReliability.RELIABLE,
+        QosDurability.TRANSIENT_LOCAL,
+        no_time,
+        no_time,
+        QosLiveliness.AUTOMATIC,
+        no_time,
+        False,
+    )
+
+
+#: Topic → message type of the bag, in the order of its connections.
+_TOPICS = {
+    "/joint_states": "sensor_msgs/msg/JointState",
+    "/tf": "tf2_msgs/msg/TFMessage",
+    "/tf_static": "tf2_msgs/msg/TFMessage",
+    "/sotseq/objects": "visualization_msgs/msg/MarkerArray",
+    "/sotseq/events": "std_msgs/msg/String",
+}
+_LATCHED_TOPICS = ("/tf_static", "/sotseq/objects")
+
+
+@dataclass
+class _Bag:
+    """The messages of a bag, ready to write, and how many were written on each topic.
+
+    Attributes:
+        store: The rosbags type store (ROS 2 Humble).
+        run: The run exported.
+        stamps: Stamp of each sample [ns from the start].
+        joint_states: CDR bytes of each ``/joint_states`` message, one row per sample.
+        tf: CDR bytes of each ``/tf`` message, one row per sample; None without objects.
+        counts: Messages written per topic.
+    """
+
+    store: Any
+    run: RunData
+    stamps: np.ndarray
+    joint_states: np.ndarray
+    tf: np.ndarray | None
+    counts: dict[str, int] = field(default_factory=lambda: dict.fromkeys(_TOPICS, 0))
+
+    def write(self, bag: Path) -> None:
+        """Write the bag folder ``bag`` (MCAP storage, rosbag2 metadata version 8)."""
+        from rosbags.rosbag2 import StoragePlugin, Writer
+
+        store, stamps = self.store, self.stamps
+        latched = _latched()
+        with Writer(bag, version=8, storage_plugin=StoragePlugin.MCAP) as w:
+            conn = {
+                topic: w.add_connection(
+                    topic,
+                    msgtype,
+                    typestore=store,
+                    **({"offered_qos_profiles": [latched]} if topic in _LATCHED_TOPICS else {}),
+                )
+                for topic, msgtype in _TOPICS.items()
+            }
+
+            def put(topic: str, ns: int, data: bytes | memoryview) -> None:
+                w.write(conn[topic], int(ns), data)
+                self.counts[topic] += 1
+
+            for topic, msg in self._latched_messages():
+                put(topic, stamps[0], store.serialize_cdr(msg, msg.__msgtype__))
+            for k, ns in enumerate(stamps.tolist()):
+                put("/joint_states", ns, self.joint_states[k].tobytes())
+                if self.tf is not None:
+                    put("/tf", ns, self.tf[k].tobytes())
+            for ev in events(self.run):
+                msg = store.types["std_msgs/msg/String"](data=json.dumps(ev))
+                ns = int(_stamp_ns(np.array([float(ev["time"])]))[0])
+                put("/sotseq/events", ns, store.serialize_cdr(msg, msg.__msgtype__))
+
+    def _latched_messages(self) -> list[tuple[str, Any]]:
+        """The robot's root link on ``/tf_static`` and the shapes on ``/sotseq/objects``."""
+        out: list[tuple[str, Any]] = []
+        first = _stamps(self.stamps[:1])
+        root = urdf_root_link(self.run.urdf)
+        if root is not None:
+            base = self.run.base_placement
+            pose = np.concatenate([base[:3, 3], quaternions(base[None, :3, :3])[0]])
+            static = self.store.types["tf2_msgs/msg/TFMessage"](
+                transforms=[_transform(self.store, first, root, pose)]
+            )
+            out.append(("/tf_static", static))
+        shapes = self.run.report.get("objects")
+        if shapes:
+            out.append(("/sotseq/objects", object_markers(self.store, shapes, first)))
+        return out
+
+
 def write_rosbag2(run: RunData, out: Path, rate: float | None = None) -> dict[str, int]:
     """A rosbag2 folder (MCAP storage) of the run, four topics.
 
@@ -177,155 +368,21 @@ def write_rosbag2(run: RunData, out: Path, rate: float | None = None) -> dict[st
     Returns:
         The number of messages on each topic.
     """
-    from rosbags.interfaces import (
-        Qos,
-        QosDurability,
-        QosHistory,
-        QosLiveliness,
-        QosReliability,
-        QosTime,
-    )
-    from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.typesys import Stores, get_typestore
 
     store = get_typestore(Stores.ROS2_HUMBLE)
-    T = store.types
     ts, q, qd = samples(run, rate)
     poses = run.object_poses if rate is None else resample_poses(run, ts)
     stamps = _stamp_ns(ts)
-    names = run.joint_names + list(run.locked_joints)
-    nq, n_locked, n_obj = q.shape[1], len(run.locked_joints), len(run.object_names)
-
-    def header(stamp: np.ndarray, frame: str) -> Any:
-        sec, ns = int(stamp["s"][0]), int(stamp["ns"][0])
-        return T["std_msgs/msg/Header"](
-            stamp=T["builtin_interfaces/msg/Time"](sec=sec, nanosec=ns), frame_id=frame
-        )
-
-    def transform(stamp: np.ndarray, child: str, values: np.ndarray) -> Any:
-        x, y, z, qx, qy, qz, qw = values.tolist()
-        return T["geometry_msgs/msg/TransformStamped"](
-            header=header(stamp, WORLD_FRAME),
-            child_frame_id=child,
-            transform=T["geometry_msgs/msg/Transform"](
-                translation=T["geometry_msgs/msg/Vector3"](x=x, y=y, z=z),
-                rotation=T["geometry_msgs/msg/Quaternion"](x=qx, y=qy, z=qz, w=qw),
-            ),
-        )
-
-    # /joint_states: positions and velocities of the free joints, the locked ones fixed
-    pos_marker = np.arange(nq, dtype="<f8") + 7.1e12
-    vel_marker = np.arange(nq, dtype="<f8") + 7.2e12
-    locked = np.array(list(run.locked_joints.values()), dtype=float)
-    js_layout = _Layout(
+    bag = _Bag(
         store,
-        "sensor_msgs/msg/JointState",
-        T["sensor_msgs/msg/JointState"](
-            header=header(_time_marker(0), ""),
-            name=names,
-            position=np.concatenate([pos_marker, locked]),
-            velocity=np.concatenate([vel_marker, np.zeros(n_locked)]),
-            effort=np.zeros(0),
-        ),
-        {"stamp": _time_marker(0), "q": pos_marker, "qd": vel_marker},
+        run,
+        stamps,
+        _joint_state_rows(store, run, (stamps, q, qd)),
+        _tf_rows(store, run, stamps, poses),
     )
-    js_rows = js_layout.build(
-        {"stamp": _stamps(stamps), "q": q.astype("<f8"), "qd": qd.astype("<f8")}
-    )
-    # /tf: every object's pose in the world
-    tf_rows = None
-    if n_obj:
-        pose7 = np.concatenate([poses[..., :3, 3], quaternions(poses[..., :3, :3])], axis=-1)
-        markers = [np.arange(7, dtype="<f8") + 7.3e12 + 8 * j for j in range(n_obj)]
-        tf_layout = _Layout(
-            store,
-            "tf2_msgs/msg/TFMessage",
-            T["tf2_msgs/msg/TFMessage"](
-                transforms=[
-                    transform(_time_marker(j), name, markers[j])
-                    for j, name in enumerate(run.object_names)
-                ]
-            ),
-            {f"stamp{j}": _time_marker(j) for j in range(n_obj)}
-            | {f"pose{j}": markers[j] for j in range(n_obj)},
-        )
-        st = _stamps(stamps)
-        tf_rows = tf_layout.build(
-            {f"stamp{j}": st for j in range(n_obj)}
-            | {f"pose{j}": pose7[:, j].astype("<f8") for j in range(n_obj)}
-        )
-
-    no_time = QosTime(0, 0)
-    latched = Qos(
-        QosHistory.KEEP_LAST,
-        1,
-        QosReliability.RELIABLE,
-        QosDurability.TRANSIENT_LOCAL,
-        no_time,
-        no_time,
-        QosLiveliness.AUTOMATIC,
-        no_time,
-        False,
-    )
-    counts = {
-        "/joint_states": 0,
-        "/tf": 0,
-        "/tf_static": 0,
-        "/sotseq/objects": 0,
-        "/sotseq/events": 0,
-    }
-
-    def write(bag: Path) -> None:
-        with Writer(bag, version=8, storage_plugin=StoragePlugin.MCAP) as w:
-            conn = {
-                "/joint_states": w.add_connection(
-                    "/joint_states", "sensor_msgs/msg/JointState", typestore=store
-                ),
-                "/tf": w.add_connection("/tf", "tf2_msgs/msg/TFMessage", typestore=store),
-                "/tf_static": w.add_connection(
-                    "/tf_static",
-                    "tf2_msgs/msg/TFMessage",
-                    typestore=store,
-                    offered_qos_profiles=[latched],
-                ),
-                "/sotseq/objects": w.add_connection(
-                    "/sotseq/objects",
-                    "visualization_msgs/msg/MarkerArray",
-                    typestore=store,
-                    offered_qos_profiles=[latched],
-                ),
-                "/sotseq/events": w.add_connection(
-                    "/sotseq/events", "std_msgs/msg/String", typestore=store
-                ),
-            }
-
-            def put(topic: str, ns: int, data: bytes | memoryview) -> None:
-                w.write(conn[topic], int(ns), data)
-                counts[topic] += 1
-
-            root = urdf_root_link(run.urdf)
-            if root is not None:
-                base = run.base_placement
-                pose = np.concatenate([base[:3, 3], quaternions(base[None, :3, :3])[0]])
-                static = T["tf2_msgs/msg/TFMessage"](
-                    transforms=[transform(_stamps(stamps[:1]), root, pose)]
-                )
-                put("/tf_static", stamps[0], store.serialize_cdr(static, static.__msgtype__))
-            shapes = run.report.get("objects")
-            if shapes:
-                msg = object_markers(store, shapes, _stamps(stamps[:1]))
-                put("/sotseq/objects", stamps[0], store.serialize_cdr(msg, msg.__msgtype__))
-            for k, ns in enumerate(stamps.tolist()):
-                put("/joint_states", ns, js_rows[k].tobytes())
-                if tf_rows is not None:
-                    put("/tf", ns, tf_rows[k].tobytes())
-            for ev in events(run):
-                msg = T["std_msgs/msg/String"](data=json.dumps(ev))
-                ns = int(_stamp_ns(np.array([float(ev["time"])]))[0])
-                put("/sotseq/events", ns, store.serialize_cdr(msg, msg.__msgtype__))
-
-    atomic_folder(out, write, marker="metadata.yaml")
-    return counts
+    atomic_folder(out, bag.write, marker="metadata.yaml")
+    return bag.counts
 
 
 def atomic_folder(out: Path, write: Callable[[Path], None], marker: str) -> None:
