@@ -317,7 +317,7 @@ class _Bag:
                     topic,
                     msgtype,
                     typestore=store,
-                    **({"offered_qos_profiles": [latched]} if topic in _LATCHED_TOPICS else {}),
+                    offered_qos_profiles=[latched] if topic in _LATCHED_TOPICS else (),
                 )
                 for topic, msgtype in _TOPICS.items()
             }
