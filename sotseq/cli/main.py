@@ -16,7 +16,7 @@ import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
-from typing import NoReturn
+from typing import Any, NoReturn
 
 from sotseq.errors import MissionError, SotseqError, library_errors
 from sotseq.interrupts import Stopped, current, guarded
@@ -80,7 +80,17 @@ def get_argument_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(
         dest="command", required=True, metavar="COMMAND", parser_class=_Parser
     )
+    _add_run_parsers(sub)
+    _add_optimize_parsers(sub)
+    _add_export_parser(sub)
+    from sotseq.cli.execute import add_parsers
 
+    add_parsers(sub)  # execute, robustness
+    return parser
+
+
+def _add_run_parsers(sub: Any) -> None:
+    """validate, simulate and baseline: a mission file in, a run folder out."""
     p = sub.add_parser(
         "validate",
         help="check a mission file and summarize it",
@@ -116,6 +126,9 @@ def get_argument_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=_folder, required=True, help="output folder")
     add_quiet_option(p)
 
+
+def _add_optimize_parsers(sub: Any) -> None:
+    """optimize, and demo: the fridge mission optimized from its baseline."""
     p = sub.add_parser(
         "optimize",
         help="compute the time-optimal schedule (problem 7)",
@@ -152,6 +165,9 @@ def get_argument_parser() -> argparse.ArgumentParser:
     )
     add_quiet_option(p)
 
+
+def _add_export_parser(sub: Any) -> None:
+    """export: a run folder as a rosbag2, a JointTrajectory or a CSV."""
     p = sub.add_parser(
         "export",
         help="write a run as a ROS 2 bag, a JointTrajectory (YAML) or a CSV",
@@ -173,11 +189,6 @@ def get_argument_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--rate", metavar="HZ", help="sampling rate [Hz] (default: every point)")
     add_quiet_option(p)
-
-    from sotseq.cli.execute import add_parsers
-
-    add_parsers(sub)  # execute, robustness
-    return parser
 
 
 def _optimization_options(p: argparse.ArgumentParser, demo: bool = False) -> None:
