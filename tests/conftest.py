@@ -7,7 +7,7 @@ import os
 
 import numpy as np
 import pytest
-from support import LEGS, ROOT, schedule_of
+from support import schedule_of, talos_robot
 
 from sotseq.mission.model import Mission, mission_from_dict
 from sotseq.outputs.browser import find_chromium
@@ -129,11 +129,6 @@ def ur5_joints_mission() -> dict:
     return copy.deepcopy(UR5_TWO_JOINTS)
 
 
-#: The example mission and the fridge, by absolute path (never relative to the cwd).
-TWO_HANDS_PATH = ROOT / "examples" / "talos_two_hands.yaml"
-FRIDGE_PATH = ROOT / "sotseq" / "scenes" / "fridge" / "mission.yaml"
-
-
 def _every_task() -> tuple[Mission, Schedule]:
     """Talos with every task type, a carried can, a hinged door with a handle, a marker.
 
@@ -150,11 +145,7 @@ def _every_task() -> tuple[Mission, Schedule]:
     grip = {"lambda_i": 3.0, "lambda_f": 6.0, "beta": 5.0}
     data = {
         "name": "all-tasks",
-        "robot": {
-            "model": "talos",
-            "locked_joints": LEGS,
-            "initial": {"arm_left_4_joint": -0.6, "arm_right_4_joint": -0.6},
-        },
+        "robot": talos_robot(),
         "dt": 0.01,
         "objects": [
             {

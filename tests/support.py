@@ -14,9 +14,59 @@ from sotseq.optimization.optimize import (
 from sotseq.schedule.model import Schedule
 from sotseq.simulation.result import SimulationResult
 
+#: The repository, and the example mission (by absolute path, never relative to the cwd).
 ROOT = Path(__file__).resolve().parents[1]
+EXAMPLES = ROOT / "examples"
+TWO_HANDS = EXAMPLES / "talos_two_hands.yaml"
 LEGS = [f"leg_{side}_{i}_joint" for side in ("left", "right") for i in range(1, 7)]
 GRIP_TARGET, REACH_TARGET = -0.5, [0.2, 0.5, 0.85]
+#: Both elbows bent: the initial posture of most Talos test missions [rad].
+ELBOWS = {"arm_left_4_joint": -0.6, "arm_right_4_joint": -0.6}
+
+
+# -- the Talos missions of the tests, built from shared parts ------------------------------
+def talos_robot(initial: dict[str, float] | None = ELBOWS) -> dict:
+    """Talos with its legs locked (the 20-DOF upper body), from ``initial`` (None: none)."""
+    robot: dict = {"model": "talos", "locked_joints": list(LEGS)}
+    if initial is not None:
+        robot["initial"] = dict(initial)
+    return robot
+
+
+def talos_mission(name: str, **fields) -> dict:
+    """A Talos mission: ``name``, :func:`talos_robot`, dt = 0.01 s, then ``fields``.
+
+    A ``robot`` or ``dt`` among ``fields`` replaces the default, in place.
+    """
+    return {"name": name, "robot": talos_robot(), "dt": 0.01, **fields}
+
+
+def grip_task(**fields) -> dict:
+    """The "grip" task: the left gripper to GRIP_TARGET (ε = 0.01), plus ``fields``."""
+    return {
+        "name": "grip",
+        "type": "joints",
+        "joints": ["gripper_left_joint"],
+        "target": [GRIP_TARGET],
+        "tolerance": 0.01,
+        **fields,
+    }
+
+
+def reach_task(target: list[float] | dict, **fields) -> dict:
+    """The "reach" task: the left gripper to ``target`` (ε = 5 mm), plus ``fields``.
+
+    ``target``: a position [m], or a target mapping as a mission file writes it.
+    """
+    return {
+        "name": "reach",
+        "type": "position",
+        "frame": "gripper_left_base_link",
+        "target": dict(target) if isinstance(target, dict) else {"position": list(target)},
+        "tolerance": 0.005,
+        "gain": {"lambda_i": 2.5, "lambda_f": 4.0, "beta": 20.0},
+        **fields,
+    }
 
 
 #: The files every run folder holds (simulate, baseline, optimize, demo, execute).
@@ -60,53 +110,32 @@ def assert_same_run(ref: SimulationResult, fast: SimulationResult) -> None:
 
 
 def mission_dict(with_schedule: bool = True) -> dict:
+    """grip then reach (begin-begin), beside a table the left arm must not touch."""
     tasks = [
-        {
-            "name": "grip",
-            "type": "joints",
-            "joints": ["gripper_left_joint"],
-            "target": [GRIP_TARGET],
-            "tolerance": 0.01,
-            "gain": {"lambda_i": 2.0, "lambda_f": 4.0, "beta": 5.0},
-            "schedule": {"entry": 0.0, "removal": 1.4},
-        },
-        {
-            "name": "reach",
-            "type": "position",
-            "frame": "gripper_left_base_link",
-            "target": {"position": REACH_TARGET},
-            "tolerance": 0.005,
-            "gain": {"lambda_i": 2.5, "lambda_f": 4.0, "beta": 20.0},
-            "schedule": {"entry": 0.3, "removal": 1.6},
-        },
+        grip_task(
+            gain={"lambda_i": 2.0, "lambda_f": 4.0, "beta": 5.0},
+            schedule={"entry": 0.0, "removal": 1.4},
+        ),
+        reach_task(REACH_TARGET, schedule={"entry": 0.3, "removal": 1.6}),
     ]
     if not with_schedule:
         for t in tasks:
             del t["schedule"]
-    return {
-        "name": "cli-test",
-        "robot": {
-            "model": "talos",
-            "locked_joints": LEGS,
-            "initial": {"arm_left_4_joint": -0.6, "arm_right_4_joint": -0.6},
-        },
-        "dt": 0.01,
-        "objects": [
+    return talos_mission(
+        "cli-test",
+        objects=[
             {
                 "name": "table",
                 "shape": {"box": [0.6, 1.2, 0.05]},
                 "pose": {"position": [0.65, 0, 0.6]},
             }
         ],
-        "tasks": tasks,
-        "relations": [{"before": "grip", "after": "reach", "type": "begin-begin"}],
-        "constraints": {
+        tasks=tasks,
+        relations=[{"before": "grip", "after": "reach", "type": "begin-begin"}],
+        constraints={
             "collisions": [{"robot": ["arm_left_7_link"], "object": "table", "margin": 0.01}]
         },
-    }
-
-
-TWO_HANDS = ROOT / "examples" / "talos_two_hands.yaml"
+    )
 
 
 FRAMES = {
@@ -117,7 +146,7 @@ FRAMES = {
 
 def _pose_mission():
     """Talos turning and placing both hands: pose, orientation, relative and gaze tasks."""
-    data = yaml.safe_load(open(TWO_HANDS))
+    data = yaml.safe_load(TWO_HANDS.read_text(encoding="utf-8"))
     data["name"] = "talos-poses"
     data["tasks"] = [
         {
@@ -254,15 +283,7 @@ def _carry_dict(can_grasp="close_right.regulated"):
     g = {"lambda_i": 0.5, "lambda_f": 3.0, "beta": 20.0}
     data = {
         "name": "carry",
-        "robot": {
-            "model": "talos",
-            "locked_joints": [f"leg_{s}_{i}_joint" for s in ("left", "right") for i in range(1, 7)],
-            "initial": {
-                "arm_left_4_joint": -0.6,
-                "arm_right_4_joint": -0.6,
-                "gripper_right_joint": -0.6,
-            },
-        },
+        "robot": talos_robot({**ELBOWS, "gripper_right_joint": -0.6}),
         "dt": 0.01,
         "objects": [
             {

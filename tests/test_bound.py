@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 import pytest
-from support import _carry_mission, _pose_mission, joint_task, mission
+from support import ROOT, TWO_HANDS, _carry_mission, _pose_mission, joint_task, mission
 
 from sotseq.mission.model import load_mission
 from sotseq.optimization.bound import _Kinematics, keeps_order, lower_bound
@@ -17,8 +17,8 @@ from sotseq.scenes.fridge import fridge_mission_path
 from sotseq.simulation.baseline import sequential_baseline
 
 MISSIONS = {
-    "two-hands": lambda: load_mission("examples/talos_two_hands.yaml"),
-    "11-task": lambda: load_mission("bench/talos_11_tasks.yaml"),
+    "two-hands": lambda: load_mission(TWO_HANDS),
+    "11-task": lambda: load_mission(ROOT / "bench" / "talos_11_tasks.yaml"),
     "fridge": lambda: load_mission(fridge_mission_path()),
     "poses": _pose_mission,
     "carry": _carry_mission,

@@ -14,11 +14,10 @@ import numpy as np
 import pinocchio as pin
 import pytest
 import yaml
-from support import RUN_FILES, mission_dict
+from support import LEGS, RUN_FILES, mission_dict
 
 from sotseq.cli.main import EXIT_BAD_INPUT, EXIT_OK, main
 
-LEGS = [f"leg_{side}_{i}_joint" for side in ("left", "right") for i in range(1, 7)]
 OUTPUTS = set(RUN_FILES)
 
 

@@ -6,6 +6,7 @@ import coal
 import numpy as np
 import pinocchio as pin
 import pytest
+from support import REACH_TARGET, grip_task, reach_task, talos_mission
 
 from sotseq.constraints.evaluate import (
     FEASIBILITY_TOLERANCE,
@@ -20,40 +21,14 @@ from sotseq.mission.model import mission_from_dict
 from sotseq.schedule.model import Schedule
 from sotseq.simulation.reference import simulate
 
-LEGS = [f"leg_{side}_{i}_joint" for side in ("left", "right") for i in range(1, 7)]
-
 
 def mission_dict(relations=(), **extra) -> dict:
     """grip (a joint task, first priority) and reach (a position task)."""
-    return {
-        "name": "cons",
-        "robot": {
-            "model": "talos",
-            "locked_joints": LEGS,
-            "initial": {"arm_left_4_joint": -0.6, "arm_right_4_joint": -0.6},
-        },
-        "dt": 0.01,
-        "tasks": [
-            {
-                "name": "grip",
-                "type": "joints",
-                "joints": ["gripper_left_joint"],
-                "target": [-0.5],
-                "tolerance": 0.01,
-                "gain": 4.0,
-            },
-            {
-                "name": "reach",
-                "type": "position",
-                "frame": "gripper_left_base_link",
-                "target": {"position": [0.2, 0.5, 0.85]},
-                "tolerance": 0.005,
-                "gain": {"lambda_i": 2.5, "lambda_f": 4.0, "beta": 20.0},
-            },
-        ],
+    fields = {
+        "tasks": [grip_task(gain=4.0), reach_task(REACH_TARGET)],
         "relations": list(relations),
-        **extra,
     }
+    return talos_mission("cons", **(fields | extra))
 
 
 def schedule(grip, reach, end=None) -> Schedule:

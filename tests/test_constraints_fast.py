@@ -2,9 +2,8 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import pytest
+from support import TWO_HANDS
 
 from sotseq.constraints.collisions import FastCollisionModel
 from sotseq.constraints.evaluate import CollisionModel, evaluate_constraints
@@ -14,11 +13,9 @@ from sotseq.simulation.reference import simulate
 
 pytestmark = pytest.mark.slow  # compiled kernels, Talos, optimizations
 
-EXAMPLE = Path(__file__).parents[1] / "examples" / "talos_two_hands.yaml"
-
 
 def test_fast_collision_reductions_equal_sampled_ones_in_every_constraint():
-    m = load_mission(EXAMPLE)
+    m = load_mission(TWO_HANDS)
     result = simulate(m, sequential_baseline(m))
     plain = evaluate_constraints(m, result, CollisionModel(m))
     fast = evaluate_constraints(m, result, FastCollisionModel(m))

@@ -14,27 +14,21 @@ import pytest
 import yaml
 from rosbags.rosbag2 import Reader
 from rosbags.typesys import Stores, get_typestore
+from support import reach_task, talos_mission
 
 from sotseq.cli.main import EXIT_BAD_INPUT, EXIT_OK, main
 from sotseq.outputs.export import load_run, resample, sample_times
 
-LEGS = [f"leg_{side}_{i}_joint" for side in ("left", "right") for i in range(1, 7)]
 REACH_TARGET = [0.25, 0.35, 0.9]
 STORE = get_typestore(Stores.ROS2_HUMBLE)
 
 
 def mission_dict() -> dict:
     """Two tasks; a can grasped at the reach's regulation and released at its removal."""
-    return {
-        "name": "export-test",
-        "robot": {
-            "model": "talos",
-            "locked_joints": LEGS,
-            "initial": {"arm_left_4_joint": -0.6, "arm_right_4_joint": -0.6},
-        },
-        "dt": 0.01,
-        "end": 1.5,
-        "objects": [
+    return talos_mission(
+        "export-test",
+        end=1.5,
+        objects=[
             {
                 "name": "table",
                 "shape": {"box": [0.6, 1.2, 0.05]},
@@ -51,27 +45,20 @@ def mission_dict() -> dict:
                 },
             },
         ],
-        "tasks": [
-            {
-                "name": "reach",
-                "type": "position",
-                "frame": "gripper_left_base_link",
-                "target": {"position": REACH_TARGET},
-                "tolerance": 0.05,  # regulated while the hand still moves
-                "gain": {"lambda_i": 2.5, "lambda_f": 4.0, "beta": 20.0},
-                "schedule": {"entry": 0.0, "removal": 0.8},
-            },
-            {
-                "name": "lift",
-                "type": "position",
-                "frame": "gripper_left_base_link",
-                "target": {"position": [0.3, 0.3, 1.1]},
-                "tolerance": 0.005,
-                "gain": {"lambda_i": 3.0, "lambda_f": 5.0, "beta": 20.0},
-                "schedule": {"entry": 0.6, "removal": 1.3},
-            },
+        tasks=[
+            reach_task(
+                REACH_TARGET,
+                tolerance=0.05,  # regulated while the hand still moves
+                schedule={"entry": 0.0, "removal": 0.8},
+            ),
+            reach_task(
+                [0.3, 0.3, 1.1],
+                name="lift",
+                gain={"lambda_i": 3.0, "lambda_f": 5.0, "beta": 20.0},
+                schedule={"entry": 0.6, "removal": 1.3},
+            ),
         ],
-    }
+    )
 
 
 def run_cli(*args) -> tuple[int, str, str]:

@@ -25,7 +25,6 @@ from sotseq.tasks.compiled import jlog3_t, log3_t
 pytestmark = pytest.mark.slow  # compiled kernels, Talos, optimizations
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "talos_two_hands.yaml"
-LEGS = [f"leg_{side}_{i}_joint" for side in ("left", "right") for i in range(1, 7)]
 
 
 @cache

@@ -7,30 +7,22 @@ from __future__ import annotations
 
 import copy
 import re
-from pathlib import Path
 
 import numpy as np
 import pytest
 import yaml
+from support import LEGS, ROOT, grip_task, reach_task, talos_mission, talos_robot
 
 from sotseq.errors import MissionError
 from sotseq.mission.model import RELATION_TYPES, load_mission, mission_from_dict
 
-ROOT = Path(__file__).resolve().parents[1]
-LEGS = [f"leg_{side}_{i}_joint" for side in ("left", "right") for i in range(1, 7)]
-
 
 def base_mission() -> dict:
     """A small valid Talos mission: a gripper, a reach, a door and a can."""
-    return {
-        "name": "unit",
-        "robot": {
-            "model": "talos",
-            "locked_joints": list(LEGS),
-            "initial": {"arm_left_4_joint": -0.6},
-        },
-        "dt": 0.01,
-        "objects": [
+    return talos_mission(
+        "unit",
+        robot=talos_robot({"arm_left_4_joint": -0.6}),
+        objects=[
             {
                 "name": "table",
                 "shape": {"box": [0.6, 1.2, 0.05]},
@@ -56,31 +48,17 @@ def base_mission() -> dict:
                 "frames": {"grasp": {"position": [0, 0, 0.04]}},
             },
         ],
-        "tasks": [
-            {
-                "name": "grip",
-                "type": "joints",
-                "joints": ["gripper_left_joint"],
-                "target": [-0.5],
-                "tolerance": 0.01,
-                "gain": {"lambda_i": 1.0, "lambda_f": 2.0, "beta": 5.0},
-            },
-            {
-                "name": "reach",
-                "type": "position",
-                "frame": "gripper_left_base_link",
-                "target": {"frame": "can.grasp"},
-                "tolerance": 0.005,
-                "gain": 2.0,
-            },
+        tasks=[
+            grip_task(gain={"lambda_i": 1.0, "lambda_f": 2.0, "beta": 5.0}),
+            reach_task({"frame": "can.grasp"}, gain=2.0),
             {"name": "open_door", "type": "hinge", "object": "door", "target": 0.4},
         ],
-        "relations": [{"before": "grip", "after": "reach", "type": "regulated-begin"}],
-        "constraints": {
+        relations=[{"before": "grip", "after": "reach", "type": "regulated-begin"}],
+        constraints={
             "joint_limits": True,
             "velocity_limits": 0.8,
         },
-    }
+    )
 
 
 COLLISION = {"robot": ["arm_left_7_link"], "object": "table", "margin": 0.01}

@@ -7,12 +7,11 @@ import io
 
 import pytest
 import yaml
+from support import grip_task, talos_mission, talos_robot
 
 import sotseq.progress as prog
 from sotseq.cli.main import EXIT_OK, main
 from sotseq.progress import configure, progress
-
-LEGS = [f"leg_{side}_{i}_joint" for side in ("left", "right") for i in range(1, 7)]
 
 
 class Clock:
@@ -96,21 +95,9 @@ def run_cli(*args) -> tuple[int, str, str]:
 @pytest.fixture(scope="module")
 def mission_file(tmp_path_factory):
     path = tmp_path_factory.mktemp("progress") / "mission.yaml"
-    data = {
-        "name": "progress-test",
-        "robot": {"model": "talos", "locked_joints": LEGS},
-        "dt": 0.02,
-        "tasks": [
-            {
-                "name": "grip",
-                "type": "joints",
-                "joints": ["gripper_left_joint"],
-                "target": [-0.5],
-                "tolerance": 0.01,
-                "gain": 4.0,
-            }
-        ],
-    }
+    data = talos_mission(
+        "progress-test", robot=talos_robot(initial=None), dt=0.02, tasks=[grip_task(gain=4.0)]
+    )
     path.write_text(yaml.safe_dump(data))
     return path
 

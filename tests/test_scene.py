@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pinocchio as pin
 import pytest
+from support import talos_mission
 
 from sotseq.constraints.evaluate import evaluate_constraints
 from sotseq.mission.model import mission_from_dict
@@ -17,22 +18,15 @@ from sotseq.simulation.instantiate import resolve_frame
 from sotseq.simulation.reference import simulate
 from sotseq.tasks.hinge import HingeTask
 
-LEGS = [f"leg_{side}_{i}_joint" for side in ("left", "right") for i in range(1, 7)]
 LEFT, RIGHT = "gripper_left_base_link", "gripper_right_base_link"
 HINGE_POINT = np.array([0.133, -0.138, 0.8])  # 0.3 m from the right hand, axis z
 AXIS = np.array([0.0, 0.0, 1.0])
 
 
 def scene_mission() -> dict:
-    return {
-        "name": "scene",
-        "robot": {
-            "model": "talos",
-            "locked_joints": LEGS,
-            "initial": {"arm_left_4_joint": -0.6, "arm_right_4_joint": -0.6},
-        },
-        "dt": 0.01,
-        "objects": [
+    return talos_mission(
+        "scene",
+        objects=[
             {
                 "name": "can",
                 "shape": {"cylinder": [0.03, 0.12]},
@@ -65,7 +59,7 @@ def scene_mission() -> dict:
                 "frames": {"rim": {"position": [0.0, 0.0, 0.05]}},
             },
         ],
-        "tasks": [
+        tasks=[
             {
                 "name": "open",
                 "type": "hinge",
@@ -93,7 +87,7 @@ def scene_mission() -> dict:
                 "schedule": {"entry": 1.2, "removal": 2.0},
             },
         ],
-    }
+    )
 
 
 @pytest.fixture(scope="module")

@@ -7,6 +7,7 @@ import json
 
 import numpy as np
 import pytest
+import support
 
 from sotseq.errors import ScheduleError
 from sotseq.mission.model import mission_from_dict
@@ -24,8 +25,6 @@ from sotseq.schedule.model import (
 from sotseq.simulation.baseline import initial_schedule, sequential_baseline
 from sotseq.simulation.reference import simulate
 
-LEGS = [f"leg_{side}_{i}_joint" for side in ("left", "right") for i in range(1, 7)]
-
 
 def joints_task(name: str, joint: str, target: float, **extra) -> dict:
     return {
@@ -40,14 +39,12 @@ def joints_task(name: str, joint: str, target: float, **extra) -> dict:
 
 
 def talos_mission(tasks: list[dict], relations: list[dict] = (), **extra) -> dict:
-    return {
-        "name": "sched",
-        "robot": {"model": "talos", "locked_joints": LEGS},
-        "dt": 0.01,
+    fields = {
+        "robot": support.talos_robot(initial=None),
         "tasks": tasks,
         "relations": list(relations),
-        **extra,
     }
+    return support.talos_mission("sched", **(fields | extra))
 
 
 @pytest.fixture(scope="module")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from support import GRIP_TARGET, grip_task, reach_task, talos_mission
 
 from sotseq.errors import SotseqError
 from sotseq.mission.model import mission_from_dict
@@ -13,43 +14,20 @@ from sotseq.simulation.compiled import simulate_fast
 from sotseq.simulation.reference import simulate
 from sotseq.simulation.result import MERGE_TOLERANCE, integration_points
 
-LEGS = [f"leg_{side}_{i}_joint" for side in ("left", "right") for i in range(1, 7)]
 DT = 0.01
-GRIP_TARGET, REACH_TARGET = -0.5, [0.25, 0.35, 0.9]
+REACH_TARGET = [0.25, 0.35, 0.9]
 
 
 def mission_dict(**extra) -> dict:
-    return {
-        "name": "sim",
-        "robot": {
-            "model": "talos",
-            "locked_joints": LEGS,
-            "initial": {"arm_left_4_joint": -0.6, "arm_right_4_joint": -0.6},
-        },
+    fields = {
         "dt": DT,
         "end": 2.0,
         "tasks": [
-            {
-                "name": "grip",
-                "type": "joints",
-                "joints": ["gripper_left_joint"],
-                "target": [GRIP_TARGET],
-                "tolerance": 0.01,
-                "gain": 2.0,
-                "schedule": {"entry": 0.0, "removal": 2.0},
-            },
-            {
-                "name": "reach",
-                "type": "position",
-                "frame": "gripper_left_base_link",
-                "target": {"position": REACH_TARGET},
-                "tolerance": 0.005,
-                "gain": {"lambda_i": 2.5, "lambda_f": 4.0, "beta": 20.0},
-                "schedule": {"entry": 0.5, "removal": 2.0},
-            },
+            grip_task(gain=2.0, schedule={"entry": 0.0, "removal": 2.0}),
+            reach_task(REACH_TARGET, schedule={"entry": 0.5, "removal": 2.0}),
         ],
-        **extra,
     }
+    return talos_mission("sim", **(fields | extra))
 
 
 @pytest.fixture(scope="module")
