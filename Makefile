@@ -24,8 +24,8 @@ lint: $(STAMP)
 test: lint
 	$(BIN)/python -m pytest
 
-# the tests a developer runs often: everything not marked slow (281 tests, 50 s on the
-# 2-core development machine when quiet)
+# the tests a developer runs often: everything not marked slow (387 tests, 110 s of CPU on the
+# 2-core development machine: 164 s wall at load average 4-5 with other work on it)
 test-fast: $(STAMP)
 	$(BIN)/python -m pytest -m "not slow"
 

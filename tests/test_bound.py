@@ -96,7 +96,9 @@ def test_frame_speed_bounds_every_jacobian_at_random_configurations(name, rng):
     assert 0 < worst_v <= linear and 0 < worst_w <= angular
 
 
-@pytest.mark.parametrize("name", list(MISSIONS))
+@pytest.mark.parametrize(
+    "name", [pytest.param(n, marks=pytest.mark.slow) if n == "fridge" else n for n in MISSIONS]
+)
 def test_the_baseline_and_random_feasible_points_are_never_shorter(name):
     m = MISSIONS[name]()
     bound = lower_bound(m)
@@ -123,6 +125,7 @@ def test_the_baseline_and_random_feasible_points_are_never_shorter(name):
     assert feasible > 0 or problem.evaluate(problem.x0).max_violation > FEASIBILITY
 
 
+@pytest.mark.slow  # four optimizations
 def test_search_polish_and_slsqp_are_never_shorter_than_the_bound(tmp_path):
     for name in ("ur5 chain", "two-hands"):
         m = MISSIONS[name]()

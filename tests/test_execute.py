@@ -208,6 +208,7 @@ def test_timeout_is_a_named_failure(pick):
     assert any(f.cause == "timeout" for f in ex.failures)
 
 
+@pytest.mark.slow  # a CLI run: three simulations, figures, report and replay
 def test_cli_execute_writes_the_files(tmp_path, pick, plan, capsys):
     sched = tmp_path / "schedule.json"
     sched.write_text(json.dumps(schedule_to_dict(pick, plan.schedule)))

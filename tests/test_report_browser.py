@@ -25,6 +25,8 @@ from sotseq.outputs.run import write_run
 from sotseq.schedule.model import mission_schedule
 from sotseq.simulation.reference import simulate
 
+pytestmark = pytest.mark.slow  # a headless browser
+
 
 @pytest.fixture(scope="module")
 def page(chromium, tmp_path_factory):

@@ -101,6 +101,7 @@ def _local(pick, schedule, n, seed):
     return [run_scene(str(PICK.resolve()), sched, SPEC, seed, i, n) for i in range(n)]
 
 
+@pytest.mark.slow  # a Dask cluster
 def test_cluster_results_equal_the_local_run(pick, schedule, cluster):
     addr, _ = cluster
     n, seed = 4, 11
@@ -114,6 +115,7 @@ def test_cluster_results_equal_the_local_run(pick, schedule, cluster):
     assert len({json.dumps(s["world"]) for s in local}) == n
 
 
+@pytest.mark.slow  # a Dask cluster
 def test_losing_a_worker_loses_no_scene(pick, schedule, cluster):
     addr, workers = cluster
     n, seed = 10, 12
@@ -130,6 +132,7 @@ def test_losing_a_worker_loses_no_scene(pick, schedule, cluster):
     assert [dict(s) for s in report.scenes] == _local(pick, schedule, n, seed)
 
 
+@pytest.mark.slow  # a Dask cluster
 def test_cli_robustness_local_cluster(tmp_path, pick, schedule, capsys):
     sched = tmp_path / "schedule.json"
     sched.write_text(json.dumps(schedule_to_dict(pick, schedule)))

@@ -198,6 +198,7 @@ def test_exact_jacobian_with_transitions_matches_central_differences(smooth_two_
     _assert_matches_central_differences(problem, x, J, (1e-5, 1e-6), floor=1e-12)
 
 
+@pytest.mark.slow  # compiled kernels: the tangent of held and hinged objects
 def test_exact_jacobian_with_transitions_and_objects_matches_central_differences(
     every_task_mission,
 ):

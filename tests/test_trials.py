@@ -5,6 +5,7 @@ from __future__ import annotations
 import logging
 
 import numpy as np
+import pytest
 
 from sotseq.errors import SimulationError, library_errors
 from sotseq.mission.model import mission_from_dict
@@ -13,6 +14,7 @@ from sotseq.optimization.optimize import FAILED_TRIAL, FEASIBILITY, build_proble
 from sotseq.simulation.reference import simulate
 
 
+@pytest.mark.slow  # an optimization
 def test_a_trial_that_raises_counts_as_infeasible_and_the_search_goes_on(
     ur5_joints_mission, monkeypatch, caplog
 ):
