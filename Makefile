@@ -24,8 +24,8 @@ lint: $(STAMP)
 test: lint
 	$(BIN)/python -m pytest
 
-# the tests a developer runs often: everything not marked slow (387 tests, 110 s of CPU on the
-# 2-core development machine: 164 s wall at load average 4-5 with other work on it)
+# the tests a developer runs often: everything not marked slow (387 tests, 94 s of CPU on the
+# 2-core development machine: 123 s wall at load average 1-3, 164 s at 4-5)
 test-fast: $(STAMP)
 	$(BIN)/python -m pytest -m "not slow"
 
