@@ -230,13 +230,6 @@ def evaluate_constraints(
             :class:`sotseq.constraints.collisions.FastCollisionModel`, which gives the same
             values from a few exact distance queries. Default: a fresh CollisionModel.
     """
-    return _sequencing_constraints(mission, result) + _robot_constraints(
-        mission, result, collisions
-    )
-
-
-def _sequencing_constraints(mission: Mission, result: SimulationResult) -> list[Constraint]:
-    """Relations (6) with (9)-(10), termination (8b), time coherence (8a), (7e), gains (8c)."""
     sched = result.schedule
     names = mission.task_names
     idx = {n: k for k, n in enumerate(names)}
@@ -246,6 +239,7 @@ def _sequencing_constraints(mission: Mission, result: SimulationResult) -> list[
     def error_at(task: int, point: int) -> float:
         return float(err[min(point, err.shape[0] - 1), task])
 
+    # -- sequencing ---------------------------------------------------------------------
     for r in mission.relations:
         i, j = idx[r.before], idx[r.after]
         label = f"relation:{r.before} {r.type} {r.after}"
@@ -309,14 +303,8 @@ def _sequencing_constraints(mission: Mission, result: SimulationResult) -> list[
                 "1/s",
             )
         )  # (8c)
-    return out
 
-
-def _robot_constraints(
-    mission: Mission, result: SimulationResult, collisions: Any
-) -> list[Constraint]:
-    """Eq. (11) and the dynamics, each reduced over the whole run and per task."""
-    out: list[Constraint] = []
+    # -- robot, whole run and per task ----------------------------------------------------
     weights = step_weights(result)
     reduced = getattr(collisions, "task_reductions", None)  # a culling model reduces itself
     signals = robot_signals(
