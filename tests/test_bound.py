@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 import pytest
-from support import _carry_mission, _pose_mission, joint_task, mission
+from support import ROOT, TWO_HANDS, _carry_mission, _pose_mission, joint_task, mission
 
 from sotseq.jobs.optimize import optimize_mission
 from sotseq.mission.model import load_mission
@@ -17,8 +17,8 @@ from sotseq.scenes.fridge import fridge_mission_path
 from sotseq.simulation.baseline import sequential_baseline
 
 MISSIONS = {
-    "two-hands": lambda: load_mission("examples/talos_two_hands.yaml"),
-    "11-task": lambda: load_mission("bench/talos_11_tasks.yaml"),
+    "two-hands": lambda: load_mission(TWO_HANDS),
+    "11-task": lambda: load_mission(ROOT / "bench" / "talos_11_tasks.yaml"),
     "fridge": lambda: load_mission(fridge_mission_path()),
     "poses": _pose_mission,
     "carry": _carry_mission,
@@ -96,7 +96,9 @@ def test_frame_speed_bounds_every_jacobian_at_random_configurations(name, rng):
     assert 0 < worst_v <= linear and 0 < worst_w <= angular
 
 
-@pytest.mark.parametrize("name", list(MISSIONS))
+@pytest.mark.parametrize(
+    "name", [pytest.param(n, marks=pytest.mark.slow) if n == "fridge" else n for n in MISSIONS]
+)
 def test_the_baseline_and_random_feasible_points_are_never_shorter(name):
     m = MISSIONS[name]()
     bound = lower_bound(m)
@@ -124,6 +126,7 @@ def test_the_baseline_and_random_feasible_points_are_never_shorter(name):
     assert feasible > 0 or ws.evaluate(problem.x0).max_violation > FEASIBILITY
 
 
+@pytest.mark.slow  # four optimizations
 def test_search_polish_and_slsqp_are_never_shorter_than_the_bound(tmp_path):
     for name in ("ur5 chain", "two-hands"):
         m = MISSIONS[name]()
