@@ -352,11 +352,11 @@ def _grasps(
     plan: Plan, mission: Mission, result: SimulationResult
 ) -> tuple[list[dict[str, Any]], list[Failure]]:
     """Each grasp's hand error to the true object, and the grasps out of tolerance."""
-    from sotseq.simulation.reference import Run
+    from sotseq.simulation.reference import SimulationWorkspace
 
     sched = result.schedule
     times = {"entry": sched.entry, "removal": sched.removal, "regulated": result.regulation}
-    run: Run | None = None
+    sim: SimulationWorkspace | None = None
     out: list[dict[str, Any]] = []
     failures: list[Failure] = []
     for obj in mission.objects:
@@ -380,10 +380,10 @@ def _grasps(
         k = max(reach, key=lambda i: float(sched.entry[i]))
         n = int(np.clip(np.searchsorted(result.t, tg, side="right") - 1, 0, result.t.size - 1))
         q = result.q[n] + (tg - result.t[n]) * result.qd[n]
-        if run is None:
-            run = Run(mission)
-        run.probe.update(q)
-        err = float(np.linalg.norm(run.tasks[k].error(run.probe)))
+        if sim is None:
+            sim = SimulationWorkspace(mission)
+        sim.probe.update(q)
+        err = float(np.linalg.norm(sim.tasks[k].error(sim.probe)))
         tol = mission.tasks[k].tolerance
         out.append(
             {

@@ -69,12 +69,21 @@ from sotseq.optimization.tangent import (
     REQUEST_GAP,
     REQUEST_OBJECT,
     REQUEST_VECTOR,
+    Grasps,
+    PrimalRun,
+    Requests,
+    Slopes,
     attach_at,
     tangent_kernel,
     velocity_at,
 )
-from sotseq.schedule.model import Schedule, _relative_order, predecessors
-from sotseq.simulation.compiled import _frame_cache, _new_work, fast_model
+from sotseq.schedule.model import Schedule, predecessors, relative_order
+from sotseq.simulation.compiled import (
+    fast_model,
+    kernel_state,
+    new_frame_cache,
+    new_workspaces,
+)
 from sotseq.simulation.encode import (
     EVENT_ENTRY,
     EVENT_REGULATED,
@@ -167,7 +176,7 @@ def schedule_slopes(
     removal = np.zeros((n, nx))
     if problem.timing == "relative":
         preds = predecessors(mission)
-        for k in _relative_order(mission):
+        for k in relative_order(mission):
             cands = [(sched.entry[j], entry[j]) for j in preds[k][0]]
             cands += [(sched.removal[j], removal[j]) for j in preds[k][1]]
             base = np.zeros(nx)
@@ -748,47 +757,31 @@ def _run(
     corr_vec = np.array([c[2] for c in corr_sorted], dtype=float).reshape(-1, nv)
     out = np.zeros((n_rows, problem.n_variables))
     req_g = np.zeros((len(order), nv + nz))
-    C = _frame_cache(enc, nv)
-    W, _ = _new_work(enc, nv)
-    status, point = tangent_kernel(
-        enc.tree,
-        enc.used_fids,
-        enc.tables,
-        enc.objects.copy(),
-        C,
-        _frame_cache(enc, nv),
-        W,
+    work, _ = new_workspaces(enc, nv)
+    primal = PrimalRun(
         np.ascontiguousarray(result.t),
         np.ascontiguousarray(result.q),
         np.ascontiguousarray(result.qd),
         np.ascontiguousarray(sw.activation[0], dtype=float),
         np.ascontiguousarray(sw.activation[1], dtype=float),
         np.ascontiguousarray(sw.activation[2], dtype=float),
-        np.ascontiguousarray(sw.entry_slopes, dtype=float),
-        np.ascontiguousarray(sw.removal_slopes, dtype=float),
         np.asarray(sched.lambda_i, dtype=float),
         np.asarray(sched.lambda_f, dtype=float),
         np.asarray(sched.beta, dtype=float),
         float(RANK_THRESHOLD),
-        gain_cols,
+    )
+    slopes = Slopes(
         sw.slopes,
-        zoff,
-        nz,
-        sw.grasps,
-        _grasp_fixes(sw, nv, problem.n_variables),
+        np.ascontiguousarray(sw.entry_slopes, dtype=float),
+        np.ascontiguousarray(sw.removal_slopes, dtype=float),
+        gain_cols,
         corr_ptr,
         corr_col,
         corr_vec,
-        ptr,
-        kind_a,
-        index_a,
-        coef_a,
-        row_a,
-        vec_a,
-        geo_a,
-        out,
-        req_g,
     )
+    grasps = Grasps(zoff, nz, sw.grasps, _grasp_fixes(sw, nv, problem.n_variables))
+    requests = Requests(ptr, kind_a, index_a, coef_a, row_a, vec_a, geo_a, out, req_g)
+    status, point = tangent_kernel(kernel_state(enc, work), primal, slopes, grasps, requests)
     if status != 0:
         raise SotseqError(f"the tangent pass failed at point {point} (status {status})")
     return out, req_g, position
@@ -934,8 +927,8 @@ class _VelocityWork:
         self.model = fast_model(problem.mission)
         enc = self.model.encoded
         self.enc = enc
-        self.C = _frame_cache(enc, self.model.nv)
-        self.W, self.V = _new_work(enc, self.model.nv)
+        self.C = new_frame_cache(enc, self.model.nv)
+        self.W, self.V = new_workspaces(enc, self.model.nv)
         self.base = enc.objects.copy()  # after the events before the point being asked
         self.sched = sched
         self.result = result

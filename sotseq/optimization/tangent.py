@@ -42,6 +42,7 @@ Every task type is covered, on any frame: robot, fixed, object (held, hinged, re
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -49,7 +50,7 @@ from numba import njit
 from sotseq._jit import internal
 from sotseq.control.linalg import JACOBI_MAX_ROWS, jacobi_rows
 from sotseq.robot.kinematics import _PREC3
-from sotseq.simulation.compiled import _blend_solve, _compute_all, _joint_error, _norm
+from sotseq.simulation.compiled import blend_solve, compute_tasks, error_norm, joint_error
 from sotseq.simulation.encode import (
     FRAME_OBJECT,
     FRAME_ROBOT,
@@ -86,6 +87,10 @@ __all__ = [
     "REQUEST_GAP",
     "REQUEST_OBJECT",
     "REQUEST_VECTOR",
+    "Grasps",
+    "PrimalRun",
+    "Requests",
+    "Slopes",
     "attach_at",
     "frame_hessian_column",
     "tangent_kernel",
@@ -106,6 +111,260 @@ REQUEST_VECTOR = 3
 REQUEST_OBJECT = 4
 REQUEST_ANGLE = 5
 REQUEST_GAP = 6
+
+
+class PrimalRun(NamedTuple):
+    """The primal run that the tangent follows, and what its solve used.
+
+    Attributes:
+        t: Integration points, (N,).
+        q: Configuration at each point, (N, nv).
+        qd: Joint velocity on each step, (N, nv).
+        activation: Activation h of every task at every point (> 0: in the stack), (N, nt).
+        activation_entry: ∂h/∂tI of every task at every point, (N, nt).
+        activation_removal: ∂h/∂tF of every task at every point, (N, nt).
+        lambda_i: λI of every task (eq. 5), (nt,).
+        lambda_f: λF of every task, (nt,).
+        beta: β of every task, (nt,).
+        rank_threshold: The rank threshold of the exact inverse.
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    activation: np.ndarray
+    activation_entry: np.ndarray
+    activation_removal: np.ndarray
+    lambda_i: np.ndarray
+    lambda_f: np.ndarray
+    beta: np.ndarray
+    rank_threshold: float
+
+
+class Slopes(NamedTuple):
+    """How the schedule variables x move the run, and the switching terms of its points.
+
+    Attributes:
+        points: T_n = ∂t_n/∂x, the slope of every point (N × n_x).
+        entry: ∂tI/∂x of every task (nt × n_x).
+        removal: ∂tF/∂x of every task (nt × n_x).
+        gain_columns: The column of λI, λF, β of each task in x (−1: fixed), (nt × 3).
+        switch_ptr: Switching terms of point n: rows ``switch_ptr[n]`` to
+            ``switch_ptr[n + 1]`` (CSR over the points), (N + 1,).
+        switch_column: The column of Q_n that each switching term is added to.
+        switch_vector: Each switching term (n_terms × nv).
+    """
+
+    points: np.ndarray
+    entry: np.ndarray
+    removal: np.ndarray
+    gain_columns: np.ndarray
+    switch_ptr: np.ndarray
+    switch_column: np.ndarray
+    switch_vector: np.ndarray
+
+
+class Grasps(NamedTuple):
+    """The held objects' extension z of the state, and the grasps and releases of the run.
+
+    Attributes:
+        z_offset: Per object, the first of the six z rows of a grasped root object (−1:
+            none).
+        nz: The number of z rows.
+        rows: The grasps and releases (G × 8 floats: point, mode, s, task, event, object,
+            frame-cache entry, 1 for a grasp or 0 for a release), fired at the start of
+            their point (mode 1, at q_n) or inside the step before it (mode 0, at
+            q_{n−1} + s q̇_{n−1}, the regulation instant moving by the implicit function
+            theorem). A released object keeps its z rows: they become the motion of its
+            frozen pose.
+        fix: Per row (G × nv × n_x), the move of a grasp at a point where events meet to
+            its event's own sub-point.
+    """
+
+    z_offset: np.ndarray
+    nz: int
+    rows: np.ndarray
+    fix: np.ndarray
+
+
+class Requests(NamedTuple):
+    """The derivatives asked at each point, and where they go.
+
+    Attributes:
+        ptr: Requests of point n: ``ptr[n]`` to ``ptr[n + 1]`` (CSR over the points).
+        kind: The kind of each request (``REQUEST_*``).
+        item: What each request is of: a row of Q or q̇, a task, a vector, a geometry
+            row, an object.
+        coef: Its coefficient.
+        row: Its row of ``out``: ``out[row] += coef · (derivative of kind, item)``.
+        vector: The vectors of the ``REQUEST_VECTOR`` requests (n_vec × (nv + nz)).
+        geometry: The rows of the ``REQUEST_OBJECT`` requests (object, n, p).
+        out: The requested rows (n_rows × n_x), accumulated.
+        gradients: The gradient in y of each request but the DQ and DV ones
+            (n_req × (nv + nz)).
+    """
+
+    ptr: np.ndarray
+    kind: np.ndarray
+    item: np.ndarray
+    coef: np.ndarray
+    row: np.ndarray
+    vector: np.ndarray
+    geometry: np.ndarray
+    out: np.ndarray
+    gradients: np.ndarray
+
+
+class _TangentWork(NamedTuple):
+    """The tangent state and its terms at one point.
+
+    Q: ∂y_n/∂x (ny × n_x). A: ∂q̇_n/∂y (nv × ny). B: ∂q̇_n/∂x at constant y (nv × n_x).
+    dV: ∂q̇_n/∂x = A Q + B. A_blend, B_blend, dw: A and B summed over the subsets of the
+    continuous inverse, and the derivative of one subset's weight. DG: ∂q/∂x at each
+    grasp row's instant (G × nv × n_x). Xi, Jpt: workspace of the seeds and of a point's
+    Jacobian. depends: whether q̇ depends on each direction of y. g: q̇ of the levels so
+    far, then a request's gradient in y; gy: the gradient of a regulated task's error.
+    """
+
+    Q: np.ndarray
+    A: np.ndarray
+    B: np.ndarray
+    dV: np.ndarray
+    A_blend: np.ndarray
+    B_blend: np.ndarray
+    dw: np.ndarray
+    DG: np.ndarray
+    Xi: np.ndarray
+    Jpt: np.ndarray
+    depends: np.ndarray
+    g: np.ndarray
+    gy: np.ndarray
+
+
+class _LevelWork(NamedTuple):
+    """The hierarchical solve of one subset of the stack, level by level (see :func:`_jvp`).
+
+    Lk, dims: the task and row count of each level; mask, moving, fac: the subset's
+    tasks, the tasks in transition and their weight factors. LX: extended Jacobian
+    ∂e/∂y of each level (row nt: a request's); LJ, LA, LAp, Lu, Lw, Lz, Lvp, LJAp, LJN:
+    as in :func:`_jvp`; lam: λ and its derivatives (:func:`_gain`); dJ, db, dA, dv: a
+    direction of J, ė*, A and the result; c_, Bw, G, wk, DW: workspace.
+    """
+
+    LX: np.ndarray
+    LJ: np.ndarray
+    LA: np.ndarray
+    LAp: np.ndarray
+    Lu: np.ndarray
+    Lw: np.ndarray
+    Lz: np.ndarray
+    Lvp: np.ndarray
+    LJAp: np.ndarray
+    LJN: np.ndarray
+    Lk: np.ndarray
+    dims: np.ndarray
+    lam: np.ndarray
+    dJ: np.ndarray
+    db: np.ndarray
+    dA: np.ndarray
+    dv: np.ndarray
+    c_: np.ndarray
+    Bw: np.ndarray
+    G: np.ndarray
+    wk: np.ndarray
+    DW: np.ndarray
+    mask: np.ndarray
+    moving: np.ndarray
+    fac: np.ndarray
+
+
+class _GeometryWork(NamedTuple):
+    """The geometry that the derivatives of the task Jacobians use.
+
+    GX, GY, GDV, GT, geo: per level (row nt: a request's), of a frame, hinge or gaze task
+    (:func:`_task_ext`). SP, SJ, SdJ: pose, extended Jacobian and its direction of each
+    frame slot. OG, OT, HdJ, Hth: per root object, its grasp geometry, ∂θ/∂q, and their
+    direction (:func:`_held_setup`, :func:`_held_dir`).
+    """
+
+    GX: np.ndarray
+    GY: np.ndarray
+    GDV: np.ndarray
+    GT: np.ndarray
+    geo: np.ndarray
+    SP: np.ndarray
+    SJ: np.ndarray
+    SdJ: np.ndarray
+    OG: np.ndarray
+    OT: np.ndarray
+    HdJ: np.ndarray
+    Hth: np.ndarray
+
+
+@internal
+def _new_tangent_work(state, nv, ny, nx, n_grasp):  # type: ignore[no-untyped-def]
+    """The zeroed workspaces of a tangent pass: (tangent, levels, geometry)."""
+    nt = state.tables.tasks.shape[0]
+    n_obj = state.objects.shape[0]
+    n_slot = state.tables.frames.shape[0]
+    mmax = state.work.E.shape[1]
+    tangent = _TangentWork(
+        np.zeros((ny, nx)),
+        np.zeros((nv, ny)),
+        np.zeros((nv, nx)),
+        np.zeros((nv, nx)),
+        np.zeros((nv, ny)),
+        np.zeros((nv, nx)),
+        np.zeros(nx),
+        np.zeros((max(n_grasp, 1), nv, nx)),
+        np.zeros((6, nx)),
+        np.zeros((6, ny)),
+        np.zeros(ny, dtype=np.bool_),
+        np.zeros(ny),
+        np.zeros(ny),
+    )
+    levels = _LevelWork(
+        np.zeros((nt + 1, mmax, ny)),
+        np.zeros((nt, mmax, nv)),
+        np.zeros((nt, mmax, nv)),
+        np.zeros((nt, nv, mmax)),
+        np.zeros((nt, nv)),
+        np.zeros((nt, mmax)),
+        np.zeros((nt, mmax)),
+        np.zeros((nt, nv)),
+        np.zeros((nt, nt, mmax, mmax)),
+        np.zeros((nt, nt, mmax, nv)),
+        np.zeros(nt, dtype=np.int64),
+        np.zeros(nt, dtype=np.int64),
+        np.zeros((nt, 5)),
+        np.zeros((nt, mmax, nv)),
+        np.zeros((nt, mmax)),
+        np.zeros((nt, mmax, nv)),
+        np.zeros(nv),
+        np.zeros(mmax),
+        np.zeros((max(mmax, 1), nv)),
+        np.zeros((max(mmax, 1), max(mmax, 1))),
+        np.zeros((8, max(mmax, 1), max(nv, mmax))),
+        np.zeros((3, nv)),
+        np.zeros(nt, dtype=np.bool_),
+        np.zeros(nt, dtype=np.int64),
+        np.zeros(nt),
+    )
+    geometry = _GeometryWork(
+        np.zeros((nt + 1, 3, ny)),
+        np.zeros((nt + 1, 3, ny)),
+        np.zeros((nt + 1, 3, ny)),
+        np.zeros((nt + 1, 3, ny)),
+        np.zeros((nt + 1, 13)),
+        np.zeros((n_slot, 12)),
+        np.zeros((n_slot, 6, ny)),
+        np.zeros((n_slot, 6, nv)),
+        np.zeros((n_obj, 7)),
+        np.zeros((n_obj, nv)),
+        np.zeros((n_obj, 6, nv)),
+        np.zeros((n_obj, nv)),
+    )
+    return tangent, levels, geometry
 
 
 @internal
@@ -816,18 +1075,25 @@ def _seed_row(objs, place, jac, zoff, OG, OT, grasps, gi, DG, Q, Jx, Xi):  # typ
 
 
 @internal
-def _probe_at(tree, used_fids, C2, qR, q, qd, s):  # type: ignore[no-untyped-def]
-    """``C2`` (with Jacobians) at qR = q + s q̇, a point on a step's line."""
+def _probe_at(tree, used_fids, probe, qR, q, qd, s):  # type: ignore[no-untyped-def]
+    """The frame cache ``probe`` (with Jacobians) at qR = q + s q̇, on a step's line."""
     for c in range(q.shape[0]):
         qR[c] = q[c] + s * qd[c]
-    update_frame_cache(tree, used_fids, qR, C2.oR, C2.op, C2.place, C2.jac, np.bool_(True))
+    update_frame_cache(
+        tree, used_fids, qR, probe.oR, probe.op, probe.place, probe.jac, np.bool_(True)
+    )
 
 
 @njit(cache=True)
-def attach_at(tree, used_fids, C, events, objs, task, event, q):  # type: ignore[no-untyped-def]
-    """Fire ``task``'s ``event`` (its grasps and releases) with the robot at ``q``."""
-    update_frame_cache(tree, used_fids, q, C.oR, C.op, C.place, C.jac, np.bool_(False))
-    fire(events, objs, C.place, task, event)
+def attach_at(tree, used_fids, cache, events, objs, task, event, q):  # type: ignore[no-untyped-def]
+    """Fire ``task``'s ``event`` (its grasps and releases) with the robot at ``q``.
+
+    ``cache`` is a frame cache, set to ``q`` (without Jacobians).
+    """
+    update_frame_cache(
+        tree, used_fids, q, cache.oR, cache.op, cache.place, cache.jac, np.bool_(False)
+    )
+    fire(events, objs, cache.place, task, event)
 
 
 @internal
@@ -863,16 +1129,27 @@ def _pinv(A, m, nv, threshold, Bw, G, Ap):  # type: ignore[no-untyped-def]
 
 
 @internal
-def _jvp(L, dims, LJ, LA, LAp, Lu, Lw, Lz, Lvp, LJAp, LJN, dJ, db, has_dJ, dA, dv, wk):  # type: ignore[no-untyped-def]
-    """Directional derivative of the hierarchical solve (eq. 4) into ``dv``.
+def _jvp(lw, L, has_dJ):  # type: ignore[no-untyped-def]
+    """Directional derivative of the hierarchical solve (eq. 4) into ``lw.dv``.
 
-    Per level i (``L`` levels of ``dims`` rows): ``LJ`` J_i, ``LA`` A_i = J_i P_{i−1},
-    ``LAp`` A_i⁺; ``Lu``, ``Lw``, ``Lz`` u = A⁺ c, w = c − A u, z = A⁺ᵀ u
-    (c = ė* − J_i q̇_{i−1}); ``Lvp`` q̇ before the level; ``LJAp``, ``LJN`` J_i A_l⁺ and
-    J_i (I − A_l⁺ A_l) for l < i. The direction is ``dJ``, ``db`` (of J_i and ė*_i;
-    ``has_dJ`` false: every dJ is zero). ``dA`` (out) and ``wk`` (8 × m × max(nv, m))
-    are workspace; the result goes to ``dv``.
+    Of ``lw`` (a :class:`_LevelWork`), per level i (``L`` levels of ``dims`` rows): ``LJ``
+    J_i, ``LA`` A_i = J_i P_{i−1}, ``LAp`` A_i⁺; ``Lu``, ``Lw``, ``Lz`` u = A⁺ c,
+    w = c − A u, z = A⁺ᵀ u (c = ė* − J_i q̇_{i−1}); ``Lvp`` q̇ before the level; ``LJAp``,
+    ``LJN`` J_i A_l⁺ and J_i (I − A_l⁺ A_l) for l < i. The direction is ``dJ``, ``db``
+    (of J_i and ė*_i; ``has_dJ`` false: every dJ is zero). ``dA`` (out) and ``wk``
+    (8 × m × max(nv, m)) are workspace; the result goes to ``dv``.
     """
+    dims, LJ, LA, LAp, Lu, Lw, Lz, Lvp = (
+        lw.dims,
+        lw.LJ,
+        lw.LA,
+        lw.LAp,
+        lw.Lu,
+        lw.Lw,
+        lw.Lz,
+        lw.Lvp,
+    )
+    LJAp, LJN, dJ, db, dA, dv, wk = lw.LJAp, lw.LJN, lw.dJ, lw.db, lw.dA, lw.dv, lw.wk
     nv = dv.shape[0]
     for c in range(nv):
         dv[c] = 0.0
@@ -965,32 +1242,18 @@ def _gain(li, lf, beta, n):  # type: ignore[no-untyped-def]
 
 
 @internal
-def _blend_terms(  # type: ignore[no-untyped-def]
-    n,
-    sub,
-    n_mv,
-    moving,
-    fac,
-    w,
-    h_log,
-    dh_entry,
-    dh_removal,
-    s_entry,
-    s_removal,
-    slopes,
-    A,
-    Bm,
-    v,
-    Aacc,
-    Bacc,
-    dw,
-):
-    """Add subset ``sub``'s weighted A, B and the term of its weight's derivative.
+def _blend_terms(run, slopes, lw, tw, n, sub, n_mv, w):  # type: ignore[no-untyped-def]
+    """Add subset ``sub``'s weighted A, B (weight ``w``) and the term of its weight's derivative.
 
     q̇ = Σ_P w_P v_P: ∂q̇/∂y = Σ_P w_P A_P, and ∂q̇/∂x gains Σ_P v_P ∂w_P/∂x, with
     ∂h_k/∂x = ∂h_k/∂tI (∂tI/∂x − T_n) + ∂h_k/∂tF (∂tF/∂x − T_n) (h depends on t_n − tI and
-    t_n − tF).
+    t_n − tF). The subset's A, B and v are ``tw.A``, ``tw.B``, ``tw.g``; the sums go to
+    ``tw.A_blend`` and ``tw.B_blend``.
     """
+    A, Bm, v, Aacc, Bacc, dw = tw.A, tw.B, tw.g, tw.A_blend, tw.B_blend, tw.dw
+    moving, fac = lw.moving, lw.fac
+    dh_entry, dh_removal = run.activation_entry, run.activation_removal
+    s_entry, s_removal, slopes_n = slopes.entry, slopes.removal, slopes.points
     nv = A.shape[0]
     ny = A.shape[1]
     nx = Bm.shape[1]
@@ -1009,8 +1272,8 @@ def _blend_terms(  # type: ignore[no-untyped-def]
                 d *= fac[b2]
         for x in range(nx):
             dw[x] += d * (
-                dh_entry[n, k] * (s_entry[k, x] - slopes[n, x])
-                + dh_removal[n, k] * (s_removal[k, x] - slopes[n, x])
+                dh_entry[n, k] * (s_entry[k, x] - slopes_n[n, x])
+                + dh_removal[n, k] * (s_removal[k, x] - slopes_n[n, x])
             )
     for c in range(nv):
         for x in range(nx):
@@ -1018,29 +1281,37 @@ def _blend_terms(  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True)
-def velocity_at(tree, used_fids, T, objs, C, W, V, q, h, li, lf, beta, threshold):  # type: ignore[no-untyped-def]
-    """q̇ of eq. (4) at ``q`` with the tasks of activation ``h`` > 0 (into ``V.qd``).
+def velocity_at(tree, used_fids, tables, objs, cache, work, solve, q, h, li, lf, beta, threshold):  # type: ignore[no-untyped-def]
+    """q̇ of eq. (4) at ``q`` with the tasks of activation ``h`` > 0 (into ``solve.qd``).
 
-    The continuous inverse where some h < 1 (:func:`sotseq.simulation.compiled._blend_solve`).
+    The continuous inverse where some h < 1 (:func:`sotseq.simulation.compiled.blend_solve`).
     """
-    update_frame_cache(tree, used_fids, q, C.oR, C.op, C.place, C.jac, np.bool_(True))
+    update_frame_cache(
+        tree, used_fids, q, cache.oR, cache.op, cache.place, cache.jac, np.bool_(True)
+    )
     for k in range(h.shape[0]):
-        W.active[k] = h[k] > 0.0
-    st, _ = _compute_all(T, objs, C, W, q)
+        work.active[k] = h[k] > 0.0
+    st, _ = compute_tasks(tables, objs, cache, work, q)
     if st != STATUS_OK:
         return st
-    _blend_solve(T.tasks, T.jidx, h, W.active, W.norms, W.E, W.JJ, V, li, lf, beta, threshold)
+    w = work
+    blend_solve(
+        tables.tasks, tables.jidx, h, w.active, w.norms, w.E, w.JJ, solve, li, lf, beta, threshold
+    )
     return STATUS_OK
 
 
 @internal
-def _task_ext(T, objs, place, jac, zoff, OG, OT, SP, SJ, W, k, LX, GXw, Y, GDVw, GTw, geo):  # type: ignore[no-untyped-def]
+def _task_ext(tables, objs, place, jac, zoff, geom, work, k, r, LX):  # type: ignore[no-untyped-def]
     """Extended Jacobian ∂e_k/∂(q, z) into ``LX`` (with the geometry its derivative uses).
 
-    ``W.E[k]`` must hold the error at the configuration of ``place``; ``GXw``, ``Y``,
-    ``GDVw``, ``GTw``, ``geo`` get the geometry of a frame, hinge or gaze task.
+    ``work.E[k]`` must hold the error at the configuration of ``place``; row ``r`` of
+    ``geom``'s ``GX``, ``GY``, ``GDV``, ``GT``, ``geo`` gets the geometry of a frame, hinge
+    or gaze task.
     """
-    tasks = T.tasks
+    OG, OT, SP, SJ = geom.OG, geom.OT, geom.SP, geom.SJ
+    GXw, Y, GDVw, GTw, geo = geom.GX[r], geom.GY[r], geom.GDV[r], geom.GT[r], geom.geo[r]
+    tasks = tables.tasks
     tk = tasks[k]
     m = tk.dim
     for a in range(m):
@@ -1048,20 +1319,20 @@ def _task_ext(T, objs, place, jac, zoff, OG, OT, SP, SJ, W, k, LX, GXw, Y, GDVw,
             LX[a, c] = 0.0
     if tk.type == TASK_JOINTS:
         for a in range(m):
-            LX[a, T.jidx[tk.jptr + a]] = 1.0
+            LX[a, tables.jidx[tk.jptr + a]] = 1.0
     elif tk.type == TASK_FRAME:
-        _slot_setup(T.frames, objs, place, jac, zoff, tk.frame, OT, SP, SJ)
+        _slot_setup(tables.frames, objs, place, jac, zoff, tk.frame, OT, SP, SJ)
         if tk.ref >= 0:
-            _slot_setup(T.frames, objs, place, jac, zoff, tk.ref, OT, SP, SJ)
-        _frame_setup(tk, W.E[k], SP, SJ, LX, Y, geo)
+            _slot_setup(tables.frames, objs, place, jac, zoff, tk.ref, OT, SP, SJ)
+        _frame_setup(tk, work.E[k], SP, SJ, LX, Y, geo)
     elif tk.type == TASK_HINGE:
-        _hinge_setup(tk, objs, place, jac, zoff, OG, OT, W.E[k], LX, Y, geo)
+        _hinge_setup(tk, objs, place, jac, zoff, OG, OT, work.E[k], LX, Y, geo)
     else:  # gaze: a frame slot at a point, or at another slot
-        _slot_setup(T.frames, objs, place, jac, zoff, tk.frame, OT, SP, SJ)
+        _slot_setup(tables.frames, objs, place, jac, zoff, tk.frame, OT, SP, SJ)
         pt = (tk.pos[0], tk.pos[1], tk.pos[2])
         look = max(tk.look, 0)
         if tk.look >= 0:
-            _slot_setup(T.frames, objs, place, jac, zoff, tk.look, OT, SP, SJ)
+            _slot_setup(tables.frames, objs, place, jac, zoff, tk.look, OT, SP, SJ)
             pt = (SP[look, 9], SP[look, 10], SP[look, 11])
         _gaze_setup(
             tk, SP[tk.frame], SJ[tk.frame], pt, SJ[look], tk.look >= 0, GXw, Y, GDVw, GTw, geo, LX
@@ -1082,12 +1353,14 @@ def _norm_gradient(E, LX, m, nk, g):  # type: ignore[no-untyped-def]
 
 
 @internal
-def _error_gradient(  # type: ignore[no-untyped-def]
-    T, objs, place, jac, zoff, OG, OT, SP, SJ, W, k, nk, LX, GX, GY, GDV, GT, geo, g
-):
-    """∂‖e_k‖/∂y into ``g`` (norm ``nk``, ``W.E[k]`` at ``place``); the rest is workspace."""
-    _task_ext(T, objs, place, jac, zoff, OG, OT, SP, SJ, W, k, LX, GX, GY, GDV, GT, geo)
-    _norm_gradient(W.E[k], LX, T.tasks[k].dim, nk, g)
+def _error_gradient(tables, objs, place, jac, zoff, geom, work, k, nk, LX, g):  # type: ignore[no-untyped-def]
+    """∂‖e_k‖/∂y into ``g`` (norm ``nk``, ``work.E[k]`` at ``place``).
+
+    ``LX`` and the last rows of ``geom`` (those of the requests) are workspace.
+    """
+    r = tables.tasks.shape[0]
+    _task_ext(tables, objs, place, jac, zoff, geom, work, k, r, LX)
+    _norm_gradient(work.E[k], LX, tables.tasks[k].dim, nk, g)
 
 
 @internal
@@ -1161,526 +1434,565 @@ def _fire_events(events, objs, place, grasps, n, mode):  # type: ignore[no-untyp
                 _fire_one(events, objs, place, grasps, gi)
 
 
+@internal
+def _point_setup(state, run, slopes, grasps, geom, tw, n):  # type: ignore[no-untyped-def]
+    """Point n up to its solve: switching terms, frames, the events at q_n, tasks, objects.
+
+    Adds the switching terms of point n to Q, seeds and fires the grasps and releases at
+    q_n (each at its own sub-point), computes every task at q_n and marks the directions
+    of y that the held objects' poses read.
+
+    Returns:
+        ``STATUS_OK`` or the first task error.
+    """
+    tables = state.tables
+    objs = state.objects
+    cache = state.cache
+    work = state.work
+    zoff = grasps.z_offset
+    rows = grasps.rows
+    Q = tw.Q
+    nv = run.q.shape[1]
+    ny = Q.shape[0]
+    nx = Q.shape[1]
+    for i in range(slopes.switch_ptr[n], slopes.switch_ptr[n + 1]):
+        col = slopes.switch_column[i]
+        for c in range(nv):
+            Q[c, col] += slopes.switch_vector[i, c]
+    q = run.q[n]
+    place = cache.place
+    jac = cache.jac
+    update_frame_cache(
+        state.tree, state.used_fids, q, cache.oR, cache.op, place, jac, np.bool_(True)
+    )
+    for gi in range(rows.shape[0]):  # grasps and releases at q_n, at their own sub-point
+        if int(rows[gi, 0]) == n and int(rows[gi, 1]) == 1:
+            for c in range(nv):
+                for x in range(nx):
+                    tw.DG[gi, c, x] = Q[c, x] + grasps.fix[gi, c, x]
+    _event_seeds(objs, place, jac, zoff, geom.OG, geom.OT, rows, n, 1, tw.DG, Q, tw.Jpt, tw.Xi)
+    _fire_events(tables.events, objs, place, rows, n, 1)
+    for k in range(tables.tasks.shape[0]):  # in the stack: active, or still ramping out
+        work.active[k] = run.activation[n, k] > 0.0
+    st, _ = compute_tasks(tables, objs, cache, work, q)
+    if st != STATUS_OK:
+        return st
+    for c in range(ny):
+        tw.depends[c] = False
+    for o in range(objs.shape[0]):
+        if objs[o].root == o and (objs[o].held or objs[o].g_u == RELEASED):
+            _held_setup(objs, place, jac, o, geom.OG, geom.OT)
+            for c in range(6):
+                tw.depends[zoff[o] + c] = True
+    return STATUS_OK
+
+
+@internal
+def _subset_stack(tasks, active, h, lw, n_mv, sub):  # type: ignore[no-untyped-def]
+    """Subset ``sub`` of the tasks in transition: its weight Π h Π (1 − h) and levels.
+
+    ``lw.mask`` gets the subset's tasks, ``lw.fac`` the weight's factors, ``lw.Lk`` and
+    ``lw.dims`` the task and row count of each level.
+
+    Returns:
+        (weight, number of levels).
+    """
+    w = 1.0
+    for k in range(tasks.shape[0]):
+        lw.mask[k] = active[k]
+    for b in range(n_mv):
+        k = lw.moving[b]
+        if (sub >> b) & 1:
+            lw.fac[b] = h[k]
+        else:
+            lw.fac[b] = 1.0 - h[k]
+            lw.mask[k] = False
+        w *= lw.fac[b]
+    L = 0
+    for k in range(tasks.shape[0]):
+        if lw.mask[k]:
+            lw.Lk[L] = k
+            lw.dims[L] = tasks[k].dim
+            L += 1
+    return w, L
+
+
+@internal
+def _solve_levels(state, run, zoff, lw, geom, tw, L):  # type: ignore[no-untyped-def]
+    """The primal solve of eq. (4), level by level, keeping what its derivative reads.
+
+    Per level i: the extended Jacobian ``LX[i]`` (its q columns ``LJ[i]``, which mark
+    ``tw.depends``), λ and its derivatives, A_i = J_i − Σ_l (J_i A_l⁺) A_l and A_i⁺, and
+    u, w, z of :func:`_jvp`; ``tw.g`` ends as the subset's q̇.
+    """
+    tables = state.tables
+    work = state.work
+    cache = state.cache
+    LX, LJ, LA, LAp = lw.LX, lw.LJ, lw.LA, lw.LAp
+    LJAp, LJN, Lu, Lw, Lz = lw.LJAp, lw.LJN, lw.Lu, lw.Lw, lw.Lz
+    dims = lw.dims
+    lam = lw.lam
+    c_ = lw.c_
+    g = tw.g
+    nv = LJ.shape[2]
+    for c in range(nv):
+        g[c] = 0.0  # q̇ of the levels so far
+    for i in range(L):
+        k = lw.Lk[i]
+        m = dims[i]
+        _task_ext(tables, state.objects, cache.place, cache.jac, zoff, geom, work, k, i, LX[i])
+        for a in range(m):
+            for c in range(nv):
+                LJ[i, a, c] = LX[i, a, c]
+                if LX[i, a, c] != 0.0:
+                    tw.depends[c] = True
+        lm, dln, dli, dlf, dlb = _gain(run.lambda_i[k], run.lambda_f[k], run.beta[k], work.norms[k])
+        lam[i, 0] = lm
+        lam[i, 1] = dln
+        lam[i, 2] = dli
+        lam[i, 3] = dlf
+        lam[i, 4] = dlb
+        # A_i = J_i − Σ_l (J_i A_l⁺) A_l ; J_i Ñ_l
+        for a in range(m):
+            for c in range(nv):
+                LA[i, a, c] = LJ[i, a, c]
+        for lv in range(i):
+            ml = dims[lv]
+            for a in range(m):
+                for b in range(ml):
+                    s = 0.0
+                    for c in range(nv):
+                        s += LJ[i, a, c] * LAp[lv, c, b]
+                    LJAp[i, lv, a, b] = s
+                for c in range(nv):
+                    s = 0.0
+                    for b in range(ml):
+                        s += LJAp[i, lv, a, b] * LA[lv, b, c]
+                    LJN[i, lv, a, c] = LJ[i, a, c] - s
+                    LA[i, a, c] -= s
+        _pinv(LA[i], m, nv, run.rank_threshold, lw.Bw, lw.G, LAp[i])
+        for a in range(m):
+            s = -lm * work.E[k, a]
+            for c in range(nv):
+                s -= LJ[i, a, c] * g[c]
+            c_[a] = s
+        for c in range(nv):
+            lw.Lvp[i, c] = g[c]
+            s = 0.0
+            for a in range(m):
+                s += LAp[i, c, a] * c_[a]
+            Lu[i, c] = s
+            g[c] += s
+        for a in range(m):
+            s = c_[a]
+            s_ = 0.0
+            for c in range(nv):
+                s -= LA[i, a, c] * Lu[i, c]
+                s_ += LAp[i, c, a] * Lu[i, c]
+            Lw[i, a] = s
+            Lz[i, a] = s_
+
+
+@internal
+def _level_direction(state, zoff, lw, geom, i, j):  # type: ignore[no-untyped-def]
+    """dJ_i and dė*_i of level i in direction j of y, into ``lw.dJ[i]`` and ``lw.db[i]``.
+
+    ``geom.HdJ`` and ``geom.Hth`` must hold the held objects' direction j
+    (:func:`_held_dir`).
+    """
+    tables = state.tables
+    frames = tables.frames
+    objs = state.objects
+    work = state.work
+    k = lw.Lk[i]
+    tk = tables.tasks[k]
+    m = lw.dims[i]
+    nv = lw.dJ.shape[2]
+    SP, SJ, SdJ, OT, HdJ, Hth = geom.SP, geom.SJ, geom.SdJ, geom.OT, geom.HdJ, geom.Hth
+    dJ = lw.dJ
+    LX = lw.LX
+    if tk.type == TASK_JOINTS:
+        for a in range(m):
+            for c in range(nv):
+                dJ[i, a, c] = 0.0
+    elif tk.type == TASK_FRAME:
+        _slot_dJ(frames, objs, zoff, tk.frame, j, SP, SJ, OT, HdJ, Hth, SdJ[tk.frame])
+        if tk.ref >= 0:
+            _slot_dJ(frames, objs, zoff, tk.ref, j, SP, SJ, OT, HdJ, Hth, SdJ[tk.ref])
+        _frame_dJ(tk, SP, SJ, SdJ, LX[i], geom.GY[i], geom.geo[i], j, lw.DW, dJ[i])
+    elif tk.type == TASK_HINGE:
+        cache = state.cache
+        _hinge_dJ(
+            tk,
+            objs,
+            cache.place,
+            cache.jac,
+            geom.OG,
+            HdJ,
+            Hth,
+            geom.GY[i],
+            geom.geo[i],
+            j,
+            lw.DW,
+            dJ[i],
+        )
+    elif tk.type == TASK_GAZE:
+        _slot_dJ(frames, objs, zoff, tk.frame, j, SP, SJ, OT, HdJ, Hth, SdJ[tk.frame])
+        look = max(tk.look, 0)
+        if tk.look >= 0:
+            _slot_dJ(frames, objs, zoff, look, j, SP, SJ, OT, HdJ, Hth, SdJ[look])
+        _gaze_dJ(
+            tk,
+            SP[tk.frame],
+            j,
+            geom.GX[i],
+            geom.GY[i],
+            geom.GDV[i],
+            geom.GT[i],
+            geom.geo[i],
+            SdJ[tk.frame],
+            SdJ[look],
+            tk.look >= 0,
+            dJ[i],
+        )
+    else:
+        for a in range(m):
+            for c in range(nv):
+                dJ[i, a, c] = 0.0
+    nk = work.norms[k]
+    dn = 0.0
+    if nk > 0.0:
+        for a in range(m):
+            dn += work.E[k, a] * LX[i, a, j]
+        dn /= nk
+    dl = lw.lam[i, 1] * dn
+    for a in range(m):
+        lw.db[i, a] = -dl * work.E[k, a] - lw.lam[i, 0] * LX[i, a, j]
+
+
+@internal
+def _state_jacobian(state, zoff, lw, geom, tw, L):  # type: ignore[no-untyped-def]
+    """A_n = ∂q̇/∂(q, z) of the subset's solve, one direction of y at a time."""
+    tasks = state.tables.tasks
+    objs = state.objects
+    A = tw.A
+    nv = A.shape[0]
+    has_dJ = False
+    for i in range(L):
+        if tasks[lw.Lk[i]].type != TASK_JOINTS:
+            has_dJ = True
+    for j in range(A.shape[1]):
+        if not tw.depends[j] or L == 0:
+            for c in range(nv):
+                A[c, j] = 0.0
+            continue
+        for o in range(objs.shape[0]):
+            if objs[o].held and objs[o].root == o:
+                _held_dir(objs, state.cache.jac, o, j, geom.OG, geom.HdJ, geom.Hth)
+        for i in range(L):
+            _level_direction(state, zoff, lw, geom, i, j)
+        _jvp(lw, L, has_dJ)
+        for c in range(nv):
+            A[c, j] = lw.dv[c]
+
+
+@internal
+def _gain_jacobian(work, gain_columns, lw, B, L):  # type: ignore[no-untyped-def]
+    """B_n = ∂q̇/∂(λI, λF, β) of the subset's solve, one free gain at a time."""
+    nv = B.shape[0]
+    nx = B.shape[1]
+    for c in range(nv):
+        for x in range(nx):
+            B[c, x] = 0.0
+    for i in range(L):
+        k = lw.Lk[i]
+        for p in range(3):
+            col = gain_columns[k, p]
+            if col < 0:
+                continue
+            for i2 in range(L):
+                for a in range(lw.dims[i2]):
+                    lw.db[i2, a] = 0.0
+            for a in range(lw.dims[i]):
+                lw.db[i, a] = -lw.lam[i, 2 + p] * work.E[k, a]
+            _jvp(lw, L, False)
+            for c in range(nv):
+                B[c, col] += lw.dv[c]
+
+
+@internal
+def _velocity_jacobians(state, run, slopes, zoff, lw, geom, tw, n):  # type: ignore[no-untyped-def]
+    """A_n = ∂q̇_n/∂y and B_n = ∂q̇_n/∂x at constant y, into ``tw.A`` and ``tw.B``.
+
+    The continuous inverse: eq. (4) on each subset of the tasks in transition, weighted
+    by Π h Π (1 − h); one subset (the stack itself) without transitions.
+    """
+    tasks = state.tables.tasks
+    work = state.work
+    h = run.activation[n]
+    A, B = tw.A, tw.B
+    nv = A.shape[0]
+    n_mv = 0
+    for k in range(tasks.shape[0]):
+        if work.active[k] and h[k] < 1.0:
+            lw.moving[n_mv] = k
+            n_mv += 1
+    if n_mv > 0:
+        for c in range(nv):
+            for j in range(A.shape[1]):
+                tw.A_blend[c, j] = 0.0
+            for x in range(B.shape[1]):
+                tw.B_blend[c, x] = 0.0
+    for sub in range(1 << n_mv):
+        w, L = _subset_stack(tasks, work.active, h, lw, n_mv, sub)
+        _solve_levels(state, run, zoff, lw, geom, tw, L)
+        _state_jacobian(state, zoff, lw, geom, tw, L)
+        _gain_jacobian(work, slopes.gain_columns, lw, B, L)
+        if n_mv == 0:
+            break
+        _blend_terms(run, slopes, lw, tw, n, sub, n_mv, w)
+    if n_mv > 0:
+        for c in range(nv):
+            for j in range(A.shape[1]):
+                A[c, j] = tw.A_blend[c, j]
+            for x in range(B.shape[1]):
+                B[c, x] = tw.B_blend[c, x]
+
+
+@internal
+def _velocity_tangent(tw, last):  # type: ignore[no-untyped-def]
+    """∂q̇_n/∂x = A Q + B into ``tw.dV``; zero at the ``last`` point (the run stops)."""
+    A, B, Q, dV = tw.A, tw.B, tw.Q, tw.dV
+    nv = dV.shape[0]
+    nx = dV.shape[1]
+    for c in range(nv):
+        for x in range(nx):
+            dV[c, x] = B[c, x]
+    for j in range(Q.shape[0]):
+        if not tw.depends[j]:
+            continue
+        for c in range(nv):
+            a = A[c, j]
+            if a != 0.0:
+                for x in range(nx):
+                    dV[c, x] += a * Q[j, x]
+    if last:  # the run stops: q̇ is zero at the last point
+        for c in range(nv):
+            for x in range(nx):
+                dV[c, x] = 0.0
+
+
+@internal
+def _evaluate_requests(state, requests, zoff, lw, geom, tw, n):  # type: ignore[no-untyped-def]
+    """The requests of point n: ``out[row] += coef · (derivative of kind, item)``."""
+    tables = state.tables
+    objs = state.objects
+    place = state.cache.place
+    jac = state.cache.jac
+    work = state.work
+    nt = tables.tasks.shape[0]
+    Q, dV, g, Jpt = tw.Q, tw.dV, tw.g, tw.Jpt
+    ny = Q.shape[0]
+    nx = Q.shape[1]
+    out = requests.out
+    for r in range(requests.ptr[n], requests.ptr[n + 1]):
+        kind = requests.kind[r]
+        idx = requests.item[r]
+        coef = requests.coef[r]
+        row = requests.row[r]
+        if kind == REQUEST_DQ:
+            for x in range(nx):
+                out[row, x] += coef * Q[idx, x]
+            continue
+        if kind == REQUEST_DV:
+            for x in range(nx):
+                out[row, x] += coef * dV[idx, x]
+            continue
+        if kind == REQUEST_ERROR:
+            nk = work.norms[idx]
+            _error_gradient(tables, objs, place, jac, zoff, geom, work, idx, nk, lw.LX[nt], g)
+        elif kind == REQUEST_OBJECT:
+            geo_r = requests.geometry[idx]
+            _point_jacobian(objs, place, jac, zoff, int(geo_r[0]), geo_r[4:7], geom.OT, Jpt)
+            for c in range(ny):
+                g[c] = geo_r[1] * Jpt[0, c] + geo_r[2] * Jpt[1, c] + geo_r[3] * Jpt[2, c]
+        elif kind == REQUEST_ANGLE or kind == REQUEST_GAP:
+            _hinge_gradient(objs, place, jac, zoff, geom.OG, geom.OT, idx, kind == REQUEST_GAP, g)
+        else:
+            for c in range(ny):
+                g[c] = requests.vector[idx, c]
+        for c in range(ny):
+            requests.gradients[r, c] = g[c]
+        for c in range(ny):
+            gc = coef * g[c]
+            if gc != 0.0:
+                for x in range(nx):
+                    out[row, x] += gc * Q[c, x]
+
+
+@internal
+def _regulation_grasp(state, run, grasps, lw, geom, tw, n, gi):  # type: ignore[no-untyped-def]
+    """∂q(tR)/∂x of grasp row ``gi``, at q(tR) inside the step after point n, into DG.
+
+    ‖e_k(q(tR))‖ = ε on the step's line: ∂tR/∂x by the implicit function theorem.
+
+    Returns:
+        ``STATUS_OK`` or the task error at q(tR).
+    """
+    tables = state.tables
+    tasks = tables.tasks
+    objs = state.objects
+    probe = state.probe_cache
+    work = state.work
+    zoff = grasps.z_offset
+    nt = tasks.shape[0]
+    Q, dV, gy = tw.Q, tw.dV, tw.gy
+    ny = Q.shape[0]
+    nx = Q.shape[1]
+    q = run.q[n]
+    qd = run.qd[n]
+    nv = q.shape[0]
+    s = grasps.rows[gi, 2]
+    kk = int(grasps.rows[gi, 3])
+    qR = work.q_probe
+    _probe_at(state.tree, state.used_fids, probe, qR, q, qd, s)
+    D = tw.DG[gi]
+    for c in range(nv):
+        for x in range(nx):
+            D[c, x] = Q[c, x] + s * dV[c, x]
+    for o in range(objs.shape[0]):
+        if objs[o].held and objs[o].root == o:
+            _held_setup(objs, probe.place, probe.jac, o, geom.OG, geom.OT)
+    tk = tasks[kk]
+    if tk.type == TASK_JOINTS:
+        joint_error(tasks, tables.jidx, tables.jtarget, qR, kk, work.E[kk])
+    else:
+        st = task_error(
+            tasks,
+            tables.frames,
+            objs,
+            probe.place,
+            probe.jac,
+            kk,
+            np.bool_(True),
+            work.E,
+            work.JJ,
+            work.Jw,
+        )
+        if st != STATUS_OK:
+            return st
+    nk = error_norm(work.E[kk], tk.dim)
+    _error_gradient(tables, objs, probe.place, probe.jac, zoff, geom, work, kk, nk, lw.LX[nt], gy)
+    gv = 0.0
+    for c in range(nv):
+        gv += gy[c] * qd[c]
+    if abs(gv) > 1e-12:  # else the error is tangent to ε there: no derivative
+        for x in range(nx):
+            s_ = 0.0
+            for c in range(nv):
+                s_ += gy[c] * D[c, x]
+            for c in range(nv, ny):
+                s_ += gy[c] * Q[c, x]
+            alpha = -s_ / gv
+            for c in range(nv):
+                D[c, x] += alpha * qd[c]
+    return STATUS_OK
+
+
+@internal
+def _grasps_in_step(state, run, grasps, lw, geom, tw, n):  # type: ignore[no-untyped-def]
+    """The grasps inside the step after point n, at q(tR) on its line.
+
+    Every ∂q(tR)/∂x with the objects as they are (the simulator finds every root of the
+    step first), then the seeds, each at its own q(tR), then the events.
+
+    Returns:
+        ``STATUS_OK`` or the first task error.
+    """
+    rows = grasps.rows
+    probe = state.probe_cache
+    q = run.q[n]
+    qd = run.qd[n]
+    for gi in range(rows.shape[0]):
+        if int(rows[gi, 0]) != n + 1 or int(rows[gi, 1]) != 0:
+            continue
+        st = _regulation_grasp(state, run, grasps, lw, geom, tw, n, gi)
+        if st != STATUS_OK:
+            return st
+    zoff = grasps.z_offset
+    for gi in range(rows.shape[0]):
+        if int(rows[gi, 0]) == n + 1 and int(rows[gi, 1]) == 0:
+            _probe_at(state.tree, state.used_fids, probe, state.work.q_probe, q, qd, rows[gi, 2])
+            _seed_row(
+                state.objects,
+                probe.place,
+                probe.jac,
+                zoff,
+                geom.OG,
+                geom.OT,
+                rows,
+                gi,
+                tw.DG,
+                tw.Q,
+                tw.Jpt,
+                tw.Xi,
+            )
+    for gi in range(rows.shape[0]):
+        if int(rows[gi, 0]) == n + 1 and int(rows[gi, 1]) == 0:
+            if _first_of_event(rows, gi, n + 1):
+                _probe_at(
+                    state.tree, state.used_fids, probe, state.work.q_probe, q, qd, rows[gi, 2]
+                )
+                _fire_one(state.tables.events, state.objects, probe.place, rows, gi)
+    return STATUS_OK
+
+
+@internal
+def _step_tangent(run, points, tw, n):  # type: ignore[no-untyped-def]
+    """Q_{n+1} = Q_n + h_n ∂q̇_n/∂x + (T_{n+1} − T_n) q̇_nᵀ (the q rows; z is constant)."""
+    Q, dV = tw.Q, tw.dV
+    nx = Q.shape[1]
+    h = run.t[n + 1] - run.t[n]
+    for c in range(run.q.shape[1]):
+        vc = run.qd[n, c]
+        for x in range(nx):
+            Q[c, x] += h * dV[c, x] + (points[n + 1, x] - points[n, x]) * vc
+
+
 @njit(cache=True)
-def tangent_kernel(  # type: ignore[no-untyped-def]
-    tree,
-    used_fids,
-    T,
-    objs,
-    C,
-    C2,
-    W,
-    t,
-    q_log,
-    qd_log,
-    h_log,
-    dh_entry,
-    dh_removal,
-    s_entry,
-    s_removal,
-    li,
-    lf,
-    beta,
-    threshold,
-    gain_cols,
-    slopes,
-    zoff,
-    nz,
-    grasps,
-    grasp_fix,
-    corr_ptr,
-    corr_col,
-    corr_vec,
-    req_ptr,
-    req_kind,
-    req_index,
-    req_coef,
-    req_row,
-    req_vec,
-    req_geo,
-    out,
-    req_g,
-):
+def tangent_kernel(state, run, slopes, grasps, requests):  # type: ignore[no-untyped-def]
     """Propagate Q_n = ∂(q_n, z)/∂x along a primal run and evaluate the requested derivatives.
 
-    ``tree``, ``used_fids``, ``T``, ``objs``, ``C``, ``W`` are the encoded mission and
-    workspaces of the compiled simulator (``C2`` a second frame cache); ``t``, ``q_log``,
-    ``qd_log``, ``act_log`` the primal run (points, q, q̇, stack); ``li``, ``lf``,
-    ``beta`` the gains, ``threshold`` the rank threshold of the exact inverse;
-    ``gain_cols`` (nt × 3) the column of λI, λF, β of each task in x (−1: fixed);
-    ``slopes`` T_n = ∂t_n/∂x (N × n_x). ``zoff`` (per object) the first of the six z rows
-    of a grasped root object (−1: none), ``nz`` their number; ``grasps`` (G × 8 floats:
-    point, mode, s, task, event, object, frame-cache entry, 1 for a grasp or 0 for a
-    release) the grasps and releases of the run (a released object keeps its z rows: they
-    become the motion of its frozen pose), fired
-    at the start of their point (mode 1, at q_n) or inside the step before it (mode 0,
-    at q_{n−1} + s q̇_{n−1}, the regulation instant moving by the implicit function
-    theorem); ``grasp_fix`` (G × nv × n_x) moves a grasp at a point where events meet to
-    its event's own sub-point. ``corr_ptr``, ``corr_col``, ``corr_vec``: switching terms
-    added to column ``corr_col`` of Q_n at point n (CSR over the points). ``req_ptr``, ``req_kind``,
-    ``req_index``, ``req_coef``, ``req_row``, ``req_vec``, ``req_geo``: requests at each
-    point (CSR), ``out[row] += coef · (derivative of kind, index)``; ``out`` (n_rows ×
-    n_x) accumulates them and ``req_g`` (n_req × (nv + nz)) gets the gradient (in y) of
-    each request but the DQ and DV ones.
+    Args:
+        state: The encoded mission and the compiled simulator's workspaces
+            (:class:`sotseq.simulation.compiled.KernelState`; its probe cache holds frames
+            on a step's line, with their Jacobians).
+        run: The primal run (:class:`PrimalRun`).
+        slopes: How x moves the points, the transitions and the gains, and the
+            switching terms of each point (:class:`Slopes`).
+        grasps: The held objects' z rows, the grasps and releases (:class:`Grasps`).
+        requests: The derivatives asked at each point, and their outputs
+            (:class:`Requests`).
 
     Returns:
         (status, point): ``STATUS_OK`` or the first task error and where.
     """
-    N = t.shape[0]
-    nt = T.tasks.shape[0]
-    nv = q_log.shape[1]
-    ny = nv + nz
-    nx = slopes.shape[1]
-    tasks = T.tasks
-    n_obj = objs.shape[0]
-    n_slot = T.frames.shape[0]
-    mmax = W.E.shape[1]
-    Q = np.zeros((ny, nx))
-    A = np.zeros((nv, ny))
-    Bm = np.zeros((nv, nx))
-    dV = np.zeros((nv, nx))
-    DG = np.zeros((max(grasps.shape[0], 1), nv, nx))
-    Xi = np.zeros((6, nx))
-    LX = np.zeros((nt + 1, mmax, ny))
-    LJ = np.zeros((nt, mmax, nv))
-    LA = np.zeros((nt, mmax, nv))
-    LAp = np.zeros((nt, nv, mmax))
-    Lu = np.zeros((nt, nv))
-    Lw = np.zeros((nt, mmax))
-    Lz = np.zeros((nt, mmax))
-    Lvp = np.zeros((nt, nv))
-    LJAp = np.zeros((nt, nt, mmax, mmax))
-    LJN = np.zeros((nt, nt, mmax, nv))
-    Lk = np.zeros(nt, dtype=np.int64)
-    dims = np.zeros(nt, dtype=np.int64)
-    lam = np.zeros((nt, 5))
-    dJ = np.zeros((nt, mmax, nv))
-    db = np.zeros((nt, mmax))
-    dA = np.zeros((nt, mmax, nv))
-    dv = np.zeros(nv)
-    c_ = np.zeros(mmax)
-    Bw = np.zeros((max(mmax, 1), nv))
-    G = np.zeros((max(mmax, 1), max(mmax, 1)))
-    wk = np.zeros((8, max(mmax, 1), max(nv, mmax)))
-    DW = np.zeros((3, nv))
-    GX = np.zeros((nt + 1, 3, ny))
-    GY = np.zeros((nt + 1, 3, ny))
-    GDV = np.zeros((nt + 1, 3, ny))
-    GT = np.zeros((nt + 1, 3, ny))
-    geo = np.zeros((nt + 1, 13))
-    SP = np.zeros((n_slot, 12))
-    SJ = np.zeros((n_slot, 6, ny))
-    SdJ = np.zeros((n_slot, 6, nv))
-    OG = np.zeros((n_obj, 7))
-    OT = np.zeros((n_obj, nv))
-    HdJ = np.zeros((n_obj, 6, nv))
-    Hth = np.zeros((n_obj, nv))
-    Jpt = np.zeros((6, ny))
-    depends = np.zeros(ny, dtype=np.bool_)
-    g = np.zeros(ny)
-    gy = np.zeros(ny)
-    yes = np.bool_(True)
-    n_grasp = grasps.shape[0]
-    mask = np.zeros(nt, dtype=np.bool_)
-    moving = np.zeros(nt, dtype=np.int64)
-    fac = np.zeros(nt)
-    Aacc = np.zeros((nv, ny))
-    Bacc = np.zeros((nv, nx))
-    dw = np.zeros(nx)
+    N = run.t.shape[0]
+    nv = run.q.shape[1]
+    ny = nv + grasps.nz
+    nx = slopes.points.shape[1]
+    tw, lw, geom = _new_tangent_work(state, nv, ny, nx, grasps.rows.shape[0])
+    zoff = grasps.z_offset
     for n in range(N):
-        for i in range(corr_ptr[n], corr_ptr[n + 1]):
-            col = corr_col[i]
-            for c in range(nv):
-                Q[c, col] += corr_vec[i, c]
-        q = q_log[n]
-        update_frame_cache(tree, used_fids, q, C.oR, C.op, C.place, C.jac, yes)
-        for gi in range(n_grasp):  # grasps and releases at q_n, at their own sub-point
-            if int(grasps[gi, 0]) == n and int(grasps[gi, 1]) == 1:
-                for c in range(nv):
-                    for x in range(nx):
-                        DG[gi, c, x] = Q[c, x] + grasp_fix[gi, c, x]
-        _event_seeds(objs, C.place, C.jac, zoff, OG, OT, grasps, n, 1, DG, Q, Jpt, Xi)
-        _fire_events(T.events, objs, C.place, grasps, n, 1)
-        for k in range(nt):  # in the stack: active, or still ramping out
-            W.active[k] = h_log[n, k] > 0.0
-        st, _ = _compute_all(T, objs, C, W, q)
+        st = _point_setup(state, run, slopes, grasps, geom, tw, n)
         if st != STATUS_OK:
             return st, n
-        for c in range(ny):
-            depends[c] = False
-        for o in range(n_obj):
-            if objs[o].root == o and (objs[o].held or objs[o].g_u == RELEASED):
-                _held_setup(objs, C.place, C.jac, o, OG, OT)
-                for c in range(6):
-                    depends[zoff[o] + c] = True
-        # -- the continuous inverse: eq. (4) on each subset of the tasks in transition,
-        # weighted by Π h Π (1 − h); one subset (the stack itself) without transitions
-        n_mv = 0
-        for k in range(nt):
-            if W.active[k] and h_log[n, k] < 1.0:
-                moving[n_mv] = k
-                n_mv += 1
-        if n_mv > 0:
-            for c in range(nv):
-                for j in range(ny):
-                    Aacc[c, j] = 0.0
-                for x in range(nx):
-                    Bacc[c, x] = 0.0
-        for sub in range(1 << n_mv):
-            w = 1.0
-            for k in range(nt):
-                mask[k] = W.active[k]
-            for b in range(n_mv):
-                k = moving[b]
-                if (sub >> b) & 1:
-                    fac[b] = h_log[n, k]
-                else:
-                    fac[b] = 1.0 - h_log[n, k]
-                    mask[k] = False
-                w *= fac[b]
-            # -- the stack's levels and the primal solve --------------------------------------
-            L = 0
-            for k in range(nt):
-                if mask[k]:
-                    Lk[L] = k
-                    dims[L] = tasks[k].dim
-                    L += 1
-            for c in range(nv):
-                g[c] = 0.0  # q̇ of the levels so far
-            for i in range(L):
-                k = Lk[i]
-                tk = tasks[k]
-                m = dims[i]
-                _task_ext(
-                    T,
-                    objs,
-                    C.place,
-                    C.jac,
-                    zoff,
-                    OG,
-                    OT,
-                    SP,
-                    SJ,
-                    W,
-                    k,
-                    LX[i],
-                    GX[i],
-                    GY[i],
-                    GDV[i],
-                    GT[i],
-                    geo[i],
-                )
-                for a in range(m):
-                    for c in range(nv):
-                        LJ[i, a, c] = LX[i, a, c]
-                        if LX[i, a, c] != 0.0:
-                            depends[c] = True
-                lm, dln, dli, dlf, dlb = _gain(li[k], lf[k], beta[k], W.norms[k])
-                lam[i, 0] = lm
-                lam[i, 1] = dln
-                lam[i, 2] = dli
-                lam[i, 3] = dlf
-                lam[i, 4] = dlb
-                # A_i = J_i − Σ_l (J_i A_l⁺) A_l ; J_i Ñ_l
-                for a in range(m):
-                    for c in range(nv):
-                        LA[i, a, c] = LJ[i, a, c]
-                for lv in range(i):
-                    ml = dims[lv]
-                    for a in range(m):
-                        for b in range(ml):
-                            s = 0.0
-                            for c in range(nv):
-                                s += LJ[i, a, c] * LAp[lv, c, b]
-                            LJAp[i, lv, a, b] = s
-                        for c in range(nv):
-                            s = 0.0
-                            for b in range(ml):
-                                s += LJAp[i, lv, a, b] * LA[lv, b, c]
-                            LJN[i, lv, a, c] = LJ[i, a, c] - s
-                            LA[i, a, c] -= s
-                _pinv(LA[i], m, nv, threshold, Bw, G, LAp[i])
-                for a in range(m):
-                    s = -lm * W.E[k, a]
-                    for c in range(nv):
-                        s -= LJ[i, a, c] * g[c]
-                    c_[a] = s
-                for c in range(nv):
-                    Lvp[i, c] = g[c]
-                    s = 0.0
-                    for a in range(m):
-                        s += LAp[i, c, a] * c_[a]
-                    Lu[i, c] = s
-                    g[c] += s
-                for a in range(m):
-                    s = c_[a]
-                    s_ = 0.0
-                    for c in range(nv):
-                        s -= LA[i, a, c] * Lu[i, c]
-                        s_ += LAp[i, c, a] * Lu[i, c]
-                    Lw[i, a] = s
-                    Lz[i, a] = s_
-            # -- A_n = ∂q̇/∂(q, z), one direction at a time ------------------------------------
-            has_dJ = False
-            for i in range(L):
-                if tasks[Lk[i]].type != TASK_JOINTS:
-                    has_dJ = True
-            for j in range(ny):
-                if not depends[j] or L == 0:
-                    for c in range(nv):
-                        A[c, j] = 0.0
-                    continue
-                for o in range(n_obj):
-                    if objs[o].held and objs[o].root == o:
-                        _held_dir(objs, C.jac, o, j, OG, HdJ, Hth)
-                for i in range(L):
-                    k = Lk[i]
-                    tk = tasks[k]
-                    m = dims[i]
-                    if tk.type == TASK_JOINTS:
-                        for a in range(m):
-                            for c in range(nv):
-                                dJ[i, a, c] = 0.0
-                    elif tk.type == TASK_FRAME:
-                        _slot_dJ(
-                            T.frames, objs, zoff, tk.frame, j, SP, SJ, OT, HdJ, Hth, SdJ[tk.frame]
-                        )
-                        if tk.ref >= 0:
-                            _slot_dJ(
-                                T.frames, objs, zoff, tk.ref, j, SP, SJ, OT, HdJ, Hth, SdJ[tk.ref]
-                            )
-                        _frame_dJ(tk, SP, SJ, SdJ, LX[i], GY[i], geo[i], j, DW, dJ[i])
-                    elif tk.type == TASK_HINGE:
-                        _hinge_dJ(
-                            tk, objs, C.place, C.jac, OG, HdJ, Hth, GY[i], geo[i], j, DW, dJ[i]
-                        )
-                    elif tk.type == TASK_GAZE:
-                        _slot_dJ(
-                            T.frames, objs, zoff, tk.frame, j, SP, SJ, OT, HdJ, Hth, SdJ[tk.frame]
-                        )
-                        look = max(tk.look, 0)
-                        if tk.look >= 0:
-                            _slot_dJ(T.frames, objs, zoff, look, j, SP, SJ, OT, HdJ, Hth, SdJ[look])
-                        _gaze_dJ(
-                            tk,
-                            SP[tk.frame],
-                            j,
-                            GX[i],
-                            GY[i],
-                            GDV[i],
-                            GT[i],
-                            geo[i],
-                            SdJ[tk.frame],
-                            SdJ[look],
-                            tk.look >= 0,
-                            dJ[i],
-                        )
-                    else:
-                        for a in range(m):
-                            for c in range(nv):
-                                dJ[i, a, c] = 0.0
-                    nk = W.norms[k]
-                    dn = 0.0
-                    if nk > 0.0:
-                        for a in range(m):
-                            dn += W.E[k, a] * LX[i, a, j]
-                        dn /= nk
-                    dl = lam[i, 1] * dn
-                    for a in range(m):
-                        db[i, a] = -dl * W.E[k, a] - lam[i, 0] * LX[i, a, j]
-                _jvp(L, dims, LJ, LA, LAp, Lu, Lw, Lz, Lvp, LJAp, LJN, dJ, db, has_dJ, dA, dv, wk)
-                for c in range(nv):
-                    A[c, j] = dv[c]
-            # -- B_n = ∂q̇/∂(λI, λF, β) --------------------------------------------------------
-            for c in range(nv):
-                for x in range(nx):
-                    Bm[c, x] = 0.0
-            for i in range(L):
-                k = Lk[i]
-                for p in range(3):
-                    col = gain_cols[k, p]
-                    if col < 0:
-                        continue
-                    for i2 in range(L):
-                        for a in range(dims[i2]):
-                            db[i2, a] = 0.0
-                    for a in range(dims[i]):
-                        db[i, a] = -lam[i, 2 + p] * W.E[k, a]
-                    _jvp(
-                        L, dims, LJ, LA, LAp, Lu, Lw, Lz, Lvp, LJAp, LJN, dJ, db, False, dA, dv, wk
-                    )
-                    for c in range(nv):
-                        Bm[c, col] += dv[c]
-            if n_mv == 0:
-                break
-            _blend_terms(
-                n,
-                sub,
-                n_mv,
-                moving,
-                fac,
-                w,
-                h_log,
-                dh_entry,
-                dh_removal,
-                s_entry,
-                s_removal,
-                slopes,
-                A,
-                Bm,
-                g,
-                Aacc,
-                Bacc,
-                dw,
-            )
-        if n_mv > 0:
-            for c in range(nv):
-                for j in range(ny):
-                    A[c, j] = Aacc[c, j]
-                for x in range(nx):
-                    Bm[c, x] = Bacc[c, x]
-        # dV = A Q + B
-        for c in range(nv):
-            for x in range(nx):
-                dV[c, x] = Bm[c, x]
-        for j in range(ny):
-            if not depends[j]:
-                continue
-            for c in range(nv):
-                a = A[c, j]
-                if a != 0.0:
-                    for x in range(nx):
-                        dV[c, x] += a * Q[j, x]
-        if n == N - 1:  # the run stops: q̇ is zero at the last point
-            for c in range(nv):
-                for x in range(nx):
-                    dV[c, x] = 0.0
-        # -- requests -----------------------------------------------------------------------
-        for r in range(req_ptr[n], req_ptr[n + 1]):
-            kind = req_kind[r]
-            idx = req_index[r]
-            coef = req_coef[r]
-            row = req_row[r]
-            if kind == REQUEST_DQ:
-                for x in range(nx):
-                    out[row, x] += coef * Q[idx, x]
-                continue
-            if kind == REQUEST_DV:
-                for x in range(nx):
-                    out[row, x] += coef * dV[idx, x]
-                continue
-            if kind == REQUEST_ERROR:
-                _error_gradient(
-                    T,
-                    objs,
-                    C.place,
-                    C.jac,
-                    zoff,
-                    OG,
-                    OT,
-                    SP,
-                    SJ,
-                    W,
-                    idx,
-                    W.norms[idx],
-                    LX[nt],
-                    GX[nt],
-                    GY[nt],
-                    GDV[nt],
-                    GT[nt],
-                    geo[nt],
-                    g,
-                )
-            elif kind == REQUEST_OBJECT:
-                geo_r = req_geo[idx]
-                _point_jacobian(objs, C.place, C.jac, zoff, int(geo_r[0]), geo_r[4:7], OT, Jpt)
-                for c in range(ny):
-                    g[c] = geo_r[1] * Jpt[0, c] + geo_r[2] * Jpt[1, c] + geo_r[3] * Jpt[2, c]
-            elif kind == REQUEST_ANGLE or kind == REQUEST_GAP:
-                _hinge_gradient(objs, C.place, C.jac, zoff, OG, OT, idx, kind == REQUEST_GAP, g)
-            else:
-                for c in range(ny):
-                    g[c] = req_vec[idx, c]
-            for c in range(ny):
-                req_g[r, c] = g[c]
-            for c in range(ny):
-                gc = coef * g[c]
-                if gc != 0.0:
-                    for x in range(nx):
-                        out[row, x] += gc * Q[c, x]
-        # -- grasps inside the coming step, at q(tR) on its line: every ∂q(tR)/∂x with the
-        # objects as they are (the simulator finds every root of the step first), then fire
-        qd = qd_log[n]
-        for gi in range(n_grasp):
-            if int(grasps[gi, 0]) != n + 1 or int(grasps[gi, 1]) != 0:
-                continue
-            s = grasps[gi, 2]
-            kk = int(grasps[gi, 3])
-            qR = W.q_probe
-            _probe_at(tree, used_fids, C2, qR, q, qd, s)
-            D = DG[gi]
-            for c in range(nv):
-                for x in range(nx):
-                    D[c, x] = Q[c, x] + s * dV[c, x]
-            # ‖e_k(q(tR))‖ = ε: ∂tR/∂x from the step's line (implicit function theorem)
-            for o in range(n_obj):
-                if objs[o].held and objs[o].root == o:
-                    _held_setup(objs, C2.place, C2.jac, o, OG, OT)
-            tk = tasks[kk]
-            if tk.type == TASK_JOINTS:
-                _joint_error(tasks, T.jidx, T.jtarget, qR, kk, W.E[kk])
-            else:
-                st = task_error(tasks, T.frames, objs, C2.place, C2.jac, kk, yes, W.E, W.JJ, W.Jw)
-                if st != STATUS_OK:
-                    return st, n
-            _error_gradient(
-                T,
-                objs,
-                C2.place,
-                C2.jac,
-                zoff,
-                OG,
-                OT,
-                SP,
-                SJ,
-                W,
-                kk,
-                _norm(W.E[kk], tk.dim),
-                LX[nt],
-                GX[nt],
-                GY[nt],
-                GDV[nt],
-                GT[nt],
-                geo[nt],
-                gy,
-            )
-            gv = 0.0
-            for c in range(nv):
-                gv += gy[c] * qd[c]
-            if abs(gv) > 1e-12:  # else the error is tangent to ε there: no derivative
-                for x in range(nx):
-                    s_ = 0.0
-                    for c in range(nv):
-                        s_ += gy[c] * D[c, x]
-                    for c in range(nv, ny):
-                        s_ += gy[c] * Q[c, x]
-                    alpha = -s_ / gv
-                    for c in range(nv):
-                        D[c, x] += alpha * qd[c]
-        for gi in range(n_grasp):  # seeds, each at its own q(tR), then the events
-            if int(grasps[gi, 0]) == n + 1 and int(grasps[gi, 1]) == 0:
-                _probe_at(tree, used_fids, C2, W.q_probe, q, qd, grasps[gi, 2])
-                _seed_row(objs, C2.place, C2.jac, zoff, OG, OT, grasps, gi, DG, Q, Jpt, Xi)
-        for gi in range(n_grasp):
-            if int(grasps[gi, 0]) == n + 1 and int(grasps[gi, 1]) == 0:
-                if _first_of_event(grasps, gi, n + 1):
-                    _probe_at(tree, used_fids, C2, W.q_probe, q, qd, grasps[gi, 2])
-                    _fire_one(T.events, objs, C2.place, grasps, gi)
-        # -- the step -----------------------------------------------------------------------
-        if n < N - 1:
-            h = t[n + 1] - t[n]
-            for c in range(nv):
-                vc = qd_log[n, c]
-                for x in range(nx):
-                    Q[c, x] += h * dV[c, x] + (slopes[n + 1, x] - slopes[n, x]) * vc
+        _velocity_jacobians(state, run, slopes, zoff, lw, geom, tw, n)
+        _velocity_tangent(tw, n == N - 1)
+        _evaluate_requests(state, requests, zoff, lw, geom, tw, n)
+        st = _grasps_in_step(state, run, grasps, lw, geom, tw, n)
+        if st != STATUS_OK:
+            return st, n
+        if n < N - 1:  # the step
+            _step_tangent(run, slopes.points, tw, n)
     return STATUS_OK, -1

@@ -154,8 +154,15 @@ def dependency_order(deps: Sequence[Collection[int]]) -> list[int] | None:
     return done
 
 
-def _relative_order(mission: Mission) -> list[int]:
-    """Order in which eq. (12) can be evaluated (predecessors first)."""
+def relative_order(mission: Mission) -> list[int]:
+    """The order in which eq. (12) can be evaluated: every task after its predecessors.
+
+    The predecessors of a task are those of its begin-begin and end-begin relations
+    (:func:`predecessors`).
+
+    Raises:
+        ScheduleError: The relations form a cycle.
+    """
     order = dependency_order([entry + removal for entry, removal in predecessors(mission)])
     if order is None:
         raise ScheduleError("begin-begin/end-begin relations form a cycle")
@@ -175,7 +182,7 @@ def from_relative(
     preds = predecessors(mission)
     n = len(mission.tasks)
     entry, removal = np.zeros(n), np.zeros(n)
-    for k in _relative_order(mission):
+    for k in relative_order(mission):
         start = max(
             [entry[j] for j in preds[k][0]] + [removal[j] for j in preds[k][1]], default=0.0
         )

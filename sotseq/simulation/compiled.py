@@ -43,6 +43,8 @@ from sotseq.simulation.encode import (
     EVENT_REMOVAL,
     TASK_JOINTS,
     EncodedMission,
+    Tables,
+    Tree,
     encode_mission,
 )
 from sotseq.simulation.reference import simulate
@@ -62,9 +64,25 @@ from sotseq.tasks.compiled import (
     update_frame_cache,
 )
 
-__all__ = ["FastModel", "fast_model", "simulate_fast"]
+__all__ = [
+    "FastModel",
+    "FrameCache",
+    "KernelState",
+    "SolveWork",
+    "TaskWork",
+    "blend_solve",
+    "compute_tasks",
+    "error_norm",
+    "fast_model",
+    "joint_error",
+    "kernel_state",
+    "new_frame_cache",
+    "new_workspaces",
+    "simulate_fast",
+]
 
-#: Brent's method settings of the reference (``Run.regulation_instant``; SciPy's maxiter).
+#: Brent's method settings of the reference (SciPy's maxiter;
+#: ``SimulationWorkspace.regulation_instant``).
 _XTOL = 1e-14
 _RTOL = 1e-12
 _MAXITER = 100
@@ -89,8 +107,19 @@ class FrameCache(NamedTuple):
     jac: np.ndarray
 
 
-class _Work(NamedTuple):
-    """Per-run workspace of the kernel (besides the frame caches)."""
+class TaskWork(NamedTuple):
+    """The tasks at one configuration: the per-run workspace of the compiled kernels.
+
+    Attributes:
+        q_probe: A configuration on a step's line, (nv,).
+        E: Error of every task, (nt, mmax).
+        E_probe: Error of every task at ``q_probe``, (nt, mmax).
+        JJ: Jacobian of every active task, (nt, 6, nv).
+        Jw: Workspace of the task Jacobians, (3, 6, nv).
+        norms: ‖e‖ of every task, (nt,).
+        active: Whether each task is in the stack (active, or still ramping out), (nt,).
+        newly: Whether each task was found regulated in the current step, (nt,).
+    """
 
     q_probe: np.ndarray
     E: np.ndarray
@@ -102,8 +131,8 @@ class _Work(NamedTuple):
     newly: np.ndarray
 
 
-class _SolveWork(NamedTuple):
-    """Workspace of the hierarchical solve."""
+class SolveWork(NamedTuple):
+    """Workspace of the hierarchical solve (eq. 4); ``qd`` gets its q̇."""
 
     ids: np.ndarray
     Vb: np.ndarray
@@ -117,7 +146,36 @@ class _SolveWork(NamedTuple):
     moving: np.ndarray
 
 
-def _frame_cache(enc: EncodedMission, nv: int) -> FrameCache:
+class KernelState(NamedTuple):
+    """What a compiled kernel of one run works on: the encoded mission and its state.
+
+    Attributes:
+        tree: The robot's kinematic tree (:class:`~sotseq.simulation.encode.Tree`).
+        used_fids: The robot frames that the tasks and objects read.
+        tables: The tasks, frame slots and events (:class:`~sotseq.simulation.encode.Tables`).
+        objects: The object records, changed by the grasps and releases of the run (a
+            copy of the encoded ones).
+        cache: The frames at the current configuration.
+        probe_cache: The frames at a configuration on a step's line.
+        work: The tasks at the current configuration.
+    """
+
+    tree: Tree
+    used_fids: np.ndarray
+    tables: Tables
+    objects: np.ndarray
+    cache: FrameCache
+    probe_cache: FrameCache
+    work: TaskWork
+
+
+def new_frame_cache(enc: EncodedMission, nv: int) -> FrameCache:
+    """A zeroed :class:`FrameCache` for the joints and cached frames of ``enc``.
+
+    Args:
+        enc: The encoded mission.
+        nv: The number of joint velocities.
+    """
     nj = enc.tree.parents.shape[0]
     nu = enc.used_fids.shape[0]
     return FrameCache(
@@ -128,10 +186,16 @@ def _frame_cache(enc: EncodedMission, nv: int) -> FrameCache:
     )
 
 
-def _new_work(enc: EncodedMission, nv: int) -> tuple[_Work, _SolveWork]:
+def new_workspaces(enc: EncodedMission, nv: int) -> tuple[TaskWork, SolveWork]:
+    """Zeroed task and solve workspaces for the tasks of ``enc``.
+
+    Args:
+        enc: The encoded mission.
+        nv: The number of joint velocities.
+    """
     nt = enc.tables.tasks.shape[0]
     mmax = max([6, *enc.tables.tasks["dim"].tolist()])
-    work = _Work(
+    work = TaskWork(
         q_probe=np.zeros(nv),
         E=np.zeros((nt, mmax)),
         E_probe=np.zeros((nt, mmax)),
@@ -141,7 +205,7 @@ def _new_work(enc: EncodedMission, nv: int) -> tuple[_Work, _SolveWork]:
         active=np.zeros(nt, dtype=np.bool_),
         newly=np.zeros(nt, dtype=np.bool_),
     )
-    solve = _SolveWork(
+    solve = SolveWork(
         ids=np.zeros(nt, dtype=np.int64),
         Vb=np.zeros((nv, nv)),
         qd=np.zeros(nv),
@@ -156,13 +220,75 @@ def _new_work(enc: EncodedMission, nv: int) -> tuple[_Work, _SolveWork]:
     return work, solve
 
 
+def kernel_state(enc: EncodedMission, work: TaskWork) -> KernelState:
+    """The :class:`KernelState` of a new run of ``enc``: a copy of its objects, fresh caches.
+
+    Args:
+        enc: The encoded mission.
+        work: The run's task workspace (:func:`new_workspaces`).
+    """
+    nv = work.q_probe.shape[0]
+    return KernelState(
+        enc.tree,
+        enc.used_fids,
+        enc.tables,
+        enc.objects.copy(),
+        new_frame_cache(enc, nv),
+        new_frame_cache(enc, nv),
+        work,
+    )
+
+
+class _KernelInputs(NamedTuple):
+    """The schedule of one run of :func:`_simulate_kernel`, as arrays.
+
+    Attributes:
+        t: Integration points, (N,).
+        entry_index: Index in ``t`` of each task's entry, (nt,).
+        removal_index: Index in ``t`` of each task's removal, (nt,).
+        activation: Activation h of every task at every point, (N, nt).
+        q0: Initial configuration, (nv,).
+        lambda_i: λI of every task (eq. 5), (nt,).
+        lambda_f: λF of every task, (nt,).
+        beta: β of every task, (nt,).
+        rank_threshold: Rank threshold of the hierarchical solve.
+        stop_task: Stop after the point at which this task is found regulated (−1: none).
+        velocity_limits: One bound per joint on q̇, or empty for none.
+    """
+
+    t: np.ndarray
+    entry_index: np.ndarray
+    removal_index: np.ndarray
+    activation: np.ndarray
+    q0: np.ndarray
+    lambda_i: np.ndarray
+    lambda_f: np.ndarray
+    beta: np.ndarray
+    rank_threshold: float
+    stop_task: int
+    velocity_limits: np.ndarray
+
+
+class _KernelLog(NamedTuple):
+    """What :func:`_simulate_kernel` records at each point (see ``SimulationResult``)."""
+
+    q: np.ndarray
+    qd: np.ndarray
+    errors: np.ndarray
+    active: np.ndarray
+    object_poses: np.ndarray
+    hinge_angles: np.ndarray
+    grasp_gap: np.ndarray
+    regulation: np.ndarray
+
+
 # ---------------------------------------------------------------------------------------
 # Kernel
 # ---------------------------------------------------------------------------------------
 
 
 @internal
-def _joint_error(tasks, jidx, jtarget, q, k, e):  # type: ignore[no-untyped-def]
+def joint_error(tasks, jidx, jtarget, q, k, e):  # type: ignore[no-untyped-def]
     """E = q[joints] − q* of joint task ``k``."""
     j0 = tasks[k].jptr
     for a in range(tasks[k].dim):
@@ -179,7 +305,8 @@ def _has_event(events, task, event):  # type: ignore[no-untyped-def]
 
 
 @internal
-def _norm(e, m):  # type: ignore[no-untyped-def]
+def error_norm(e, m):  # type: ignore[no-untyped-def]
+    """‖e[:m]‖."""
     s = 0.0
     for a in range(m):
         s += e[a] * e[a]
@@ -187,50 +314,57 @@ def _norm(e, m):  # type: ignore[no-untyped-def]
 
 
 @internal
-def _compute_all(T, objs, C, W, q):  # type: ignore[no-untyped-def]
+def compute_tasks(tables, objs, cache, work, q):  # type: ignore[no-untyped-def]
     """Errors of every task (Jacobians of the active ones) and their norms at ``q``.
+
+    ``cache`` holds the frames at ``q``; the results go to ``work`` (a :class:`TaskWork`).
 
     Returns:
         (status, task): ``STATUS_OK`` or the first error and its task.
     """
-    tasks = T.tasks
-    frames = T.frames
-    place = C.place
-    jac = C.jac
-    E = W.E
-    JJ = W.JJ
-    Jw = W.Jw
+    tasks = tables.tasks
+    frames = tables.frames
+    place = cache.place
+    jac = cache.jac
+    E = work.E
+    JJ = work.JJ
+    Jw = work.Jw
     for k in range(tasks.shape[0]):
         if tasks[k].type == TASK_JOINTS:
-            _joint_error(tasks, T.jidx, T.jtarget, q, k, E[k])
+            joint_error(tasks, tables.jidx, tables.jtarget, q, k, E[k])
         else:
-            st = task_error(tasks, frames, objs, place, jac, k, W.active[k], E, JJ, Jw)
+            st = task_error(tasks, frames, objs, place, jac, k, work.active[k], E, JJ, Jw)
             if st != STATUS_OK:
                 return st, k
-        W.norms[k] = _norm(E[k], tasks[k].dim)
+        work.norms[k] = error_norm(E[k], tasks[k].dim)
     return STATUS_OK, -1
 
 
 @internal
-def _probe_norm(tree, used_fids, T, objs, Cp, jac, W, k, q0, qd, s):  # type: ignore[no-untyped-def]
-    """‖e_k‖ at ``q0 + s q̇`` (``Run.error_norm_on_line``); NaN on a task error."""
-    qp = W.q_probe
+def _probe_norm(tree, used_fids, tables, objs, probe, jac, work, k, q0, qd, s):  # type: ignore[no-untyped-def]
+    """‖e_k‖ at ``q0 + s q̇`` (``SimulationWorkspace.error_norm_on_line``); NaN on a task error.
+
+    ``probe`` is the frame cache of the probe (its Jacobians are not computed: ``jac``).
+    """
+    qp = work.q_probe
     for i in range(q0.shape[0]):
         qp[i] = q0[i] + s * qd[i]
     no = np.bool_(False)  # (np.bool_: no literal-specialized copy of the callees)
-    update_frame_cache(tree, used_fids, qp, Cp.oR, Cp.op, Cp.place, jac, no)
-    tasks = T.tasks
+    update_frame_cache(tree, used_fids, qp, probe.oR, probe.op, probe.place, jac, no)
+    tasks = tables.tasks
     if tasks[k].type == TASK_JOINTS:
-        _joint_error(tasks, T.jidx, T.jtarget, qp, k, W.E_probe[k])
+        joint_error(tasks, tables.jidx, tables.jtarget, qp, k, work.E_probe[k])
     else:
-        st = task_error(tasks, T.frames, objs, Cp.place, jac, k, no, W.E_probe, W.JJ, W.Jw)
+        st = task_error(
+            tasks, tables.frames, objs, probe.place, jac, k, no, work.E_probe, work.JJ, work.Jw
+        )
         if st != STATUS_OK:
             return math.nan
-    return _norm(W.E_probe[k], tasks[k].dim)
+    return error_norm(work.E_probe[k], tasks[k].dim)
 
 
 @internal
-def _brentq(tree, used_fids, T, objs, Cp, jac, W, k, q0, qd, h, eps):  # type: ignore[no-untyped-def]
+def _brentq(tree, used_fids, tables, objs, probe, jac, work, k, q0, qd, h, eps):  # type: ignore[no-untyped-def]
     """Root of ‖e_k(q0 + s q̇)‖ − ε on [0, h]: SciPy's ``brentq`` (C version), ported.
 
     Returns:
@@ -242,8 +376,8 @@ def _brentq(tree, used_fids, T, objs, Cp, jac, W, k, q0, qd, h, eps):  # type: i
     fblk = 0.0
     spre = 0.0
     scur = 0.0
-    fpre = _probe_norm(tree, used_fids, T, objs, Cp, jac, W, k, q0, qd, xpre) - eps
-    fcur = _probe_norm(tree, used_fids, T, objs, Cp, jac, W, k, q0, qd, xcur) - eps
+    fpre = _probe_norm(tree, used_fids, tables, objs, probe, jac, work, k, q0, qd, xpre) - eps
+    fcur = _probe_norm(tree, used_fids, tables, objs, probe, jac, work, k, q0, qd, xcur) - eps
     if math.isnan(fpre) or math.isnan(fcur):
         return 0.0, STATUS_GAZE_AT_ORIGIN
     if fpre == 0.0:
@@ -291,29 +425,29 @@ def _brentq(tree, used_fids, T, objs, Cp, jac, W, k, q0, qd, h, eps):  # type: i
             xcur += scur
         else:
             xcur += delta if sbis > 0.0 else -delta
-        fcur = _probe_norm(tree, used_fids, T, objs, Cp, jac, W, k, q0, qd, xcur) - eps
+        fcur = _probe_norm(tree, used_fids, tables, objs, probe, jac, work, k, q0, qd, xcur) - eps
         if math.isnan(fcur):
             return 0.0, STATUS_GAZE_AT_ORIGIN
     return xcur, _STATUS_BRENT_MAXITER
 
 
 @internal
-def _solve(tasks, jidx, active, norms, E, JJ, V, li, lf, beta, threshold):  # type: ignore[no-untyped-def]
-    """Joint velocity of the active tasks into ``V.qd`` (hierarchical solve, eq. 4)."""
-    qd = V.qd
+def _solve(tasks, jidx, active, norms, E, JJ, solve, li, lf, beta, threshold):  # type: ignore[no-untyped-def]
+    """Joint velocity of the active tasks into ``solve.qd`` (hierarchical solve, eq. 4)."""
+    qd = solve.qd
     nv = qd.shape[0]
     for c in range(nv):
         qd[c] = 0.0
-    ids = V.ids
+    ids = solve.ids
     n_ids = 0
     for k in range(tasks.shape[0]):
         if active[k]:
             ids[n_ids] = k
             n_ids += 1
-    Vb = V.Vb
+    Vb = solve.Vb
     nb = 0
-    Jt = V.Jt
-    r = V.r
+    Jt = solve.Jt
+    r = solve.r
     for i in range(n_ids):
         k = ids[i]
         tk = tasks[k]
@@ -337,12 +471,12 @@ def _solve(tasks, jidx, active, norms, E, JJ, V, li, lf, beta, threshold):  # ty
                     Jt[a, c] = J[a, c]
                 r[a] = -lam * E[k, a] - acc
         project_rows(Jt, m, Vb, nb)  # J P (nothing to remove for the first task)
-        nb = level_update(Jt, m, r, qd, Vb, nb, i < n_ids - 1, threshold, V.G, V.sig2)
+        nb = level_update(Jt, m, r, qd, Vb, nb, i < n_ids - 1, threshold, solve.G, solve.sig2)
 
 
 @internal
-def _blend_solve(tasks, jidx, h, active, norms, E, JJ, V, li, lf, beta, threshold):  # type: ignore[no-untyped-def]
-    """q̇ of the tasks with activation ``h`` > 0 (``active``) into ``V.qd``.
+def blend_solve(tasks, jidx, h, active, norms, E, JJ, solve, li, lf, beta, threshold):  # type: ignore[no-untyped-def]
+    """q̇ of the tasks with activation ``h`` > 0 (``active``) into ``solve.qd``.
 
     The continuous inverse at task level (``sotseq.control.stack.continuous_solve``, the same
     subsets in the same order). Without a task in transition, :func:`_solve` itself.
@@ -350,14 +484,14 @@ def _blend_solve(tasks, jidx, h, active, norms, E, JJ, V, li, lf, beta, threshol
     n_mv = 0
     for k in range(tasks.shape[0]):
         if active[k] and h[k] < 1.0:
-            V.moving[n_mv] = k
+            solve.moving[n_mv] = k
             n_mv += 1
     if n_mv == 0:
-        _solve(tasks, jidx, active, norms, E, JJ, V, li, lf, beta, threshold)
+        _solve(tasks, jidx, active, norms, E, JJ, solve, li, lf, beta, threshold)
         return
-    nv = V.qd.shape[0]
-    acc = V.acc
-    mask = V.mask
+    nv = solve.qd.shape[0]
+    acc = solve.acc
+    mask = solve.mask
     for c in range(nv):
         acc[c] = 0.0
     for sub in range(1 << n_mv):
@@ -365,7 +499,7 @@ def _blend_solve(tasks, jidx, h, active, norms, E, JJ, V, li, lf, beta, threshol
         for k in range(tasks.shape[0]):
             mask[k] = active[k]
         for b in range(n_mv):
-            k = V.moving[b]
+            k = solve.moving[b]
             if (sub >> b) & 1:
                 w *= h[k]
             else:
@@ -373,16 +507,16 @@ def _blend_solve(tasks, jidx, h, active, norms, E, JJ, V, li, lf, beta, threshol
                 mask[k] = False
         if w == 0.0:
             continue
-        _solve(tasks, jidx, mask, norms, E, JJ, V, li, lf, beta, threshold)
+        _solve(tasks, jidx, mask, norms, E, JJ, solve, li, lf, beta, threshold)
         for c in range(nv):
-            acc[c] += w * V.qd[c]
+            acc[c] += w * solve.qd[c]
     for c in range(nv):
-        V.qd[c] = acc[c]
+        solve.qd[c] = acc[c]
 
 
 @internal
 def _snapshot(hinged, objs, place, n, pose_log, hinge_log, gap_log):  # type: ignore[no-untyped-def]
-    """Object poses, hinge angles and grasp gaps at point ``n`` (``Run.snapshot``)."""
+    """Poses, hinge angles and grasp gaps at point ``n`` (``SimulationWorkspace.snapshot``)."""
     for o in range(objs.shape[0]):
         R, p = object_pose(objs, place, o)
         for a in range(3):
@@ -412,139 +546,195 @@ def _saturate(qd, vmax):  # type: ignore[no-untyped-def]
             qd[i] = qd[i] / s
 
 
-@njit(cache=True)
-def _simulate_kernel(  # type: ignore[no-untyped-def]
-    tree,
-    used_fids,
-    T,
-    objs,
-    C,
-    Cp,
-    W,
-    V,
-    t,
-    entry_idx,
-    removal_idx,
-    h_log,
-    q0,
-    li,
-    lf,
-    beta,
-    threshold,
-    stop_task,
-    q_log,
-    qd_log,
-    err_log,
-    act_log,
-    pose_log,
-    hinge_log,
-    gap_log,
-    regulation,
-    vmax,
-):
-    """Algorithm 1, statement for statement like ``sotseq.simulation.reference.simulate``.
+@internal
+def _regulations_in_step(state, inputs, log, n):  # type: ignore[no-untyped-def]
+    """Regulation inside the step before point n, found on its line; the grasps it fires.
 
-    ``vmax`` (one bound per joint, or empty for none) saturates the controller's q̇ by
-    uniform scaling (:func:`_saturate`) after each solve.
+    The grasps fire once every instant of the step is found, each at q(tR) on the step's
+    line.
 
     Returns:
-        (number of points run, status, task of the error).
+        (whether an object was grasped or released, status, task of the error).
     """
-    N = t.shape[0]
-    nt = T.tasks.shape[0]
-    nv = q0.shape[0]
-    q = q0.copy()
-    last = N
+    tables = state.tables
+    work = state.work
+    probe = state.probe_cache
+    jac = state.cache.jac
+    t = inputs.t
+    regulation = log.regulation
+    nt = tables.tasks.shape[0]
+    nv = inputs.q0.shape[0]
+    on_regulated = np.int64(EVENT_REGULATED)  # np.int64: no literal-specialized fire()
+    changed = False
+    for k in range(nt):
+        tol = tables.tasks[k].tol
+        if (
+            log.active[n - 1, k]
+            and math.isnan(regulation[k])
+            and work.norms[k] <= tol + REGULATION_SLACK
+        ):
+            h = t[n] - t[n - 1]
+            if work.norms[k] >= tol:  # within REGULATION_SLACK of ε at the end
+                regulation[k] = t[n - 1] + h
+            else:
+                s, st = _brentq(
+                    state.tree,
+                    state.used_fids,
+                    tables,
+                    state.objects,
+                    probe,
+                    jac,
+                    work,
+                    k,
+                    log.q[n - 1],
+                    log.qd[n - 1],
+                    h,
+                    tol,
+                )
+                if st != STATUS_OK:
+                    return changed, st, k
+                regulation[k] = t[n - 1] + s
+            work.newly[k] = True
+    for k in range(nt):  # grasps fire once every instant of this step is found,
+        if work.newly[k]:  # at q(tR) on the step's line
+            work.newly[k] = False
+            if _has_event(tables.events, k, on_regulated):
+                s = regulation[k] - t[n - 1]
+                qp = work.q_probe
+                for i in range(nv):
+                    qp[i] = log.q[n - 1, i] + s * log.qd[n - 1, i]
+                no = np.bool_(False)
+                update_frame_cache(
+                    state.tree, state.used_fids, qp, probe.oR, probe.op, probe.place, jac, no
+                )
+                changed |= fire(tables.events, state.objects, probe.place, k, on_regulated)
+    return changed, STATUS_OK, -1
+
+
+@internal
+def _fire_point_events(state, inputs, regulation, n):  # type: ignore[no-untyped-def]
+    """The entries (with a regulation at entry) and removals of point n, in that order.
+
+    Returns:
+        Whether an object was grasped or released.
+    """
+    tables = state.tables
+    objs = state.objects
+    place = state.cache.place
     # events as np.int64: no literal-specialized copies of fire()
     on_entry = np.int64(EVENT_ENTRY)
     on_regulated = np.int64(EVENT_REGULATED)
     on_removal = np.int64(EVENT_REMOVAL)
+    changed = False
+    for k in range(tables.tasks.shape[0]):
+        if inputs.entry_index[k] == n:
+            changed |= fire(tables.events, objs, place, k, on_entry)
+            if state.work.norms[k] <= tables.tasks[k].tol + REGULATION_SLACK and math.isnan(
+                regulation[k]
+            ):
+                regulation[k] = inputs.t[n]
+                changed |= fire(tables.events, objs, place, k, on_regulated)
+    for k in range(tables.tasks.shape[0]):
+        if inputs.removal_index[k] == n:
+            changed |= fire(tables.events, objs, place, k, on_removal)
+    return changed
+
+
+@internal
+def _record_point(state, qd, inputs, log, n, q):  # type: ignore[no-untyped-def]
+    """q, q̇, the error norms, the active set and the objects at point n, into ``log``."""
+    for i in range(q.shape[0]):
+        log.q[n, i] = q[i]
+        log.qd[n, i] = qd[i]
+    for k in range(state.tables.tasks.shape[0]):
+        log.errors[n, k] = state.work.norms[k]
+        log.active[n, k] = inputs.entry_index[k] <= n and n < inputs.removal_index[k]
+    _snapshot(
+        state.tables.hinged,
+        state.objects,
+        state.cache.place,
+        n,
+        log.object_poses,
+        log.hinge_angles,
+        log.grasp_gap,
+    )
+
+
+@njit(cache=True)
+def _simulate_kernel(state, solve, inputs, log):  # type: ignore[no-untyped-def]
+    """Algorithm 1, statement for statement like ``sotseq.simulation.reference.simulate``.
+
+    Runs ``inputs`` (a :class:`_KernelInputs`) on ``state`` (a :class:`KernelState`) with
+    the solve workspace ``solve``, into ``log`` (a :class:`_KernelLog`).
+    ``inputs.velocity_limits`` (one bound per joint, or empty for none) saturates the
+    controller's q̇ by uniform scaling (:func:`_saturate`) after each solve.
+
+    Returns:
+        (number of points run, status, task of the error).
+    """
+    t = inputs.t
+    N = t.shape[0]
+    tables = state.tables
+    cache = state.cache
+    work = state.work
+    nt = tables.tasks.shape[0]
+    nv = inputs.q0.shape[0]
+    q = inputs.q0.copy()
+    last = N
     for n in range(N):
-        update_frame_cache(tree, used_fids, q, C.oR, C.op, C.place, C.jac, np.bool_(True))
+        update_frame_cache(
+            state.tree,
+            state.used_fids,
+            q,
+            cache.oR,
+            cache.op,
+            cache.place,
+            cache.jac,
+            np.bool_(True),
+        )
         for k in range(nt):  # in the stack: active, or still ramping out
-            W.active[k] = h_log[n, k] > 0.0
-        st, bad = _compute_all(T, objs, C, W, q)
+            work.active[k] = inputs.activation[n, k] > 0.0
+        st, bad = compute_tasks(tables, state.objects, cache, work, q)
         if st != STATUS_OK:
             return n, st, bad
         changed = False
-        # regulation inside the previous step, found on its line
-        if n > 0:
-            for k in range(nt):
-                tol = T.tasks[k].tol
-                if (
-                    act_log[n - 1, k]
-                    and math.isnan(regulation[k])
-                    and W.norms[k] <= tol + REGULATION_SLACK
-                ):
-                    h = t[n] - t[n - 1]
-                    if W.norms[k] >= tol:  # within REGULATION_SLACK of ε at the end
-                        regulation[k] = t[n - 1] + h
-                    else:
-                        s, st = _brentq(
-                            tree,
-                            used_fids,
-                            T,
-                            objs,
-                            Cp,
-                            C.jac,
-                            W,
-                            k,
-                            q_log[n - 1],
-                            qd_log[n - 1],
-                            h,
-                            tol,
-                        )
-                        if st != STATUS_OK:
-                            return n, st, k
-                        regulation[k] = t[n - 1] + s
-                    W.newly[k] = True
-            for k in range(nt):  # grasps fire once every instant of this step is found,
-                if W.newly[k]:  # at q(tR) on the step's line
-                    W.newly[k] = False
-                    if _has_event(T.events, k, on_regulated):
-                        s = regulation[k] - t[n - 1]
-                        qp = W.q_probe
-                        for i in range(nv):
-                            qp[i] = q_log[n - 1, i] + s * qd_log[n - 1, i]
-                        no = np.bool_(False)
-                        update_frame_cache(tree, used_fids, qp, Cp.oR, Cp.op, Cp.place, C.jac, no)
-                        changed |= fire(T.events, objs, Cp.place, k, on_regulated)
-        for k in range(nt):
-            if entry_idx[k] == n:
-                changed |= fire(T.events, objs, C.place, k, on_entry)
-                if W.norms[k] <= T.tasks[k].tol + REGULATION_SLACK and math.isnan(regulation[k]):
-                    regulation[k] = t[n]
-                    changed |= fire(T.events, objs, C.place, k, on_regulated)
-        for k in range(nt):
-            if removal_idx[k] == n:
-                changed |= fire(T.events, objs, C.place, k, on_removal)
-        if changed:  # a grasp changes what the tasks see
-            st, bad = _compute_all(T, objs, C, W, q)
+        if n > 0:  # regulation inside the previous step, found on its line
+            changed, st, bad = _regulations_in_step(state, inputs, log, n)
             if st != STATUS_OK:
                 return n, st, bad
-        _blend_solve(
-            T.tasks, T.jidx, h_log[n], W.active, W.norms, W.E, W.JJ, V, li, lf, beta, threshold
+        changed |= _fire_point_events(state, inputs, log.regulation, n)
+        if changed:  # a grasp changes what the tasks see
+            st, bad = compute_tasks(tables, state.objects, cache, work, q)
+            if st != STATUS_OK:
+                return n, st, bad
+        blend_solve(
+            tables.tasks,
+            tables.jidx,
+            inputs.activation[n],
+            work.active,
+            work.norms,
+            work.E,
+            work.JJ,
+            solve,
+            inputs.lambda_i,
+            inputs.lambda_f,
+            inputs.beta,
+            inputs.rank_threshold,
         )
-        if vmax.shape[0] > 0:
-            _saturate(V.qd, vmax)
-        for i in range(nv):
-            q_log[n, i] = q[i]
-            qd_log[n, i] = V.qd[i]
-        for k in range(nt):
-            err_log[n, k] = W.norms[k]
-            act_log[n, k] = entry_idx[k] <= n and n < removal_idx[k]
-        _snapshot(T.hinged, objs, C.place, n, pose_log, hinge_log, gap_log)
-        if stop_task >= 0 and not math.isnan(regulation[stop_task]):
+        if inputs.velocity_limits.shape[0] > 0:
+            _saturate(solve.qd, inputs.velocity_limits)
+        _record_point(state, solve.qd, inputs, log, n, q)
+        if inputs.stop_task >= 0 and not math.isnan(log.regulation[inputs.stop_task]):
             last = n + 1
             break
         if n < N - 1:
             h = t[n + 1] - t[n]
             for i in range(nv):
-                q[i] = q[i] + h * V.qd[i]
+                q[i] = q[i] + h * solve.qd[i]
     for k in range(nt):
-        act_log[last - 1, k] = False
+        log.active[last - 1, k] = False
     for i in range(nv):
-        qd_log[last - 1, i] = 0.0
+        log.qd[last - 1, i] = 0.0
     return last, STATUS_OK, -1
 
 
@@ -634,16 +824,8 @@ class FastModel:
         gap_log = np.zeros((N, self.n_hinged))
         regulation = np.full(n, np.nan)
         enc = self.encoded
-        work, solve = _new_work(enc, self.nv)
-        last, status, bad = _simulate_kernel(
-            enc.tree,
-            enc.used_fids,
-            enc.tables,
-            enc.objects.copy(),
-            _frame_cache(enc, self.nv),
-            _frame_cache(enc, self.nv),
-            work,
-            solve,
+        work, solve = new_workspaces(enc, self.nv)
+        inputs = _KernelInputs(
             np.ascontiguousarray(t, dtype=np.float64),
             np.ascontiguousarray(entry_idx, dtype=np.int64),
             np.ascontiguousarray(removal_idx, dtype=np.int64),
@@ -654,16 +836,10 @@ class FastModel:
             beta,
             float(RANK_THRESHOLD),
             stop_task,
-            q_log,
-            qd_log,
-            err_log,
-            act_log,
-            pose_log,
-            hinge_log,
-            gap_log,
-            regulation,
             vmax,
         )
+        log = _KernelLog(q_log, qd_log, err_log, act_log, pose_log, hinge_log, gap_log, regulation)
+        last, status, bad = _simulate_kernel(kernel_state(enc, work), solve, inputs, log)
         if status != STATUS_OK:
             self._raise(status, int(bad), float(t[min(int(last), N - 1)]))
         return SimulationResult(

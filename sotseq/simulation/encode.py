@@ -298,7 +298,7 @@ def encode_mission(mission: Mission) -> EncodedMission:
         rec["pose_pos"] = spec.pose.translation
     hinged = _i64([names.index(n) for n in scene.hinged])
 
-    # -- events, in the order of sotseq.simulation.reference.Run.object_events ---------------
+    # -- events, in the order of simulation.reference.SimulationWorkspace.object_events --
     ev: list[tuple[int, int, int, bool, int]] = []
     for obj in mission.objects:
         if obj.attach is None:

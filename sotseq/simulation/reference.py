@@ -19,6 +19,7 @@ This simulator is the reference that the fast one is tested against: keep it cle
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import brentq
@@ -40,7 +41,7 @@ from sotseq.simulation.result import (
 from sotseq.tasks.base import Task
 
 
-class Run:
+class SimulationWorkspace:
     """The workspace of one simulation: configuration, scene state and task functions.
 
     Shared by the reference simulator and the baseline builder; the mission and schedule
@@ -131,6 +132,120 @@ class Run:
         return poses, np.array(angles), np.array(gaps)
 
 
+@dataclass(frozen=True)
+class _Records:
+    """What a run records at each point (the arrays of :class:`SimulationResult`)."""
+
+    q: np.ndarray
+    qd: np.ndarray
+    errors: np.ndarray
+    active: np.ndarray
+    object_poses: np.ndarray
+    hinge_angles: np.ndarray
+    grasp_gap: np.ndarray
+
+    @classmethod
+    def zeros(cls, n_points: int, mission: Mission, scene: Scene) -> _Records:
+        """Zeroed records of ``n_points`` points."""
+        robot, n_tasks, n_hinged = mission.robot, len(mission.tasks), len(scene.hinged)
+        return cls(
+            q=np.zeros((n_points, robot.nq)),
+            qd=np.zeros((n_points, robot.nv)),
+            errors=np.zeros((n_points, n_tasks)),
+            active=np.zeros((n_points, n_tasks), dtype=bool),
+            object_poses=np.zeros((n_points, len(scene.names), 4, 4)),
+            hinge_angles=np.zeros((n_points, n_hinged)),
+            grasp_gap=np.zeros((n_points, n_hinged)),
+        )
+
+
+def _regulations_in_step(
+    sim: SimulationWorkspace,
+    n: int,
+    t: np.ndarray,
+    records: _Records,
+    norms: np.ndarray,
+    regulation: np.ndarray,
+) -> bool:
+    """Regulation inside the step before point n, found on its line (into ``regulation``).
+
+    The grasps it triggers fire once every instant is found, so that each root is of the
+    step's own errors.
+
+    Returns:
+        Whether any object was grasped or released.
+    """
+    tasks = sim.mission.tasks
+    regulated = []
+    for k in range(len(tasks)):
+        tol, slack = tasks[k].tolerance, REGULATION_SLACK
+        if records.active[n - 1, k] and np.isnan(regulation[k]) and norms[k] <= tol + slack:
+            regulation[k] = sim.regulation_instant(
+                k,
+                t[n - 1],
+                records.q[n - 1],
+                records.qd[n - 1],
+                t[n] - t[n - 1],
+                records.errors[n - 1, k],
+                norms[k],
+            )
+            regulated.append(k)
+    changed = False
+    for k in regulated:
+        changed |= sim.fire_regulated(
+            k, float(regulation[k]), t[n - 1], records.q[n - 1], records.qd[n - 1]
+        )
+    return changed
+
+
+def _fire_point_events(
+    sim: SimulationWorkspace,
+    n: int,
+    t: np.ndarray,
+    schedule_index: tuple[np.ndarray, np.ndarray],
+    norms: np.ndarray,
+    regulation: np.ndarray,
+) -> bool:
+    """The entries (with a regulation at entry) and removals at point n, in that order.
+
+    Returns:
+        Whether any object was grasped or released.
+    """
+    entry_idx, removal_idx = schedule_index
+    changed = False
+    for k in map(int, np.flatnonzero(entry_idx == n)):
+        changed |= sim.fire(k, "entry")
+        if norms[k] <= sim.mission.tasks[k].tolerance + REGULATION_SLACK and np.isnan(
+            regulation[k]
+        ):
+            regulation[k] = t[n]
+            changed |= sim.fire(k, "regulated")
+    for k in map(int, np.flatnonzero(removal_idx == n)):
+        changed |= sim.fire(k, "removal")
+    return changed
+
+
+def _stack_velocity(
+    results: list[tuple[np.ndarray, np.ndarray]],
+    norms: np.ndarray,
+    h: np.ndarray,
+    schedule: Schedule,
+    nv: int,
+) -> np.ndarray:
+    """q̇ of eq. (4) by the continuous inverse of the tasks of activation ``h`` > 0.
+
+    The tasks in the stack are the active ones and those still ramping out; ``results``
+    holds each task's (e, J), ``norms`` its ‖e‖.
+    """
+    ids = np.flatnonzero(h > 0.0)
+    if not ids.size:
+        return np.zeros(nv)
+    jac = [results[k][1] for k in ids]
+    li, lf, beta = schedule.lambda_i, schedule.lambda_f, schedule.beta
+    refs = [-gain_value(li[k], lf[k], beta[k], norms[k]) * results[k][0] for k in ids]
+    return continuous_solve(jac, refs, h[ids].tolist())
+
+
 def simulate(
     mission: Mission,
     schedule: Schedule,
@@ -152,8 +267,6 @@ def simulate(
     dt = float(dt if dt is not None else mission.dt)
     if dt <= 0:
         raise SotseqError(f"dt must be > 0, got {dt}")
-    n_tasks = len(mission.tasks)
-    sched_li, sched_lf, sched_beta = schedule.lambda_i, schedule.lambda_f, schedule.beta
     if (
         np.any(schedule.lambda_i <= 0)
         or np.any(schedule.lambda_f <= 0)
@@ -165,70 +278,27 @@ def simulate(
     h_log, _, _ = activation(
         t, entry_idx, removal_idx, schedule.entry, schedule.removal, transitions(mission)
     )
-    run = Run(mission)
-    robot = mission.robot
-    q_log = np.zeros((N, robot.nq))
-    qd_log = np.zeros((N, robot.nv))
-    err_log = np.zeros((N, n_tasks))
-    act_log = np.zeros((N, n_tasks), dtype=bool)
-    pose_log = np.zeros((N, len(run.scene.names), 4, 4))
-    hinge_log = np.zeros((N, len(run.scene.hinged)))
-    gap_log = np.zeros((N, len(run.scene.hinged)))
-    regulation = np.full(n_tasks, np.nan)
+    sim = SimulationWorkspace(mission)
+    records = _Records.zeros(N, mission, sim.scene)
+    regulation = np.full(len(mission.tasks), np.nan)
     q = mission.q0.copy()
     last = N
 
     for n in range(N):
-        run.conf.update(q)
-        results = [task.compute(run.conf) for task in run.tasks]
+        sim.conf.update(q)
+        results = [task.compute(sim.conf) for task in sim.tasks]
         norms = np.array([np.linalg.norm(e) for e, _ in results])
         changed = False
-        # regulation inside the previous step, found on its line; the grasps it triggers
-        # fire once every instant is found, so that each root is of the step's own errors
-        if n > 0:
-            regulated = []
-            for k in range(n_tasks):
-                tol, slack = mission.tasks[k].tolerance, REGULATION_SLACK
-                if act_log[n - 1, k] and np.isnan(regulation[k]) and norms[k] <= tol + slack:
-                    regulation[k] = run.regulation_instant(
-                        k,
-                        t[n - 1],
-                        q_log[n - 1],
-                        qd_log[n - 1],
-                        t[n] - t[n - 1],
-                        err_log[n - 1, k],
-                        norms[k],
-                    )
-                    regulated.append(k)
-            for k in regulated:
-                changed |= run.fire_regulated(
-                    k, float(regulation[k]), t[n - 1], q_log[n - 1], qd_log[n - 1]
-                )
+        if n > 0:  # regulation inside the previous step, found on its line
+            changed |= _regulations_in_step(sim, n, t, records, norms, regulation)
         active = (entry_idx <= n) & (n < removal_idx)
-        for k in map(int, np.flatnonzero(entry_idx == n)):
-            changed |= run.fire(k, "entry")
-            if norms[k] <= mission.tasks[k].tolerance + REGULATION_SLACK and np.isnan(
-                regulation[k]
-            ):
-                regulation[k] = t[n]
-                changed |= run.fire(k, "regulated")
-        for k in map(int, np.flatnonzero(removal_idx == n)):
-            changed |= run.fire(k, "removal")
+        changed |= _fire_point_events(sim, n, t, (entry_idx, removal_idx), norms, regulation)
         if changed:  # a grasp changes what the tasks see
-            results = [task.compute(run.conf) for task in run.tasks]
+            results = [task.compute(sim.conf) for task in sim.tasks]
             norms = np.array([np.linalg.norm(e) for e, _ in results])
-        # the tasks in the stack: active, or still ramping out (activation h > 0)
-        ids = np.flatnonzero(h_log[n] > 0.0)
-        qd = np.zeros(robot.nv)
-        if ids.size:
-            jac = [results[k][1] for k in ids]
-            refs = [
-                -gain_value(sched_li[k], sched_lf[k], sched_beta[k], norms[k]) * results[k][0]
-                for k in ids
-            ]
-            qd = continuous_solve(jac, refs, h_log[n, ids])
-        q_log[n], qd_log[n], err_log[n], act_log[n] = q, qd, norms, active
-        pose_log[n], hinge_log[n], gap_log[n] = run.snapshot()
+        qd = _stack_velocity(results, norms, h_log[n], schedule, mission.robot.nv)
+        records.q[n], records.qd[n], records.errors[n], records.active[n] = q, qd, norms, active
+        records.object_poses[n], records.hinge_angles[n], records.grasp_gap[n] = sim.snapshot()
         if progress is not None:
             progress(float(t[n]))
         if stop is not None and stop(n, regulation):
@@ -237,20 +307,20 @@ def simulate(
         if n < N - 1:
             q = q + (t[n + 1] - t[n]) * qd
 
-    act_log[last - 1] = False
-    qd_log[last - 1] = 0.0  # nothing is applied after the last point
+    records.active[last - 1] = False
+    records.qd[last - 1] = 0.0  # nothing is applied after the last point
     return SimulationResult(
         t=t,
-        q=q_log,
-        qd=qd_log,
-        errors=err_log,
-        active=act_log,
+        q=records.q,
+        qd=records.qd,
+        errors=records.errors,
+        active=records.active,
         regulation=regulation,
         entry_index=entry_idx,
         removal_index=removal_idx,
-        object_poses=pose_log,
-        hinge_angles=hinge_log,
-        grasp_gap=gap_log,
+        object_poses=records.object_poses,
+        hinge_angles=records.hinge_angles,
+        grasp_gap=records.grasp_gap,
         schedule=schedule,
         dt=dt,
     ).select(slice(0, last))
