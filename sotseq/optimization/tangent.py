@@ -1242,7 +1242,7 @@ def _gain(li, lf, beta, n):  # type: ignore[no-untyped-def]
 
 
 @internal
-def _blend_terms(run, slopes, lw, tw, n, sub, n_mv, w):  # type: ignore[no-untyped-def]
+def _blend_terms(primal, slopes, lw, tw, n, sub, n_mv, w):  # type: ignore[no-untyped-def]
     """Add subset ``sub``'s weighted A, B (weight ``w``) and the term of its weight's derivative.
 
     q̇ = Σ_P w_P v_P: ∂q̇/∂y = Σ_P w_P A_P, and ∂q̇/∂x gains Σ_P v_P ∂w_P/∂x, with
@@ -1252,7 +1252,7 @@ def _blend_terms(run, slopes, lw, tw, n, sub, n_mv, w):  # type: ignore[no-untyp
     """
     A, Bm, v, Aacc, Bacc, dw = tw.A, tw.B, tw.g, tw.A_blend, tw.B_blend, tw.dw
     moving, fac = lw.moving, lw.fac
-    dh_entry, dh_removal = run.activation_entry, run.activation_removal
+    dh_entry, dh_removal = primal.activation_entry, primal.activation_removal
     s_entry, s_removal, slopes_n = slopes.entry, slopes.removal, slopes.points
     nv = A.shape[0]
     ny = A.shape[1]
@@ -1435,7 +1435,7 @@ def _fire_events(events, objs, place, grasps, n, mode):  # type: ignore[no-untyp
 
 
 @internal
-def _point_setup(state, run, slopes, grasps, geom, tw, n):  # type: ignore[no-untyped-def]
+def _point_setup(state, primal, slopes, grasps, geom, tw, n):  # type: ignore[no-untyped-def]
     """Point n up to its solve: switching terms, frames, the events at q_n, tasks, objects.
 
     Adds the switching terms of point n to Q, seeds and fires the grasps and releases at
@@ -1452,14 +1452,14 @@ def _point_setup(state, run, slopes, grasps, geom, tw, n):  # type: ignore[no-un
     zoff = grasps.z_offset
     rows = grasps.rows
     Q = tw.Q
-    nv = run.q.shape[1]
+    nv = primal.q.shape[1]
     ny = Q.shape[0]
     nx = Q.shape[1]
     for i in range(slopes.switch_ptr[n], slopes.switch_ptr[n + 1]):
         col = slopes.switch_column[i]
         for c in range(nv):
             Q[c, col] += slopes.switch_vector[i, c]
-    q = run.q[n]
+    q = primal.q[n]
     place = cache.place
     jac = cache.jac
     update_frame_cache(
@@ -1473,7 +1473,7 @@ def _point_setup(state, run, slopes, grasps, geom, tw, n):  # type: ignore[no-un
     _event_seeds(objs, place, jac, zoff, geom.OG, geom.OT, rows, n, 1, tw.DG, Q, tw.Jpt, tw.Xi)
     _fire_events(tables.events, objs, place, rows, n, 1)
     for k in range(tables.tasks.shape[0]):  # in the stack: active, or still ramping out
-        work.active[k] = run.activation[n, k] > 0.0
+        work.active[k] = primal.activation[n, k] > 0.0
     st, _ = compute_tasks(tables, objs, cache, work, q)
     if st != STATUS_OK:
         return st
@@ -1518,7 +1518,7 @@ def _subset_stack(tasks, active, h, lw, n_mv, sub):  # type: ignore[no-untyped-d
 
 
 @internal
-def _solve_levels(state, run, zoff, lw, geom, tw, L):  # type: ignore[no-untyped-def]
+def _solve_levels(state, primal, zoff, lw, geom, tw, L):  # type: ignore[no-untyped-def]
     """The primal solve of eq. (4), level by level, keeping what its derivative reads.
 
     Per level i: the extended Jacobian ``LX[i]`` (its q columns ``LJ[i]``, which mark
@@ -1546,7 +1546,9 @@ def _solve_levels(state, run, zoff, lw, geom, tw, L):  # type: ignore[no-untyped
                 LJ[i, a, c] = LX[i, a, c]
                 if LX[i, a, c] != 0.0:
                     tw.depends[c] = True
-        lm, dln, dli, dlf, dlb = _gain(run.lambda_i[k], run.lambda_f[k], run.beta[k], work.norms[k])
+        lm, dln, dli, dlf, dlb = _gain(
+            primal.lambda_i[k], primal.lambda_f[k], primal.beta[k], work.norms[k]
+        )
         lam[i, 0] = lm
         lam[i, 1] = dln
         lam[i, 2] = dli
@@ -1570,7 +1572,7 @@ def _solve_levels(state, run, zoff, lw, geom, tw, L):  # type: ignore[no-untyped
                         s += LJAp[i, lv, a, b] * LA[lv, b, c]
                     LJN[i, lv, a, c] = LJ[i, a, c] - s
                     LA[i, a, c] -= s
-        _pinv(LA[i], m, nv, run.rank_threshold, lw.Bw, lw.G, LAp[i])
+        _pinv(LA[i], m, nv, primal.rank_threshold, lw.Bw, lw.G, LAp[i])
         for a in range(m):
             s = -lm * work.E[k, a]
             for c in range(nv):
@@ -1721,7 +1723,7 @@ def _gain_jacobian(work, gain_columns, lw, B, L):  # type: ignore[no-untyped-def
 
 
 @internal
-def _velocity_jacobians(state, run, slopes, zoff, lw, geom, tw, n):  # type: ignore[no-untyped-def]
+def _velocity_jacobians(state, primal, slopes, zoff, lw, geom, tw, n):  # type: ignore[no-untyped-def]
     """A_n = ∂q̇_n/∂y and B_n = ∂q̇_n/∂x at constant y, into ``tw.A`` and ``tw.B``.
 
     The continuous inverse: eq. (4) on each subset of the tasks in transition, weighted
@@ -1729,7 +1731,7 @@ def _velocity_jacobians(state, run, slopes, zoff, lw, geom, tw, n):  # type: ign
     """
     tasks = state.tables.tasks
     work = state.work
-    h = run.activation[n]
+    h = primal.activation[n]
     A, B = tw.A, tw.B
     nv = A.shape[0]
     n_mv = 0
@@ -1745,12 +1747,12 @@ def _velocity_jacobians(state, run, slopes, zoff, lw, geom, tw, n):  # type: ign
                 tw.B_blend[c, x] = 0.0
     for sub in range(1 << n_mv):
         w, L = _subset_stack(tasks, work.active, h, lw, n_mv, sub)
-        _solve_levels(state, run, zoff, lw, geom, tw, L)
+        _solve_levels(state, primal, zoff, lw, geom, tw, L)
         _state_jacobian(state, zoff, lw, geom, tw, L)
         _gain_jacobian(work, slopes.gain_columns, lw, B, L)
         if n_mv == 0:
             break
-        _blend_terms(run, slopes, lw, tw, n, sub, n_mv, w)
+        _blend_terms(primal, slopes, lw, tw, n, sub, n_mv, w)
     if n_mv > 0:
         for c in range(nv):
             for j in range(A.shape[1]):
@@ -1831,7 +1833,7 @@ def _evaluate_requests(state, requests, zoff, lw, geom, tw, n):  # type: ignore[
 
 
 @internal
-def _regulation_grasp(state, run, grasps, lw, geom, tw, n, gi):  # type: ignore[no-untyped-def]
+def _regulation_grasp(state, primal, grasps, lw, geom, tw, n, gi):  # type: ignore[no-untyped-def]
     """∂q(tR)/∂x of grasp row ``gi``, at q(tR) inside the step after point n, into DG.
 
     ‖e_k(q(tR))‖ = ε on the step's line: ∂tR/∂x by the implicit function theorem.
@@ -1849,8 +1851,8 @@ def _regulation_grasp(state, run, grasps, lw, geom, tw, n, gi):  # type: ignore[
     Q, dV, gy = tw.Q, tw.dV, tw.gy
     ny = Q.shape[0]
     nx = Q.shape[1]
-    q = run.q[n]
-    qd = run.qd[n]
+    q = primal.q[n]
+    qd = primal.qd[n]
     nv = q.shape[0]
     s = grasps.rows[gi, 2]
     kk = int(grasps.rows[gi, 3])
@@ -1900,7 +1902,7 @@ def _regulation_grasp(state, run, grasps, lw, geom, tw, n, gi):  # type: ignore[
 
 
 @internal
-def _grasps_in_step(state, run, grasps, lw, geom, tw, n):  # type: ignore[no-untyped-def]
+def _grasps_in_step(state, primal, grasps, lw, geom, tw, n):  # type: ignore[no-untyped-def]
     """The grasps inside the step after point n, at q(tR) on its line.
 
     Every ∂q(tR)/∂x with the objects as they are (the simulator finds every root of the
@@ -1911,12 +1913,12 @@ def _grasps_in_step(state, run, grasps, lw, geom, tw, n):  # type: ignore[no-unt
     """
     rows = grasps.rows
     probe = state.probe_cache
-    q = run.q[n]
-    qd = run.qd[n]
+    q = primal.q[n]
+    qd = primal.qd[n]
     for gi in range(rows.shape[0]):
         if int(rows[gi, 0]) != n + 1 or int(rows[gi, 1]) != 0:
             continue
-        st = _regulation_grasp(state, run, grasps, lw, geom, tw, n, gi)
+        st = _regulation_grasp(state, primal, grasps, lw, geom, tw, n, gi)
         if st != STATUS_OK:
             return st
     zoff = grasps.z_offset
@@ -1948,26 +1950,26 @@ def _grasps_in_step(state, run, grasps, lw, geom, tw, n):  # type: ignore[no-unt
 
 
 @internal
-def _step_tangent(run, points, tw, n):  # type: ignore[no-untyped-def]
+def _step_tangent(primal, points, tw, n):  # type: ignore[no-untyped-def]
     """Q_{n+1} = Q_n + h_n ∂q̇_n/∂x + (T_{n+1} − T_n) q̇_nᵀ (the q rows; z is constant)."""
     Q, dV = tw.Q, tw.dV
     nx = Q.shape[1]
-    h = run.t[n + 1] - run.t[n]
-    for c in range(run.q.shape[1]):
-        vc = run.qd[n, c]
+    h = primal.t[n + 1] - primal.t[n]
+    for c in range(primal.q.shape[1]):
+        vc = primal.qd[n, c]
         for x in range(nx):
             Q[c, x] += h * dV[c, x] + (points[n + 1, x] - points[n, x]) * vc
 
 
 @njit(cache=True)
-def tangent_kernel(state, run, slopes, grasps, requests):  # type: ignore[no-untyped-def]
+def tangent_kernel(state, primal, slopes, grasps, requests):  # type: ignore[no-untyped-def]
     """Propagate Q_n = ∂(q_n, z)/∂x along a primal run and evaluate the requested derivatives.
 
     Args:
         state: The encoded mission and the compiled simulator's workspaces
             (:class:`sotseq.simulation.compiled.KernelState`; its probe cache holds frames
             on a step's line, with their Jacobians).
-        run: The primal run (:class:`PrimalRun`).
+        primal: The primal run (:class:`PrimalRun`).
         slopes: How x moves the points, the transitions and the gains, and the
             switching terms of each point (:class:`Slopes`).
         grasps: The held objects' z rows, the grasps and releases (:class:`Grasps`).
@@ -1977,22 +1979,22 @@ def tangent_kernel(state, run, slopes, grasps, requests):  # type: ignore[no-unt
     Returns:
         (status, point): ``STATUS_OK`` or the first task error and where.
     """
-    N = run.t.shape[0]
-    nv = run.q.shape[1]
+    N = primal.t.shape[0]
+    nv = primal.q.shape[1]
     ny = nv + grasps.nz
     nx = slopes.points.shape[1]
     tw, lw, geom = _new_tangent_work(state, nv, ny, nx, grasps.rows.shape[0])
     zoff = grasps.z_offset
     for n in range(N):
-        st = _point_setup(state, run, slopes, grasps, geom, tw, n)
+        st = _point_setup(state, primal, slopes, grasps, geom, tw, n)
         if st != STATUS_OK:
             return st, n
-        _velocity_jacobians(state, run, slopes, zoff, lw, geom, tw, n)
+        _velocity_jacobians(state, primal, slopes, zoff, lw, geom, tw, n)
         _velocity_tangent(tw, n == N - 1)
         _evaluate_requests(state, requests, zoff, lw, geom, tw, n)
-        st = _grasps_in_step(state, run, grasps, lw, geom, tw, n)
+        st = _grasps_in_step(state, primal, grasps, lw, geom, tw, n)
         if st != STATUS_OK:
             return st, n
         if n < N - 1:  # the step
-            _step_tangent(run, slopes.points, tw, n)
+            _step_tangent(primal, slopes.points, tw, n)
     return STATUS_OK, -1
