@@ -110,7 +110,7 @@ def test_the_baseline_and_random_feasible_points_are_never_shorter(name):
         if k % 2:
             x = _perturb(problem, rng, slower=True)
         else:
-            x = problem.stretched(problem.x0, rng.uniform(1.0, 1.5))
+            x = problem.time_scaled(problem.x0, rng.uniform(1.0, 1.5))
             for i, var in enumerate(problem.variable_names):
                 if var.startswith(("lambda", "beta")):
                     x[i] *= rng.uniform(0.97, 1.03)

@@ -144,7 +144,7 @@ def test_every_search_iterate_is_feasible_and_the_result_holds_at_a_finer_step()
 
 def test_parallel_evaluations_match_this_process_and_follow_new_margins():
     p = build_problem(mission(), simulator="fast", margin=0.02)
-    xs = [p.x0, p.stretched(p.x0, 0.8), p.stretched(p.x0, 1.2)]
+    xs = [p.x0, p.time_scaled(p.x0, 0.8), p.time_scaled(p.x0, 1.2)]
     ev = ParallelEvaluator(workers=2)
     try:
         for margins in (p.margins, p.margins + 0.5):  # the workers must see the new margins

@@ -68,7 +68,7 @@ def test_stacked_rows_are_each_scenes_problem_and_their_exact_jacobian():
     assert names[:n0] == [c.name for c in ev.constraints[:n0]]
     values = dict(zip(names, (c.value for c in ev.constraints), strict=True))
     for k, scene in enumerate(scenes):
-        alone = build_problem(scene, start=problem.schedule(problem.x0), stretch=0.0)
+        alone = build_problem(scene, start=problem.schedule(problem.x0), time_scale=1.0)
         own = alone.evaluate(x).constraints
         kept = [c for c in own if world_dependent(c)]
         assert kept and len(kept) < len(own)  # the linear rows are not repeated

@@ -164,7 +164,7 @@ def schedule_slopes(
     n = len(mission.tasks)
     nx = problem.n_variables
     col = np.full(5 * n + 1, -1, dtype=np.int64)
-    col[np.arange(5 * n + 1)[problem.free]] = np.arange(nx)
+    col[np.arange(5 * n + 1)[problem.free_indices]] = np.arange(nx)
 
     def unit(p: int) -> np.ndarray:
         e = np.zeros(nx)

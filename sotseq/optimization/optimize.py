@@ -163,8 +163,8 @@ class Problem:
     margin: float
     dt: float
     margins: np.ndarray = field(repr=False)
-    full0: np.ndarray = field(repr=False)
-    free: np.ndarray = field(repr=False)
+    start_parameters: np.ndarray = field(repr=False)
+    free_indices: np.ndarray = field(repr=False)
     base_margins: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)
     evaluations: int = 0
     simulation_time: float = 0.0
@@ -192,8 +192,8 @@ class Problem:
 
     def full(self, x: np.ndarray) -> np.ndarray:
         """All 5n + 1 parameters, fixed ones at their x0 values."""
-        full = self.full0.copy()
-        full[self.free] = x
+        full = self.start_parameters.copy()
+        full[self.free_indices] = x
         return full
 
     def schedule(self, x: np.ndarray) -> Schedule:
@@ -308,7 +308,7 @@ class Problem:
         """The problem's scaled g (margins included) from named constraint values."""
         return self.values(constraints) + self.margins
 
-    def stretched(self, x: np.ndarray, factor: float) -> np.ndarray:
+    def time_scaled(self, x: np.ndarray, factor: float) -> np.ndarray:
         """Return x with every time and delay multiplied by ``factor`` (gains unchanged).
 
         Slowing a schedule down leaves every task more time to converge: a point that
@@ -512,7 +512,7 @@ def with_scenes(problem: Problem, missions: Sequence[Mission]) -> Problem:
             start=start,
             margin=problem.margin,
             dt=problem.dt,
-            stretch=0.0,
+            time_scale=1.0,
         )
         for m in missions
     ]
@@ -562,7 +562,7 @@ def build_problem(
     margin: float = 0.0,
     dt: float | None = None,
     scale_floor: float = 1.0,
-    stretch: float = 0.05,
+    time_scale: float = 1.05,
 ) -> Problem:
     """Build problem (7) for ``mission`` without solving it.
 
@@ -576,10 +576,10 @@ def build_problem(
             g/scale ≤ −margin. Joint limits, times and gains get none (a joint may start
             at its limit, and linear constraints are exact).
         dt: Euler step [s] (default: the mission's).
-        stretch: Time factor applied to the start: every entry and removal time times
-            (1 + stretch). The baseline removes each task exactly at its regulation, on
-            the boundary of (8b) and (9); stretching it puts the start strictly inside,
-            as the safety margin needs.
+        time_scale: Time factor applied to the start: every entry and removal time and
+            the end times ``time_scale``. The baseline removes each task exactly at its
+            regulation, on the boundary of (8b) and (9); slowing it down puts the start
+            strictly inside, as the safety margin needs (1: the start as given).
         scale_floor: Factor on each constraint's natural magnitude (ε for errors, dt for
             times, 1 cm, 0.01 rad...), the smallest scale.
 
@@ -593,9 +593,11 @@ def build_problem(
         raise SotseqError(f"margin must be >= 0, got {margin}")
     dt = float(dt if dt is not None else mission.dt)
     sched = start if start is not None else sequential_baseline(mission, dt, simulator=simulator)
-    if stretch > 0:
+    if not time_scale > 0:
+        raise SotseqError(f"time_scale must be > 0, got {time_scale}")
+    if time_scale != 1.0:
         sched = sched.with_times(
-            sched.entry * (1 + stretch), sched.removal * (1 + stretch), sched.end * (1 + stretch)
+            sched.entry * time_scale, sched.removal * time_scale, sched.end * time_scale
         )
     n = len(mission.tasks)
     if timing == "relative":
@@ -610,7 +612,7 @@ def build_problem(
     else:
         a, b = sched.entry, sched.removal
     cols = np.stack([a, b, sched.lambda_i, sched.lambda_f, sched.beta], axis=1)
-    full0 = np.append(cols.reshape(-1), sched.end)
+    start_parameters = np.append(cols.reshape(-1), sched.end)
     names = _parameter_names(mission, timing)
     lo = np.zeros(5 * n + 1)
     hi = np.full(5 * n + 1, np.inf)
@@ -629,22 +631,22 @@ def build_problem(
             ]
             fixed.add(5 * k + slot)
     free = np.array([i for i in range(5 * n + 1) if i not in fixed], dtype=int)
-    full0 = np.clip(full0, lo, hi)
+    start_parameters = np.clip(start_parameters, lo, hi)
     problem = Problem(
         mission=mission,
         timing=timing,
         variable_names=[names[i] for i in free],
         lower=lo[free],
         upper=hi[free],
-        x0=full0[free].copy(),
+        x0=start_parameters[free].copy(),
         constraint_names=[],
         scale=np.ones(0),
         simulator=simulator,
         margin=float(margin),
         margins=np.zeros(0),
         dt=dt,
-        full0=full0,
-        free=free,
+        start_parameters=start_parameters,
+        free_indices=free,
     )
     result = get_simulator(simulator)(mission, problem.schedule(problem.x0), dt)
     cons = _raw_values(problem, result)
@@ -1003,7 +1005,7 @@ def solve(
                     res.nit += pre
                     ends.append(res.x)
                 if method != "search":
-                    _dilate(problem, res.x)
+                    _try_time_scaled(problem, res.x)
                     if problem.best is not None:
                         _restore(problem, problem.best.x, res.x)
                 nit += int(res.nit)
@@ -1112,7 +1114,7 @@ SEARCH_SPEEDUPS = (2.0, 1.5, 1.25, 1.1)
 #: Search: how many times the dt/5 preview may grow the margins.
 SEARCH_TIGHTENINGS = 4
 #: Search: time factors tried to repair an iterate that the grown margins reject.
-SEARCH_REPAIR_STRETCH = (1.01, 1.02, 1.05, 1.1)
+SEARCH_REPAIR_TIME_SCALES = (1.01, 1.02, 1.05, 1.1)
 #: Search: iterations in a row without progress before it stops.
 SEARCH_PATIENCE = 2
 #: Search: the gains move on the schedule slowed down by this fraction (see _search).
@@ -1214,7 +1216,7 @@ def _search(
         # SEARCH_SLACK)): at a compressed point, each removal sits on its termination
         # (8b) and each entry on its relation (9), which any change of the trajectory
         # breaks; compress takes the slack back
-        slack = problem.stretched(x, 1.0 + SEARCH_SLACK)
+        slack = problem.time_scaled(x, 1.0 + SEARCH_SLACK)
         if problem.evaluate(slack).max_violation > FEASIBILITY:
             slack = x
         x = _compress(problem, evaluator, _speed_up(problem, evaluator, slack, memory))
@@ -1238,7 +1240,7 @@ def _check_step(
     Returns:
         ``(True, None)`` if x holds at dt/5. Else ``(False, repaired)``: with the margins
         grown (when ``may_tighten``), x slowed down by the first factor of
-        :data:`SEARCH_REPAIR_STRETCH` that holds them, else the furthest feasible point
+        :data:`SEARCH_REPAIR_TIME_SCALES` that holds them, else the furthest feasible point
         on the segment from the latest earlier iterate that holds them to x; ``None``
         when none does (the margins are then not grown).
     """
@@ -1255,8 +1257,8 @@ def _check_step(
         return False, None
     old = problem.margins.copy()
     problem.set_margins(problem.tighten(fine, coarse, failed))
-    for factor in SEARCH_REPAIR_STRETCH:  # slowed down: each task has more time to regulate
-        slower = problem.stretched(x, factor)
+    for factor in SEARCH_REPAIR_TIME_SCALES:  # slowed down: each task has more time to regulate
+        slower = problem.time_scaled(x, factor)
         if problem.evaluate(slower).max_violation <= FEASIBILITY:
             return False, slower
     for candidate in reversed(passed):
@@ -1447,8 +1449,8 @@ def _speed_up(
     return x
 
 
-def _dilate(problem: Problem, x: np.ndarray) -> None:
-    """Try the solver's last point slowed down by a few percent (time dilation).
+def _try_time_scaled(problem: Problem, x: np.ndarray) -> None:
+    """Try the solver's last point slowed down by a few percent (time scaling).
 
     Slowing every time down leaves each task more time to converge before the events
     that depend on its regulation, (8b), (9), (10): a final iterate that violates them
@@ -1458,7 +1460,7 @@ def _dilate(problem: Problem, x: np.ndarray) -> None:
         return
     best = problem.best.objective if problem.best is not None else np.inf
     for factor in (1.02, 1.05, 1.1, 1.2):
-        trial = problem.stretched(x, factor)
+        trial = problem.time_scaled(x, factor)
         if trial[problem.end_index] >= best:
             return
         if problem.evaluate(trial).max_violation <= FEASIBILITY:

@@ -313,7 +313,7 @@ def optimize_mission(
                 tries.append((method, (1.02, 1.05), result.x))
             tries.append(("search", (1.05, 1.1, 1.2, 1.4, 1.8), problem.x0))
             for solver, factors, fallback in tries:
-                candidates = [problem.stretched(previous.x, f) for f in factors]
+                candidates = [problem.time_scaled(previous.x, f) for f in factors]
                 x_start = next(
                     (x for x in candidates if problem.evaluate(x).max_violation <= FEASIBILITY),
                     fallback,
