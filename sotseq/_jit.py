@@ -6,7 +6,7 @@ from typing import Any
 
 from numba import njit
 
-__all__ = ["INTERNAL_OPTIONS", "internal"]
+__all__ = ["INTERNAL_OPTIONS", "internal", "phase"]
 
 #: Numba options of the internal functions: cached; without the CPython and C-callback
 #: wrappers, which they do not need (they are only called from compiled code) and which
@@ -22,3 +22,8 @@ INTERNAL_OPTIONS: dict[str, Any] = {
 
 #: ``@internal``: compile a function that is only called from other compiled functions.
 internal = njit(**INTERNAL_OPTIONS)
+
+#: ``@phase``: a part of a kernel's body, inlined into its caller by Numba (before typing),
+#: so that splitting a kernel into phases costs no compile time: a separately compiled
+#: function re-optimizes, when it is linked, every function it calls.
+phase = njit(inline="always", **INTERNAL_OPTIONS)

@@ -47,7 +47,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from sotseq._jit import internal
+from sotseq._jit import internal, phase
 from sotseq.control.linalg import JACOBI_MAX_ROWS, jacobi_rows
 from sotseq.robot.kinematics import _PREC3
 from sotseq.simulation.compiled import blend_solve, compute_tasks, error_norm, joint_error
@@ -1434,7 +1434,7 @@ def _fire_events(events, objs, place, grasps, n, mode):  # type: ignore[no-untyp
                 _fire_one(events, objs, place, grasps, gi)
 
 
-@internal
+@phase
 def _point_setup(state, primal, slopes, grasps, geom, tw, n):  # type: ignore[no-untyped-def]
     """Point n up to its solve: switching terms, frames, the events at q_n, tasks, objects.
 
@@ -1487,7 +1487,7 @@ def _point_setup(state, primal, slopes, grasps, geom, tw, n):  # type: ignore[no
     return STATUS_OK
 
 
-@internal
+@phase
 def _subset_stack(tasks, active, h, lw, n_mv, sub):  # type: ignore[no-untyped-def]
     """Subset ``sub`` of the tasks in transition: its weight Π h Π (1 − h) and levels.
 
@@ -1517,7 +1517,7 @@ def _subset_stack(tasks, active, h, lw, n_mv, sub):  # type: ignore[no-untyped-d
     return w, L
 
 
-@internal
+@phase
 def _solve_levels(state, primal, zoff, lw, geom, tw, L):  # type: ignore[no-untyped-def]
     """The primal solve of eq. (4), level by level, keeping what its derivative reads.
 
@@ -1595,7 +1595,7 @@ def _solve_levels(state, primal, zoff, lw, geom, tw, L):  # type: ignore[no-unty
             Lz[i, a] = s_
 
 
-@internal
+@phase
 def _level_direction(state, zoff, lw, geom, i, j):  # type: ignore[no-untyped-def]
     """dJ_i and dė*_i of level i in direction j of y, into ``lw.dJ[i]`` and ``lw.db[i]``.
 
@@ -1672,7 +1672,7 @@ def _level_direction(state, zoff, lw, geom, i, j):  # type: ignore[no-untyped-de
         lw.db[i, a] = -dl * work.E[k, a] - lw.lam[i, 0] * LX[i, a, j]
 
 
-@internal
+@phase
 def _state_jacobian(state, zoff, lw, geom, tw, L):  # type: ignore[no-untyped-def]
     """A_n = ∂q̇/∂(q, z) of the subset's solve, one direction of y at a time."""
     tasks = state.tables.tasks
@@ -1698,7 +1698,7 @@ def _state_jacobian(state, zoff, lw, geom, tw, L):  # type: ignore[no-untyped-de
             A[c, j] = lw.dv[c]
 
 
-@internal
+@phase
 def _gain_jacobian(work, gain_columns, lw, B, L):  # type: ignore[no-untyped-def]
     """B_n = ∂q̇/∂(λI, λF, β) of the subset's solve, one free gain at a time."""
     nv = B.shape[0]
@@ -1722,7 +1722,7 @@ def _gain_jacobian(work, gain_columns, lw, B, L):  # type: ignore[no-untyped-def
                 B[c, col] += lw.dv[c]
 
 
-@internal
+@phase
 def _velocity_jacobians(state, primal, slopes, zoff, lw, geom, tw, n):  # type: ignore[no-untyped-def]
     """A_n = ∂q̇_n/∂y and B_n = ∂q̇_n/∂x at constant y, into ``tw.A`` and ``tw.B``.
 
@@ -1761,7 +1761,7 @@ def _velocity_jacobians(state, primal, slopes, zoff, lw, geom, tw, n):  # type: 
                 B[c, x] = tw.B_blend[c, x]
 
 
-@internal
+@phase
 def _velocity_tangent(tw, last):  # type: ignore[no-untyped-def]
     """∂q̇_n/∂x = A Q + B into ``tw.dV``; zero at the ``last`` point (the run stops)."""
     A, B, Q, dV = tw.A, tw.B, tw.Q, tw.dV
@@ -1784,7 +1784,7 @@ def _velocity_tangent(tw, last):  # type: ignore[no-untyped-def]
                 dV[c, x] = 0.0
 
 
-@internal
+@phase
 def _evaluate_requests(state, requests, zoff, lw, geom, tw, n):  # type: ignore[no-untyped-def]
     """The requests of point n: ``out[row] += coef · (derivative of kind, item)``."""
     tables = state.tables
@@ -1832,7 +1832,7 @@ def _evaluate_requests(state, requests, zoff, lw, geom, tw, n):  # type: ignore[
                     out[row, x] += gc * Q[c, x]
 
 
-@internal
+@phase
 def _regulation_grasp(state, primal, grasps, lw, geom, tw, n, gi):  # type: ignore[no-untyped-def]
     """∂q(tR)/∂x of grasp row ``gi``, at q(tR) inside the step after point n, into DG.
 
@@ -1901,7 +1901,7 @@ def _regulation_grasp(state, primal, grasps, lw, geom, tw, n, gi):  # type: igno
     return STATUS_OK
 
 
-@internal
+@phase
 def _grasps_in_step(state, primal, grasps, lw, geom, tw, n):  # type: ignore[no-untyped-def]
     """The grasps inside the step after point n, at q(tR) on its line.
 
@@ -1949,7 +1949,7 @@ def _grasps_in_step(state, primal, grasps, lw, geom, tw, n):  # type: ignore[no-
     return STATUS_OK
 
 
-@internal
+@phase
 def _step_tangent(primal, points, tw, n):  # type: ignore[no-untyped-def]
     """Q_{n+1} = Q_n + h_n ∂q̇_n/∂x + (T_{n+1} − T_n) q̇_nᵀ (the q rows; z is constant)."""
     Q, dV = tw.Q, tw.dV
