@@ -57,13 +57,15 @@ def _step_sensitive(c: Constraint) -> bool:
 
 
 def _start(
-    mission: Mission, dt: float, simulator: str, start: Schedule | None, stretch: float
+    mission: Mission, dt: float, simulator: str, start: Schedule | None, time_scale: float
 ) -> Schedule:
-    """The start schedule (default: the sequential baseline), times × (1 + stretch)."""
+    """The start schedule (default: the sequential baseline), times × ``time_scale``."""
+    if not time_scale > 0:
+        raise SotseqError(f"time_scale must be > 0, got {time_scale}")
     sched = start if start is not None else sequential_baseline(mission, dt, simulator=simulator)
-    if stretch > 0:
+    if time_scale != 1.0:
         sched = sched.with_times(
-            sched.entry * (1 + stretch), sched.removal * (1 + stretch), sched.end * (1 + stretch)
+            sched.entry * time_scale, sched.removal * time_scale, sched.end * time_scale
         )
     return sched
 
@@ -139,7 +141,7 @@ def build_problem(
     margin: float = 0.0,
     dt: float | None = None,
     scale_floor: float = 1.0,
-    stretch: float = 0.05,
+    time_scale: float = 1.05,
 ) -> Problem:
     """Build problem (7) for ``mission`` without solving it.
 
@@ -153,10 +155,10 @@ def build_problem(
             g/scale ≤ −margin. Joint limits, times and gains get none (a joint may start
             at its limit, and linear constraints are exact).
         dt: Euler step [s] (default: the mission's).
-        stretch: Time factor applied to the start: every entry and removal time times
-            (1 + stretch). The baseline removes each task exactly at its regulation, on
-            the boundary of (8b) and (9); stretching it puts the start strictly inside,
-            as the safety margin needs.
+        time_scale: Time factor applied to the start: every entry and removal time and
+            the end times ``time_scale``. The baseline removes each task exactly at its
+            regulation, on the boundary of (8b) and (9); slowing it down puts the start
+            strictly inside, as the safety margin needs (1: the start as given).
         scale_floor: Factor on each constraint's natural magnitude (ε for errors, dt for
             times, 1 cm, 0.01 rad...), the smallest scale.
 
@@ -169,9 +171,9 @@ def build_problem(
     if margin < 0:
         raise SotseqError(f"margin must be >= 0, got {margin}")
     dt = float(dt if dt is not None else mission.dt)
-    sched = _start(mission, dt, simulator, start, stretch)
+    sched = _start(mission, dt, simulator, start, time_scale)
     lo, hi = _bounds(len(mission.tasks), timing, dt, sched.duration)
-    full0 = np.clip(_parameters(mission, sched, timing), lo, hi)
+    start_parameters = np.clip(_parameters(mission, sched, timing), lo, hi)
     free = _free(mission)
     layout = parameter_layout(mission, timing)
     problem = Problem(
@@ -180,15 +182,15 @@ def build_problem(
         variables=tuple(layout[i] for i in free),
         lower=lo[free],
         upper=hi[free],
-        x0=full0[free],
+        x0=start_parameters[free],
         constraint_names=(),
         scale=np.ones(0),
         base_margins=np.zeros(0),
         simulator=simulator,
         margin=float(margin),
         dt=dt,
-        full0=full0,
-        free=free,
+        start_parameters=start_parameters,
+        free_indices=free,
     )
     result = get_simulator(simulator)(mission, problem.schedule(problem.x0), dt)
     cons = raw_values(problem, result, SampledCollisions.of(mission, dt))
@@ -229,7 +231,7 @@ def with_scenes(problem: Problem, missions: Sequence[Mission]) -> Problem:
             start=start,
             margin=problem.margin,
             dt=problem.dt,
-            stretch=0.0,
+            time_scale=1.0,
         )
         for m in missions
     ]

@@ -104,8 +104,8 @@ class Problem:
         margin: Safety margin on the scaled constraints that depend on the Euler step
             (errors at events, velocities, collisions).
         dt: Euler step [s].
-        full0: All 5n + 1 parameters at x0 (the fixed ones keep these values).
-        free: Indices of the free variables in the full vector.
+        start_parameters: All 5n + 1 parameters at x0 (the fixed ones keep these values).
+        free_indices: Indices of the free variables in the full vector.
         scenes: Problems of the perturbed scenes whose constraints are stacked under the
             nominal ones (:func:`sotseq.optimization.build.with_scenes`; empty: the
             nominal problem alone).
@@ -125,8 +125,8 @@ class Problem:
     simulator: str
     margin: float
     dt: float
-    full0: np.ndarray = field(repr=False)
-    free: np.ndarray = field(repr=False)
+    start_parameters: np.ndarray = field(repr=False)
+    free_indices: np.ndarray = field(repr=False)
     scenes: tuple[Problem, ...] = field(default=(), repr=False)
     nominal_constraints: int = 0
     _index: dict[tuple[VariableKind, str | None], int] = field(
@@ -134,9 +134,9 @@ class Problem:
     )
 
     def __post_init__(self) -> None:
-        for name in ("lower", "upper", "x0", "scale", "base_margins", "full0"):
+        for name in ("lower", "upper", "x0", "scale", "base_margins", "start_parameters"):
             object.__setattr__(self, name, _frozen(getattr(self, name)))
-        object.__setattr__(self, "free", _frozen(self.free, int))
+        object.__setattr__(self, "free_indices", _frozen(self.free_indices, int))
         object.__setattr__(self, "variables", tuple(self.variables))
         object.__setattr__(self, "constraint_names", tuple(self.constraint_names))
         object.__setattr__(self, "scenes", tuple(self.scenes))
@@ -169,8 +169,8 @@ class Problem:
 
     def full(self, x: np.ndarray) -> np.ndarray:
         """All 5n + 1 parameters, fixed ones at their x0 values."""
-        full = np.array(self.full0)
-        full[self.free] = x
+        full = np.array(self.start_parameters)
+        full[self.free_indices] = x
         return full
 
     def schedule(self, x: np.ndarray) -> Schedule:
@@ -202,7 +202,7 @@ class Problem:
         by_name = {c.name: c.value for c in constraints}
         return np.array([by_name[n] for n in self.constraint_names]) / self.scale
 
-    def stretched(self, x: np.ndarray, factor: float) -> np.ndarray:
+    def time_scaled(self, x: np.ndarray, factor: float) -> np.ndarray:
         """Return x with every time and delay multiplied by ``factor`` (gains unchanged).
 
         Slowing a schedule down leaves every task more time to converge: a point that

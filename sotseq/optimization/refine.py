@@ -168,7 +168,7 @@ class _Refiner:
             tries.append((method, _SQP_RESTARTS, previous.x))
         tries.append(("search", _SEARCH_RESTARTS, ws.problem.x0))
         for solver, factors, fallback in tries:
-            candidates = [ws.problem.stretched(previous.x, f) for f in factors]
+            candidates = [ws.problem.time_scaled(previous.x, f) for f in factors]
             x_start = next((x for x in candidates if ws.feasible(x)), fallback)
             if solver != method:
                 self.hooks.log(

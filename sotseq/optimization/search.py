@@ -27,7 +27,7 @@ from sotseq.optimization.workspace import Workspace
 #: Search: how many times the dt/5 preview may grow the margins.
 SEARCH_TIGHTENINGS = 4
 #: Search: time factors tried to repair an iterate that the grown margins reject.
-SEARCH_REPAIR_STRETCH = (1.01, 1.02, 1.05, 1.1)
+SEARCH_REPAIR_TIME_SCALES = (1.01, 1.02, 1.05, 1.1)
 #: Search: iterations in a row without progress before it stops.
 SEARCH_PATIENCE = 2
 #: Search: the gains move on the schedule slowed down by this fraction (see :func:`search`).
@@ -115,7 +115,7 @@ def search(
         # SEARCH_SLACK)): at a compressed point, each removal sits on its termination
         # (8b) and each entry on its relation (9), which any change of the trajectory
         # breaks; compress takes the slack back
-        slack = problem.stretched(x, 1.0 + SEARCH_SLACK)
+        slack = problem.time_scaled(x, 1.0 + SEARCH_SLACK)
         if not ws.feasible(slack):
             slack = x
         x = compress(ws, evaluator, speed_up(ws, evaluator, slack, st.memory))
@@ -184,7 +184,7 @@ def check_step(
     Returns:
         ``(True, None)`` if x holds at dt/5. Else ``(False, repaired)``: with the margins
         grown (when ``may_tighten``), x slowed down by the first factor of
-        :data:`SEARCH_REPAIR_STRETCH` that holds them, else the furthest feasible point
+        :data:`SEARCH_REPAIR_TIME_SCALES` that holds them, else the furthest feasible point
         on the segment from the latest earlier iterate that holds them to x; ``None``
         when none does (the margins are then not grown).
     """
@@ -195,8 +195,8 @@ def check_step(
         return False, None
     old = ws.margins.copy()
     ws.set_margins(margins)
-    for factor in SEARCH_REPAIR_STRETCH:  # slowed down: each task has more time to regulate
-        slower = ws.problem.stretched(x, factor)
+    for factor in SEARCH_REPAIR_TIME_SCALES:  # slowed down: each task has more time to regulate
+        slower = ws.problem.time_scaled(x, factor)
         if ws.feasible(slower):
             return False, slower
     for candidate in reversed(passed):

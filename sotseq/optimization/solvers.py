@@ -37,7 +37,7 @@ from sotseq.schedule.model import Schedule
 METHODS = ("search", "slsqp", "trust-constr")
 #: Iterates less violated than this are pulled back to feasibility by bisection.
 RESTORE_BELOW = 1.0
-#: Time factors tried on an SQP method's last point (time dilation).
+#: Time factors tried on an SQP method's last point (time scaling).
 DILATIONS = (1.02, 1.05, 1.1, 1.2)
 
 
@@ -276,7 +276,7 @@ class _Run:
             res.nit += pre
             self.ends.append(res.x)
         else:
-            dilate(ws, res.x)
+            try_time_scaled(ws, res.x)
             if ws.best is not None:
                 restore(ws, ws.best.x, res.x)
         self._record(s, res)
@@ -362,8 +362,8 @@ class _Run:
         )
 
 
-def dilate(ws: Workspace, x: np.ndarray) -> None:
-    """Try the solver's last point slowed down by a few percent (time dilation).
+def try_time_scaled(ws: Workspace, x: np.ndarray) -> None:
+    """Try the solver's last point slowed down by a few percent (time scaling).
 
     Slowing every time down leaves each task more time to converge before the events
     that depend on its regulation, (8b), (9), (10): a final iterate that violates them
@@ -373,7 +373,7 @@ def dilate(ws: Workspace, x: np.ndarray) -> None:
         return
     best = ws.best.objective if ws.best is not None else np.inf
     for factor in DILATIONS:
-        trial = ws.problem.stretched(x, factor)
+        trial = ws.problem.time_scaled(x, factor)
         if trial[ws.problem.end_index] >= best:
             return
         if ws.feasible(trial):
