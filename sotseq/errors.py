@@ -11,7 +11,11 @@ class SotseqError(Exception):
     """Root of every error raised by sotseq on bad input or an impossible request."""
 
 
-def _choices(valid: Iterable[str], limit: int = 40, near: str | None = None) -> str:
+def format_choices(valid: Iterable[str], limit: int = 40, near: str | None = None) -> str:
+    """The valid names of an error message: sorted, at most ``limit``, closest first.
+
+    With ``near`` (a name that was not found), the names closest to it come first.
+    """
     names = sorted(set(valid))
     if near is not None:  # the closest names first, so that a typo shows its fix
         close = difflib.get_close_matches(near, names, n=5, cutoff=0.5)
@@ -35,7 +39,7 @@ class NotFoundError(SotseqError):
         self.kind = kind
         self.name = name
         self.valid = sorted(set(valid))
-        super().__init__(f"unknown {kind} '{name}'; valid: {_choices(self.valid, near=name)}")
+        super().__init__(f"unknown {kind} '{name}'; valid: {format_choices(self.valid, near=name)}")
 
 
 class FrameNotFound(NotFoundError):

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from sotseq._jit import internal
 from sotseq.errors import InvalidGain
 
 
@@ -61,6 +62,25 @@ def gain_value(lambda_i: float, lambda_f: float, beta: float, error_norm: float)
     if span <= 0.0:
         return lambda_i
     return span * math.exp(-error_norm * beta / span) + lambda_i
+
+
+#: :func:`gain_value` compiled (Numba), for the compiled simulator: the same expression.
+compiled_gain = internal(gain_value)
+
+
+@internal
+def gain_and_derivatives(li, lf, beta, n):  # type: ignore[no-untyped-def]
+    """λ(‖e‖) of eq. (5) and its derivatives: (λ, ∂λ/∂‖e‖, ∂λ/∂λI, ∂λ/∂λF, ∂λ/∂β).
+
+    Compiled, for the exact gradients (:mod:`sotseq.optimization.tangent`). With
+    λF ≤ λI the gain is the constant λI, as in :func:`gain_value`.
+    """
+    span = lf - li
+    if span <= 0.0:
+        return li, 0.0, 1.0, 0.0, 0.0
+    E = math.exp(-n * beta / span)
+    k = E * (1.0 + n * beta / span)
+    return span * E + li, -beta * E, 1.0 - k, k, -n * E
 
 
 def sot_core_gain_adaptive(lambda_i: float, lambda_f: float, beta: float) -> dict[str, float]:

@@ -48,29 +48,29 @@ import numpy as np
 from numba import njit
 
 from sotseq._jit import internal, phase
+from sotseq.control.gain import gain_and_derivatives
 from sotseq.control.linalg import JACOBI_MAX_ROWS, jacobi_rows
-from sotseq.robot.kinematics import _PREC3
+from sotseq.robot.kinematics import TAYLOR_PREC3
 from sotseq.simulation.compiled import blend_solve, compute_tasks, error_norm, joint_error
 from sotseq.tasks.compiled import task_error
-from sotseq.tasks.gaze import gaze_tangent_dJ as _gaze_dJ
-from sotseq.tasks.gaze import gaze_tangent_setup as _gaze_setup
+from sotseq.tasks.gaze import gaze_tangent_dJ, gaze_tangent_setup
 from sotseq.tasks.kernels import (
     STATUS_OK,
-    _cross,
-    _hinge_dtheta,
-    _mat,
-    _mtv,
-    _mul,
-    _mul_nt,
-    _mv,
-    _robot,
-    _transpose,
+    cross3,
     exp3_axis,
     fire,
     hinge_angle,
+    hinge_dtheta,
     jlog3_t,
+    mat3,
+    mtv3,
+    mul3,
+    mul3_nt,
+    mv3,
+    robot_placement,
     root_pose,
     slot_pose,
+    transpose3,
     update_frame_cache,
 )
 from sotseq.tasks.layout import (
@@ -250,8 +250,9 @@ class _LevelWork(NamedTuple):
     Lk, dims: the task and row count of each level; mask, moving, fac: the subset's
     tasks, the tasks in transition and their weight factors. LX: extended Jacobian
     ∂e/∂y of each level (row nt: a request's); LJ, LA, LAp, Lu, Lw, Lz, Lvp, LJAp, LJN:
-    as in :func:`_jvp`; lam: λ and its derivatives (:func:`_gain`); dJ, db, dA, dv: a
-    direction of J, ė*, A and the result; c_, Bw, G, wk, DW: workspace.
+    as in :func:`_jvp`; lam: λ and its derivatives
+    (:func:`~sotseq.control.gain.gain_and_derivatives`); dJ, db, dA, dv: a direction of
+    J, ė*, A and the result; c_, Bw, G, wk, DW: workspace.
     """
 
     LX: np.ndarray
@@ -387,10 +388,10 @@ def frame_hessian_column(Jf, j, dJf):  # type: ignore[no-untyped-def]
     l0, l1, l2 = Jf[0, j], Jf[1, j], Jf[2, j]
     for c in range(nv):
         if c >= j:
-            x0, x1, x2 = _cross(w0, w1, w2, Jf[0, c], Jf[1, c], Jf[2, c])
-            y0, y1, y2 = _cross(w0, w1, w2, Jf[3, c], Jf[4, c], Jf[5, c])
+            x0, x1, x2 = cross3(w0, w1, w2, Jf[0, c], Jf[1, c], Jf[2, c])
+            y0, y1, y2 = cross3(w0, w1, w2, Jf[3, c], Jf[4, c], Jf[5, c])
         else:
-            x0, x1, x2 = _cross(Jf[3, c], Jf[4, c], Jf[5, c], l0, l1, l2)
+            x0, x1, x2 = cross3(Jf[3, c], Jf[4, c], Jf[5, c], l0, l1, l2)
             y0 = y1 = y2 = 0.0
         dJf[0, c] = x0
         dJf[1, c] = x1
@@ -411,12 +412,12 @@ def _djlog3(w0, w1, w2, dw0, dw1, dw2):  # type: ignore[no-untyped-def]
     """δJlog₃ (row-major) along δw.
 
     Jlog₃(w) = α w wᵀ + d I + ½ [w]×, d = (θ/2) cot(θ/2), α = (1 − d)/θ²
-    (:func:`sotseq.tasks.compiled.jlog3_t`, the same series below ``_PREC3``).
+    (:func:`sotseq.tasks.compiled.jlog3_t`, the same series below ``TAYLOR_PREC3``).
     """
     th2 = w0 * w0 + w1 * w1 + w2 * w2
     th = math.sqrt(th2)
     s = w0 * dw0 + w1 * dw1 + w2 * dw2  # θ δθ
-    if th < _PREC3:
+    if th < TAYLOR_PREC3:
         alpha = 1.0 / 12.0 + th2 / 720.0
         d_alpha = s / 360.0
         d_diag = -s / 6.0
@@ -447,7 +448,7 @@ def _rot_rows(w0, w1, w2, Y, LX, r):  # type: ignore[no-untyped-def]
     """Rows r..r+2 of LX = Jlog₃(w) Y (every column); returns Jlog₃(w)."""
     Jl = jlog3_t((w0, w1, w2))
     for c in range(Y.shape[1]):
-        v = _mv(Jl, (Y[0, c], Y[1, c], Y[2, c]))
+        v = mv3(Jl, (Y[0, c], Y[1, c], Y[2, c]))
         LX[r, c] = v[0]
         LX[r + 1, c] = v[1]
         LX[r + 2, c] = v[2]
@@ -465,14 +466,14 @@ def _rot_dJ(geo, Y, j, yr, R, DW, dJ, r):  # type: ignore[no-untyped-def]
     nv = dJ.shape[1]
     w0, w1, w2 = geo[0], geo[1], geo[2]
     Jl = geo[3:12]
-    dw0, dw1, dw2 = _mv(Jl, (Y[0, j], Y[1, j], Y[2, j]))
+    dw0, dw1, dw2 = mv3(Jl, (Y[0, j], Y[1, j], Y[2, j]))
     dJl = _djlog3(w0, w1, w2, dw0, dw1, dw2)
     for c in range(nv):
         y = (Y[0, c], Y[1, c], Y[2, c])
-        x0, x1, x2 = _cross(yr[0], yr[1], yr[2], y[0], y[1], y[2])
-        rz = _mtv(R, (DW[0, c], DW[1, c], DW[2, c]))
-        a = _mv(dJl, y)
-        b = _mv(Jl, (rz[0] - x0, rz[1] - x1, rz[2] - x2))
+        x0, x1, x2 = cross3(yr[0], yr[1], yr[2], y[0], y[1], y[2])
+        rz = mtv3(R, (DW[0, c], DW[1, c], DW[2, c]))
+        a = mv3(dJl, y)
+        b = mv3(Jl, (rz[0] - x0, rz[1] - x1, rz[2] - x2))
         dJ[r, c] = a[0] + b[0]
         dJ[r + 1, c] = a[1] + b[1]
         dJ[r + 2, c] = a[2] + b[2]
@@ -500,11 +501,11 @@ def _held_setup(objs, place, jac, o, OG, OT):  # type: ignore[no-untyped-def]
     if not (ob.held and ob.hinged):
         return
     _, rho, _, perp = hinge_angle(objs, place, o)
-    _hinge_dtheta(objs, jac, o, perp, rho, OT[o])
+    hinge_dtheta(objs, jac, o, perp, rho, OT[o])
     a = ob.axis
     den2 = max(rho * rho, 1e-12)
     den = max(rho, 1e-12)
-    g0, g1, g2 = _cross(a[0], a[1], a[2], perp[0], perp[1], perp[2])
+    g0, g1, g2 = cross3(a[0], a[1], a[2], perp[0], perp[1], perp[2])
     OG[o, 0] = g0 / den2
     OG[o, 1] = g1 / den2
     OG[o, 2] = g2 / den2
@@ -530,7 +531,7 @@ def _point_jacobian(objs, place, jac, zoff, o, p, OT, J):  # type: ignore[no-unt
         if ob.hinged:  # frozen at θ + δθ: s = (a × (p − c), a) per radian
             a = ob.axis
             c = ob.point
-            s0, s1, s2 = _cross(a[0], a[1], a[2], p[0] - c[0], p[1] - c[1], p[2] - c[2])
+            s0, s1, s2 = cross3(a[0], a[1], a[2], p[0] - c[0], p[1] - c[1], p[2] - c[2])
             J[0, z], J[1, z], J[2, z] = s0, s1, s2
             J[3, z], J[4, z], J[5, z] = a[0], a[1], a[2]
             return
@@ -548,7 +549,7 @@ def _point_jacobian(objs, place, jac, zoff, o, p, OT, J):  # type: ignore[no-unt
         P = place[ob.g_u]
         d0, d1, d2 = p[0] - P[9], p[1] - P[10], p[2] - P[11]
         for c in range(nv):
-            x0, x1, x2 = _cross(Jh[3, c], Jh[4, c], Jh[5, c], d0, d1, d2)
+            x0, x1, x2 = cross3(Jh[3, c], Jh[4, c], Jh[5, c], d0, d1, d2)
             J[0, c] = Jh[0, c] + x0
             J[1, c] = Jh[1, c] + x1
             J[2, c] = Jh[2, c] + x2
@@ -560,7 +561,7 @@ def _point_jacobian(objs, place, jac, zoff, o, p, OT, J):  # type: ignore[no-unt
             J[0, z + k] = e0
             J[1, z + k] = e1
             J[2, z + k] = e2
-            x0, x1, x2 = _cross(e0, e1, e2, d0, d1, d2)
+            x0, x1, x2 = cross3(e0, e1, e2, d0, d1, d2)
             J[0, z + 3 + k] = x0
             J[1, z + 3 + k] = x1
             J[2, z + 3 + k] = x2
@@ -569,7 +570,7 @@ def _point_jacobian(objs, place, jac, zoff, o, p, OT, J):  # type: ignore[no-unt
             J[5, z + 3 + k] = e2
         return
     a = ob.axis
-    s0, s1, s2 = _cross(
+    s0, s1, s2 = cross3(
         a[0], a[1], a[2], p[0] - ob.point[0], p[1] - ob.point[1], p[2] - ob.point[2]
     )
     th = OT[root]
@@ -635,7 +636,7 @@ def _held_dir(objs, jac, o, j, OG, HdJ, Hth):  # type: ignore[no-untyped-def]
     ar = a[0] * r0 + a[1] * r1 + a[2] * r2
     p0, p1, p2 = r0 - ar * a[0], r1 - ar * a[1], r2 - ar * a[2]  # δr⊥
     xd = x0 * p0 + x1 * p1 + x2 * p2
-    c0, c1, c2 = _cross(a[0], a[1], a[2], p0, p1, p2)
+    c0, c1, c2 = cross3(a[0], a[1], a[2], p0, p1, p2)
     # δg = a × δr⊥ / ρ² − 2 g (x̂ · δr⊥) / ρ
     d0 = c0 / (rho * rho) - 2.0 * g0 * xd / rho
     d1 = c1 / (rho * rho) - 2.0 * g1 * xd / rho
@@ -668,10 +669,10 @@ def _slot_dJ(frames, objs, zoff, slot, j, SP, SJ, OT, HdJ, Hth, out):  # type: i
     ob = objs[root]
     a = ob.axis
     P = SP[slot]
-    s0, s1, s2 = _cross(
+    s0, s1, s2 = cross3(
         a[0], a[1], a[2], P[9] - ob.point[0], P[10] - ob.point[1], P[11] - ob.point[2]
     )
-    t0, t1, t2 = _cross(a[0], a[1], a[2], s0, s1, s2)
+    t0, t1, t2 = cross3(a[0], a[1], a[2], s0, s1, s2)
     th = OT[root]
     th_j = 0.0
     if j < nv:
@@ -713,11 +714,11 @@ def _frame_setup(tk, e, SP, SJ, LX, Y, geo):  # type: ignore[no-untyped-def]
         for c in range(nz):
             v0, v1, v2 = Ja[0, c], Ja[1, c], Ja[2, c]
             if fb >= 0:
-                x0, x1, x2 = _cross(d0, d1, d2, Jb[3, c], Jb[4, c], Jb[5, c])
+                x0, x1, x2 = cross3(d0, d1, d2, Jb[3, c], Jb[4, c], Jb[5, c])
                 v0 += x0 - Jb[0, c]
                 v1 += x1 - Jb[1, c]
                 v2 += x2 - Jb[2, c]
-            LX[0, c], LX[1, c], LX[2, c] = _mtv(Rb, (v0, v1, v2))
+            LX[0, c], LX[1, c], LX[2, c] = mtv3(Rb, (v0, v1, v2))
         r = 3
     if tk.row0 + tk.dim > 3:
         for c in range(nz):
@@ -726,7 +727,7 @@ def _frame_setup(tk, e, SP, SJ, LX, Y, geo):  # type: ignore[no-untyped-def]
                 w0 -= Jb[3, c]
                 w1 -= Jb[4, c]
                 w2 -= Jb[5, c]
-            Y[0, c], Y[1, c], Y[2, c] = _mtv(Pa, (w0, w1, w2))
+            Y[0, c], Y[1, c], Y[2, c] = mtv3(Pa, (w0, w1, w2))
         Jl = _rot_rows(e[r], e[r + 1], e[r + 2], Y, LX, r)
         geo[0], geo[1], geo[2] = e[r], e[r + 1], e[r + 2]
         for a in range(9):
@@ -754,11 +755,11 @@ def _frame_dJ(tk, SP, SJ, SdJ, LX, Y, geo, j, DW, dJ):  # type: ignore[no-untype
             Pb = SP[fb]
             d0, d1, d2 = Pa[9] - Pb[9], Pa[10] - Pb[10], Pa[11] - Pb[11]
             dd0, dd1, dd2 = Ja[0, j] - Jb[0, j], Ja[1, j] - Jb[1, j], Ja[2, j] - Jb[2, j]
-            yb = _mtv(Pb, (Jb[3, j], Jb[4, j], Jb[5, j]))
+            yb = mtv3(Pb, (Jb[3, j], Jb[4, j], Jb[5, j]))
             for c in range(nv):
-                x0, x1, x2 = _cross(dd0, dd1, dd2, Jb[3, c], Jb[4, c], Jb[5, c])
-                z0, z1, z2 = _cross(d0, d1, d2, dJb[3, c], dJb[4, c], dJb[5, c])
-                v = _mtv(
+                x0, x1, x2 = cross3(dd0, dd1, dd2, Jb[3, c], Jb[4, c], Jb[5, c])
+                z0, z1, z2 = cross3(d0, d1, d2, dJb[3, c], dJb[4, c], dJb[5, c])
+                v = mtv3(
                     Pb,
                     (
                         dJa[0, c] - dJb[0, c] + x0 + z0,
@@ -766,7 +767,7 @@ def _frame_dJ(tk, SP, SJ, SdJ, LX, Y, geo, j, DW, dJ):  # type: ignore[no-untype
                         dJa[2, c] - dJb[2, c] + x2 + z2,
                     ),
                 )
-                k0, k1, k2 = _cross(yb[0], yb[1], yb[2], LX[0, c], LX[1, c], LX[2, c])
+                k0, k1, k2 = cross3(yb[0], yb[1], yb[2], LX[0, c], LX[1, c], LX[2, c])
                 dJ[0, c] = v[0] - k0
                 dJ[1, c] = v[1] - k1
                 dJ[2, c] = v[2] - k2
@@ -775,7 +776,7 @@ def _frame_dJ(tk, SP, SJ, SdJ, LX, Y, geo, j, DW, dJ):  # type: ignore[no-untype
         for c in range(nv):
             for a in range(3):
                 DW[a, c] = dJa[3 + a, c] - (dJb[3 + a, c] if moving else 0.0)
-        yr = _mtv(Pa, (Ja[3, j], Ja[4, j], Ja[5, j]))
+        yr = mtv3(Pa, (Ja[3, j], Ja[4, j], Ja[5, j]))
         _rot_dJ(geo, Y, j, yr, Pa, DW, dJ, r)
 
 
@@ -805,17 +806,17 @@ def _hinge_setup(tk, objs, place, jac, zoff, OG, OT, e, LX, Y, geo):  # type: ig
         LX[0, c] = th[c]
         LX[1, c] = x0 * Jh[0, c] + x1 * Jh[1, c] + x2 * Jh[2, c]
         LX[2, c] = a[0] * Jh[0, c] + a[1] * Jh[1, c] + a[2] * Jh[2, c]
-        Y[0, c], Y[1, c], Y[2, c] = _mtv(
+        Y[0, c], Y[1, c], Y[2, c] = mtv3(
             P, (Jh[3, c] - a[0] * th[c], Jh[4, c] - a[1] * th[c], Jh[5, c] - a[2] * th[c])
         )
     LX[0, z] = -1.0
     LX[1, z + 1] = -1.0
     LX[2, z + 2] = -1.0
-    Y[0, z], Y[1, z], Y[2, z] = _mtv(P, (a[0], a[1], a[2]))
+    Y[0, z], Y[1, z], Y[2, z] = mtv3(P, (a[0], a[1], a[2]))
     # R_err = g_relᵀ R_objᵀ R_h; the body rotation ω_b of g_rel moves w by −Jlog₃ R_errᵀ ω_b
-    R_obj = _mul(exp3_axis(a, e[0] + tk.angle), _mat(ob.rot0))
-    Rh, _ = _robot(place, ob.g_u)
-    R_err = _mul(_mul_nt(_transpose(_mat(ob.g_rel)), R_obj), Rh)
+    R_obj = mul3(exp3_axis(a, e[0] + tk.angle), mat3(ob.rot0))
+    Rh, _ = robot_placement(place, ob.g_u)
+    R_err = mul3(mul3_nt(transpose3(mat3(ob.g_rel)), R_obj), Rh)
     for k in range(3):
         Y[0, z + 3 + k] = -R_err[3 * k]
         Y[1, z + 3 + k] = -R_err[3 * k + 1]
@@ -865,7 +866,7 @@ def _hinge_dJ(tk, objs, place, jac, OG, HdJ, Hth, Y, geo, j, DW, dJ):  # type: i
             DW[0, c] = dJh[3, c] - a[0] * H[c]
             DW[1, c] = dJh[4, c] - a[1] * H[c]
             DW[2, c] = dJh[5, c] - a[2] * H[c]
-        yr = _mtv(P, (Jh[3, j], Jh[4, j], Jh[5, j]))
+        yr = mtv3(P, (Jh[3, j], Jh[4, j], Jh[5, j]))
     else:
         for r in range(3):
             for c in range(nv):
@@ -897,9 +898,9 @@ def _grasp_seed(objs, place, jac, o, u, zoff, D, Q):  # type: ignore[no-untyped-
                 w0 += Jh[3, c] * dc
                 w1 += Jh[4, c] * dc
                 w2 += Jh[5, c] * dc
-        bw = _mtv(P, (w0, w1, w2))
+        bw = mtv3(P, (w0, w1, w2))
         if not ob.hinged:
-            bv = _mtv(P, (v0, v1, v2))
+            bv = mtv3(P, (v0, v1, v2))
             for k in range(3):
                 Q[z + k, x] = -bv[k]
                 Q[z + 3 + k, x] = -bw[k]
@@ -909,7 +910,7 @@ def _grasp_seed(objs, place, jac, o, u, zoff, D, Q):  # type: ignore[no-untyped-
         ar = a[0] * r0 + a[1] * r1 + a[2] * r2
         p0, p1, p2 = r0 - ar * a[0], r1 - ar * a[1], r2 - ar * a[2]
         rho = max(math.sqrt(p0 * p0 + p1 * p1 + p2 * p2), 1e-12)
-        g0, g1, g2 = _cross(a[0], a[1], a[2], p0, p1, p2)
+        g0, g1, g2 = cross3(a[0], a[1], a[2], p0, p1, p2)
         Q[z, x] = (g0 * v0 + g1 * v1 + g2 * v2) / (rho * rho)
         Q[z + 1, x] = (p0 * v0 + p1 * v1 + p2 * v2) / rho
         Q[z + 2, x] = a[0] * v0 + a[1] * v1 + a[2] * v2
@@ -1130,17 +1131,6 @@ def _jvp(lw, L, has_dJ):  # type: ignore[no-untyped-def]
 
 
 @internal
-def _gain(li, lf, beta, n):  # type: ignore[no-untyped-def]
-    """λ(‖e‖) of eq. (5) and its derivatives: (λ, ∂λ/∂‖e‖, ∂λ/∂λI, ∂λ/∂λF, ∂λ/∂β)."""
-    span = lf - li
-    if span <= 0.0:
-        return li, 0.0, 1.0, 0.0, 0.0
-    E = math.exp(-n * beta / span)
-    k = E * (1.0 + n * beta / span)
-    return span * E + li, -beta * E, 1.0 - k, k, -n * E
-
-
-@internal
 def _blend_terms(primal, slopes, lw, tw, n, sub, n_mv, w):  # type: ignore[no-untyped-def]
     """Add subset ``sub``'s weighted A, B (weight ``w``) and the term of its weight's derivative.
 
@@ -1233,7 +1223,7 @@ def _task_ext(tables, objs, place, jac, zoff, geom, work, k, r, LX):  # type: ig
         if tk.look >= 0:
             _slot_setup(tables.frames, objs, place, jac, zoff, tk.look, OT, SP, SJ)
             pt = (SP[look, 9], SP[look, 10], SP[look, 11])
-        _gaze_setup(
+        gaze_tangent_setup(
             tk, SP[tk.frame], SJ[tk.frame], pt, SJ[look], tk.look >= 0, GXw, Y, GDVw, GTw, geo, LX
         )
 
@@ -1445,7 +1435,7 @@ def _solve_levels(state, primal, zoff, lw, geom, tw, L):  # type: ignore[no-unty
                 LJ[i, a, c] = LX[i, a, c]
                 if LX[i, a, c] != 0.0:
                     tw.depends[c] = True
-        lm, dln, dli, dlf, dlb = _gain(
+        lm, dln, dli, dlf, dlb = gain_and_derivatives(
             primal.lambda_i[k], primal.lambda_f[k], primal.beta[k], work.norms[k]
         )
         lam[i, 0] = lm
@@ -1542,7 +1532,7 @@ def _level_direction(state, zoff, lw, geom, i, j):  # type: ignore[no-untyped-de
         look = max(tk.look, 0)
         if tk.look >= 0:
             _slot_dJ(frames, objs, zoff, look, j, SP, SJ, OT, HdJ, Hth, SdJ[look])
-        _gaze_dJ(
+        gaze_tangent_dJ(
             tk,
             SP[tk.frame],
             j,

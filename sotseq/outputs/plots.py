@@ -29,7 +29,7 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import FancyArrowPatch, Patch
 
 from sotseq._io import atomic_path
-from sotseq.errors import SotseqError, _choices
+from sotseq.errors import SotseqError, format_choices
 
 __all__ = ["RELATION_TYPES", "GanttRow", "plot_dynamics", "plot_errors", "plot_gantt"]
 
@@ -130,7 +130,9 @@ class GanttRow:
 def _normalize_relation_type(kind: str) -> str:
     key = str(kind).strip().lower().replace("_", "-")
     if key not in RELATION_TYPES:
-        raise SotseqError(f"unknown relation type '{kind}'; valid: {_choices(RELATION_TYPES)}")
+        raise SotseqError(
+            f"unknown relation type '{kind}'; valid: {format_choices(RELATION_TYPES)}"
+        )
     return key
 
 
@@ -190,7 +192,7 @@ def _check_gantt_input(
         for name in (before, after):
             if name not in index:
                 raise SotseqError(
-                    f"relation #{k} {rel!r}: unknown task '{name}'; valid: {_choices(index)}"
+                    f"relation #{k} {rel!r}: unknown task '{name}'; valid: {format_choices(index)}"
                 )
         rels.append((before, after, _normalize_relation_type(kind)))
     if duration is not None and not math.isfinite(duration):
@@ -606,7 +608,9 @@ def _error_panels(
         idx = []
         for m in members:
             if m not in col:
-                raise SotseqError(f"group '{gname}': unknown task '{m}'; valid: {_choices(names)}")
+                raise SotseqError(
+                    f"group '{gname}': unknown task '{m}'; valid: {format_choices(names)}"
+                )
             idx.append(col[m])
         if not idx:
             raise SotseqError(f"group '{gname}' lists no task")

@@ -34,11 +34,11 @@ __all__ = [
     "point_jacobian",
 ]
 
-_EPS = float(np.finfo(np.float64).eps)
+EPS = float(np.finfo(np.float64).eps)
 #: Pinocchio's ``TaylorSeriesExpansion<double>::precision<2>()`` = eps^(1/3).
-_PREC2 = _EPS ** (1.0 / 3.0)
+TAYLOR_PREC2 = EPS ** (1.0 / 3.0)
 #: Pinocchio's ``TaylorSeriesExpansion<double>::precision<3>()`` = eps^(1/4).
-_PREC3 = _EPS ** (1.0 / 4.0)
+TAYLOR_PREC3 = EPS ** (1.0 / 4.0)
 
 _REVOLUTE_AXES = {"RX": 0, "RY": 1, "RZ": 2}
 _PRISMATIC_AXES = {"PX": 0, "PY": 1, "PZ": 2}
@@ -431,12 +431,12 @@ def frame_jacobian(
 
 
 @njit(cache=True)
-def _theta_axis(i0: int, val: float, R: np.ndarray) -> tuple[float, np.ndarray]:
+def theta_axis(i0: int, val: float, R: np.ndarray) -> tuple[float, np.ndarray]:
     """Pinocchio's ``internal::compute_theta_axis<i0>`` (log3 near pi)."""
     i1 = (i0 + 1) % 3
     i2 = (i0 + 2) % 3
     sign = 1.0 if R[i2, i1] >= R[i1, i2] else -1.0
-    s = math.sqrt(val + _EPS + _EPS * _EPS) * sign
+    s = math.sqrt(val + EPS + EPS * EPS) * sign
     ax = np.empty(3)
     ax[i0] = s / 2.0
     ax[i1] = 1.0 / (2.0 * s) * (R[i1, i0] + R[i0, i1])
@@ -472,7 +472,7 @@ def log3(R: np.ndarray) -> np.ndarray:
     tr = Rn[0, 0] + Rn[1, 1] + Rn[2, 2]
     cos_value = (tr - 1.0) / 2.0
     w = np.empty(3)
-    if cos_value < -1.0 + _PREC2:
+    if cos_value < -1.0 + TAYLOR_PREC2:
         # Singular case, theta close to pi.
         best = 0
         v0 = 2.0 * Rn[0, 0] - tr + 1.0
@@ -483,21 +483,21 @@ def log3(R: np.ndarray) -> np.ndarray:
         else:
             best = 1 if v1 >= v2 else 2
         val = v0 if best == 0 else (v1 if best == 1 else v2)
-        theta, ax = _theta_axis(best, val, Rn)
+        theta, ax = theta_axis(best, val, Rn)
         for k in range(3):
             w[k] = theta * ax[k]
         return w
-    if tr <= 3.0 - _PREC2:
-        if tr >= -1.0 + _PREC2:
+    if tr <= 3.0 - TAYLOR_PREC2:
+        if tr >= -1.0 + TAYLOR_PREC2:
             theta = math.acos(cos_value)
         else:
-            theta = math.pi - math.sqrt(2.0 * (1.0 - cos_value) + _EPS * _EPS)
+            theta = math.pi - math.sqrt(2.0 * (1.0 - cos_value) + EPS * EPS)
     else:
-        theta = math.sqrt(2.0 * (1.0 - cos_value) + _EPS * _EPS)
+        theta = math.sqrt(2.0 * (1.0 - cos_value) + EPS * EPS)
     a0 = 0.5 * (Rn[2, 1] - Rn[1, 2])
     a1 = 0.5 * (Rn[0, 2] - Rn[2, 0])
     a2 = 0.5 * (Rn[1, 0] - Rn[0, 1])
-    if theta >= _PREC2:
+    if theta >= TAYLOR_PREC2:
         t = theta / math.sin(theta)
     else:
         n2 = a0 * a0 + a1 * a1 + a2 * a2
@@ -524,7 +524,7 @@ def jlog3(w: np.ndarray) -> np.ndarray:
         identity.
     """
     theta = math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
-    if theta < _PREC3:
+    if theta < TAYLOR_PREC3:
         alpha = 1.0 / 12.0 + theta * theta / 720.0
         diag = 0.5 * (2.0 - theta * theta / 6.0)
     else:

@@ -31,6 +31,7 @@ import numpy as np
 from numba import njit
 
 from sotseq._jit import internal
+from sotseq.control.gain import compiled_gain
 from sotseq.control.linalg import level_update, project_rows
 from sotseq.control.stack import RANK_THRESHOLD
 from sotseq.control.transition import activation
@@ -452,9 +453,8 @@ def _solve(tasks, jidx, active, norms, E, JJ, solve, li, lf, beta, threshold):  
         k = ids[i]
         tk = tasks[k]
         m = tk.dim
-        # gain, eq. (5) (``sotseq.control.gain.gain_value``: λI if λF ≤ λI), ė* = −λ(‖e‖) e
-        span = lf[k] - li[k]
-        lam = li[k] if span <= 0.0 else span * math.exp(-norms[k] * beta[k] / span) + li[k]
+        # gain, eq. (5) (:func:`sotseq.control.gain.gain_value`), ė* = −λ(‖e‖) e
+        lam = compiled_gain(li[k], lf[k], beta[k], norms[k])
         if tk.type == TASK_JOINTS:  # J is a row selection
             for a in range(m):
                 col = jidx[tk.jptr + a]

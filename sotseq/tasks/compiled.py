@@ -12,21 +12,21 @@ from sotseq._jit import internal
 from sotseq.tasks.gaze import gaze_error
 from sotseq.tasks.kernels import (
     STATUS_OK,
-    _hinge_dtheta,
-    _mat,
-    _mtv,
-    _mul,
-    _mul_nt,
-    _mul_tn,
-    _mv,
-    _robot,
-    _transpose,
     exp3_axis,
     hinge_angle,
+    hinge_dtheta,
     jlog3_t,
     log3_t,
+    mat3,
+    mtv3,
+    mul3,
+    mul3_nt,
+    mul3_tn,
+    mv3,
+    robot_placement,
     slot_jacobian,
     slot_pose,
+    transpose3,
 )
 from sotseq.tasks.layout import TASK_FRAME, TASK_GAZE, TASK_HINGE
 
@@ -48,8 +48,8 @@ def _frame_task(tasks, frames, objs, place, jac, k, want_jac, E, JJ, Jw):  # typ
     if fb >= 0:
         Rb, pb = slot_pose(frames, objs, place, fb)
         d = (pa[0] - pb[0], pa[1] - pb[1], pa[2] - pb[2])
-        p_rel = _mtv(Rb, d)
-        R_rel = _mul_tn(Rb, Ra)
+        p_rel = mtv3(Rb, d)
+        R_rel = mul3_tn(Rb, Ra)
     else:
         d = pa
         p_rel = pa
@@ -61,7 +61,7 @@ def _frame_task(tasks, frames, objs, place, jac, k, want_jac, E, JJ, Jw):  # typ
         i = 3
     w = (0.0, 0.0, 0.0)
     if want_rot:
-        w = log3_t(_mul_tn(_mat(tk.rot), R_rel))
+        w = log3_t(mul3_tn(mat3(tk.rot), R_rel))
         for a in range(3):
             e[i + a] = w[a]
     if not want_jac:
@@ -88,15 +88,15 @@ def _frame_task(tasks, frames, objs, place, jac, k, want_jac, E, JJ, Jw):  # typ
     i = 0
     if want_pos:
         for col in range(nv):
-            v = _mtv(Rb, (Ja[0, col], Ja[1, col], Ja[2, col]))
+            v = mtv3(Rb, (Ja[0, col], Ja[1, col], Ja[2, col]))
             J[0, col] = v[0]
             J[1, col] = v[1]
             J[2, col] = v[2]
         i = 3
     if want_rot:
-        M = _mul_nt(jlog3_t(w), Ra)
+        M = mul3_nt(jlog3_t(w), Ra)
         for col in range(nv):
-            v = _mv(M, (Ja[3, col], Ja[4, col], Ja[5, col]))
+            v = mv3(M, (Ja[3, col], Ja[4, col], Ja[5, col]))
             J[i, col] = v[0]
             J[i + 1, col] = v[1]
             J[i + 2, col] = v[2]
@@ -122,11 +122,11 @@ def _hinge_task(tasks, objs, place, jac, k, want_jac, E, JJ, Jw):  # type: ignor
                 for col in range(nv):
                     J[r, col] = 0.0
         return STATUS_OK
-    Rh, ph = _robot(place, ob.g_u)
+    Rh, ph = robot_placement(place, ob.g_u)
     a = ob.axis
-    R_obj = _mul(exp3_axis(a, theta), _mat(ob.rot0))
+    R_obj = mul3(exp3_axis(a, theta), mat3(ob.rot0))
     # R_err = R_rel0ᵀ R_objᵀ R_hand, left to right like the reference
-    R_err = _mul(_mul_nt(_transpose(_mat(ob.g_rel)), R_obj), Rh)
+    R_err = mul3(mul3_nt(transpose3(mat3(ob.g_rel)), R_obj), Rh)
     e[1] = rho - ob.g_rho0
     e[2] = z - ob.g_z0
     w = log3_t(R_err)
@@ -136,7 +136,7 @@ def _hinge_task(tasks, objs, place, jac, k, want_jac, E, JJ, Jw):  # type: ignor
     if not want_jac:
         return STATUS_OK
     dtheta = Jw[2, 0]
-    _hinge_dtheta(objs, jac, o, perp, rho, dtheta)
+    hinge_dtheta(objs, jac, o, perp, rho, dtheta)
     Jh = jac[ob.g_u]
     r0 = ph[0] - ob.point[0]
     r1 = ph[1] - ob.point[1]
@@ -146,12 +146,12 @@ def _hinge_task(tasks, objs, place, jac, k, want_jac, E, JJ, Jw):  # type: ignor
     x0 = (r0 - ar * a[0]) / den
     x1 = (r1 - ar * a[1]) / den
     x2 = (r2 - ar * a[2]) / den
-    M = _mul_nt(jlog3_t(w), Rh)
+    M = mul3_nt(jlog3_t(w), Rh)
     for col in range(nv):
         J[0, col] = dtheta[col]
         J[1, col] = x0 * Jh[0, col] + x1 * Jh[1, col] + x2 * Jh[2, col]
         J[2, col] = a[0] * Jh[0, col] + a[1] * Jh[1, col] + a[2] * Jh[2, col]
-        v = _mv(
+        v = mv3(
             M,
             (
                 Jh[3, col] - a[0] * dtheta[col],

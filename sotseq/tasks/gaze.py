@@ -31,11 +31,11 @@ from sotseq.tasks.base import (
 from sotseq.tasks.kernels import (
     STATUS_GAZE_AT_ORIGIN,
     STATUS_OK,
-    _cross,
-    _mtv,
-    _vec,
+    cross3,
+    mtv3,
     slot_jacobian,
     slot_pose,
+    vec3,
 )
 from sotseq.tasks.layout import TASK_GAZE
 
@@ -166,10 +166,10 @@ def gaze_error(tasks, frames, objs, place, jac, k, want_jac, E, JJ, Jw):  # type
     e = E[k]
     look = tk.look
     R, pf = slot_pose(frames, objs, place, tk.frame)
-    pt = _vec(tk.pos)
+    pt = vec3(tk.pos)
     if look >= 0:
         _, pt = slot_pose(frames, objs, place, look)
-    v = _mtv(R, (pt[0] - pf[0], pt[1] - pf[1], pt[2] - pf[2]))
+    v = mtv3(R, (pt[0] - pf[0], pt[1] - pf[1], pt[2] - pf[2]))
     dist = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
     if dist < 1e-9:
         return STATUS_GAZE_AT_ORIGIN
@@ -197,13 +197,13 @@ def gaze_error(tasks, frames, objs, place, jac, k, want_jac, E, JJ, Jw):  # type
     m11 = (B[1, 1] - e1 * u[1]) / dist
     m12 = (B[1, 2] - e1 * u[2]) / dist
     for col in range(nv):
-        x = _mtv(R, (Ja[0, col], Ja[1, col], Ja[2, col]))
-        y = _mtv(R, (Ja[3, col], Ja[4, col], Ja[5, col]))
+        x = mtv3(R, (Ja[0, col], Ja[1, col], Ja[2, col]))
+        y = mtv3(R, (Ja[3, col], Ja[4, col], Ja[5, col]))
         dv0 = -x[0] + (v[1] * y[2] - v[2] * y[1])
         dv1 = -x[1] + (v[2] * y[0] - v[0] * y[2])
         dv2 = -x[2] + (v[0] * y[1] - v[1] * y[0])
         if look >= 0:
-            t = _mtv(R, (Jb[0, col], Jb[1, col], Jb[2, col]))
+            t = mtv3(R, (Jb[0, col], Jb[1, col], Jb[2, col]))
             dv0 += t[0]
             dv1 += t[1]
             dv2 += t[2]
@@ -222,7 +222,7 @@ def gaze_tangent_setup(tk, P, Jf, pt, Jt, has_t, X, Y, DV, TT, geo, LX):  # type
     ‖v‖, M (2 × 3, row-major)].
     """
     nz = DV.shape[1]
-    v0, v1, v2 = _mtv(P, (pt[0] - P[9], pt[1] - P[10], pt[2] - P[11]))
+    v0, v1, v2 = mtv3(P, (pt[0] - P[9], pt[1] - P[10], pt[2] - P[11]))
     dist = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
     u0, u1, u2 = v0 / dist, v1 / dist, v2 / dist
     B = tk.basis
@@ -238,13 +238,13 @@ def gaze_tangent_setup(tk, P, Jf, pt, Jt, has_t, X, Y, DV, TT, geo, LX):  # type
     geo[11] = (B[1, 1] - e1 * u1) / dist
     geo[12] = (B[1, 2] - e1 * u2) / dist
     for c in range(nz):
-        X[0, c], X[1, c], X[2, c] = _mtv(P, (Jf[0, c], Jf[1, c], Jf[2, c]))
-        Y[0, c], Y[1, c], Y[2, c] = _mtv(P, (Jf[3, c], Jf[4, c], Jf[5, c]))
+        X[0, c], X[1, c], X[2, c] = mtv3(P, (Jf[0, c], Jf[1, c], Jf[2, c]))
+        Y[0, c], Y[1, c], Y[2, c] = mtv3(P, (Jf[3, c], Jf[4, c], Jf[5, c]))
         t0 = t1 = t2 = 0.0
         if has_t:
-            t0, t1, t2 = _mtv(P, (Jt[0, c], Jt[1, c], Jt[2, c]))
+            t0, t1, t2 = mtv3(P, (Jt[0, c], Jt[1, c], Jt[2, c]))
         TT[0, c], TT[1, c], TT[2, c] = t0, t1, t2
-        c0, c1, c2 = _cross(v0, v1, v2, Y[0, c], Y[1, c], Y[2, c])
+        c0, c1, c2 = cross3(v0, v1, v2, Y[0, c], Y[1, c], Y[2, c])
         DV[0, c] = -X[0, c] + c0 + t0
         DV[1, c] = -X[1, c] + c1 + t1
         DV[2, c] = -X[2, c] + c2 + t2
@@ -282,21 +282,21 @@ def gaze_tangent_dJ(tk, P, j, X, Y, DV, TT, geo, dJf, dJt, has_t, dJ):  # type: 
             dM[r, b] = -(bdu * u[b] + bu * du[b]) / dist - geo[7 + 3 * r + b] * ud / dist
     for c in range(nv):
         # δx_c = −y_j × x_c + Rᵀ δJv_c ; δy_c = −y_j × y_c + Rᵀ δJω_c
-        a0, a1, a2 = _cross(yj0, yj1, yj2, X[0, c], X[1, c], X[2, c])
-        b0, b1, b2 = _cross(yj0, yj1, yj2, Y[0, c], Y[1, c], Y[2, c])
-        rx = _mtv(P, (dJf[0, c], dJf[1, c], dJf[2, c]))
-        ry = _mtv(P, (dJf[3, c], dJf[4, c], dJf[5, c]))
+        a0, a1, a2 = cross3(yj0, yj1, yj2, X[0, c], X[1, c], X[2, c])
+        b0, b1, b2 = cross3(yj0, yj1, yj2, Y[0, c], Y[1, c], Y[2, c])
+        rx = mtv3(P, (dJf[0, c], dJf[1, c], dJf[2, c]))
+        ry = mtv3(P, (dJf[3, c], dJf[4, c], dJf[5, c]))
         dx0, dx1, dx2 = -a0 + rx[0], -a1 + rx[1], -a2 + rx[2]
         dy0, dy1, dy2 = -b0 + ry[0], -b1 + ry[1], -b2 + ry[2]
         # δ(dv_c) = −δx_c + δv × y_c + v × δy_c (+ δ(Rᵀ Jt_c) = −y_j × t_c + Rᵀ δJt_c)
-        p0, p1, p2 = _cross(dv0, dv1, dv2, Y[0, c], Y[1, c], Y[2, c])
-        s0, s1, s2 = _cross(v0, v1, v2, dy0, dy1, dy2)
+        p0, p1, p2 = cross3(dv0, dv1, dv2, Y[0, c], Y[1, c], Y[2, c])
+        s0, s1, s2 = cross3(v0, v1, v2, dy0, dy1, dy2)
         g0 = -dx0 + p0 + s0
         g1 = -dx1 + p1 + s1
         g2 = -dx2 + p2 + s2
         if has_t:
-            k0, k1, k2 = _cross(yj0, yj1, yj2, TT[0, c], TT[1, c], TT[2, c])
-            rt = _mtv(P, (dJt[0, c], dJt[1, c], dJt[2, c]))
+            k0, k1, k2 = cross3(yj0, yj1, yj2, TT[0, c], TT[1, c], TT[2, c])
+            rt = mtv3(P, (dJt[0, c], dJt[1, c], dJt[2, c]))
             g0 += rt[0] - k0
             g1 += rt[1] - k1
             g2 += rt[2] - k2

@@ -26,12 +26,12 @@ from numba import njit
 
 from sotseq._jit import internal
 from sotseq.robot.kinematics import (
-    _EPS,
-    _PREC2,
-    _PREC3,
-    _theta_axis,
+    EPS,
+    TAYLOR_PREC2,
+    TAYLOR_PREC3,
     forward_kinematics,
     frame_jacobian,
+    theta_axis,
 )
 from sotseq.tasks.layout import FRAME_OBJECT, FRAME_ROBOT
 
@@ -118,18 +118,18 @@ def update_frame_cache(tree, used_fids, q, oR, op, place, jac, with_jacobians): 
 
 
 @internal
-def _mat(A):  # type: ignore[no-untyped-def]
+def mat3(A):  # type: ignore[no-untyped-def]
     """A 3 × 3 array as a row-major 9-tuple."""
     return (A[0, 0], A[0, 1], A[0, 2], A[1, 0], A[1, 1], A[1, 2], A[2, 0], A[2, 1], A[2, 2])
 
 
 @internal
-def _vec(a):  # type: ignore[no-untyped-def]
+def vec3(a):  # type: ignore[no-untyped-def]
     return (a[0], a[1], a[2])
 
 
 @internal
-def _robot(place, u):  # type: ignore[no-untyped-def]
+def robot_placement(place, u):  # type: ignore[no-untyped-def]
     """Placement of cached frame ``u``."""
     P = place[u]
     return (
@@ -139,7 +139,7 @@ def _robot(place, u):  # type: ignore[no-untyped-def]
 
 
 @internal
-def _store(R, p, Rout, pout):  # type: ignore[no-untyped-def]
+def store_placement(R, p, Rout, pout):  # type: ignore[no-untyped-def]
     for a in range(3):
         pout[a] = p[a]
         for b in range(3):
@@ -147,7 +147,7 @@ def _store(R, p, Rout, pout):  # type: ignore[no-untyped-def]
 
 
 @internal
-def _mul(A, B):  # type: ignore[no-untyped-def]
+def mul3(A, B):  # type: ignore[no-untyped-def]
     """A B."""
     return (
         A[0] * B[0] + A[1] * B[3] + A[2] * B[6],
@@ -163,7 +163,7 @@ def _mul(A, B):  # type: ignore[no-untyped-def]
 
 
 @internal
-def _mul_tn(A, B):  # type: ignore[no-untyped-def]
+def mul3_tn(A, B):  # type: ignore[no-untyped-def]
     """Aᵀ B."""
     return (
         A[0] * B[0] + A[3] * B[3] + A[6] * B[6],
@@ -179,7 +179,7 @@ def _mul_tn(A, B):  # type: ignore[no-untyped-def]
 
 
 @internal
-def _mul_nt(A, B):  # type: ignore[no-untyped-def]
+def mul3_nt(A, B):  # type: ignore[no-untyped-def]
     """A Bᵀ."""
     return (
         A[0] * B[0] + A[1] * B[1] + A[2] * B[2],
@@ -195,7 +195,7 @@ def _mul_nt(A, B):  # type: ignore[no-untyped-def]
 
 
 @internal
-def _mv(A, v):  # type: ignore[no-untyped-def]
+def mv3(A, v):  # type: ignore[no-untyped-def]
     """A v."""
     return (
         A[0] * v[0] + A[1] * v[1] + A[2] * v[2],
@@ -205,7 +205,7 @@ def _mv(A, v):  # type: ignore[no-untyped-def]
 
 
 @internal
-def _mtv(A, v):  # type: ignore[no-untyped-def]
+def mtv3(A, v):  # type: ignore[no-untyped-def]
     """Aᵀ v."""
     return (
         A[0] * v[0] + A[3] * v[1] + A[6] * v[2],
@@ -215,10 +215,10 @@ def _mtv(A, v):  # type: ignore[no-untyped-def]
 
 
 @internal
-def _compose(R1, p1, R2, p2):  # type: ignore[no-untyped-def]
+def compose3(R1, p1, R2, p2):  # type: ignore[no-untyped-def]
     """(R1, p1) * (R2, p2)."""
-    t = _mv(R1, p2)
-    return _mul(R1, R2), (p1[0] + t[0], p1[1] + t[1], p1[2] + t[2])
+    t = mv3(R1, p2)
+    return mul3(R1, R2), (p1[0] + t[0], p1[1] + t[1], p1[2] + t[2])
 
 
 @internal
@@ -241,7 +241,7 @@ def log3_t(R):  # type: ignore[no-untyped-def]
     x2 = b0 * z1 - b1 * z0
     tr = x0 + b1 + z2
     cos_value = (tr - 1.0) / 2.0
-    if cos_value < -1.0 + _PREC2:  # theta close to pi (rare: allocating is fine)
+    if cos_value < -1.0 + TAYLOR_PREC2:  # theta close to pi (rare: allocating is fine)
         v0 = 2.0 * x0 - tr + 1.0
         v1 = 2.0 * b1 - tr + 1.0
         v2 = 2.0 * z2 - tr + 1.0
@@ -254,19 +254,19 @@ def log3_t(R):  # type: ignore[no-untyped-def]
         Rn[0, 0], Rn[1, 0], Rn[2, 0] = x0, x1, x2
         Rn[0, 1], Rn[1, 1], Rn[2, 1] = b0, b1, b2
         Rn[0, 2], Rn[1, 2], Rn[2, 2] = z0, z1, z2
-        theta, ax = _theta_axis(best, val, Rn)
+        theta, ax = theta_axis(best, val, Rn)
         return (theta * ax[0], theta * ax[1], theta * ax[2])
-    if tr <= 3.0 - _PREC2:
-        if tr >= -1.0 + _PREC2:
+    if tr <= 3.0 - TAYLOR_PREC2:
+        if tr >= -1.0 + TAYLOR_PREC2:
             theta = math.acos(cos_value)
         else:
-            theta = math.pi - math.sqrt(2.0 * (1.0 - cos_value) + _EPS * _EPS)
+            theta = math.pi - math.sqrt(2.0 * (1.0 - cos_value) + EPS * EPS)
     else:
-        theta = math.sqrt(2.0 * (1.0 - cos_value) + _EPS * _EPS)
+        theta = math.sqrt(2.0 * (1.0 - cos_value) + EPS * EPS)
     e0 = 0.5 * (b2 - z1)
     e1 = 0.5 * (z0 - x2)
     e2 = 0.5 * (x1 - b0)
-    if theta >= _PREC2:
+    if theta >= TAYLOR_PREC2:
         t = theta / math.sin(theta)
     else:
         n2 = e0 * e0 + e1 * e1 + e2 * e2
@@ -278,7 +278,7 @@ def log3_t(R):  # type: ignore[no-untyped-def]
 def jlog3_t(w):  # type: ignore[no-untyped-def]
     """``Jlog3`` at ``exp3(w)`` as a 9-tuple: :func:`sotseq.robot.kinematics.jlog3`."""
     theta = math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
-    if theta < _PREC3:
+    if theta < TAYLOR_PREC3:
         alpha = 1.0 / 12.0 + theta * theta / 720.0
         diag = 0.5 * (2.0 - theta * theta / 6.0)
     else:
@@ -354,7 +354,7 @@ def hinge_angle(objs, place, o):  # type: ignore[no-untyped-def]
 
 
 @internal
-def _hinge_dtheta(objs, jac, o, perp, rho, dtheta):  # type: ignore[no-untyped-def]
+def hinge_dtheta(objs, jac, o, perp, rho, dtheta):  # type: ignore[no-untyped-def]
     """∂θ/∂q = ((a × r⊥) / ‖r⊥‖²)ᵀ Jv of the holding hand, into ``dtheta``."""
     ob = objs[o]
     a = ob.axis
@@ -372,22 +372,22 @@ def root_pose(objs, place, o):  # type: ignore[no-untyped-def]
     """World placement ``(R, p)`` of root object ``o`` (``SceneState.root_pose``)."""
     ob = objs[o]
     if not ob.held:
-        return _mat(ob.pose_rot), _vec(ob.pose_pos)
+        return mat3(ob.pose_rot), vec3(ob.pose_pos)
     if not ob.hinged:
-        Rh, ph = _robot(place, ob.g_u)
-        return _compose(Rh, ph, _mat(ob.g_rot), _vec(ob.g_pos))
+        Rh, ph = robot_placement(place, ob.g_u)
+        return compose3(Rh, ph, mat3(ob.g_rot), vec3(ob.g_pos))
     angle, _, _, _ = hinge_angle(objs, place, o)
     Ra = exp3_axis(ob.axis, angle)
     c = ob.point
-    t = _mv(Ra, (ob.pos0[0] - c[0], ob.pos0[1] - c[1], ob.pos0[2] - c[2]))
-    return _mul(Ra, _mat(ob.rot0)), (c[0] + t[0], c[1] + t[1], c[2] + t[2])
+    t = mv3(Ra, (ob.pos0[0] - c[0], ob.pos0[1] - c[1], ob.pos0[2] - c[2]))
+    return mul3(Ra, mat3(ob.rot0)), (c[0] + t[0], c[1] + t[1], c[2] + t[2])
 
 
 @internal
 def object_pose(objs, place, o):  # type: ignore[no-untyped-def]
     """World placement of any object ``o``: its root's pose times its place in the root."""
     Rr, pr = root_pose(objs, place, objs[o].root)
-    return _compose(Rr, pr, _mat(objs[o].in_root_rot), _vec(objs[o].in_root_pos))
+    return compose3(Rr, pr, mat3(objs[o].in_root_rot), vec3(objs[o].in_root_pos))
 
 
 @internal
@@ -395,11 +395,11 @@ def slot_pose(frames, objs, place, slot):  # type: ignore[no-untyped-def]
     """World placement of frame slot ``slot`` (robot, object or fixed frame)."""
     fr = frames[slot]
     if fr.kind == FRAME_ROBOT:
-        return _robot(place, fr.u)
+        return robot_placement(place, fr.u)
     if fr.kind == FRAME_OBJECT:
         Ro, po = object_pose(objs, place, fr.obj)
-        return _compose(Ro, po, _mat(fr.rot), _vec(fr.pos))
-    return _mat(fr.rot), _vec(fr.pos)
+        return compose3(Ro, po, mat3(fr.rot), vec3(fr.pos))
+    return mat3(fr.rot), vec3(fr.pos)
 
 
 @internal
@@ -447,7 +447,7 @@ def slot_jacobian(frames, objs, place, jac, slot, point, J, dtheta):  # type: ig
             J[5, col] = w2
         return
     _, rho, _, perp = hinge_angle(objs, place, root)
-    _hinge_dtheta(objs, jac, root, perp, rho, dtheta)
+    hinge_dtheta(objs, jac, root, perp, rho, dtheta)
     a = ob.axis
     r0 = point[0] - ob.point[0]
     r1 = point[1] - ob.point[1]
@@ -468,10 +468,10 @@ def slot_jacobian(frames, objs, place, jac, slot, point, J, dtheta):  # type: ig
 
 
 @internal
-def _attach(objs, place, o, u):  # type: ignore[no-untyped-def]
+def attach_object(objs, place, o, u):  # type: ignore[no-untyped-def]
     """Cached robot frame ``u`` grasps root object ``o`` (``SceneState.attach``)."""
     ob = objs[o]
-    Rh, ph = _robot(place, u)
+    Rh, ph = robot_placement(place, u)
     angle = ob.angle
     rho0 = 0.0
     z0 = 0.0
@@ -490,11 +490,11 @@ def _attach(objs, place, o, u):  # type: ignore[no-untyped-def]
         den = max(rho0, 1e-12)
         u0 = (x0 / den, x1 / den, x2 / den)
         z0 = z
-        rel = _mul_tn(_mul(exp3_axis(ax, angle), _mat(ob.rot0)), Rh)
+        rel = mul3_tn(mul3(exp3_axis(ax, angle), mat3(ob.rot0)), Rh)
     # offset = oMh⁻¹ · pose
     d = (ob.pose_pos[0] - ph[0], ob.pose_pos[1] - ph[1], ob.pose_pos[2] - ph[2])
-    _store(_mul_tn(Rh, _mat(ob.pose_rot)), _mtv(Rh, d), ob.g_rot, ob.g_pos)
-    _store(rel, u0, ob.g_rel, ob.g_u0)
+    store_placement(mul3_tn(Rh, mat3(ob.pose_rot)), mtv3(Rh, d), ob.g_rot, ob.g_pos)
+    store_placement(rel, u0, ob.g_rel, ob.g_u0)
     ob.g_rho0 = rho0
     ob.g_z0 = z0
     ob.g_u = u
@@ -503,7 +503,7 @@ def _attach(objs, place, o, u):  # type: ignore[no-untyped-def]
 
 
 @internal
-def _release(objs, place, o):  # type: ignore[no-untyped-def]
+def release_object(objs, place, o):  # type: ignore[no-untyped-def]
     """Let go of root object ``o``: it stays where it is (``SceneState.release``)."""
     ob = objs[o]
     if not ob.held:
@@ -512,7 +512,7 @@ def _release(objs, place, o):  # type: ignore[no-untyped-def]
         angle, _, _, _ = hinge_angle(objs, place, o)
         ob.angle = angle
     R, p = root_pose(objs, place, o)
-    _store(R, p, ob.pose_rot, ob.pose_pos)
+    store_placement(R, p, ob.pose_rot, ob.pose_pos)
     ob.held = False
 
 
@@ -525,17 +525,17 @@ def fire(events, objs, place, task, event):  # type: ignore[no-untyped-def]
         if ev.task == task and ev.event == event:
             any_event = True
             if ev.attach:
-                _attach(objs, place, ev.obj, ev.u)
+                attach_object(objs, place, ev.obj, ev.u)
             else:
-                _release(objs, place, ev.obj)
+                release_object(objs, place, ev.obj)
     return any_event
 
 
 @internal
-def _cross(a0, a1, a2, b0, b1, b2):  # type: ignore[no-untyped-def]
+def cross3(a0, a1, a2, b0, b1, b2):  # type: ignore[no-untyped-def]
     return a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
 
 
 @internal
-def _transpose(A):  # type: ignore[no-untyped-def]
+def transpose3(A):  # type: ignore[no-untyped-def]
     return (A[0], A[3], A[6], A[1], A[4], A[7], A[2], A[5], A[8])
