@@ -13,8 +13,6 @@ from pathlib import Path
 from typing import Any
 
 from sotseq.jobs.optimize import FRIDGE_CAMERA, Outcome, optimize_mission
-from sotseq.optimization.solvers import Result
-from sotseq.progress import progress as progress_bar
 
 
 def print_summary(outcome: Outcome, stream: Any = None) -> None:
@@ -79,7 +77,6 @@ def run_demo(
     ``out/baseline``), optimizes, verifies at dt/5, writes the figures and ``replay.html``.
     """
     from sotseq.mission.model import load_mission
-    from sotseq.outputs.run import write_replay_html
     from sotseq.scenes.fridge import fridge_mission_path
 
     out = Path(out)
@@ -90,16 +87,6 @@ def run_demo(
         f"relations, {mission.robot.nv} DOF"
     )
 
-    def replay(folder: Path, result: Result) -> None:
-        with progress_bar(None, "writing replay.html"):
-            write_replay_html(
-                folder / "replay.html",
-                mission,
-                result.evaluation.result,
-                title=f"{mission.name}: optimized, {result.schedule.duration:.1f} s",
-                camera=FRIDGE_CAMERA,
-            )
-
     outcome = optimize_mission(
         mission,
         out,
@@ -107,7 +94,7 @@ def run_demo(
         workers=workers,
         baseline_out=out / "baseline",
         camera=FRIDGE_CAMERA,
-        extra_files=replay,
+        replay=True,
     )
     outcome.summary["demo_wall_time"] = time.perf_counter() - t0
     return outcome

@@ -93,8 +93,8 @@ class OptimizeOptions:
             iteration, replaced on a terminal by a bar and silenced by its quiet mode.
         log: Prints one line.
         camera: That of the report.html replays.
-        extra_files: ``extra_files(folder, result)`` writes more files with the run's
-            (the demo's replay.html).
+        replay: Also write replay.html beside the optimized run's report.html (the same
+            MeshCat page, built once).
         scenarios: Robust schedules: K scenes drawn from ``perturb`` (root seed ``seed``).
         perturb: The perturbation spec of the scenes.
         seed: Root seed of the scenes.
@@ -116,7 +116,7 @@ class OptimizeOptions:
     progress: Callable[[IterationRecord], None] | None = _print_progress
     log: Callable[[str], None] = print
     camera: Camera | None = None
-    extra_files: Callable[[Path, Result], None] | None = None
+    replay: bool = False
     scenarios: int | None = None
     perturb: str | None = None
     seed: int = 0
@@ -502,10 +502,9 @@ class _Job:
                 },
                 camera=o.camera,
                 dynamics=dyn,
+                replay=o.replay,
             )
             write_json(stage / "optimization.json", record)
-            if o.extra_files is not None:
-                o.extra_files(stage, result)
 
     def _closing_lines(self, problem: Problem, refined: Refined) -> None:
         """Where the time went; what failed, if anything."""

@@ -340,28 +340,3 @@ def replay_objects(mission: Mission, result: SimulationResult) -> list[ReplayObj
         )
         for k, o in enumerate(mission.objects)
     ]
-
-
-def write_replay_html(
-    path: str | os.PathLike[str],
-    mission: Mission,
-    result: SimulationResult,
-    title: str = "",
-    camera: Camera | None = None,
-) -> Path:
-    """``replay.html``: the robot and every object, animated (MeshCat, offline).
-
-    ``camera`` is (position, target) in the world [m]; default: framed automatically.
-    """
-    from sotseq.outputs.replay import write_replay
-
-    return write_replay(
-        path,
-        mission.robot,
-        result.t,
-        result.q,
-        replay_objects(mission, result),
-        title=title or mission.name,
-        camera_position=camera[0] if camera else None,
-        camera_target=camera[1] if camera else None,
-    )
