@@ -181,5 +181,13 @@ def test_each_type_is_registered_once_by_its_own_module() -> None:
     declared = [t.name for module in (joint, frame, gaze, hinge) for t in module.TYPES]
     assert declared == list(TASK_TYPES)
     assert len(set(declared)) == len(declared)
-    assert TASK_TYPES["gaze"].build.__module__ == "sotseq.tasks.gaze"
-    assert gaze.gaze_error.py_func.__module__ == "sotseq.tasks.gaze"
+    for module, kernels in (
+        (joint, ["joint_error"]),
+        (frame, ["frame_error", "frame_tangent_setup", "frame_tangent_dJ"]),
+        (gaze, ["gaze_error", "gaze_tangent_setup", "gaze_tangent_dJ"]),
+        (hinge, ["hinge_error", "hinge_tangent_setup", "hinge_tangent_dJ"]),
+    ):
+        for t in module.TYPES:
+            assert t.build.__module__ == t.check.__module__ == module.__name__, t.name
+        for name in kernels:  # the compiled kernel and tangent beside the reference task
+            assert getattr(module, name).py_func.__module__ == module.__name__, name

@@ -50,32 +50,27 @@ from numba import njit
 from sotseq._jit import internal, phase
 from sotseq.control.gain import gain_and_derivatives
 from sotseq.control.linalg import JACOBI_MAX_ROWS, jacobi_rows
-from sotseq.robot.kinematics import TAYLOR_PREC3
-from sotseq.simulation.compiled import blend_solve, compute_tasks, error_norm, joint_error
+from sotseq.simulation.compiled import blend_solve, compute_tasks, error_norm
 from sotseq.tasks.compiled import task_error
+from sotseq.tasks.frame import frame_tangent_dJ, frame_tangent_setup
 from sotseq.tasks.gaze import gaze_tangent_dJ, gaze_tangent_setup
+from sotseq.tasks.hinge import hinge_tangent_dJ, hinge_tangent_setup
+from sotseq.tasks.joint import joint_error
 from sotseq.tasks.kernels import (
     STATUS_OK,
     cross3,
-    exp3_axis,
     fire,
     hinge_angle,
     hinge_dtheta,
-    jlog3_t,
-    mat3,
     mtv3,
-    mul3,
-    mul3_nt,
-    mv3,
-    robot_placement,
     root_pose,
     slot_pose,
-    transpose3,
     update_frame_cache,
 )
 from sotseq.tasks.layout import (
     FRAME_OBJECT,
     FRAME_ROBOT,
+    RELEASED,
     TASK_FRAME,
     TASK_GAZE,
     TASK_HINGE,
@@ -100,9 +95,6 @@ __all__ = [
     "velocity_at",
 ]
 
-#: ``g_u`` of a root object released during the tangent pass (its frozen pose moves with
-#: the release: z rows of its own).
-RELEASED = -2
 
 #: Request kinds: ``coef · Q_n[j]``, ``coef · (∂q̇_n/∂x)[j]``, ``coef · ∂‖e_k(q_n)‖/∂x``,
 #: ``coef · vecᵀ Q_n``, ``coef · nᵀ ∂p/∂x`` of a point p fixed to an object (``req_geo``
@@ -401,84 +393,6 @@ def frame_hessian_column(Jf, j, dJf):  # type: ignore[no-untyped-def]
         dJf[5, c] = y2
 
 
-@internal
-def _dww(d_alpha, alpha, wa, wb, dwa, dwb):  # type: ignore[no-untyped-def]
-    """Entry (a, b) of δ(α w wᵀ) = δα w wᵀ + α (δw wᵀ + w δwᵀ)."""
-    return d_alpha * wa * wb + alpha * (dwa * wb + wa * dwb)
-
-
-@internal
-def _djlog3(w0, w1, w2, dw0, dw1, dw2):  # type: ignore[no-untyped-def]
-    """δJlog₃ (row-major) along δw.
-
-    Jlog₃(w) = α w wᵀ + d I + ½ [w]×, d = (θ/2) cot(θ/2), α = (1 − d)/θ²
-    (:func:`sotseq.tasks.compiled.jlog3_t`, the same series below ``TAYLOR_PREC3``).
-    """
-    th2 = w0 * w0 + w1 * w1 + w2 * w2
-    th = math.sqrt(th2)
-    s = w0 * dw0 + w1 * dw1 + w2 * dw2  # θ δθ
-    if th < TAYLOR_PREC3:
-        alpha = 1.0 / 12.0 + th2 / 720.0
-        d_alpha = s / 360.0
-        d_diag = -s / 6.0
-    else:
-        half = 0.5 * th
-        diag = half / math.tan(half)
-        alpha = (1.0 - diag) / th2
-        ddiag = 0.5 / math.tan(half) - 0.25 * th / (math.sin(half) ** 2)  # d'(θ)
-        dth = s / th
-        d_diag = ddiag * dth
-        d_alpha = (-ddiag / th2 - 2.0 * (1.0 - diag) / (th2 * th)) * dth
-    # δJlog₃ = δα w wᵀ + α (δw wᵀ + w δwᵀ) + δd I + ½ [δw]×
-    return (
-        _dww(d_alpha, alpha, w0, w0, dw0, dw0) + d_diag,
-        _dww(d_alpha, alpha, w0, w1, dw0, dw1) - 0.5 * dw2,
-        _dww(d_alpha, alpha, w0, w2, dw0, dw2) + 0.5 * dw1,
-        _dww(d_alpha, alpha, w1, w0, dw1, dw0) + 0.5 * dw2,
-        _dww(d_alpha, alpha, w1, w1, dw1, dw1) + d_diag,
-        _dww(d_alpha, alpha, w1, w2, dw1, dw2) - 0.5 * dw0,
-        _dww(d_alpha, alpha, w2, w0, dw2, dw0) - 0.5 * dw1,
-        _dww(d_alpha, alpha, w2, w1, dw2, dw1) + 0.5 * dw0,
-        _dww(d_alpha, alpha, w2, w2, dw2, dw2) + d_diag,
-    )
-
-
-@internal
-def _rot_rows(w0, w1, w2, Y, LX, r):  # type: ignore[no-untyped-def]
-    """Rows r..r+2 of LX = Jlog₃(w) Y (every column); returns Jlog₃(w)."""
-    Jl = jlog3_t((w0, w1, w2))
-    for c in range(Y.shape[1]):
-        v = mv3(Jl, (Y[0, c], Y[1, c], Y[2, c]))
-        LX[r, c] = v[0]
-        LX[r + 1, c] = v[1]
-        LX[r + 2, c] = v[2]
-    return Jl
-
-
-@internal
-def _rot_dJ(geo, Y, j, yr, R, DW, dJ, r):  # type: ignore[no-untyped-def]
-    """∂/∂y_j of the rows Jlog₃(w) Y_c of a log₃ error, into rows r..r+2 of ``dJ``.
-
-    Y_c = Rᵀ ω_c is the error's body angular velocity per column (ω_c relative, in the
-    world); w moves by Jlog₃ Y_j, and Y_c by −y_r × Y_c + Rᵀ δω_c, with y_r = Rᵀ ω_R,j
-    the rotation of R itself and ``DW`` (3 × nv) the δω_c. ``geo`` = [w (3), Jlog₃ (9)].
-    """
-    nv = dJ.shape[1]
-    w0, w1, w2 = geo[0], geo[1], geo[2]
-    Jl = geo[3:12]
-    dw0, dw1, dw2 = mv3(Jl, (Y[0, j], Y[1, j], Y[2, j]))
-    dJl = _djlog3(w0, w1, w2, dw0, dw1, dw2)
-    for c in range(nv):
-        y = (Y[0, c], Y[1, c], Y[2, c])
-        x0, x1, x2 = cross3(yr[0], yr[1], yr[2], y[0], y[1], y[2])
-        rz = mtv3(R, (DW[0, c], DW[1, c], DW[2, c]))
-        a = mv3(dJl, y)
-        b = mv3(Jl, (rz[0] - x0, rz[1] - x1, rz[2] - x2))
-        dJ[r, c] = a[0] + b[0]
-        dJ[r + 1, c] = a[1] + b[1]
-        dJ[r + 2, c] = a[2] + b[2]
-
-
 # -- moving frames: held objects ----------------------------------------------------------
 #
 # The extended state is y = (q, z): z holds, per grasped root object, the six numbers its
@@ -688,190 +602,6 @@ def _slot_dJ(frames, objs, zoff, slot, j, SP, SJ, OT, HdJ, Hth, out):  # type: i
         out[3, c] = a[0] * hc
         out[4, c] = a[1] * hc
         out[5, c] = a[2] * hc
-
-
-@internal
-def _frame_setup(tk, e, SP, SJ, LX, Y, geo):  # type: ignore[no-untyped-def]
-    """Extended Jacobian rows ``LX`` of a frame task (``_frame_task``, every column).
-
-    Position rows R_bᵀ (Jv_a − Jv_b + d × Jω_b); orientation rows Jlog₃(w) Y,
-    Y = R_aᵀ (Jω_a − Jω_b) (kept in ``Y``); ``geo`` = [w, Jlog₃(w)].
-    """
-    nz = LX.shape[1]
-    fa = tk.frame
-    fb = tk.ref
-    Pa = SP[fa]
-    Ja = SJ[fa]
-    Rb = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
-    d0, d1, d2 = Pa[9], Pa[10], Pa[11]
-    if fb >= 0:
-        Pb = SP[fb]
-        Rb = (Pb[0], Pb[1], Pb[2], Pb[3], Pb[4], Pb[5], Pb[6], Pb[7], Pb[8])
-        d0, d1, d2 = d0 - Pb[9], d1 - Pb[10], d2 - Pb[11]
-    Jb = SJ[max(fb, 0)]
-    r = 0
-    if tk.row0 == 0:
-        for c in range(nz):
-            v0, v1, v2 = Ja[0, c], Ja[1, c], Ja[2, c]
-            if fb >= 0:
-                x0, x1, x2 = cross3(d0, d1, d2, Jb[3, c], Jb[4, c], Jb[5, c])
-                v0 += x0 - Jb[0, c]
-                v1 += x1 - Jb[1, c]
-                v2 += x2 - Jb[2, c]
-            LX[0, c], LX[1, c], LX[2, c] = mtv3(Rb, (v0, v1, v2))
-        r = 3
-    if tk.row0 + tk.dim > 3:
-        for c in range(nz):
-            w0, w1, w2 = Ja[3, c], Ja[4, c], Ja[5, c]
-            if fb >= 0:
-                w0 -= Jb[3, c]
-                w1 -= Jb[4, c]
-                w2 -= Jb[5, c]
-            Y[0, c], Y[1, c], Y[2, c] = mtv3(Pa, (w0, w1, w2))
-        Jl = _rot_rows(e[r], e[r + 1], e[r + 2], Y, LX, r)
-        geo[0], geo[1], geo[2] = e[r], e[r + 1], e[r + 2]
-        for a in range(9):
-            geo[3 + a] = Jl[a]
-
-
-@internal
-def _frame_dJ(tk, SP, SJ, SdJ, LX, Y, geo, j, DW, dJ):  # type: ignore[no-untyped-def]
-    """∂/∂y_j of a frame task's Jacobian (q columns) into ``dJ``; ``DW`` is workspace."""
-    nv = dJ.shape[1]
-    fa = tk.frame
-    fb = tk.ref
-    Pa = SP[fa]
-    Ja = SJ[fa]
-    dJa = SdJ[fa]
-    moving = fb >= 0
-    Jb = SJ[max(fb, 0)]
-    dJb = SdJ[max(fb, 0)]
-    r = 0
-    if tk.row0 == 0:
-        if not moving:
-            for c in range(nv):
-                dJ[0, c], dJ[1, c], dJ[2, c] = dJa[0, c], dJa[1, c], dJa[2, c]
-        else:
-            Pb = SP[fb]
-            d0, d1, d2 = Pa[9] - Pb[9], Pa[10] - Pb[10], Pa[11] - Pb[11]
-            dd0, dd1, dd2 = Ja[0, j] - Jb[0, j], Ja[1, j] - Jb[1, j], Ja[2, j] - Jb[2, j]
-            yb = mtv3(Pb, (Jb[3, j], Jb[4, j], Jb[5, j]))
-            for c in range(nv):
-                x0, x1, x2 = cross3(dd0, dd1, dd2, Jb[3, c], Jb[4, c], Jb[5, c])
-                z0, z1, z2 = cross3(d0, d1, d2, dJb[3, c], dJb[4, c], dJb[5, c])
-                v = mtv3(
-                    Pb,
-                    (
-                        dJa[0, c] - dJb[0, c] + x0 + z0,
-                        dJa[1, c] - dJb[1, c] + x1 + z1,
-                        dJa[2, c] - dJb[2, c] + x2 + z2,
-                    ),
-                )
-                k0, k1, k2 = cross3(yb[0], yb[1], yb[2], LX[0, c], LX[1, c], LX[2, c])
-                dJ[0, c] = v[0] - k0
-                dJ[1, c] = v[1] - k1
-                dJ[2, c] = v[2] - k2
-        r = 3
-    if tk.row0 + tk.dim > 3:
-        for c in range(nv):
-            for a in range(3):
-                DW[a, c] = dJa[3 + a, c] - (dJb[3 + a, c] if moving else 0.0)
-        yr = mtv3(Pa, (Ja[3, j], Ja[4, j], Ja[5, j]))
-        _rot_dJ(geo, Y, j, yr, Pa, DW, dJ, r)
-
-
-@internal
-def _hinge_setup(tk, objs, place, jac, zoff, OG, OT, e, LX, Y, geo):  # type: ignore[no-untyped-def]
-    """Extended Jacobian rows of a hinge task (``_hinge_task``): θ, ρ − ρ₀, z − z₀, log₃."""
-    nz = LX.shape[1]
-    nv = jac.shape[2]
-    for r in range(6):
-        for c in range(nz):
-            LX[r, c] = 0.0
-    o = tk.obj
-    ob = objs[o]
-    if not ob.held:
-        if ob.g_u == RELEASED:  # the angle frozen at the release moves with it
-            LX[0, zoff[o]] = 1.0
-        return
-    z = zoff[o]
-    a = ob.axis
-    P = place[ob.g_u]
-    Jh = jac[ob.g_u]
-    th = OT[o]
-    x0, x1, x2 = OG[o, 3], OG[o, 4], OG[o, 5]
-    for c in range(nz):
-        Y[0, c] = Y[1, c] = Y[2, c] = 0.0
-    for c in range(nv):
-        LX[0, c] = th[c]
-        LX[1, c] = x0 * Jh[0, c] + x1 * Jh[1, c] + x2 * Jh[2, c]
-        LX[2, c] = a[0] * Jh[0, c] + a[1] * Jh[1, c] + a[2] * Jh[2, c]
-        Y[0, c], Y[1, c], Y[2, c] = mtv3(
-            P, (Jh[3, c] - a[0] * th[c], Jh[4, c] - a[1] * th[c], Jh[5, c] - a[2] * th[c])
-        )
-    LX[0, z] = -1.0
-    LX[1, z + 1] = -1.0
-    LX[2, z + 2] = -1.0
-    Y[0, z], Y[1, z], Y[2, z] = mtv3(P, (a[0], a[1], a[2]))
-    # R_err = g_relᵀ R_objᵀ R_h; the body rotation ω_b of g_rel moves w by −Jlog₃ R_errᵀ ω_b
-    R_obj = mul3(exp3_axis(a, e[0] + tk.angle), mat3(ob.rot0))
-    Rh, _ = robot_placement(place, ob.g_u)
-    R_err = mul3(mul3_nt(transpose3(mat3(ob.g_rel)), R_obj), Rh)
-    for k in range(3):
-        Y[0, z + 3 + k] = -R_err[3 * k]
-        Y[1, z + 3 + k] = -R_err[3 * k + 1]
-        Y[2, z + 3 + k] = -R_err[3 * k + 2]
-    Jl = _rot_rows(e[3], e[4], e[5], Y, LX, 3)
-    geo[0], geo[1], geo[2] = e[3], e[4], e[5]
-    for k in range(9):
-        geo[3 + k] = Jl[k]
-
-
-@internal
-def _hinge_dJ(tk, objs, place, jac, OG, HdJ, Hth, Y, geo, j, DW, dJ):  # type: ignore[no-untyped-def]
-    """∂/∂y_j of a hinge task's Jacobian (q columns) into ``dJ``; ``DW`` is workspace."""
-    nv = dJ.shape[1]
-    for r in range(6):
-        for c in range(nv):
-            dJ[r, c] = 0.0
-    o = tk.obj
-    ob = objs[o]
-    if not ob.held:
-        return
-    a = ob.axis
-    P = place[ob.g_u]
-    yr = (0.0, 0.0, 0.0)
-    if j < nv:
-        Jh = jac[ob.g_u]
-        dJh = HdJ[o]
-        H = Hth[o]
-        x0, x1, x2 = OG[o, 3], OG[o, 4], OG[o, 5]
-        rho = OG[o, 6]
-        r0, r1, r2 = Jh[0, j], Jh[1, j], Jh[2, j]
-        ar = a[0] * r0 + a[1] * r1 + a[2] * r2
-        p0, p1, p2 = r0 - ar * a[0], r1 - ar * a[1], r2 - ar * a[2]
-        xd = x0 * p0 + x1 * p1 + x2 * p2
-        dx0, dx1, dx2 = (p0 - x0 * xd) / rho, (p1 - x1 * xd) / rho, (p2 - x2 * xd) / rho
-        for c in range(nv):
-            dJ[0, c] = H[c]
-            dJ[1, c] = (
-                dx0 * Jh[0, c]
-                + dx1 * Jh[1, c]
-                + dx2 * Jh[2, c]
-                + x0 * dJh[0, c]
-                + x1 * dJh[1, c]
-                + x2 * dJh[2, c]
-            )
-            dJ[2, c] = a[0] * dJh[0, c] + a[1] * dJh[1, c] + a[2] * dJh[2, c]
-            DW[0, c] = dJh[3, c] - a[0] * H[c]
-            DW[1, c] = dJh[4, c] - a[1] * H[c]
-            DW[2, c] = dJh[5, c] - a[2] * H[c]
-        yr = mtv3(P, (Jh[3, j], Jh[4, j], Jh[5, j]))
-    else:
-        for r in range(3):
-            for c in range(nv):
-                DW[r, c] = 0.0
-    _rot_dJ(geo, Y, j, yr, P, DW, dJ, 3)
 
 
 @internal
@@ -1213,9 +943,9 @@ def _task_ext(tables, objs, place, jac, zoff, geom, work, k, r, LX):  # type: ig
         _slot_setup(tables.frames, objs, place, jac, zoff, tk.frame, OT, SP, SJ)
         if tk.ref >= 0:
             _slot_setup(tables.frames, objs, place, jac, zoff, tk.ref, OT, SP, SJ)
-        _frame_setup(tk, work.E[k], SP, SJ, LX, Y, geo)
+        frame_tangent_setup(tk, work.E[k], SP, SJ, LX, Y, geo)
     elif tk.type == TASK_HINGE:
-        _hinge_setup(tk, objs, place, jac, zoff, OG, OT, work.E[k], LX, Y, geo)
+        hinge_tangent_setup(tk, objs, place, jac, zoff, OG, OT, work.E[k], LX, Y, geo)
     else:  # gaze: a frame slot at a point, or at another slot
         _slot_setup(tables.frames, objs, place, jac, zoff, tk.frame, OT, SP, SJ)
         pt = (tk.pos[0], tk.pos[1], tk.pos[2])
@@ -1510,10 +1240,10 @@ def _level_direction(state, zoff, lw, geom, i, j):  # type: ignore[no-untyped-de
         _slot_dJ(frames, objs, zoff, tk.frame, j, SP, SJ, OT, HdJ, Hth, SdJ[tk.frame])
         if tk.ref >= 0:
             _slot_dJ(frames, objs, zoff, tk.ref, j, SP, SJ, OT, HdJ, Hth, SdJ[tk.ref])
-        _frame_dJ(tk, SP, SJ, SdJ, LX[i], geom.GY[i], geom.geo[i], j, lw.DW, dJ[i])
+        frame_tangent_dJ(tk, SP, SJ, SdJ, LX[i], geom.GY[i], geom.geo[i], j, lw.DW, dJ[i])
     elif tk.type == TASK_HINGE:
         cache = state.cache
-        _hinge_dJ(
+        hinge_tangent_dJ(
             tk,
             objs,
             cache.place,

@@ -56,6 +56,7 @@ from sotseq.simulation.result import (
     transitions,
 )
 from sotseq.tasks.compiled import task_error
+from sotseq.tasks.joint import joint_error
 from sotseq.tasks.kernels import (
     STATUS_GAZE_AT_ORIGIN,
     STATUS_OK,
@@ -75,7 +76,6 @@ __all__ = [
     "compute_tasks",
     "error_norm",
     "fast_model",
-    "joint_error",
     "kernel_state",
     "new_frame_cache",
     "new_workspaces",
@@ -286,14 +286,6 @@ class _KernelLog(NamedTuple):
 # ---------------------------------------------------------------------------------------
 # Kernel
 # ---------------------------------------------------------------------------------------
-
-
-@internal
-def joint_error(tasks, jidx, jtarget, q, k, e):  # type: ignore[no-untyped-def]
-    """E = q[joints] − q* of joint task ``k``."""
-    j0 = tasks[k].jptr
-    for a in range(tasks[k].dim):
-        e[a] = q[jidx[j0 + a]] - jtarget[j0 + a]
 
 
 @internal

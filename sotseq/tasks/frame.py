@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
+from sotseq._jit import internal
 from sotseq.errors import InvalidTarget, SotseqError
 from sotseq.robot.configuration import Configuration
 from sotseq.tasks.base import (
@@ -32,6 +33,21 @@ from sotseq.tasks.base import (
     as_vector,
     rpy_pose,
     skew,
+)
+from sotseq.tasks.kernels import (
+    STATUS_OK,
+    cross3,
+    jlog3_t,
+    log3_t,
+    mat3,
+    mtv3,
+    mul3_nt,
+    mul3_tn,
+    mv3,
+    rot_dJ,
+    rot_rows,
+    slot_jacobian,
+    slot_pose,
 )
 from sotseq.tasks.layout import TASK_FRAME
 
@@ -299,3 +315,166 @@ TYPES = (
         build_relative,
     ),
 )
+
+
+# -- compiled: the error kernel, then its tangent (forward sensitivities) -----------
+
+
+@internal
+def frame_error(tasks, frames, objs, place, jac, k, want_jac, E, JJ, Jw):  # type: ignore[no-untyped-def]
+    """Rows ``row0 .. row0 + dim`` of the relative pose error (``relative_pose_error``)."""
+    tk = tasks[k]
+    e = E[k]
+    row0 = tk.row0
+    want_pos = row0 == 0
+    want_rot = row0 + tk.dim > 3
+    fb = tk.ref
+    Ra, pa = slot_pose(frames, objs, place, tk.frame)
+    Rb = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+    pb = (0.0, 0.0, 0.0)
+    if fb >= 0:
+        Rb, pb = slot_pose(frames, objs, place, fb)
+        d = (pa[0] - pb[0], pa[1] - pb[1], pa[2] - pb[2])
+        p_rel = mtv3(Rb, d)
+        R_rel = mul3_tn(Rb, Ra)
+    else:
+        d = pa
+        p_rel = pa
+        R_rel = Ra
+    i = 0
+    if want_pos:
+        for a in range(3):
+            e[a] = p_rel[a] - tk.pos[a]
+        i = 3
+    w = (0.0, 0.0, 0.0)
+    if want_rot:
+        w = log3_t(mul3_tn(mat3(tk.rot), R_rel))
+        for a in range(3):
+            e[i + a] = w[a]
+    if not want_jac:
+        return STATUS_OK
+    J = JJ[k]
+    Ja = Jw[0]
+    Jb = Jw[1]
+    dtheta = Jw[2, 0]
+    nv = J.shape[1]
+    slot_jacobian(frames, objs, place, jac, tk.frame, pa, Ja, dtheta)
+    if fb >= 0:
+        slot_jacobian(frames, objs, place, jac, fb, pb, Jb, dtheta)
+        for col in range(nv):
+            # jv = Ja_v − Jb_v + [d]× Jb_w, jw = Ja_w − Jb_w (into Ja)
+            w0 = Jb[3, col]
+            w1 = Jb[4, col]
+            w2 = Jb[5, col]
+            Ja[0, col] = Ja[0, col] - Jb[0, col] + (d[1] * w2 - d[2] * w1)
+            Ja[1, col] = Ja[1, col] - Jb[1, col] + (d[2] * w0 - d[0] * w2)
+            Ja[2, col] = Ja[2, col] - Jb[2, col] + (d[0] * w1 - d[1] * w0)
+            Ja[3, col] -= w0
+            Ja[4, col] -= w1
+            Ja[5, col] -= w2
+    i = 0
+    if want_pos:
+        for col in range(nv):
+            v = mtv3(Rb, (Ja[0, col], Ja[1, col], Ja[2, col]))
+            J[0, col] = v[0]
+            J[1, col] = v[1]
+            J[2, col] = v[2]
+        i = 3
+    if want_rot:
+        M = mul3_nt(jlog3_t(w), Ra)
+        for col in range(nv):
+            v = mv3(M, (Ja[3, col], Ja[4, col], Ja[5, col]))
+            J[i, col] = v[0]
+            J[i + 1, col] = v[1]
+            J[i + 2, col] = v[2]
+    return STATUS_OK
+
+
+@internal
+def frame_tangent_setup(tk, e, SP, SJ, LX, Y, geo):  # type: ignore[no-untyped-def]
+    """Extended Jacobian rows ``LX`` of a frame task (``frame_error``, every column).
+
+    Position rows R_bᵀ (Jv_a − Jv_b + d × Jω_b); orientation rows Jlog₃(w) Y,
+    Y = R_aᵀ (Jω_a − Jω_b) (kept in ``Y``); ``geo`` = [w, Jlog₃(w)].
+    """
+    nz = LX.shape[1]
+    fa = tk.frame
+    fb = tk.ref
+    Pa = SP[fa]
+    Ja = SJ[fa]
+    Rb = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+    d0, d1, d2 = Pa[9], Pa[10], Pa[11]
+    if fb >= 0:
+        Pb = SP[fb]
+        Rb = (Pb[0], Pb[1], Pb[2], Pb[3], Pb[4], Pb[5], Pb[6], Pb[7], Pb[8])
+        d0, d1, d2 = d0 - Pb[9], d1 - Pb[10], d2 - Pb[11]
+    Jb = SJ[max(fb, 0)]
+    r = 0
+    if tk.row0 == 0:
+        for c in range(nz):
+            v0, v1, v2 = Ja[0, c], Ja[1, c], Ja[2, c]
+            if fb >= 0:
+                x0, x1, x2 = cross3(d0, d1, d2, Jb[3, c], Jb[4, c], Jb[5, c])
+                v0 += x0 - Jb[0, c]
+                v1 += x1 - Jb[1, c]
+                v2 += x2 - Jb[2, c]
+            LX[0, c], LX[1, c], LX[2, c] = mtv3(Rb, (v0, v1, v2))
+        r = 3
+    if tk.row0 + tk.dim > 3:
+        for c in range(nz):
+            w0, w1, w2 = Ja[3, c], Ja[4, c], Ja[5, c]
+            if fb >= 0:
+                w0 -= Jb[3, c]
+                w1 -= Jb[4, c]
+                w2 -= Jb[5, c]
+            Y[0, c], Y[1, c], Y[2, c] = mtv3(Pa, (w0, w1, w2))
+        Jl = rot_rows(e[r], e[r + 1], e[r + 2], Y, LX, r)
+        geo[0], geo[1], geo[2] = e[r], e[r + 1], e[r + 2]
+        for a in range(9):
+            geo[3 + a] = Jl[a]
+
+
+@internal
+def frame_tangent_dJ(tk, SP, SJ, SdJ, LX, Y, geo, j, DW, dJ):  # type: ignore[no-untyped-def]
+    """∂/∂y_j of a frame task's Jacobian (q columns) into ``dJ``; ``DW`` is workspace."""
+    nv = dJ.shape[1]
+    fa = tk.frame
+    fb = tk.ref
+    Pa = SP[fa]
+    Ja = SJ[fa]
+    dJa = SdJ[fa]
+    moving = fb >= 0
+    Jb = SJ[max(fb, 0)]
+    dJb = SdJ[max(fb, 0)]
+    r = 0
+    if tk.row0 == 0:
+        if not moving:
+            for c in range(nv):
+                dJ[0, c], dJ[1, c], dJ[2, c] = dJa[0, c], dJa[1, c], dJa[2, c]
+        else:
+            Pb = SP[fb]
+            d0, d1, d2 = Pa[9] - Pb[9], Pa[10] - Pb[10], Pa[11] - Pb[11]
+            dd0, dd1, dd2 = Ja[0, j] - Jb[0, j], Ja[1, j] - Jb[1, j], Ja[2, j] - Jb[2, j]
+            yb = mtv3(Pb, (Jb[3, j], Jb[4, j], Jb[5, j]))
+            for c in range(nv):
+                x0, x1, x2 = cross3(dd0, dd1, dd2, Jb[3, c], Jb[4, c], Jb[5, c])
+                z0, z1, z2 = cross3(d0, d1, d2, dJb[3, c], dJb[4, c], dJb[5, c])
+                v = mtv3(
+                    Pb,
+                    (
+                        dJa[0, c] - dJb[0, c] + x0 + z0,
+                        dJa[1, c] - dJb[1, c] + x1 + z1,
+                        dJa[2, c] - dJb[2, c] + x2 + z2,
+                    ),
+                )
+                k0, k1, k2 = cross3(yb[0], yb[1], yb[2], LX[0, c], LX[1, c], LX[2, c])
+                dJ[0, c] = v[0] - k0
+                dJ[1, c] = v[1] - k1
+                dJ[2, c] = v[2] - k2
+        r = 3
+    if tk.row0 + tk.dim > 3:
+        for c in range(nv):
+            for a in range(3):
+                DW[a, c] = dJa[3 + a, c] - (dJb[3 + a, c] if moving else 0.0)
+        yr = mtv3(Pa, (Ja[3, j], Ja[4, j], Ja[5, j]))
+        rot_dJ(geo, Y, j, yr, Pa, DW, dJ, r)

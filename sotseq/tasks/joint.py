@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 
+from sotseq._jit import internal
 from sotseq.errors import NotFoundError
 from sotseq.robot.configuration import Configuration
 from sotseq.robot.model import RobotModel
@@ -114,3 +115,14 @@ TYPES = (
     ),
     TaskType("posture", frozenset({"target"}), frozenset(), check_posture, build_posture),
 )
+
+
+# -- compiled: the error kernel (its Jacobian is the row selection) -----------------
+
+
+@internal
+def joint_error(tasks, jidx, jtarget, q, k, e):  # type: ignore[no-untyped-def]
+    """E = q[joints] − q* of joint task ``k``."""
+    j0 = tasks[k].jptr
+    for a in range(tasks[k].dim):
+        e[a] = q[jidx[j0 + a]] - jtarget[j0 + a]

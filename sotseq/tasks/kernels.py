@@ -539,3 +539,84 @@ def cross3(a0, a1, a2, b0, b1, b2):  # type: ignore[no-untyped-def]
 @internal
 def transpose3(A):  # type: ignore[no-untyped-def]
     return (A[0], A[3], A[6], A[1], A[4], A[7], A[2], A[5], A[8])
+
+
+# -- derivatives of the SO(3) log (the tangent of frame and hinge errors) ------------
+
+
+@internal
+def dww(d_alpha, alpha, wa, wb, dwa, dwb):  # type: ignore[no-untyped-def]
+    """Entry (a, b) of δ(α w wᵀ) = δα w wᵀ + α (δw wᵀ + w δwᵀ)."""
+    return d_alpha * wa * wb + alpha * (dwa * wb + wa * dwb)
+
+
+@internal
+def djlog3(w0, w1, w2, dw0, dw1, dw2):  # type: ignore[no-untyped-def]
+    """δJlog₃ (row-major) along δw.
+
+    Jlog₃(w) = α w wᵀ + d I + ½ [w]×, d = (θ/2) cot(θ/2), α = (1 − d)/θ²
+    (:func:`sotseq.tasks.compiled.jlog3_t`, the same series below ``TAYLOR_PREC3``).
+    """
+    th2 = w0 * w0 + w1 * w1 + w2 * w2
+    th = math.sqrt(th2)
+    s = w0 * dw0 + w1 * dw1 + w2 * dw2  # θ δθ
+    if th < TAYLOR_PREC3:
+        alpha = 1.0 / 12.0 + th2 / 720.0
+        d_alpha = s / 360.0
+        d_diag = -s / 6.0
+    else:
+        half = 0.5 * th
+        diag = half / math.tan(half)
+        alpha = (1.0 - diag) / th2
+        ddiag = 0.5 / math.tan(half) - 0.25 * th / (math.sin(half) ** 2)  # d'(θ)
+        dth = s / th
+        d_diag = ddiag * dth
+        d_alpha = (-ddiag / th2 - 2.0 * (1.0 - diag) / (th2 * th)) * dth
+    # δJlog₃ = δα w wᵀ + α (δw wᵀ + w δwᵀ) + δd I + ½ [δw]×
+    return (
+        dww(d_alpha, alpha, w0, w0, dw0, dw0) + d_diag,
+        dww(d_alpha, alpha, w0, w1, dw0, dw1) - 0.5 * dw2,
+        dww(d_alpha, alpha, w0, w2, dw0, dw2) + 0.5 * dw1,
+        dww(d_alpha, alpha, w1, w0, dw1, dw0) + 0.5 * dw2,
+        dww(d_alpha, alpha, w1, w1, dw1, dw1) + d_diag,
+        dww(d_alpha, alpha, w1, w2, dw1, dw2) - 0.5 * dw0,
+        dww(d_alpha, alpha, w2, w0, dw2, dw0) - 0.5 * dw1,
+        dww(d_alpha, alpha, w2, w1, dw2, dw1) + 0.5 * dw0,
+        dww(d_alpha, alpha, w2, w2, dw2, dw2) + d_diag,
+    )
+
+
+@internal
+def rot_rows(w0, w1, w2, Y, LX, r):  # type: ignore[no-untyped-def]
+    """Rows r..r+2 of LX = Jlog₃(w) Y (every column); returns Jlog₃(w)."""
+    Jl = jlog3_t((w0, w1, w2))
+    for c in range(Y.shape[1]):
+        v = mv3(Jl, (Y[0, c], Y[1, c], Y[2, c]))
+        LX[r, c] = v[0]
+        LX[r + 1, c] = v[1]
+        LX[r + 2, c] = v[2]
+    return Jl
+
+
+@internal
+def rot_dJ(geo, Y, j, yr, R, DW, dJ, r):  # type: ignore[no-untyped-def]
+    """∂/∂y_j of the rows Jlog₃(w) Y_c of a log₃ error, into rows r..r+2 of ``dJ``.
+
+    Y_c = Rᵀ ω_c is the error's body angular velocity per column (ω_c relative, in the
+    world); w moves by Jlog₃ Y_j, and Y_c by −y_r × Y_c + Rᵀ δω_c, with y_r = Rᵀ ω_R,j
+    the rotation of R itself and ``DW`` (3 × nv) the δω_c. ``geo`` = [w (3), Jlog₃ (9)].
+    """
+    nv = dJ.shape[1]
+    w0, w1, w2 = geo[0], geo[1], geo[2]
+    Jl = geo[3:12]
+    dw0, dw1, dw2 = mv3(Jl, (Y[0, j], Y[1, j], Y[2, j]))
+    dJl = djlog3(w0, w1, w2, dw0, dw1, dw2)
+    for c in range(nv):
+        y = (Y[0, c], Y[1, c], Y[2, c])
+        x0, x1, x2 = cross3(yr[0], yr[1], yr[2], y[0], y[1], y[2])
+        rz = mtv3(R, (DW[0, c], DW[1, c], DW[2, c]))
+        a = mv3(dJl, y)
+        b = mv3(Jl, (rz[0] - x0, rz[1] - x1, rz[2] - x2))
+        dJ[r, c] = a[0] + b[0]
+        dJ[r + 1, c] = a[1] + b[1]
+        dJ[r + 2, c] = a[2] + b[2]

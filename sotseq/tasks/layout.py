@@ -96,3 +96,7 @@ TASK_DTYPE = np.dtype(
     ],
     align=True,
 )
+
+#: ``g_u`` of a root object released during the tangent pass (its frozen pose moves with
+#: the release: z rows of its own).
+RELEASED = -2
