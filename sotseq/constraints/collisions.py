@@ -51,7 +51,7 @@ from numba import njit
 from sotseq.constraints.evaluate import CollisionModel, step_weights
 from sotseq.errors import SotseqError
 from sotseq.mission.model import Mission
-from sotseq.robot.kinematics import KinematicTree, build_tree, forward_kinematics
+from sotseq.robot.kinematics import KinematicTree, forward_kinematics
 from sotseq.simulation.result import SimulationResult
 
 __all__ = [
@@ -991,7 +991,7 @@ class FastCollisionModel:
         self.reference = CollisionModel(mission)
         self.model = mission.robot.model
         self.data = mission.robot.create_data()
-        self.tree: KinematicTree = build_tree(self.model)
+        self.tree: KinematicTree = mission.robot.kinematic_tree
         self.slack = float(slack)
         self.labels = [label for label, _, _ in self.reference.specs]
         self.n_objects = len(mission.objects)

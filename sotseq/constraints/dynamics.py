@@ -37,7 +37,6 @@ import numpy as np
 import pinocchio as pin
 
 from sotseq.mission.model import Mission, ObjectSpec
-from sotseq.robot.kinematics import build_tree
 from sotseq.robot.rnea import body_inertias, rnea_points
 from sotseq.simulation.result import MERGE_TOLERANCE, SimulationResult
 
@@ -176,7 +175,7 @@ class RobotDynamics:
         self.mission = mission
         self.model = pin.Model(mission.robot.model)  # a copy: loads are added to it
         self.data = self.model.createData()
-        self.tree = build_tree(self.model)
+        self.tree = mission.robot.kinematic_tree  # kinematics only: the loads do not matter
         self.base = [pin.Inertia(i) for i in self.model.inertias]
         self.inertias = [
             pin.Inertia(o.mass, np.zeros(3), shape_inertia(o)) for o in mission.objects

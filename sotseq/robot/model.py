@@ -13,11 +13,15 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pinocchio as pin
 
 from sotseq.errors import FrameNotFound, JointNotFound, ModelDataMissing, RobotNotFound, SotseqError
+
+if TYPE_CHECKING:
+    from sotseq.robot.kinematics import KinematicTree
 
 
 @dataclass(frozen=True)
@@ -183,6 +187,13 @@ class RobotModel:
     def create_data(self) -> pin.Data:
         """A fresh Pinocchio workspace for this model."""
         return self.model.createData()
+
+    @cached_property
+    def kinematic_tree(self) -> KinematicTree:
+        """The model as the compiled kinematics' arrays (read-only), built on first use."""
+        from sotseq.robot.kinematics import build_tree
+
+        return build_tree(self.model)
 
     # -- geometry ----------------------------------------------------------------------
     @cached_property

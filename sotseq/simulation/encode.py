@@ -34,7 +34,6 @@ import pinocchio as pin
 
 from sotseq.errors import SotseqError
 from sotseq.mission.model import Mission
-from sotseq.robot.kinematics import build_tree
 from sotseq.scene.model import ObjectFrame, Scene
 from sotseq.simulation.instantiate import build_tasks
 from sotseq.tasks.base import FixedFrame, Frame, RobotFrame
@@ -197,7 +196,7 @@ def encode_mission(mission: Mission) -> EncodedMission:
     robot = mission.robot
     if robot.nq != robot.nv:
         raise SotseqError("the compiled simulator needs nq == nv (1-DOF joints only)")
-    kt = build_tree(robot.model)
+    kt = robot.kinematic_tree
     tree = Tree(
         parents=_i64(kt.parents),
         placement_rotation=_f64(kt.placement_rotation),
