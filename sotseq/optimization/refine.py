@@ -3,8 +3,9 @@
 :func:`refine` solves problem (7) in one :class:`~sotseq.optimization.workspace.Workspace`
 and checks the result at dt/5 (the verification given by the caller). When the check
 fails, the margins grow by the rule of :func:`sotseq.optimization.margins.after_verification`
-and the problem is solved again, at most :data:`REFINEMENTS` times. A verified search
-result is then polished by SLSQP (:meth:`_Refiner.polish`).
+and the problem is solved again, at most :data:`REFINEMENTS` times. A search result that
+holds at dt/5 is then polished by SLSQP (:meth:`_Refiner.polish`); the reference
+verification goes to the point written (:meth:`_Refiner._polish_first`).
 """
 
 from __future__ import annotations
@@ -110,22 +111,45 @@ class _Refiner:
                 opts.method, max_iter=opts.max_iter, starts=opts.starts, progress=self.hooks.report
             )
             out.result, out.last_method = result, opts.method
-            out.check = self.checked(result)
             out.iterations = result.nit
+            if self._polish_first(result):
+                self.polish()
+                if out.polish.get("kept"):
+                    return out
+            out.check = self.checked(out.result)
             for round_ in range(REFINEMENTS):
                 if out.check["passed"] or not self._may_go_on():
                     break
                 if not self.refine_round(round_):
                     break
-            if opts.polish and opts.method == "search" and out.check["passed"]:
-                if out.result.status != "interrupted" and not self.hooks.stopping():
-                    self.polish()
+            if self._may_polish() and out.check["passed"] and not out.polish["tried"]:
+                self.polish()
         except Stopped:  # a second signal between two verifications: keep what was found
             if out.result is None:
                 raise
             self.hooks.log("stopped: the result of the search is written as not verified")
             out.check = skipped_verification(self.ws.problem.dt)
         return out
+
+    def _may_polish(self) -> bool:
+        r = self.out.result
+        assert r is not None
+        return (
+            self.options.polish
+            and self.options.method == "search"
+            and r.status != "interrupted"
+            and not self.hooks.stopping()
+        )
+
+    def _polish_first(self, result: Result) -> bool:
+        """Whether to polish before the reference verification of the search's result.
+
+        When the search's result holds the dt/5 preview (the compiled simulator, which
+        agrees with the reference to round-off), the reference verification is spent on
+        what will be written: the polished point if the polish is kept, else, after the
+        polish, the search's result (so a failed polish costs one verification, as before).
+        """
+        return self._may_polish() and result.feasible and self.ws.holds_finer(result.x)
 
     def _may_go_on(self) -> bool:
         r = self.out.result
@@ -191,7 +215,7 @@ class _Refiner:
         return True
 
     def polish(self) -> None:
-        """SLSQP from the search's verified result; kept only if it verifies at dt/5.
+        """SLSQP from the search's result; kept only if it verifies at dt/5.
 
         The search stops where no coordinate move holds; SLSQP, with the constraint
         Jacobian of the gradient method (exact forward sensitivities by default), moves
@@ -200,7 +224,7 @@ class _Refiner:
         the preview fails, the furthest point towards it from the search's result that
         holds is taken. That point replaces the search's result only if it is shorter
         and passes the dt/5 verification (reference simulator). Ctrl-C during the
-        polish keeps the search's verified result.
+        polish keeps the search's result, which is then verified.
         """
         ws, out, log = self.ws, self.out, self.hooks.log
         result = out.result
@@ -234,7 +258,7 @@ class _Refiner:
         if polished.status == "interrupted":
             ws.stop_requested = False
             record["interrupted"] = True
-            log("polish interrupted: the search's verified result stands")
+            log("polish interrupted: the search's result stands")
         elif not polished.feasible or polished.schedule.duration >= start - 0.5 * ws.problem.dt:
             log("polish: no shorter feasible point; the search's result stands")
         else:

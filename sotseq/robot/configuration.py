@@ -26,6 +26,7 @@ class Configuration:
         self.model = robot.model
         self.data = robot.create_data()
         self.q = np.zeros(robot.nq)
+        self.version = 0  # counts updates: what is derived from q may be cached by it
         self.update(q)
 
     def update(self, q: np.ndarray) -> None:
@@ -34,6 +35,7 @@ class Configuration:
         if q.shape != (self.robot.nq,):
             raise InvalidConfiguration(f"q has shape {q.shape}, expected ({self.robot.nq},)")
         self.q = q.copy()
+        self.version += 1
         pin.computeJointJacobians(self.model, self.data, self.q)
         pin.updateFramePlacements(self.model, self.data)
 

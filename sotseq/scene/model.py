@@ -24,7 +24,7 @@ import pinocchio as pin
 
 from sotseq.mission.model import Mission, ObjectSpec
 from sotseq.robot.configuration import Configuration
-from sotseq.tasks.base import skew
+from sotseq.tasks.base import cross3, skew
 
 
 def rotation_about(axis: np.ndarray, angle: float) -> np.ndarray:
@@ -82,6 +82,10 @@ class Scene:
         return SceneState(self)
 
 
+#: θ [rad], ∂θ/∂q (nv,), ρ [m], z [m]: see :meth:`SceneState.hinge_geometry`.
+HingeGeometry = tuple[float, np.ndarray, float, float]
+
+
 class SceneState:
     """The mutable part of a run: held objects and the poses of released ones."""
 
@@ -92,6 +96,8 @@ class SceneState:
         self.pose: dict[str, pin.SE3] = {
             n: o.pose for n, o in scene.objects.items() if o.parent is None
         }
+        # hinge_geometry of the configuration last asked, by object: (conf, version, value)
+        self._hinge: dict[str, tuple[Configuration, int, HingeGeometry]] = {}
 
     def copy(self) -> SceneState:
         """An independent copy (grasps are immutable records, shared)."""
@@ -100,6 +106,9 @@ class SceneState:
         other.angle = dict(self.angle)
         other.pose = dict(self.pose)
         return other
+
+    def _changed(self) -> None:
+        self._hinge.clear()
 
     # -- events -------------------------------------------------------------------------
     def attach(self, name: str, conf: Configuration) -> None:
@@ -120,6 +129,7 @@ class SceneState:
             z0 = float(a @ r)
             rel = self._hinge_rotation(name, angle).T @ oMh.rotation
         self.grasp[name] = _Grasp(fid, oMh.inverse() * pose, angle, u0, rho0, z0, rel)
+        self._changed()
 
     def release(self, name: str, conf: Configuration) -> None:
         """Let go of ``name``: it stays where it is."""
@@ -128,6 +138,7 @@ class SceneState:
                 self.angle[name] = self.hinge_angle(name, conf)
             self.pose[name] = self.root_pose(name, conf)
             del self.grasp[name]
+            self._changed()
 
     def held(self, name: str) -> bool:
         """Whether root object ``name`` is held."""
@@ -139,10 +150,19 @@ class SceneState:
         assert obj.hinge is not None
         return rotation_about(obj.hinge.axis, angle) @ obj.pose.rotation
 
-    def hinge_geometry(
-        self, name: str, conf: Configuration
-    ) -> tuple[float, np.ndarray, float, float]:
-        """Hinge angle θ, ∂θ/∂q (nv,), radius ρ and height z of the holding hand."""
+    def hinge_geometry(self, name: str, conf: Configuration) -> HingeGeometry:
+        """Hinge angle θ, ∂θ/∂q (nv,), radius ρ and height z of the holding hand.
+
+        Computed once per configuration update (every task and object frame asks).
+        """
+        cached = self._hinge.get(name)
+        if cached is not None and cached[0] is conf and cached[1] == conf.version:
+            return cached[2]
+        value = self._hinge_geometry(name, conf)
+        self._hinge[name] = (conf, conf.version, value)
+        return value
+
+    def _hinge_geometry(self, name: str, conf: Configuration) -> HingeGeometry:
         obj = self.scene.objects[name]
         assert obj.hinge is not None
         g = self.grasp.get(name)
@@ -154,8 +174,8 @@ class SceneState:
         z = float(a @ r)
         perp = r - z * a
         rho = float(np.linalg.norm(perp))
-        angle = g.angle + math.atan2(float(np.cross(g.u0, perp) @ a), float(g.u0 @ perp))
-        dtheta = (np.cross(a, perp) / max(rho * rho, 1e-12)) @ conf.frame_jacobian(g.frame_id)[:3]
+        angle = g.angle + math.atan2(float(cross3(g.u0, perp) @ a), float(g.u0 @ perp))
+        dtheta = (cross3(a, perp) / max(rho * rho, 1e-12)) @ conf.frame_jacobian(g.frame_id)[:3]
         return angle, dtheta, rho, z
 
     def hinge_angle(self, name: str, conf: Configuration) -> float:
@@ -195,7 +215,7 @@ class SceneState:
         _, dtheta, _, _ = self.hinge_geometry(root, conf)
         a = obj.hinge.axis
         return np.vstack(
-            [np.outer(np.cross(a, point - obj.hinge.point), dtheta), np.outer(a, dtheta)]
+            [np.outer(cross3(a, point - obj.hinge.point), dtheta), np.outer(a, dtheta)]
         )
 
 

@@ -74,6 +74,17 @@ class FixedFrame:
         return np.zeros((6, conf.robot.nv))
 
 
+def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The cross product a × b of 3-vectors, the same float operations as ``np.cross``.
+
+    ``np.cross`` spends tens of microseconds on axis handling per call; the reference
+    simulator calls this several times per step.
+    """
+    return np.array(
+        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    )
+
+
 def skew(v: np.ndarray) -> np.ndarray:
     """Cross-product matrix [v]×, so that [v]× w = v × w."""
     return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
