@@ -5,8 +5,10 @@ schedule with the reference simulator and prints, for q̈ from the Euler steps, 
 largest value and the 99th percentile over the points (of the largest joint at each
 point), by the rule of :mod:`sotseq.constraints.dynamics` (over at least one step dt) and by the
 plain difference of consecutive points (np.diff(qd) / np.diff(t)); and the largest
-|τ| / URDF effort by RNEA, with the mission's object masses and without any payload;
-then the time of the run's torques by the compiled RNEA against one ``pin.rnea`` per point.
+|τ| / URDF effort by RNEA, with the mission's object masses and without any payload, and
+the static part (gravity alone, with the masses: RNEA at q̇ = q̈ = 0 on the run's q),
+which no schedule can lower; then the time of the run's torques by the compiled RNEA
+against one ``pin.rnea`` per point.
 
 ``python bench/bench_dynamics.py MISSION --jacobian`` times the exact constraint
 Jacobian at the problem's start (the sequential baseline) with the mission's
@@ -16,6 +18,7 @@ acceleration and torque limits and without them (mean of two calls after a warm-
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import time
 
 import numpy as np
@@ -54,8 +57,13 @@ def main() -> None:
         )
     effort = np.asarray(mission.robot.model.effortLimit, dtype=float)
     effort = np.where(effort > 0, effort, np.inf)
-    for label, m in (("with the objects' masses", mission), ("no payload", _massless(mission))):
-        tau = RobotDynamics(m).torques(run, qdd)
+    still = dataclasses.replace(run, qd=np.zeros_like(run.qd))
+    for label, m, r, a in (
+        ("with the objects' masses", mission, run, qdd),
+        ("no payload", _massless(mission), run, qdd),
+        ("gravity alone (static)", mission, still, np.zeros_like(qdd)),
+    ):
+        tau = RobotDynamics(m).torques(r, a)
         ratio = np.abs(tau) / effort
         n, j = np.unravel_index(int(np.argmax(ratio)), ratio.shape)
         print(

@@ -261,7 +261,8 @@ def _optimization_options(p: argparse.ArgumentParser, demo: bool = False) -> Non
         "--no-polish",
         action="store_true",
         help="skip the SLSQP polish after the search (by default it runs with --gradient "
-        "from the search's verified result and is kept only if it verifies at dt/5)",
+        "from the search's result and is kept only if it verifies at dt/5; else the "
+        "search's result is verified and stands)",
     )
     if demo:
         return

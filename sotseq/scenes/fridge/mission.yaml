@@ -95,10 +95,10 @@ objects:
     shape: {box: [0.085, 0.02, 0.02]}
     pose: {position: [0.5275, 0.06, 0.85]}
     color: [0.30, 0.30, 0.32, 1.0]
-  # -- the can on the shelf, 8 cm behind the opening ---------------------------------------
+  # -- the can on the shelf, 5 cm behind the opening ---------------------------------------
   - name: can
     shape: {cylinder: [0.033, 0.12]}
-    pose: {position: [0.68, 0.08, 0.96]}
+    pose: {position: [0.65, 0.08, 0.96]}
     frames:
       # Grasp frame on the can's axis, 2 cm above its centre, oriented as the left gripper
       # holds it: fingers pointing 35 deg to the right of +x and 20 deg down.
@@ -189,7 +189,7 @@ tasks:
   - name: lift_can                   # e9 can 5 cm up, kept upright
     type: pose
     frame: can
-    target: {position: [0.68, 0.08, 1.01], rpy: [0, 0, 0]}
+    target: {position: [0.65, 0.08, 1.01], rpy: [0, 0, 0]}
     priority: 8
     tolerance: 0.005
     gain: {lambda_i: 0.6, lambda_f: 3.0, beta: 30.0}
@@ -228,11 +228,10 @@ constraints:
   # Dynamics (issue 13), possible with the smooth transitions above (with hard switches
   # the baseline itself reaches 368 rad/s² and 4.7x the URDF effort, docs/fridge.md).
   acceleration_limits: 10.0          # [rad/s²], every free joint
-  # 85 % of the URDF effort limits: 80 % cannot be met by any schedule. While the left
-  # arm reaches into the fridge for the can, gravity alone loads its shoulder
-  # (arm_left_2_joint, 22.3 N m) to 81.5 % of its effort in the baseline (81.7 % in
-  # the optimized run): that is the posture the task targets ask for, not the timing.
-  torque_limits: 0.85
+  # 80 % of the URDF effort limits. The can stands 5 cm behind the opening: 8 cm behind,
+  # gravity alone loaded the left shoulder (arm_left_2_joint) to 82 % of its effort while
+  # the arm reached in, whatever the schedule; 5 cm behind, 71 % (docs/fridge.md).
+  torque_limits: 0.8
   collisions:
     - robot: [arm_left_4_link, arm_left_5_link, arm_left_6_link, arm_left_7_link,
               wrist_left_ft_link, gripper_left_base_link, gripper_left_motor_double_link,
