@@ -241,3 +241,42 @@ def test_cli_execute_writes_the_files(tmp_path, pick, plan, capsys):
     assert rc == 0
     rep2 = json.loads((out2 / "report.json").read_text())
     assert rep2["execution"]["duration"] == rep["execution"]["duration"]
+
+
+def _pick_with(tmp_path, torque_limits, acceleration_limits=None, mass=None):
+    import yaml
+
+    d = yaml.safe_load(PICK.read_text())
+    d["transition"] = 0.3  # smooth entries: no velocity step, torques within the effort
+    d["constraints"]["torque_limits"] = torque_limits
+    if acceleration_limits is not None:
+        d["constraints"]["acceleration_limits"] = acceleration_limits
+    if mass is not None:
+        next(o for o in d["objects"] if o["name"] == "can")["mass"] = mass
+    path = tmp_path / f"pick-{torque_limits}-{mass}.yaml"
+    path.write_text(yaml.safe_dump(d))
+    return load_mission(path)
+
+
+def test_dynamics_budget_exceeded_is_reported_not_a_failure(tmp_path):
+    # 5 % of the effort and 0.5 rad/s²: the plan's budget, broken by gravity and the
+    # first task's ramp; the URDF effort itself holds, so the run succeeds
+    m = _pick_with(tmp_path, 0.05, acceleration_limits=0.5)
+    ex = execute(Plan(m, sequential_baseline(m, simulator="fast")), World(), "events")
+    assert ex.success, ex.failures
+    over = {f.cause: f for f in ex.over_budget}
+    assert set(over) == {"torque_limits", "acceleration_limits"}
+    assert "by up to" in over["torque_limits"].detail
+    assert ex.to_dict()["over_budget"][0]["cause"] in over
+
+
+def test_torque_beyond_the_urdf_effort_is_a_failure(tmp_path):
+    # a 40 kg can in the hand: the arm's torques exceed the URDF effort once it is held
+    m = _pick_with(tmp_path, 1.0, mass=40.0)
+    ex = execute(Plan(m, sequential_baseline(m, simulator="fast")), World(), "time")
+    assert not ex.success
+    effort = [f for f in ex.failures if f.cause == "effort_limits"]
+    assert effort and "effort_limits exceeded" in effort[0].detail
+    assert {f.cause for f in ex.over_budget} == {"torque_limits"}  # 100 % of it: the same bound
+    grasped = next(g["time"] for g in ex.grasps if g["object"] == "can")
+    assert effort[0].time >= grasped - 1e-9

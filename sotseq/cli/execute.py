@@ -126,6 +126,8 @@ def _execute(args: argparse.Namespace, mission: Mission) -> int:
     if ex.failure is not None:
         f = ex.failure
         print(f"first failure at t = {f.time:.3f} s: {f.cause}: {f.detail}")
+    for b in ex.over_budget:
+        print(f"over the plan's dynamics budget (not a failure): {b.detail}")
     print(f"wrote {args.out}/{files}")
     return EXIT_OK if ex.success else EXIT_FAILED
 

@@ -266,9 +266,14 @@ def robot_signals(
 
 
 def dynamics_signals(
-    mission: Mission, result: SimulationResult
+    mission: Mission, result: SimulationResult, effort: bool = False
 ) -> dict[str, tuple[np.ndarray, str]]:
-    """c(t) = max_j |q̈_j| / q̈max_j − 1 and max_j |τ_j| / τmax_j − 1 (those switched on)."""
+    """c(t) = max_j |q̈_j| / q̈max_j − 1 and max_j |τ_j| / τmax_j − 1 (those switched on).
+
+    ``effort`` adds ``effort_limits``, max_j |τ_j| / (URDF effort of j) − 1, with the
+    mission's torque limits (the actuators' bound, of which ``torque_limits`` is the
+    plan's fraction).
+    """
     cons = mission.constraints
     out: dict[str, tuple[np.ndarray, str]] = {}
     if cons.acceleration_limits is None and cons.torque_limits is None:
@@ -281,8 +286,12 @@ def dynamics_signals(
         out["acceleration_limits"] = (np.max(np.abs(qdd) / amax, axis=1) - 1.0, "ratio")
     if cons.torque_limits is not None:
         tmax = np.asarray(cons.torque_limits)
-        tau = RobotDynamics(mission).torques(result, qdd)
-        out["torque_limits"] = (np.max(np.abs(tau) / tmax, axis=1) - 1.0, "ratio")
+        tau = np.abs(RobotDynamics(mission).torques(result, qdd))
+        out["torque_limits"] = (np.max(tau / tmax, axis=1) - 1.0, "ratio")
+        if effort:
+            urdf = np.asarray(mission.robot.model.effortLimit, dtype=float)
+            urdf = np.where(np.isfinite(urdf) & (urdf > 0), urdf, np.inf)
+            out["effort_limits"] = (np.max(tau / urdf, axis=1) - 1.0, "ratio")
     return out
 
 

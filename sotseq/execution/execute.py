@@ -34,8 +34,12 @@ URDF velocity limits × the mission's ``velocity_limits`` scale × the world's a
 
 Outcome: success when every main task is regulated, every grasp is made with the hand
 within its reaching task's tolerance of the true object, no robot geometry touches an
-object (coal distance < 0), and no joint, velocity, hinge-range or grasp-gap limit is
-broken; otherwise the first failure, with its time and cause.
+object (coal distance < 0), no joint, velocity, hinge-range or grasp-gap limit is
+broken, and no torque exceeds the URDF effort (RNEA, the held objects' loads included);
+otherwise the first failure, with its time and cause. The mission's
+``acceleration_limits`` and ``torque_limits`` (a fraction of the effort) are the plan's
+dynamics budget, as its collision margin is a planning margin: a run that exceeds them
+is reported (``over_budget``, with the first time and the amount) but does not fail.
 """
 
 from __future__ import annotations
@@ -48,7 +52,12 @@ from typing import Any
 import numpy as np
 
 from sotseq.constraints.collisions import FastCollisionModel
-from sotseq.constraints.evaluate import FEASIBILITY_TOLERANCE, ConstraintFamily, robot_signals
+from sotseq.constraints.evaluate import (
+    FEASIBILITY_TOLERANCE,
+    ConstraintFamily,
+    dynamics_signals,
+    robot_signals,
+)
 from sotseq.errors import SotseqError
 from sotseq.mission.model import Mission
 from sotseq.scene.perturb import World, apply_world, fixed_to
@@ -77,8 +86,9 @@ class Failure:
 
     Attributes:
         cause: ``not_regulated``, ``grasp``, ``collision``, ``joint_limits``,
-            ``velocity_limits``, ``hinge_range``, ``grasp_gap``, ``timeout``,
-            ``no_fixed_point`` or ``simulation``.
+            ``velocity_limits``, ``effort_limits``, ``hinge_range``, ``grasp_gap``,
+            ``timeout``, ``no_fixed_point`` or ``simulation``; for a budget exceeded
+            (not a failure), ``acceleration_limits`` or ``torque_limits``.
         time: When it happened [s].
         detail: What happened, in words.
     """
@@ -103,6 +113,8 @@ class Execution:
         grasps: Per grasp: object, time, error of the hand to the true object, tolerance.
         passes: Simulations run (events mode: fixed-point passes).
         world: The world it ran in.
+        over_budget: The mission's acceleration and torque limits exceeded (the plan's
+            dynamics budget: reported, not failures), first time of each.
     """
 
     mode: str
@@ -111,6 +123,7 @@ class Execution:
     grasps: tuple[Mapping[str, Any], ...] = ()
     passes: int = 1
     world: World = field(default_factory=World)
+    over_budget: tuple[Failure, ...] = ()
 
     @property
     def success(self) -> bool:
@@ -137,6 +150,7 @@ class Execution:
             "failure": self.failure.to_dict() if self.failure else None,
             "failures": [f.to_dict() for f in self.failures],
             "grasps": [dict(g) for g in self.grasps],
+            "over_budget": [f.to_dict() for f in self.over_budget],
             "world": self.world.to_dict(),
         }
 
@@ -411,16 +425,30 @@ def _first(signal: np.ndarray, t: np.ndarray) -> int | None:
     return int(bad[0]) if bad.size else None
 
 
-def _limit_failures(mission: Mission, result: SimulationResult) -> list[Failure]:
-    out = []
-    for label, (sig, unit) in robot_signals(mission, result, with_collisions=False).items():
+#: The dynamics signals that are the plan's budget in an execution, not its failures.
+BUDGETS = ("acceleration_limits", "torque_limits")
+
+
+def _limit_failures(
+    mission: Mission, result: SimulationResult
+) -> tuple[list[Failure], list[Failure]]:
+    """The limits broken (failures) and the plan's dynamics budgets exceeded."""
+    signals = robot_signals(mission, result, with_collisions=False, with_dynamics=False)
+    signals.update(dynamics_signals(mission, result, effort=True))
+    broken: list[Failure] = []
+    over: list[Failure] = []
+    for label, (sig, unit) in signals.items():
         n = _first(sig, result.t)
         if n is not None:
-            cause = ConstraintFamily.of_label(label).value
-            out.append(
-                Failure(cause, float(result.t[n]), f"{label} exceeded by {sig[n]:.3g} {unit}")
-            )
-    return out
+            cause = label if label in (*BUDGETS, "effort_limits") else None
+            cause = cause or ConstraintFamily.of_label(label).value
+            if label in BUDGETS:  # by how much over the whole run, not at its first point
+                detail = f"{label} exceeded from t = {result.t[n]:.3f} s, by up to "
+                over.append(Failure(cause, float(result.t[n]), f"{detail}{sig.max():.3g} {unit}"))
+            else:
+                detail = f"{label} exceeded by {sig[n]:.3g} {unit}"
+                broken.append(Failure(cause, float(result.t[n]), detail))
+    return broken, over
 
 
 def _collision_failures(plan: Plan, result: SimulationResult) -> list[Failure]:
@@ -454,8 +482,11 @@ def _collision_failures(plan: Plan, result: SimulationResult) -> list[Failure]:
 
 def outcome(
     plan: Plan, mission: Mission, result: SimulationResult, world: World
-) -> tuple[list[Failure], list[dict[str, Any]]]:
-    """Every failure of a run in the true ``mission``, earliest first, and its grasps."""
+) -> tuple[list[Failure], list[dict[str, Any]], list[Failure]]:
+    """Every failure of a run in the true ``mission`` (earliest first), grasps, budgets.
+
+    The third item lists the dynamics budgets the run exceeded (not failures).
+    """
     failures: list[Failure] = []
     sched = result.schedule
     for k, spec in enumerate(mission.tasks):
@@ -468,10 +499,11 @@ def outcome(
     true = _true_result(result, mission, world)
     grasps, bad = _grasps(plan, mission, true)
     failures += bad
-    failures += _limit_failures(mission, true)
+    broken, over = _limit_failures(mission, true)
+    failures += broken
     failures += _collision_failures(plan, true)
     failures.sort(key=lambda f: f.time)
-    return failures, grasps
+    return failures, grasps, over
 
 
 def execute(
@@ -533,9 +565,9 @@ def execute(
         return Execution(
             mode, result, (Failure("simulation", math.nan, str(exc)),), (), passes, world
         )
-    failures, grasps = outcome(plan, true, result, world)
+    failures, grasps, over = outcome(plan, true, result, world)
     failures = sorted(extra + failures, key=lambda f: f.time)
-    return Execution(mode, result, tuple(failures), tuple(grasps), passes, world)
+    return Execution(mode, result, tuple(failures), tuple(grasps), passes, world, tuple(over))
 
 
 def execute_both(plan: Plan, world: World) -> dict[str, Execution]:

@@ -80,6 +80,7 @@ def run_scene(
             "duration": None if math.isnan(ex.duration) else ex.duration,
             "passes": ex.passes,
             "failure": f.to_dict() if f else None,
+            "over_budget": [b.to_dict() for b in ex.over_budget],
         }
     return rec
 
@@ -101,7 +102,8 @@ class RobustnessReport:
         spec: The perturbation spec, normalized.
         seed: The root seed.
         summary: Per mode: success rate, duration median and 95th percentile, failures
-            by cause (see :func:`summarize`).
+            by cause, scenes over the plan's dynamics budget by limit (see
+            :func:`summarize`).
         wall_time: Seconds for the whole batch (cluster start excluded).
         where: ``local`` or the scheduler's address.
         cpu_time: CPU seconds of the scenes in their workers (the plan of each worker
@@ -133,17 +135,25 @@ class RobustnessReport:
 
 
 def summarize(scenes: Sequence[Mapping[str, Any]], nominal: float) -> dict[str, Any]:
-    """Success rate, durations (median, 95th percentile, and over nominal), failure causes."""
+    """Success rate, durations (median, 95th percentile, and over nominal), failure causes.
+
+    ``over_budget`` counts, per limit, the scenes that exceeded the mission's
+    acceleration or torque limits (the plan's budget, not a failure); ``successes_within_budget``
+    the successes that exceeded neither.
+    """
     out: dict[str, Any] = {}
     for mode in MODES:
         recs = [s[mode] for s in scenes]
         dur = np.array([np.nan if r["duration"] is None else r["duration"] for r in recs])
         dur = dur[np.isfinite(dur)]
         causes: dict[str, int] = {}
+        budgets: dict[str, int] = {}
         for r in recs:
             if r["failure"] is not None:
                 c = r["failure"]["cause"]
                 causes[c] = causes.get(c, 0) + 1
+            for b in r.get("over_budget", ()):
+                budgets[b["cause"]] = budgets.get(b["cause"], 0) + 1
         med = float(np.median(dur)) if dur.size else math.nan
         out[mode] = {
             "success_rate": float(np.mean([r["success"] for r in recs])) if recs else math.nan,
@@ -152,6 +162,10 @@ def summarize(scenes: Sequence[Mapping[str, Any]], nominal: float) -> dict[str, 
             "duration_p95": float(np.percentile(dur, 95)) if dur.size else math.nan,
             "median_over_nominal": med / nominal if nominal > 0 else math.nan,
             "failures": dict(sorted(causes.items(), key=lambda kv: -kv[1])),
+            "over_budget": dict(sorted(budgets.items(), key=lambda kv: -kv[1])),
+            "successes_within_budget": int(
+                sum(r["success"] and not r.get("over_budget") for r in recs)
+            ),
             "passes_max": int(max((r["passes"] for r in recs), default=0)),
         }
     return out
@@ -273,6 +287,14 @@ def format_table(report: RobustnessReport) -> str:
             f"{mode:<8} {s['successes']:>4}/{len(report.scenes):<4} {s['duration_median']:>11.3f} "
             f"{s['duration_p95']:>9.3f} {s['median_over_nominal']:>11.3f}  {causes}"
         )
+    for mode in MODES:
+        over = report.summary[mode].get("over_budget") or {}
+        if over:
+            lines.append(
+                f"{mode} mode over the plan's dynamics budget (not failures): "
+                + ", ".join(f"{c} in {k} scenes" for c, k in over.items())
+                + f"; {report.summary[mode]['successes_within_budget']} successes within it"
+            )
     lines.append(
         f"wall time {report.wall_time:.1f} s ({report.where}); CPU time of the scenes "
         f"{report.cpu_time:.1f} s"
