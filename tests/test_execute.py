@@ -118,7 +118,7 @@ def test_world_file_validation(pick):
     with pytest.raises(PerturbationError, match="3 numbers"):
         world_from_dict({"objects": {"can": {"position": [0, 0]}}}, pick)
     with pytest.raises(PerturbationError, match="unknown keys"):
-        world_from_dict({"latency": 0.1}, pick)
+        world_from_dict({"delay": 0.1}, pick)
 
 
 # -- velocity saturation in the compiled kernel ---------------------------------------------

@@ -36,6 +36,10 @@ OWN_SEED, FRESH_SEED = 7, 100
         (["--scenarios", "3", "--perturb", "cann.position=0.03"], "unknown object 'cann'"),
         (["--scenarios", "3", "--perturb", "can.position"], "is not KEY=VALUE"),
         (["--scenarios", "3", "--perturb", "can.noise=0.01"], "does not model sensing noise"),
+        (
+            ["--scenarios", "3", "--perturb", "can.position=0.01,latency=0.01"],
+            "does not model controller latency",
+        ),
         (["--scenarios", "x", "--perturb", SPEC], "invalid int value"),
     ],
 )

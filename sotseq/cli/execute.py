@@ -28,7 +28,8 @@ def add_parsers(sub: Any) -> None:
         "world (--world file, or --perturb drawn with --seed), supervised by time (the "
         "optimized instants) or by events (entries when the relations' events happened, "
         "removals when the error reaches its optimized value; the default). The "
-        "controller keeps joint velocities within their limits by scaling q̇ uniformly. "
+        "controller keeps joint velocities within their limits by scaling q̇ uniformly; "
+        "a world's latency (latency=T, in seconds) applies each q̇ T after it was commanded. "
         "Writes schedule.json (as executed), trajectory.npz, report.json (with the "
         "outcome), gantt.png, errors.png, and replay.html with --replay. Exit status: 0 "
         "success, 3 the run failed (the first failure is printed), 2 bad input.",
@@ -43,7 +44,8 @@ def add_parsers(sub: Any) -> None:
     world.add_argument("--world", type=Path, help="world file (docs/mission-format.md)")
     world.add_argument(
         "--perturb",
-        help="perturbation spec drawn with --seed, e.g. can.position=0.02,initial=0.05",
+        help="perturbation spec drawn with --seed, e.g. can.position=0.02,initial=0.05 "
+        "or latency=0.02 (docs/mission-format.md)",
     )
     p.add_argument("--seed", type=int, default=0, help="seed of the --perturb draw (default 0)")
     p.add_argument("--replay", action="store_true", help="also write replay.html")

@@ -32,6 +32,12 @@ kept, so the tasks' hierarchy is kept and they just progress more slowly), with 
 URDF velocity limits × the mission's ``velocity_limits`` scale × the world's actuator
 ``saturation``.
 
+Controller latency (the world's ``latency`` T): the joint velocity applied on the step
+from point n is the one the controller (stack, saturation) commanded at point n − d,
+d = round(T/dt), and zero for n < d (nothing has arrived yet). The controller and the
+supervisor read the state of their own instant; the whole loop's delay is lumped at the
+actuators, so events (regulations, grasps) are those of the true state.
+
 Outcome: success when every main task is regulated, every grasp is made with the hand
 within its reaching task's tolerance of the true object, no robot geometry touches an
 object (coal distance < 0), and no joint, velocity, hinge-range or grasp-gap limit is
@@ -54,7 +60,7 @@ from sotseq.mission.model import Mission
 from sotseq.scene.perturb import World, apply_world, fixed_to
 from sotseq.schedule.model import Schedule, dependency_order
 from sotseq.simulation.compiled import FastModel
-from sotseq.simulation.result import SimulationResult
+from sotseq.simulation.result import SimulationResult, latency_steps
 
 __all__ = ["MODES", "Execution", "Failure", "Plan", "execute", "execute_both"]
 
@@ -138,7 +144,15 @@ class Execution:
             "failures": [f.to_dict() for f in self.failures],
             "grasps": [dict(g) for g in self.grasps],
             "world": self.world.to_dict(),
+            **self._latency(),
         }
+
+    def _latency(self) -> dict[str, Any]:
+        """The delay the run applied: T rounded to whole steps (empty without latency)."""
+        if self.world.latency is None or self.result is None:
+            return {}
+        d = latency_steps(self.world.latency, self.result.dt)
+        return {"latency_applied": {"steps": d, "seconds": d * self.result.dt}}
 
 
 class Plan:
@@ -220,10 +234,13 @@ class Plan:
     def run(
         self, mission: Mission | FastModel, schedule: Schedule, world: World
     ) -> SimulationResult:
-        """The compiled simulation of ``schedule`` in ``mission`` with saturated q̇."""
+        """The compiled simulation of ``schedule`` in ``mission`` with saturated q̇.
+
+        The world's controller latency delays the applied q̇ (see the module docstring).
+        """
         model = mission if isinstance(mission, FastModel) else FastModel(mission)
         limits = self.velocity_limits(world) if self.saturate else None
-        return model.simulate(schedule, velocity_limits=limits)
+        return model.simulate(schedule, velocity_limits=limits, latency=world.latency or 0.0)
 
     def _start(
         self, k: int, entry: np.ndarray, removal: np.ndarray, regulation: np.ndarray

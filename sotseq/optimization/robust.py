@@ -63,14 +63,21 @@ def draw_scenes(mission: Mission, spec_text: str, k: int, seed: int = 0) -> list
     Raises:
         PerturbationError: A bad spec, or one with sensing noise (the optimization's
             scenes are true worlds: a sensed pose that differs from the true one is not
-            modelled by problem (7)).
+            modelled by problem (7)) or a controller latency (the exact gradients
+            differentiate the undelayed run).
     """
     spec = parse_perturbation(spec_text, mission)
+    valid = "valid terms: position, axis, initial, saturation"
     noisy = [t.text for t in spec.terms if t.kind == "noise"]
     if noisy:
         raise PerturbationError(
-            f"--scenarios does not model sensing noise ({', '.join(noisy)}); valid terms: "
-            "position, axis, initial, saturation"
+            f"--scenarios does not model sensing noise ({', '.join(noisy)}); {valid}"
+        )
+    delayed = [t.text for t in spec.terms if t.kind == "latency"]
+    if delayed:
+        raise PerturbationError(
+            f"--scenarios does not model controller latency ({', '.join(delayed)}): the "
+            f"exact gradients differentiate the undelayed run; {valid}"
         )
     return [draw_world(spec, mission, s) for s in scene_seeds(seed, k)]
 

@@ -2,8 +2,8 @@
 
 A :class:`World` is a set of differences from a mission's world: objects moved (with
 everything fixed to them, hinge points included), hinge axes tilted, another initial
-configuration, noise on the object poses the robot senses, and an actuator velocity
-saturation. :func:`apply_world` turns it into a modified :class:`~sotseq.mission.model.Mission`
+configuration, noise on the object poses the robot senses, an actuator velocity
+saturation, and a controller latency. :func:`apply_world` turns it into a modified :class:`~sotseq.mission.model.Mission`
 (the true world, or the sensed one), which the compiled simulator encodes like any other.
 
 The perturbation spec (``--perturb``, documented in ``docs/mission-format.md``) is a comma
@@ -18,7 +18,10 @@ separated list of ``KEY=VALUE`` terms, each drawn uniformly in ``[-VALUE, VALUE]
   from the true one; tasks target the sensed objects, grasps and collisions are checked
   against the true ones;
 - ``saturation=F`` (not drawn): the actuators saturate at F × the URDF velocity limits
-  (0 < F ≤ 1).
+  (0 < F ≤ 1);
+- ``latency=T`` (not drawn) [s]: the joint velocity applied at each step is the one the
+  controller commanded T earlier (T ≥ 0, rounded to whole steps by the simulation:
+  :func:`sotseq.simulation.result.latency_steps`).
 
 Draws are made in the order the terms are written, from one ``numpy`` generator seeded by
 the scene's seed, so a scene is the same wherever it is drawn.
@@ -26,6 +29,7 @@ the scene's seed, so a scene is the same wherever it is drawn.
 
 from __future__ import annotations
 
+import math
 import os
 import re
 from collections.abc import Mapping, Sequence
@@ -54,10 +58,12 @@ __all__ = [
 
 _SPEC_HELP = (
     "terms KEY=VALUE separated by commas; KEY one of OBJ[+OBJ].position[.AXES], "
-    "OBJ.axis, OBJ[+OBJ].noise, initial, saturation "
+    "OBJ.axis, OBJ[+OBJ].noise, initial, saturation, latency "
     "(e.g. can.position=0.02,fridge_back+door.position=0.01,initial=0.05)"
 )
 _KINDS = ("position", "axis", "noise")
+#: Terms without an object: ``initial`` is drawn, ``saturation`` and ``latency`` are not.
+_GLOBAL = ("initial", "saturation", "latency")
 _AXES = "xyz"
 
 
@@ -70,10 +76,11 @@ class Term:
     """One term of a perturbation spec.
 
     Attributes:
-        kind: ``position``, ``axis``, ``noise``, ``initial`` or ``saturation``.
-        objects: Objects it moves (empty for ``initial`` and ``saturation``).
+        kind: ``position``, ``axis``, ``noise``, ``initial``, ``saturation`` or ``latency``.
+        objects: Objects it moves (empty for ``initial``, ``saturation`` and ``latency``).
         axes: World axes drawn (indices into xyz).
-        value: The bound R of the uniform draw (F for ``saturation``).
+        value: The bound R of the uniform draw (F for ``saturation``, T [s] for
+            ``latency``).
     """
 
     kind: str
@@ -84,7 +91,7 @@ class Term:
     @property
     def text(self) -> str:
         """The term as written in a spec."""
-        if self.kind in ("initial", "saturation"):
+        if self.kind in _GLOBAL:
             return f"{self.kind}={self.value:g}"
         axes = "".join(_AXES[a] for a in self.axes)
         suffix = f".{axes}" if self.kind == "position" and axes != "xy" else ""
@@ -113,6 +120,8 @@ class World:
         initial: Offset of the initial configuration [rad], or None.
         sensed: Object name -> error of its sensed position [m].
         saturation: Actuator velocity limits as a fraction of the URDF's, or None.
+        latency: Controller latency [s] (the q̇ applied now was commanded this long
+            ago), or None.
         size: The largest object displacement [m] (for robustness figures).
     """
 
@@ -121,6 +130,7 @@ class World:
     initial: np.ndarray | None = None
     sensed: Mapping[str, np.ndarray] = field(default_factory=dict)
     saturation: float | None = None
+    latency: float | None = None
 
     @property
     def size(self) -> float:
@@ -143,6 +153,8 @@ class World:
             out["initial"] = [float(x) for x in self.initial]
         if self.saturation is not None:
             out["saturation"] = float(self.saturation)
+        if self.latency is not None:
+            out["latency"] = float(self.latency)
         return out
 
 
@@ -176,8 +188,9 @@ def parse_perturbation(text: str, mission: Mission) -> PerturbationSpec:
                 f"perturbation term '{raw}': '{value_text}' is not a number"
             ) from None
         if not np.isfinite(value) or value < 0:
-            raise PerturbationError(f"perturbation term '{raw}': the bound must be >= 0")
-        if key in ("initial", "saturation"):
+            what = "latency is a delay in seconds" if key == "latency" else "the bound must be"
+            raise PerturbationError(f"perturbation term '{raw}': {what} finite and >= 0")
+        if key in _GLOBAL:
             if key == "saturation" and not 0 < value <= 1:
                 raise PerturbationError(
                     f"perturbation term '{raw}': saturation is a fraction of the URDF "
@@ -248,9 +261,13 @@ def draw_world(
     sensed: dict[str, np.ndarray] = {}
     initial: np.ndarray | None = None
     saturation: float | None = None
+    latency: float | None = None
     for term in spec.terms:
         if term.kind == "saturation":
             saturation = term.value
+            continue
+        if term.kind == "latency":
+            latency = term.value
             continue
         if term.kind == "initial":
             off = rng.uniform(-term.value, term.value, mission.q0.size)
@@ -261,7 +278,7 @@ def draw_world(
         target = {"position": moves, "axis": tilts, "noise": sensed}[term.kind]
         for o in term.objects:
             target[o] = target.get(o, np.zeros(3)) + v
-    return World(moves, tilts, initial, sensed, saturation)
+    return World(moves, tilts, initial, sensed, saturation, latency)
 
 
 def load_world(path: str | os.PathLike[str], mission: Mission) -> World:
@@ -285,10 +302,10 @@ def world_from_dict(data: Any, mission: Mission, where: str = "world") -> World:
     """Validate a parsed world file against a mission."""
     if not isinstance(data, Mapping):
         raise PerturbationError(f"{where}: must be a mapping")
-    unknown = sorted(set(data) - {"objects", "initial", "saturation"})
+    unknown = sorted(set(data) - {"objects", "initial", "saturation", "latency"})
     if unknown:
         raise PerturbationError(
-            f"{where}: unknown keys {unknown}; valid: objects, initial, saturation"
+            f"{where}: unknown keys {unknown}; valid: objects, initial, saturation, latency"
         )
     names = [o.name for o in mission.objects]
     moves: dict[str, np.ndarray] = {}
@@ -337,7 +354,19 @@ def world_from_dict(data: Any, mission: Mission, where: str = "world") -> World:
         if not 0 < float(saturation) <= 1:
             raise PerturbationError(f"{where}: saturation must be in (0, 1]")
         saturation = float(saturation)
-    return World(moves, tilts, initial, sensed, saturation)
+    latency = data.get("latency")
+    if latency is not None:
+        if (
+            isinstance(latency, bool)
+            or not isinstance(latency, int | float)
+            or not math.isfinite(latency)
+            or latency < 0
+        ):
+            raise PerturbationError(
+                f"{where}: latency must be a finite number of seconds >= 0, got {latency!r}"
+            )
+        latency = float(latency)
+    return World(moves, tilts, initial, sensed, saturation, latency)
 
 
 def _vector(value: Any, size: int, where: str) -> np.ndarray:

@@ -53,6 +53,7 @@ from sotseq.simulation.result import (
     REGULATION_SLACK,
     SimulationResult,
     integration_points,
+    latency_steps,
     transitions,
 )
 from sotseq.tasks.compiled import task_error
@@ -255,6 +256,9 @@ class _KernelInputs(NamedTuple):
         rank_threshold: Rank threshold of the hierarchical solve.
         stop_task: Stop after the point at which this task is found regulated (−1: none).
         velocity_limits: One bound per joint on q̇, or empty for none.
+        latency_steps: Controller latency d [steps]: the q̇ applied on the step from
+            point n is the one commanded at point n − d (zero for n < d); 0: none.
+        in_flight: The commands not yet applied, a ring buffer, (max(1, min(d, N)), nv).
     """
 
     t: np.ndarray
@@ -268,6 +272,8 @@ class _KernelInputs(NamedTuple):
     rank_threshold: float
     stop_task: int
     velocity_limits: np.ndarray
+    latency_steps: int
+    in_flight: np.ndarray
 
 
 class _KernelLog(NamedTuple):
@@ -539,6 +545,20 @@ def _saturate(qd, vmax):  # type: ignore[no-untyped-def]
 
 
 @internal
+def _delay(qd, in_flight, n, d):  # type: ignore[no-untyped-def]
+    """Controller latency: swap the command of point n for that of point n − d.
+
+    ``in_flight`` is a ring buffer of the last d commands (row n mod d holds point n − d's
+    before the swap); before d points have passed, nothing has arrived: q̇ = 0.
+    """
+    slot = n % d
+    for i in range(qd.shape[0]):
+        commanded = qd[i]
+        qd[i] = in_flight[slot, i] if n >= d else 0.0
+        in_flight[slot, i] = commanded
+
+
+@internal
 def _regulations_in_step(state, inputs, log, n):  # type: ignore[no-untyped-def]
     """Regulation inside the step before point n, found on its line; the grasps it fires.
 
@@ -659,7 +679,9 @@ def _simulate_kernel(state, solve, inputs, log):  # type: ignore[no-untyped-def]
     Runs ``inputs`` (a :class:`_KernelInputs`) on ``state`` (a :class:`KernelState`) with
     the solve workspace ``solve``, into ``log`` (a :class:`_KernelLog`).
     ``inputs.velocity_limits`` (one bound per joint, or empty for none) saturates the
-    controller's q̇ by uniform scaling (:func:`_saturate`) after each solve.
+    controller's q̇ by uniform scaling (:func:`_saturate`) after each solve;
+    ``inputs.latency_steps`` d > 0 then applies, at point n, the q̇ commanded at n − d
+    (:func:`_delay`), which is what is recorded and integrated.
 
     Returns:
         (number of points run, status, task of the error).
@@ -715,6 +737,8 @@ def _simulate_kernel(state, solve, inputs, log):  # type: ignore[no-untyped-def]
         )
         if inputs.velocity_limits.shape[0] > 0:
             _saturate(solve.qd, inputs.velocity_limits)
+        if inputs.latency_steps > 0:  # q̇ applied now: the one commanded d points ago
+            _delay(solve.qd, inputs.in_flight, n, inputs.latency_steps)
         _record_point(state, solve.qd, inputs, log, n, q)
         if inputs.stop_task >= 0 and not math.isnan(log.regulation[inputs.stop_task]):
             last = n + 1
@@ -760,6 +784,7 @@ class FastModel:
         *,
         stop_on_regulation: int | None = None,
         velocity_limits: np.ndarray | None = None,
+        latency: float = 0.0,
     ) -> SimulationResult:
         """Run a schedule, like :func:`sotseq.simulation.reference.simulate`.
 
@@ -772,9 +797,14 @@ class FastModel:
                 controller keeps by scaling q̇ uniformly when a joint would exceed its
                 bound (the direction of q̇ kept; see :mod:`sotseq.execution.execute`). Default: no
                 saturation, the run of the reference simulator.
+            latency: Controller latency T [s], rounded to d = round(T/dt) steps
+                (:func:`~sotseq.simulation.result.latency_steps`): the q̇ applied from
+                point n is the one commanded (and saturated) at point n − d, zero for
+                n < d. 0 (default, or T < dt/2): no delay, the code path of before.
 
         Raises:
-            SotseqError: A non-positive ``dt`` or gain, or a schedule of the wrong size.
+            SotseqError: A non-positive ``dt`` or gain, a negative or non-finite
+                ``latency``, or a schedule of the wrong size.
             ValueError: A gaze target at its frame's origin, or a regulation root that
                 Brent's method cannot bracket (as the reference).
             RuntimeError: Brent's method did not converge (as SciPy).
@@ -802,6 +832,7 @@ class FastModel:
             vmax = np.array(velocity_limits, dtype=np.float64).reshape(-1)
             if vmax.shape != (self.nv,) or not np.all(vmax > 0):
                 raise SotseqError(f"velocity_limits must be {self.nv} positive values")
+        d = latency_steps(latency, dt)
         t, entry_idx, removal_idx = integration_points(schedule, dt)
         N = t.size
         h_log, _, _ = activation(
@@ -829,6 +860,8 @@ class FastModel:
             float(RANK_THRESHOLD),
             stop_task,
             vmax,
+            d,
+            np.zeros((max(1, min(d, N)), self.nv)),
         )
         log = _KernelLog(q_log, qd_log, err_log, act_log, pose_log, hinge_log, gap_log, regulation)
         last, status, bad = _simulate_kernel(kernel_state(enc, work), solve, inputs, log)

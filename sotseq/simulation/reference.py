@@ -4,6 +4,10 @@ Explicit Euler at fixed dt. Each entry and removal instant is added as an integr
 point inside the step that contains it (the paper's "Simulation" section), so the
 trajectory is a continuous function of tI and tF. The run lasts max(tEnd, max tF).
 
+With a controller latency of d steps, the joint velocity applied on the step from point
+n is the one the controller commanded at point n − d (zero for n < d): the loop's delay,
+lumped at the actuators (``docs/architecture.md``, "Controller latency").
+
 A task with a transition duration τ > 0 (``TaskSpec.transition``) enters and leaves the
 stack by activation ramps (:mod:`sotseq.control.transition`), and the stack is solved by the
 continuous inverse (:func:`sotseq.control.stack.continuous_solve`); τ = 0 is the paper's hard
@@ -36,6 +40,7 @@ from sotseq.simulation.result import (
     REGULATION_SLACK,
     SimulationResult,
     integration_points,
+    latency_steps,
     transitions,
 )
 from sotseq.tasks.base import Task
@@ -258,6 +263,9 @@ def simulate(
     dt: float | None = None,
     stop: Callable[[int, np.ndarray], bool] | None = None,
     progress: Callable[[float], None] | None = None,
+    *,
+    velocity_limits: np.ndarray | None = None,
+    latency: float = 0.0,
 ) -> SimulationResult:
     """Run a schedule with the Stack of Tasks and explicit Euler, Algorithm 1.
 
@@ -269,6 +277,11 @@ def simulate(
             so far; used by the sequential baseline.
         progress: Optional callback, called after each point with its time t_n [s] (the
             command line's progress bar; the run does not depend on it).
+        velocity_limits: Joint velocity bounds v (one per joint, > 0) that the controller
+            keeps: q̇ ← q̇ / max(1, max_i |q̇_i| / v_i) after each solve. Default: none.
+        latency: Controller latency T [s], d = round(T/dt) steps
+            (:func:`~sotseq.simulation.result.latency_steps`): the q̇ applied from point n
+            is the one commanded at point n − d, zero for n < d. Default: none.
     """
     dt = float(dt if dt is not None else mission.dt)
     if dt <= 0:
@@ -289,6 +302,8 @@ def simulate(
     regulation = np.full(len(mission.tasks), np.nan)
     q = mission.q0.copy()
     last = N
+    delay = latency_steps(latency, dt)
+    commanded: list[np.ndarray] = []  # every command, applied ``delay`` points later
 
     for n in range(N):
         sim.conf.update(q)
@@ -303,6 +318,11 @@ def simulate(
             results = [task.compute(sim.conf) for task in sim.tasks]
             norms = np.array([np.linalg.norm(e) for e, _ in results])
         qd = _stack_velocity(results, norms, h_log[n], schedule, mission.robot.nv)
+        if velocity_limits is not None:  # uniform scaling: the direction is kept
+            qd = qd / max(1.0, float(np.max(np.abs(qd) / velocity_limits)))
+        if delay > 0:  # what reaches the joints now was commanded ``delay`` points ago
+            commanded.append(qd)
+            qd = commanded[n - delay] if n >= delay else np.zeros(mission.robot.nv)
         records.q[n], records.qd[n], records.errors[n], records.active[n] = q, qd, norms, active
         records.object_poses[n], records.hinge_angles[n], records.grasp_gap[n] = sim.snapshot()
         if progress is not None:

@@ -6,10 +6,12 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 
 import numpy as np
 
+from sotseq.errors import SotseqError
 from sotseq.limits import check_points
 from sotseq.mission.model import Mission
 from sotseq.schedule.model import Schedule
@@ -27,7 +29,9 @@ class SimulationResult:
     Attributes:
         t: Integration points (the grid plus entry/removal instants) [s], (N,).
         q: Configuration at each point, (N, nq).
-        qd: Joint velocity applied on [t_n, t_{n+1}] (last row zero), (N, nv).
+        qd: Joint velocity applied on [t_n, t_{n+1}] (last row zero), (N, nv). With a
+            controller latency of d steps (:func:`latency_steps`), the one commanded at
+            point n − d (zero for n < d).
         errors: Error norm ‖e_i‖ of every task at every point, (N, n_tasks).
         active: Whether task i is active (entered, not removed) on [t_n, t_{n+1}],
             (N, n_tasks). A task ramping out after its removal is no longer active,
@@ -75,6 +79,22 @@ class SimulationResult:
             hinge_angles=self.hinge_angles[points],
             grasp_gap=self.grasp_gap[points],
         )
+
+
+def latency_steps(latency: float, dt: float) -> int:
+    """Controller latency T [s] as a whole number of integration steps: d = round(T/dt).
+
+    Rounded to the nearest step, halves up (T = 0.0125 s at dt = 5 ms is d = 3). The
+    joint velocity applied on the step that starts at point n is the one the controller
+    commanded at point n − d (see ``docs/architecture.md``, "Controller latency").
+
+    Raises:
+        SotseqError: T negative or not finite.
+    """
+    value = float(latency)
+    if not math.isfinite(value) or value < 0:
+        raise SotseqError(f"latency must be a finite number of seconds >= 0, got {latency}")
+    return int(math.floor(value / float(dt) + 0.5 + 1e-9))
 
 
 def transitions(mission: Mission) -> np.ndarray:
