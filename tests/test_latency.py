@@ -26,7 +26,7 @@ from sotseq.schedule.model import Schedule, schedule_to_dict
 from sotseq.simulation.baseline import sequential_baseline
 from sotseq.simulation.compiled import FastModel, fast_model
 from sotseq.simulation.reference import simulate
-from sotseq.simulation.result import latency_steps
+from sotseq.simulation.result import check_latency
 
 ROOT = Path(__file__).resolve().parents[1]
 PICK = ROOT / "tests" / "data" / "pick_can.yaml"
@@ -58,6 +58,11 @@ def _one_joint(gain: dict[str, float] | float, end: float = 2.0) -> tuple[Missio
     }
     mission = mission_from_dict(data)
     return mission, schedule_of(mission, {"turn": (0.0, end)}, end)
+
+
+def plain_command(mission: Mission, schedule: Schedule, vmax: np.ndarray) -> np.ndarray:
+    """The controller's first command (at t = 0, from q0) without latency."""
+    return FastModel(mission).simulate(schedule, dt=0.01, velocity_limits=vmax).qd[0]
 
 
 # -- the world term -------------------------------------------------------------------------
@@ -100,23 +105,19 @@ def test_bad_latency_on_the_command_line_is_one_line_exit_2(tmp_path, capsys):
     world = tmp_path / "w.yaml"
     world.write_text("latency: -1\n")
     for extra in (["--perturb", "latency=-0.02"], ["--world", str(world)]):
-        rc = main(["execute", str(PICK), "--schedule", str(sched), "--out", str(tmp_path / "o")] + extra)
+        argv = ["execute", str(PICK), "--schedule", str(sched), "--out", str(tmp_path / "o")]
+        rc = main(argv + extra)
         err = capsys.readouterr().err.strip()
         assert rc == 2, err
         assert len(err.splitlines()) == 1 and "latency" in err and "Traceback" not in err
         assert not (tmp_path / "o").exists()
 
 
-def test_latency_is_rounded_to_whole_steps():
-    assert latency_steps(0.0, 0.005) == 0
-    assert latency_steps(0.0024, 0.005) == 0
-    assert latency_steps(0.0025, 0.005) == 1  # halves up
-    assert latency_steps(0.0125, 0.005) == 3
-    assert latency_steps(0.02, 0.005) == 4
-    assert latency_steps(0.05, 0.005) == 10
+def test_latency_is_checked():
+    assert check_latency(0) == 0.0 and check_latency(0.0125) == 0.0125
     for bad in (-1e-3, float("inf"), float("nan")):
         with pytest.raises(SotseqError, match="latency"):
-            latency_steps(bad, 0.005)
+            check_latency(bad)
 
 
 # -- the simulators -------------------------------------------------------------------------
@@ -129,7 +130,7 @@ def test_zero_latency_is_bitwise_no_latency():
     vmax = 0.5 * mission.robot.velocity_limits
     for limits in (None, vmax):
         base = model.simulate(plan.schedule, velocity_limits=limits)
-        for latency in (0.0, 0.004):  # below dt/2: no step
+        for latency in (0.0, 1e-11):  # 1e-11 s: within the merge tolerance, no delay
             run = model.simulate(plan.schedule, velocity_limits=limits, latency=latency)
             for name in ("t", "q", "qd", "errors", "regulation", "object_poses"):
                 assert np.array_equal(getattr(run, name), getattr(base, name), equal_nan=True)
@@ -140,11 +141,11 @@ def test_zero_latency_is_bitwise_no_latency():
         a, b = execute(plan, World(), mode), execute(plan, World(latency=0.0), mode)
         assert np.array_equal(a.result.q, b.result.q)
         assert np.array_equal(a.result.schedule.entry, b.result.schedule.entry)
-        assert b.to_dict()["latency_applied"] == {"steps": 0, "seconds": 0.0}
+        assert b.to_dict()["world"] == {"latency": 0.0}
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("latency", [0.03, 0.025])  # 3 steps at dt = 10 ms (0.025: halves up)
+@pytest.mark.parametrize("latency", [0.03, 0.025])  # 3 steps at dt = 10 ms; 2.5: two commands
 def test_compiled_matches_the_reference_with_latency(latency):
     mission = load_mission(TWO_HANDS)
     times = {  # off the grid: the steps that hold an entry or removal are split
@@ -158,8 +159,11 @@ def test_compiled_matches_the_reference_with_latency(latency):
     ref = simulate(mission, schedule, dt=0.01, velocity_limits=vmax, latency=latency)
     fast = FastModel(mission).simulate(schedule, dt=0.01, velocity_limits=vmax, latency=latency)
     assert_same_run(ref, fast)
-    assert np.all(fast.q[:4] == fast.q[0]) and np.all(fast.qd[:3] == 0.0)
-    assert np.any(fast.qd[3] != 0.0)
+    d = int(latency / 0.01)  # whole steps during which nothing has arrived
+    assert np.all(fast.q[: d + 1] == fast.q[0]) and np.all(fast.qd[:d] == 0.0)
+    assert np.any(fast.qd[d] != 0.0)
+    if latency == 0.025:  # the first step that gets a command gets half of the first one
+        np.testing.assert_allclose(fast.qd[2], 0.5 * plain_command(mission, schedule, vmax))
     plain = FastModel(mission).simulate(schedule, dt=0.01, velocity_limits=vmax)
     # the applied q̇ is a command of the delayed loop (saturated) and differs from the plain run
     assert np.max(np.abs(fast.qd) / vmax) <= 1 + 1e-12 and np.max(np.abs(plain.qd) / vmax) > 0.99
@@ -222,14 +226,12 @@ def test_a_long_delay_makes_the_loop_overshoot():
 @pytest.mark.slow
 def test_execution_with_latency_in_both_modes():
     mission, plan = _pick()
-    d = latency_steps(0.05, mission.dt)
+    d = round(0.05 / mission.dt)
     runs = {mode: execute(plan, World(latency=0.05), mode) for mode in ("time", "events")}
     for mode, ex in runs.items():
         assert ex.result is not None, mode
         assert np.all(ex.result.qd[:d] == 0.0) and np.any(ex.result.qd[d] != 0.0)
-        rec = ex.to_dict()
-        assert rec["world"] == {"latency": 0.05}
-        assert rec["latency_applied"] == {"steps": d, "seconds": pytest.approx(0.05)}
+        assert ex.to_dict()["world"] == {"latency": 0.05}
     ev = runs["events"]
     assert ev.success, ev.failure
     # the events supervision follows the delayed run's own regulations
@@ -252,6 +254,5 @@ def test_cli_execute_with_latency(tmp_path, capsys):
     assert rc in (0, 3), capsys.readouterr()
     rep = json.loads((out / "report.json").read_text())
     assert rep["execution"]["world"] == {"latency": 0.02}
-    assert rep["execution"]["latency_applied"]["steps"] == 2
     traj = np.load(out / "trajectory.npz")
     assert np.all(traj["qd"][:2] == 0.0) and np.any(traj["qd"][2] != 0.0)

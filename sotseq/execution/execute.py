@@ -32,11 +32,12 @@ kept, so the tasks' hierarchy is kept and they just progress more slowly), with 
 URDF velocity limits × the mission's ``velocity_limits`` scale × the world's actuator
 ``saturation``.
 
-Controller latency (the world's ``latency`` T): the joint velocity applied on the step
-from point n is the one the controller (stack, saturation) commanded at point n − d,
-d = round(T/dt), and zero for n < d (nothing has arrived yet). The controller and the
-supervisor read the state of their own instant; the whole loop's delay is lumped at the
-actuators, so events (regulations, grasps) are those of the true state.
+Controller latency (the world's ``latency`` T): the joints receive the controller's
+command (stack, saturation) of T earlier, zero until the first one arrives; on each Euler
+step the mean of that delayed signal, so that with T = d·dt on the plain grid the step
+from point n applies the command of point n − d. The controller and the supervisor read
+the state of their own instant; the whole loop's delay is lumped at the actuators, so
+events (regulations, grasps) are those of the true state.
 
 Outcome: success when every main task is regulated, every grasp is made with the hand
 within its reaching task's tolerance of the true object, no robot geometry touches an
@@ -60,7 +61,7 @@ from sotseq.mission.model import Mission
 from sotseq.scene.perturb import World, apply_world, fixed_to
 from sotseq.schedule.model import Schedule, dependency_order
 from sotseq.simulation.compiled import FastModel
-from sotseq.simulation.result import SimulationResult, latency_steps
+from sotseq.simulation.result import SimulationResult
 
 __all__ = ["MODES", "Execution", "Failure", "Plan", "execute", "execute_both"]
 
@@ -144,15 +145,7 @@ class Execution:
             "failures": [f.to_dict() for f in self.failures],
             "grasps": [dict(g) for g in self.grasps],
             "world": self.world.to_dict(),
-            **self._latency(),
         }
-
-    def _latency(self) -> dict[str, Any]:
-        """The delay the run applied: T rounded to whole steps (empty without latency)."""
-        if self.world.latency is None or self.result is None:
-            return {}
-        d = latency_steps(self.world.latency, self.result.dt)
-        return {"latency_applied": {"steps": d, "seconds": d * self.result.dt}}
 
 
 class Plan:

@@ -3,8 +3,10 @@
 A :class:`World` is a set of differences from a mission's world: objects moved (with
 everything fixed to them, hinge points included), hinge axes tilted, another initial
 configuration, noise on the object poses the robot senses, an actuator velocity
-saturation, and a controller latency. :func:`apply_world` turns it into a modified :class:`~sotseq.mission.model.Mission`
-(the true world, or the sensed one), which the compiled simulator encodes like any other.
+saturation, and a controller latency. :func:`apply_world` turns it into a modified
+:class:`~sotseq.mission.model.Mission` (the true world, or the sensed one), which the
+compiled simulator encodes like any other; the saturation and the latency are the
+controller's, applied by :mod:`sotseq.execution.execute`.
 
 The perturbation spec (``--perturb``, documented in ``docs/mission-format.md``) is a comma
 separated list of ``KEY=VALUE`` terms, each drawn uniformly in ``[-VALUE, VALUE]``:

@@ -50,10 +50,11 @@ from sotseq.simulation.encode import (
 )
 from sotseq.simulation.reference import simulate
 from sotseq.simulation.result import (
+    MERGE_TOLERANCE,
     REGULATION_SLACK,
     SimulationResult,
+    check_latency,
     integration_points,
-    latency_steps,
     transitions,
 )
 from sotseq.tasks.compiled import task_error
@@ -256,9 +257,10 @@ class _KernelInputs(NamedTuple):
         rank_threshold: Rank threshold of the hierarchical solve.
         stop_task: Stop after the point at which this task is found regulated (−1: none).
         velocity_limits: One bound per joint on q̇, or empty for none.
-        latency_steps: Controller latency d [steps]: the q̇ applied on the step from
-            point n is the one commanded at point n − d (zero for n < d); 0: none.
-        in_flight: The commands not yet applied, a ring buffer, (max(1, min(d, N)), nv).
+        latency: Controller latency T [s] (0: none): the q̇ applied on [t_n, t_{n+1}] is
+            the mean of the command signal over [t_n − T, t_{n+1} − T] (:func:`_delay`).
+        commands: The controller's command at every point, (N, nv) ((1, nv) if T = 0).
+        cursor: The point whose hold interval holds t_n − T, (1,) (advances with n).
     """
 
     t: np.ndarray
@@ -272,8 +274,9 @@ class _KernelInputs(NamedTuple):
     rank_threshold: float
     stop_task: int
     velocity_limits: np.ndarray
-    latency_steps: int
-    in_flight: np.ndarray
+    latency: float
+    commands: np.ndarray
+    cursor: np.ndarray
 
 
 class _KernelLog(NamedTuple):
@@ -545,17 +548,48 @@ def _saturate(qd, vmax):  # type: ignore[no-untyped-def]
 
 
 @internal
-def _delay(qd, in_flight, n, d):  # type: ignore[no-untyped-def]
-    """Controller latency: swap the command of point n for that of point n − d.
+def _delay(qd, commands, t, n, delay, cursor):  # type: ignore[no-untyped-def]
+    """Controller latency: log the command ``qd`` of point n, replace it by the q̇ applied.
 
-    ``in_flight`` is a ring buffer of the last d commands (row n mod d holds point n − d's
-    before the swap); before d points have passed, nothing has arrived: q̇ = 0.
+    The applied q̇ on [t_n, t_{n+1}] is the mean of the command signal u over
+    [t_n − T, t_{n+1} − T]: u is ``commands[k]`` on [t_k, t_{k+1}] and zero before
+    t = 0; overlaps shorter than ``MERGE_TOLERANCE`` are ignored, and a window within
+    one hold interval gives that command itself (bitwise). ``cursor[0]`` is the point
+    whose interval holds t_n − T.
     """
-    slot = n % d
-    for i in range(qd.shape[0]):
-        commanded = qd[i]
-        qd[i] = in_flight[slot, i] if n >= d else 0.0
-        in_flight[slot, i] = commanded
+    nv = qd.shape[0]
+    for i in range(nv):
+        commands[n, i] = qd[i]
+        qd[i] = 0.0
+    if n + 1 >= t.shape[0]:
+        return  # the last point: nothing is applied after it
+    a = t[n] - delay
+    b = t[n + 1] - delay
+    m = cursor[0]
+    while m < n and t[m + 1] <= a + MERGE_TOLERANCE:
+        m += 1
+    cursor[0] = m
+    total = min(b, t[0]) - a  # the part before the start: u = 0
+    if total <= MERGE_TOLERANCE:
+        total = 0.0
+    parts = 1 if total > 0.0 else 0
+    only = -1
+    k = m
+    while k <= n and t[k] < b - MERGE_TOLERANCE:
+        w = min(b, t[k + 1]) - max(a, t[k])
+        if w > MERGE_TOLERANCE:
+            for i in range(nv):
+                qd[i] += w * commands[k, i]
+            total += w
+            parts += 1
+            only = k
+        k += 1
+    if parts == 1 and only >= 0:  # one command covers the window: itself
+        for i in range(nv):
+            qd[i] = commands[only, i]
+    elif parts > 1:
+        for i in range(nv):
+            qd[i] = qd[i] / total
 
 
 @internal
@@ -680,7 +714,7 @@ def _simulate_kernel(state, solve, inputs, log):  # type: ignore[no-untyped-def]
     the solve workspace ``solve``, into ``log`` (a :class:`_KernelLog`).
     ``inputs.velocity_limits`` (one bound per joint, or empty for none) saturates the
     controller's q̇ by uniform scaling (:func:`_saturate`) after each solve;
-    ``inputs.latency_steps`` d > 0 then applies, at point n, the q̇ commanded at n − d
+    ``inputs.latency`` T > 0 then applies on each step the command of T earlier
     (:func:`_delay`), which is what is recorded and integrated.
 
     Returns:
@@ -737,8 +771,8 @@ def _simulate_kernel(state, solve, inputs, log):  # type: ignore[no-untyped-def]
         )
         if inputs.velocity_limits.shape[0] > 0:
             _saturate(solve.qd, inputs.velocity_limits)
-        if inputs.latency_steps > 0:  # q̇ applied now: the one commanded d points ago
-            _delay(solve.qd, inputs.in_flight, n, inputs.latency_steps)
+        if inputs.latency > 0.0:  # q̇ applied now: the command of T ago
+            _delay(solve.qd, inputs.commands, t, n, inputs.latency, inputs.cursor)
         _record_point(state, solve.qd, inputs, log, n, q)
         if inputs.stop_task >= 0 and not math.isnan(log.regulation[inputs.stop_task]):
             last = n + 1
@@ -797,10 +831,10 @@ class FastModel:
                 controller keeps by scaling q̇ uniformly when a joint would exceed its
                 bound (the direction of q̇ kept; see :mod:`sotseq.execution.execute`). Default: no
                 saturation, the run of the reference simulator.
-            latency: Controller latency T [s], rounded to d = round(T/dt) steps
-                (:func:`~sotseq.simulation.result.latency_steps`): the q̇ applied from
-                point n is the one commanded (and saturated) at point n − d, zero for
-                n < d. 0 (default, or T < dt/2): no delay, the code path of before.
+            latency: Controller latency T [s]: the joints receive the (saturated)
+                command of T earlier, zero before it has arrived; on each step the mean
+                of that delayed signal (:func:`~sotseq.simulation.result.check_latency`).
+                0 (default): no delay, the code path of before.
 
         Raises:
             SotseqError: A non-positive ``dt`` or gain, a negative or non-finite
@@ -832,7 +866,7 @@ class FastModel:
             vmax = np.array(velocity_limits, dtype=np.float64).reshape(-1)
             if vmax.shape != (self.nv,) or not np.all(vmax > 0):
                 raise SotseqError(f"velocity_limits must be {self.nv} positive values")
-        d = latency_steps(latency, dt)
+        delay = check_latency(latency)
         t, entry_idx, removal_idx = integration_points(schedule, dt)
         N = t.size
         h_log, _, _ = activation(
@@ -860,8 +894,9 @@ class FastModel:
             float(RANK_THRESHOLD),
             stop_task,
             vmax,
-            d,
-            np.zeros((max(1, min(d, N)), self.nv)),
+            delay,
+            np.zeros((N if delay > 0.0 else 1, self.nv)),
+            np.zeros(1, dtype=np.int64),
         )
         log = _KernelLog(q_log, qd_log, err_log, act_log, pose_log, hinge_log, gap_log, regulation)
         last, status, bad = _simulate_kernel(kernel_state(enc, work), solve, inputs, log)

@@ -4,9 +4,10 @@ Explicit Euler at fixed dt. Each entry and removal instant is added as an integr
 point inside the step that contains it (the paper's "Simulation" section), so the
 trajectory is a continuous function of tI and tF. The run lasts max(tEnd, max tF).
 
-With a controller latency of d steps, the joint velocity applied on the step from point
-n is the one the controller commanded at point n − d (zero for n < d): the loop's delay,
-lumped at the actuators (``docs/architecture.md``, "Controller latency").
+With a controller latency T, the joints receive the controller's command of T earlier
+(zero before it arrives): on each step, the mean of that delayed signal
+(:func:`_delayed_velocity`; the loop's delay lumped at the actuators,
+``docs/architecture.md``, "Controller latency").
 
 A task with a transition duration τ > 0 (``TaskSpec.transition``) enters and leaves the
 stack by activation ramps (:mod:`sotseq.control.transition`), and the stack is solved by the
@@ -37,10 +38,11 @@ from sotseq.robot.configuration import Configuration
 from sotseq.scene.model import Scene, SceneState
 from sotseq.schedule.model import Schedule
 from sotseq.simulation.result import (
+    MERGE_TOLERANCE,
     REGULATION_SLACK,
     SimulationResult,
+    check_latency,
     integration_points,
-    latency_steps,
     transitions,
 )
 from sotseq.tasks.base import Task
@@ -257,6 +259,27 @@ def _stack_velocity(
     return continuous_solve(jac, refs, h[ids].tolist())
 
 
+def _delayed_velocity(
+    t: np.ndarray, n: int, delay: float, commanded: list[np.ndarray]
+) -> np.ndarray:
+    """The q̇ applied on [t_n, t_{n+1}] with a latency T: the delayed command's mean.
+
+    The mean over [t_n − T, t_{n+1} − T] of the command signal (``commanded[k]`` on
+    [t_k, t_{k+1}], zero before t = 0), overlaps under ``MERGE_TOLERANCE`` ignored.
+    """
+    a, b = t[n] - delay, t[n + 1] - delay
+    weights = np.minimum(b, t[1 : n + 2]) - np.maximum(a, t[: n + 1])
+    before = min(b, t[0]) - a
+    keep = np.flatnonzero(weights > MERGE_TOLERANCE)
+    if keep.size == 1 and before <= MERGE_TOLERANCE:
+        return commanded[int(keep[0])].copy()
+    if keep.size == 0:
+        return np.zeros_like(commanded[0])
+    u = np.array(commanded)[keep]
+    total = weights[keep].sum() + (before if before > MERGE_TOLERANCE else 0.0)
+    return (weights[keep] @ u) / total
+
+
 def simulate(
     mission: Mission,
     schedule: Schedule,
@@ -279,9 +302,10 @@ def simulate(
             command line's progress bar; the run does not depend on it).
         velocity_limits: Joint velocity bounds v (one per joint, > 0) that the controller
             keeps: q̇ ← q̇ / max(1, max_i |q̇_i| / v_i) after each solve. Default: none.
-        latency: Controller latency T [s], d = round(T/dt) steps
-            (:func:`~sotseq.simulation.result.latency_steps`): the q̇ applied from point n
-            is the one commanded at point n − d, zero for n < d. Default: none.
+        latency: Controller latency T [s]: the q̇ applied on [t_n, t_{n+1}] is the mean of
+            the commands, held between points and zero before t = 0, over
+            [t_n − T, t_{n+1} − T] (:func:`~sotseq.simulation.result.check_latency`).
+            Default: none.
     """
     dt = float(dt if dt is not None else mission.dt)
     if dt <= 0:
@@ -302,8 +326,8 @@ def simulate(
     regulation = np.full(len(mission.tasks), np.nan)
     q = mission.q0.copy()
     last = N
-    delay = latency_steps(latency, dt)
-    commanded: list[np.ndarray] = []  # every command, applied ``delay`` points later
+    delay = check_latency(latency)
+    commanded: list[np.ndarray] = []  # every command, applied T later
 
     for n in range(N):
         sim.conf.update(q)
@@ -320,9 +344,9 @@ def simulate(
         qd = _stack_velocity(results, norms, h_log[n], schedule, mission.robot.nv)
         if velocity_limits is not None:  # uniform scaling: the direction is kept
             qd = qd / max(1.0, float(np.max(np.abs(qd) / velocity_limits)))
-        if delay > 0:  # what reaches the joints now was commanded ``delay`` points ago
+        if delay > 0:  # what reaches the joints now was commanded T ago
             commanded.append(qd)
-            qd = commanded[n - delay] if n >= delay else np.zeros(mission.robot.nv)
+            qd = _delayed_velocity(t, n, delay, commanded) if n < N - 1 else qd
         records.q[n], records.qd[n], records.errors[n], records.active[n] = q, qd, norms, active
         records.object_poses[n], records.hinge_angles[n], records.grasp_gap[n] = sim.snapshot()
         if progress is not None:

@@ -30,8 +30,8 @@ class SimulationResult:
         t: Integration points (the grid plus entry/removal instants) [s], (N,).
         q: Configuration at each point, (N, nq).
         qd: Joint velocity applied on [t_n, t_{n+1}] (last row zero), (N, nv). With a
-            controller latency of d steps (:func:`latency_steps`), the one commanded at
-            point n − d (zero for n < d).
+            controller latency T, the mean of the delayed command over the step
+            (:func:`check_latency`).
         errors: Error norm ‖e_i‖ of every task at every point, (N, n_tasks).
         active: Whether task i is active (entered, not removed) on [t_n, t_{n+1}],
             (N, n_tasks). A task ramping out after its removal is no longer active,
@@ -81,12 +81,17 @@ class SimulationResult:
         )
 
 
-def latency_steps(latency: float, dt: float) -> int:
-    """Controller latency T [s] as a whole number of integration steps: d = round(T/dt).
+def check_latency(latency: float) -> float:
+    """A controller latency T [s], checked: finite and ≥ 0.
 
-    Rounded to the nearest step, halves up (T = 0.0125 s at dt = 5 ms is d = 3). The
-    joint velocity applied on the step that starts at point n is the one the controller
-    commanded at point n − d (see ``docs/architecture.md``, "Controller latency").
+    The rule both simulators apply (``docs/architecture.md``, "Controller latency"): the
+    controller's command u is held between its integration points (Euler's zero-order
+    hold) and zero before t = 0, and the joints receive u(t − T). On the step [t_n,
+    t_{n+1}] the applied q̇ is its mean over [t_n − T, t_{n+1} − T], the weighted mean
+    of the commands whose hold intervals overlap that window (overlaps shorter than
+    :data:`MERGE_TOLERANCE` ignored), so that q at every point is the exact integral of
+    the delayed command. Nothing is rounded: with T = d·dt on the plain grid it is the
+    command of point n − d itself.
 
     Raises:
         SotseqError: T negative or not finite.
@@ -94,7 +99,7 @@ def latency_steps(latency: float, dt: float) -> int:
     value = float(latency)
     if not math.isfinite(value) or value < 0:
         raise SotseqError(f"latency must be a finite number of seconds >= 0, got {latency}")
-    return int(math.floor(value / float(dt) + 0.5 + 1e-9))
+    return value
 
 
 def transitions(mission: Mission) -> np.ndarray:
