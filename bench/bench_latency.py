@@ -1,7 +1,7 @@
 """Controller latency: a schedule executed with the loop delayed by T, in both modes.
 
 Run: ``python bench/bench_latency.py SCHEDULE [--mission M] [--latency 0,0.005,...]``.
-For each latency T (seconds, rounded to whole steps of the mission's dt), executes
+For each latency T [s] (any value: the delay is exact, not rounded to steps), executes
 ``SCHEDULE`` (e.g. ``sotseq optimize``'s schedule.json of the fridge demo) in the
 mission's own world with ``latency=T``, in ``time`` and ``events`` mode, and prints a
 Markdown table: success, duration, its ratio to the nominal optimized duration, the first
@@ -20,7 +20,6 @@ from sotseq.execution.execute import Plan, execute_both
 from sotseq.mission.model import load_mission
 from sotseq.scene.perturb import World
 from sotseq.schedule.model import load_schedule
-from sotseq.simulation.result import latency_steps
 
 FRIDGE = Path(__file__).resolve().parents[1] / "sotseq" / "scenes" / "fridge" / "mission.yaml"
 
@@ -39,8 +38,11 @@ def main() -> None:
     nominal = schedule.duration
     rows = []
     print(f"{mission.name}: nominal optimized duration {nominal:.3f} s, dt = {mission.dt} s\n")
-    print("| latency | steps | mode | success | duration | / nominal | first failure | passes |")
-    print("|---|---|---|---|---|---|---|---|")
+    print(
+        "| latency | T/dt | mode | success | duration | / nominal | first failure | "
+        "every failure | passes |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|")
     for text in args.latency.split(","):
         latency = float(text)
         t0 = time.perf_counter()
@@ -50,23 +52,27 @@ def main() -> None:
             ex = runs[mode]
             f = ex.failure
             first = f"{f.time:.3f} s {f.cause}: {f.detail}" if f else "–"
+            causes: dict[str, int] = {}
+            for g in ex.failures:
+                causes[g.cause] = causes.get(g.cause, 0) + 1
+            every = ", ".join(f"{c} ×{k}" for c, k in causes.items()) or "–"
             row = {
                 "latency": latency,
-                "steps": latency_steps(latency, mission.dt),
+                "steps": latency / mission.dt,
                 "mode": mode,
                 "success": ex.success,
                 "duration": ex.duration,
                 "ratio": ex.duration / nominal,
                 "failure": f.to_dict() if f else None,
-                "failures": len(ex.failures),
+                "failures": [g.to_dict() for g in ex.failures],
                 "passes": ex.passes,
                 "wall_time_both_modes": wall,
             }
             rows.append(row)
             print(
-                f"| {latency * 1000:g} ms | {row['steps']} | {mode} | "
+                f"| {latency * 1000:g} ms | {row['steps']:g} | {mode} | "
                 f"{'yes' if ex.success else 'no'} | {ex.duration:.3f} s | "
-                f"{row['ratio']:.3f} | {first} | {ex.passes} |"
+                f"{row['ratio']:.3f} | {first} | {every} | {ex.passes} |"
             )
         print(f"<!-- {latency * 1000:g} ms: both modes in {wall:.1f} s wall -->")
     if args.json is not None:
