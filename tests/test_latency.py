@@ -14,12 +14,14 @@ from sotseq.cli.main import main
 from sotseq.control.gain import gain_value
 from sotseq.errors import SotseqError
 from sotseq.execution.execute import Plan, execute
+from sotseq.execution.robustness import run_scene
 from sotseq.mission.model import Mission, load_mission, mission_from_dict
 from sotseq.scene.perturb import (
     PerturbationError,
     World,
     draw_world,
     parse_perturbation,
+    scene_seeds,
     world_from_dict,
 )
 from sotseq.schedule.model import Schedule, schedule_to_dict
@@ -256,3 +258,19 @@ def test_cli_execute_with_latency(tmp_path, capsys):
     assert rep["execution"]["world"] == {"latency": 0.02}
     traj = np.load(out / "trajectory.npz")
     assert np.all(traj["qd"][:2] == 0.0) and np.any(traj["qd"][2] != 0.0)
+
+
+@pytest.mark.slow
+def test_a_robustness_scene_with_latency():
+    """One Dask task of ``sotseq robustness --perturb can.position=0.01,latency=0.01``."""
+    mission, plan = _pick()
+    text = json.dumps(schedule_to_dict(mission, plan.schedule))
+    rec = run_scene(str(PICK), text, "can.position=0.01,latency=0.01", 0, 1, 3)
+    assert rec["world"]["latency"] == 0.01 and "can" in rec["world"]["objects"]
+    spec = parse_perturbation("can.position=0.01,latency=0.01", mission)
+    world = draw_world(spec, mission, scene_seeds(0, 3)[1])
+    for mode in ("time", "events"):
+        ex = execute(plan, world, mode)
+        assert rec[mode]["success"] == ex.success and rec[mode]["duration"] == ex.duration
+    undelayed = execute(plan, World(moves=world.moves), "time")
+    assert not np.array_equal(undelayed.result.q, execute(plan, world, "time").result.q)
