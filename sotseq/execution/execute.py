@@ -32,6 +32,13 @@ kept, so the tasks' hierarchy is kept and they just progress more slowly), with 
 URDF velocity limits × the mission's ``velocity_limits`` scale × the world's actuator
 ``saturation``.
 
+Controller latency (the world's ``latency`` T): the joints receive the controller's
+command (stack, saturation) of T earlier, zero until the first one arrives; on each Euler
+step the mean of that delayed signal, so that with T = d·dt on the plain grid the step
+from point n applies the command of point n − d. The controller and the supervisor read
+the state of their own instant; the whole loop's delay is lumped at the actuators, so
+events (regulations, grasps) are those of the true state.
+
 Outcome: success when every main task is regulated, every grasp is made with the hand
 within its reaching task's tolerance of the true object, no robot geometry touches an
 object (coal distance < 0), no joint, velocity, hinge-range or grasp-gap limit is
@@ -234,10 +241,13 @@ class Plan:
     def run(
         self, mission: Mission | FastModel, schedule: Schedule, world: World
     ) -> SimulationResult:
-        """The compiled simulation of ``schedule`` in ``mission`` with saturated q̇."""
+        """The compiled simulation of ``schedule`` in ``mission`` with saturated q̇.
+
+        The world's controller latency delays the applied q̇ (see the module docstring).
+        """
         model = mission if isinstance(mission, FastModel) else FastModel(mission)
         limits = self.velocity_limits(world) if self.saturate else None
-        return model.simulate(schedule, velocity_limits=limits)
+        return model.simulate(schedule, velocity_limits=limits, latency=world.latency or 0.0)
 
     def _start(
         self, k: int, entry: np.ndarray, removal: np.ndarray, regulation: np.ndarray

@@ -6,10 +6,12 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 
 import numpy as np
 
+from sotseq.errors import SotseqError
 from sotseq.limits import check_points
 from sotseq.mission.model import Mission
 from sotseq.schedule.model import Schedule
@@ -27,7 +29,9 @@ class SimulationResult:
     Attributes:
         t: Integration points (the grid plus entry/removal instants) [s], (N,).
         q: Configuration at each point, (N, nq).
-        qd: Joint velocity applied on [t_n, t_{n+1}] (last row zero), (N, nv).
+        qd: Joint velocity applied on [t_n, t_{n+1}] (last row zero), (N, nv). With a
+            controller latency T, the mean of the delayed command over the step
+            (:func:`check_latency`).
         errors: Error norm ‖e_i‖ of every task at every point, (N, n_tasks).
         active: Whether task i is active (entered, not removed) on [t_n, t_{n+1}],
             (N, n_tasks). A task ramping out after its removal is no longer active,
@@ -75,6 +79,27 @@ class SimulationResult:
             hinge_angles=self.hinge_angles[points],
             grasp_gap=self.grasp_gap[points],
         )
+
+
+def check_latency(latency: float) -> float:
+    """A controller latency T [s], checked: finite and ≥ 0.
+
+    The rule both simulators apply (``docs/architecture.md``, "Controller latency"): the
+    controller's command u is held between its integration points (Euler's zero-order
+    hold) and zero before t = 0, and the joints receive u(t − T). On the step [t_n,
+    t_{n+1}] the applied q̇ is its mean over [t_n − T, t_{n+1} − T], the weighted mean
+    of the commands whose hold intervals overlap that window (overlaps shorter than
+    :data:`MERGE_TOLERANCE` ignored), so that q at every point is the exact integral of
+    the delayed command. Nothing is rounded: with T = d·dt on the plain grid it is the
+    command of point n − d itself.
+
+    Raises:
+        SotseqError: T negative or not finite.
+    """
+    value = float(latency)
+    if not math.isfinite(value) or value < 0:
+        raise SotseqError(f"latency must be a finite number of seconds >= 0, got {latency}")
+    return value
 
 
 def transitions(mission: Mission) -> np.ndarray:
