@@ -5,8 +5,9 @@ For each latency T [s] (any value: the delay is exact, not rounded to steps), ex
 ``SCHEDULE`` (e.g. ``sotseq optimize``'s schedule.json of the fridge demo) in the
 mission's own world with ``latency=T``, in ``time`` and ``events`` mode, and prints a
 Markdown table: success, duration, its ratio to the nominal optimized duration, the first
-failure (time, cause, detail) and the events mode's fixed-point passes, with the wall
-time of each row. ``--json FILE`` also writes the rows.
+failure (time, cause, detail), the plan's dynamics budgets exceeded (not failures) and
+the events mode's fixed-point passes, with the wall time of each row. ``--json FILE``
+also writes the rows.
 """
 
 from __future__ import annotations
@@ -40,9 +41,9 @@ def main() -> None:
     print(f"{mission.name}: nominal optimized duration {nominal:.3f} s, dt = {mission.dt} s\n")
     print(
         "| latency | T/dt | mode | success | duration | / nominal | first failure | "
-        "every failure | passes |"
+        "every failure | over budget | passes |"
     )
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for text in args.latency.split(","):
         latency = float(text)
         t0 = time.perf_counter()
@@ -56,6 +57,7 @@ def main() -> None:
             for g in ex.failures:
                 causes[g.cause] = causes.get(g.cause, 0) + 1
             every = ", ".join(f"{c} ×{k}" for c, k in causes.items()) or "–"
+            over = "; ".join(b.detail for b in ex.over_budget) or "–"
             row = {
                 "latency": latency,
                 "steps": latency / mission.dt,
@@ -65,6 +67,7 @@ def main() -> None:
                 "ratio": ex.duration / nominal,
                 "failure": f.to_dict() if f else None,
                 "failures": [g.to_dict() for g in ex.failures],
+                "over_budget": [b.to_dict() for b in ex.over_budget],
                 "passes": ex.passes,
                 "wall_time_both_modes": wall,
             }
@@ -72,7 +75,7 @@ def main() -> None:
             print(
                 f"| {latency * 1000:g} ms | {row['steps']:g} | {mode} | "
                 f"{'yes' if ex.success else 'no'} | {ex.duration:.3f} s | "
-                f"{row['ratio']:.3f} | {first} | {every} | {ex.passes} |"
+                f"{row['ratio']:.3f} | {first} | {every} | {over} | {ex.passes} |"
             )
         print(f"<!-- {latency * 1000:g} ms: both modes in {wall:.1f} s wall -->")
     if args.json is not None:
