@@ -10,9 +10,13 @@ the static part (gravity alone, with the masses: RNEA at q̇ = q̈ = 0 on the ru
 which no schedule can lower; then the time of the run's torques by the compiled RNEA
 against one ``pin.rnea`` per point.
 
-``python bench/bench_dynamics.py MISSION --jacobian`` times the exact constraint
-Jacobian at the problem's start (the sequential baseline) with the mission's
-acceleration and torque limits and without them (mean of two calls after a warm-up).
+``python bench/bench_dynamics.py MISSION --jacobian`` times, at the problem's start (the
+sequential baseline), the exact constraint Jacobian with the mission's acceleration and
+torque limits, without them, and without them and with hard switches (before issue 13;
+mean of two calls after a warm-up), the forward-difference
+Jacobian with them (one process, as the exact one), and the compiled simulation per step
+with the mission's transitions and with hard switches (mean of five runs), and prints
+the ratios of this run.
 """
 
 from __future__ import annotations
@@ -103,12 +107,19 @@ def _time_jacobians(mission):  # type: ignore[no-untyped-def]
 
     from sotseq.optimization import Workspace, build_problem
     from sotseq.optimization.gradients import ExactGradient
+    from sotseq.optimization.parallel import FiniteDifferences
 
     off = replace(
         mission,
         constraints=replace(mission.constraints, acceleration_limits=None, torque_limits=None),
     )
-    for label, m in (("without the dynamics limits", off), ("with them", mission)):
+    walls = {}
+    variants = (
+        ("before issue 13 (hard switches, no dynamics limits)", off.with_transition(0.0)),
+        ("without the dynamics limits", off),
+        ("with them", mission),
+    )
+    for label, m in variants:
         problem = build_problem(m)
         ws = Workspace(problem)
         grad = ExactGradient(workers=1)
@@ -116,9 +127,39 @@ def _time_jacobians(mission):  # type: ignore[no-untyped-def]
         t0 = time.perf_counter()
         for _ in range(2):
             grad.raw(ws, problem.x0)
-        wall = (time.perf_counter() - t0) / 2
+        walls[label] = wall = (time.perf_counter() - t0) / 2
         size = f"{problem.n_constraints} x {problem.n_variables}"
         print(f"  exact Jacobian {label}: {size}, {wall:.2f} s")
+    fd = FiniteDifferences("forward", workers=1)
+    try:
+        t0 = time.perf_counter()
+        fd(ws, problem.x0)
+        walls["fd"] = time.perf_counter() - t0
+    finally:
+        fd.close()
+    print(
+        f"  forward differences with them (1 process): {walls['fd']:.2f} s; exact with / "
+        f"without the limits {walls['with them'] / walls['without the dynamics limits']:.2f}x, "
+        f"forward differences / exact {walls['fd'] / walls['with them']:.1f}x; exact now / "
+        f"before issue 13 {walls['with them'] / walls[variants[0][0]]:.2f}x"
+    )
+    _time_steps(mission, problem.schedule(problem.x0))
+
+
+def _time_steps(mission, schedule):  # type: ignore[no-untyped-def]
+    """Compiled simulation per step with the mission's transitions and with hard switches."""
+    from sotseq.simulation.compiled import simulate_fast
+
+    per_step = {}
+    for label, m in (("transitions", mission), ("hard switches", mission.with_transition(0.0))):
+        simulate_fast(m, schedule)  # compile or load the cache
+        t0 = time.perf_counter()
+        for _ in range(5):
+            run = simulate_fast(m, schedule)
+        per_step[label] = (time.perf_counter() - t0) / 5 / run.t.size
+        print(f"  compiled simulation, {label}: {1e6 * per_step[label]:.1f} µs a step")
+    ratio = per_step["transitions"] / per_step["hard switches"]
+    print(f"  transitions / hard switches per step: {ratio:.2f}x")
 
 
 def _massless(mission):  # type: ignore[no-untyped-def]
