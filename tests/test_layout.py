@@ -26,6 +26,7 @@ STAGES = [
     "_jit",
     "interrupts",
     "progress",
+    "cluster",
     "robot",
     "tasks",
     "control",

@@ -225,7 +225,11 @@ def _optimization_options(p: argparse.ArgumentParser, demo: bool = False) -> Non
         "--starts",
         type=_positive_int,
         default=1,
-        help="number of starts: the baseline, then perturbed schedules",
+        help="number of starts: the baseline, then perturbed schedules (seeded by --seed and "
+        "the start's index), each an independent solve with its own dt/5 verification; "
+        "N > 1 runs them as Dask tasks, on a local cluster of min(N, --workers) "
+        "single-threaded processes or on --scheduler; the best verified result wins "
+        "(ties: the lowest start index)",
     )
     p.add_argument(
         "--margin",
@@ -248,7 +252,9 @@ def _optimization_options(p: argparse.ArgumentParser, demo: bool = False) -> Non
     p.add_argument(
         "--workers",
         type=_positive_int,
-        help="processes for simulations in parallel, >= 1 (default: every core)",
+        help="processes for simulations in parallel, >= 1 (default: every core); with "
+        "--starts N > 1, the processes of the local Dask cluster (each start simulates "
+        "in its own process)",
     )
     p.add_argument(
         "--method",
@@ -284,8 +290,15 @@ def _optimization_options(p: argparse.ArgumentParser, demo: bool = False) -> Non
         "--seed",
         type=int,
         default=0,
-        help="root seed of the --scenarios draws (default 0; 'sotseq robustness' with the "
-        "same seed and count replays the same scenes)",
+        help="root seed of the --scenarios draws and of the --starts perturbations "
+        "(default 0; 'sotseq robustness' with the same seed and count replays the same "
+        "scenes)",
+    )
+    p.add_argument(
+        "--scheduler",
+        metavar="tcp://HOST:PORT",
+        help="with --starts N > 1: address of a running Dask scheduler whose workers "
+        "import sotseq and read the mission by the same path (default: a local cluster)",
     )
 
 
@@ -471,6 +484,7 @@ def _dispatch(args: argparse.Namespace) -> int:
             scenarios=args.scenarios,
             perturb=args.perturb,
             seed=args.seed,
+            scheduler=args.scheduler,
         )
         print_summary(outcome)
         print(

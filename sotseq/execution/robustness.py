@@ -15,9 +15,7 @@ and every scene is counted once (results are keyed by scene index).
 
 from __future__ import annotations
 
-import hashlib
 import json
-import logging
 import math
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -27,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from sotseq.cluster import batch_tag, dask_client, gather, submit_indexed
 from sotseq.execution.execute import MODES, Plan, execute_both
 from sotseq.mission.model import Mission, load_mission
 from sotseq.scene.perturb import PerturbationSpec, draw_world, parse_perturbation, scene_seeds
@@ -38,9 +37,6 @@ __all__ = [
     "run_scene",
     "summarize",
 ]
-
-#: Times Dask runs a scene again after its worker was lost.
-RETRIES = 3
 
 Progress = Callable[[int, int], None]
 _PLANS: dict[tuple[str, str], Plan] = {}
@@ -181,8 +177,6 @@ def run_robustness(
         workers: Processes of the local cluster (default: the machine's cores).
         progress: Called with (scenes done, n) as results arrive.
     """
-    from distributed import Client, LocalCluster, as_completed
-
     from sotseq.errors import SotseqError
 
     if n < 1:
@@ -193,58 +187,20 @@ def run_robustness(
     parse_perturbation(text, mission)  # bad specs fail here, not on a worker
     sched_json = json.dumps(schedule_to_dict(mission, schedule))
     path = str(Path(mission.source).resolve())
-    cluster = None
-    if scheduler is None:
-        import os
-
-        nw = workers or os.cpu_count() or 1
-        cluster = LocalCluster(
-            n_workers=nw,
-            threads_per_worker=1,
-            processes=True,
-            dashboard_address=None,
-            silence_logs=logging.ERROR,
-        )
-        client = Client(cluster)
-        where = "local"
-    else:
-        try:
-            client = Client(scheduler, timeout=10)
-        except (OSError, TimeoutError) as exc:
-            raise SotseqError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from exc
-        where = scheduler
-    try:
+    with dask_client(scheduler, workers) as (client, where):
         t0 = time.perf_counter()
-        tag = hashlib.sha1(f"{path}|{sched_json}|{text}|{seed}|{n}".encode()).hexdigest()[:12]
-        futures = [
-            client.submit(
-                _timed_scene,
-                path,
-                sched_json,
-                text,
-                int(seed),
-                i,
-                int(n),
-                key=f"sotseq-scene-{tag}-{i}",
-                pure=False,
-                retries=RETRIES,
-            )
-            for i in range(n)
-        ]
-        results: dict[int, dict[str, Any]] = {}
-        cpu = 0.0
-        for done, fut in enumerate(as_completed(futures), start=1):
-            rec, used = fut.result()
-            results[int(rec["index"])] = rec
-            cpu += used
+        tag = batch_tag(path, sched_json, text, seed, n)
+        args = [(path, sched_json, text, int(seed), i, int(n)) for i in range(n)]
+        futures = submit_indexed(client, _timed_scene, args, f"sotseq-scene-{tag}")
+
+        def report(done: int, total: int, _rec: Any) -> None:
             if progress is not None:
-                progress(done, n)
+                progress(done, total)
+
+        timed = gather(futures, report)
         wall = time.perf_counter() - t0
-    finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
-    scenes = tuple(results[i] for i in range(n))
+    scenes = tuple(rec for rec, _ in timed)
+    cpu = float(sum(used for _, used in timed))
     return RobustnessReport(
         scenes,
         schedule.duration,

@@ -23,10 +23,11 @@ from sotseq.constraints.dynamics import dynamics_record
 from sotseq.constraints.evaluate import Constraint, evaluate_constraints
 from sotseq.errors import SotseqError, library_errors
 from sotseq.interrupts import SignalGuard, Stopped, current
+from sotseq.jobs.starts import StartSetup, StartsOutcome, refined_of, run_starts, start_records
 from sotseq.mission.model import Mission
 from sotseq.optimization.binding import binding_constraints
 from sotseq.optimization.bound import LowerBound, lower_bound
-from sotseq.optimization.build import build_problem, with_scenes
+from sotseq.optimization.build import with_scenes
 from sotseq.optimization.gradients import ExactGradient
 from sotseq.optimization.margins import skipped_verification
 from sotseq.optimization.parallel import FiniteDifferences
@@ -49,6 +50,24 @@ GRADIENTS = ("exact", "fd")
 FRIDGE_CAMERA: Camera = ([-0.6, -1.7, 1.9], [0.55, 0.0, 1.0])
 #: Announced on the first signal after the search has ended.
 _FINISHING = "the search is over; finishing the dt/5 verification, then writing the result"
+#: Announced on the first signal while the starts run.
+_STOPPING_STARTS = (
+    "stopping the starts: each running one stops its search and verifies its best point, "
+    "those not begun are skipped; then the best is written"
+)
+
+
+def _start_line(rec: dict[str, Any], baseline: float) -> str:
+    """One start's closing line."""
+    if not rec["ran"]:
+        return f"not run ({rec['message']})"
+    verdict = "verified" if rec["verified"] else "NOT verified"
+    if not rec["feasible"]:
+        verdict = "no feasible point"
+    return (
+        f"{rec['duration']:.3f} s, ratio {rec['duration'] / baseline:.3f}, {verdict}, "
+        f"{rec['simulations']} simulations, {rec['wall_time']:.1f} s on {rec['worker']}"
+    )
 
 
 def _print_progress(rec: IterationRecord) -> None:
@@ -97,7 +116,9 @@ class OptimizeOptions:
             MeshCat page, built once).
         scenarios: Robust schedules: K scenes drawn from ``perturb`` (root seed ``seed``).
         perturb: The perturbation spec of the scenes.
-        seed: Root seed of the scenes.
+        seed: Root seed of the scenes and of the starts' perturbations.
+        scheduler: With ``starts`` > 1: ``tcp://HOST:PORT`` of the Dask scheduler that
+            runs the starts (default: a local cluster; see :mod:`sotseq.jobs.starts`).
     """
 
     gradient: str = "exact"
@@ -120,6 +141,7 @@ class OptimizeOptions:
     scenarios: int | None = None
     perturb: str | None = None
     seed: int = 0
+    scheduler: str | None = None
 
 
 @dataclass
@@ -186,15 +208,15 @@ def optimize_mission(
     if opts.max_iter < 1 or opts.starts < 1:
         raise SotseqError("--max-iter and --starts must be >= 1")
     check_options(opts.scenarios, opts.perturb)
+    if opts.scheduler is not None and mission.source is None:
+        raise SotseqError("--scheduler needs a mission loaded from a file (workers read it)")
+    if opts.scheduler is not None and opts.starts == 1:
+        opts.log("note: --scheduler serves --starts N > 1; the one start runs in this process")
     job = _Job(mission, Path(out), opts)
     job.start_baseline()
     ws = job.build()
-    grad: FiniteDifferences | ExactGradient = (
-        ExactGradient(opts.workers)
-        if opts.gradient == "exact"
-        else FiniteDifferences(opts.fd_scheme, opts.workers)
-    )
-    refined = job.solve(ws, grad)
+    grad = job.setup().gradient_method(opts.workers)
+    refined = job.solve(ws, grad) if opts.starts == 1 else job.solve_starts(ws)
     return job.finish(ws, grad, refined)
 
 
@@ -214,6 +236,7 @@ class _Job:
     bound: LowerBound | None = None
     bound_record: dict[str, Any] = field(default_factory=dict)
     all_cons: list[Constraint] = field(default_factory=list)
+    starts: StartsOutcome | None = None
 
     def __post_init__(self) -> None:
         o = self.opts
@@ -269,18 +292,32 @@ class _Job:
                 camera=self.opts.camera,
             )
 
+    def setup(self) -> StartSetup:
+        """Problem (7) and how to solve it, as every start shares them."""
+        o = self.opts
+        start = o.start or self.baseline
+        assert start is not None
+        return StartSetup(
+            start,
+            o.timing,
+            o.simulator,
+            o.margin,
+            o.method,
+            o.max_iter,
+            o.polish,
+            o.gradient,
+            o.fd_scheme,
+            o.scenarios,
+            o.perturb,
+            o.seed,
+        )
+
     def build(self) -> Workspace:
         """Problem (7), stacked over the scenes of a robust optimization, to solve."""
         o, log = self.opts, self.opts.log
         t = time.perf_counter()
         with progress_bar(None, "problem (7)"):
-            problem = build_problem(
-                self.mission,
-                timing=o.timing,
-                simulator=o.simulator,
-                start=o.start or self.baseline,
-                margin=o.margin,
-            )
+            problem = self.setup().problem(self.mission, [])
         ws = self._stack(problem) if self.worlds else Workspace(problem)
         problem = ws.problem
         self.times["problem"] = time.perf_counter() - t
@@ -349,6 +386,43 @@ class _Job:
             grad.close()
             bars.close()
 
+    def solve_starts(self, ws: Workspace) -> Refined:
+        """``--starts N``: N independent solves on Dask (:mod:`sotseq.jobs.starts`); the best."""
+        o, log = self.opts, self.opts.log
+        assert self.baseline is not None
+        base = self.baseline.duration
+        if self.mission.source is None:
+            log(f"starts: the mission has no file; its {o.starts} starts run here, in turn")
+        else:
+            where = "a local Dask cluster" if o.scheduler is None else o.scheduler
+            log(f"starts: {o.starts} independent solves on {where}")
+        with progress_bar(o.starts, "starts", "starts") as bar:
+
+            def report(done: int, n: int, rec: dict[str, Any]) -> None:
+                bar.update(advance=1, status=f"{done} of {n} done")
+                for line in rec.get("log", []):
+                    log(f"  start {rec['start']}: {line}")
+                log(f"start {rec['start']}: {_start_line(rec, base)}")
+
+            self.guard.finish_soon(_STOPPING_STARTS)
+            with library_errors("the starts"):
+                outcome = run_starts(
+                    self.mission,
+                    self.setup(),
+                    o.starts,
+                    scheduler=o.scheduler,
+                    workers=o.workers,
+                    guard=self.guard,
+                    progress=report,
+                )
+        self.guard.finish_soon(_FINISHING)
+        self.starts = outcome
+        log(
+            f"best: start {outcome.best} of {o.starts} ({outcome.where}; the starts took "
+            f"{outcome.wall_time:.1f} s, the cluster's start {outcome.cluster_time:.1f} s)"
+        )
+        return refined_of(outcome, ws)
+
     def finish(
         self, ws: Workspace, grad: FiniteDifferences | ExactGradient, refined: Refined
     ) -> Outcome:
@@ -416,7 +490,11 @@ class _Job:
             "binding": binding,
             "binding_wall_time": timed["binding"],
             "scenarios": len(self.worlds),
+            "starts": o.starts,
         }
+        if self.starts is not None:
+            summary["best_start"] = self.starts.best
+            summary["cluster"] = self.starts.where
         run = result.evaluation.result
         dyn = run_dynamics(self.mission, run)
         dyn_record = dynamics_record(self.mission, run, *dyn)
@@ -453,10 +531,17 @@ class _Job:
             "variables": problem.variable_names,
             "x": result.x.tolist(),
             "constraints": list(problem.constraint_names),
-            "starts": result.starts,
+            "starts": result.starts
+            if self.starts is None
+            else start_records(self.starts, self.baseline.duration),
             "history": [vars(h) for h in result.history],
             "total_wall_time": time.perf_counter() - self.t0,
         }
+        if self.starts is not None:
+            record["cluster"] = self.starts.where
+            record["best_start"] = self.starts.best
+            record["starts_wall_time"] = self.starts.wall_time
+            record["cluster_start_time"] = self.starts.cluster_time
         if self.worlds:
             record["robust"] = {
                 "scenarios": len(self.worlds),
@@ -513,12 +598,17 @@ class _Job:
         assert result is not None
         polish_time = float(polish.get("wall_time", 0.0))
         polish_solve = float(polish.get("solve_wall_time", 0.0))
+        solved = (
+            f"search {timed['solve'] - polish_solve:.1f} s, polish {polish_time:.1f} s (its "
+            f"dt/5 check included), verification at dt/5 {timed['verify']:.1f} s"
+            if self.starts is None
+            else f"{o.starts} starts {timed['solve']:.1f} s (each: search, polish, dt/5 "
+            "verification)"
+        )
         log(
             f"time: baseline {self.times['baseline']:.1f} s, problem "
-            f"{self.times['problem']:.1f} s, search {timed['solve'] - polish_solve:.1f} s, "
-            f"polish {polish_time:.1f} s (its dt/5 check included), verification at dt/5 "
-            f"{timed['verify']:.1f} s, binding constraints {timed['binding']:.1f} s, "
-            f"files {self.times['files']:.1f} s"
+            f"{self.times['problem']:.1f} s, {solved}, binding constraints "
+            f"{timed['binding']:.1f} s, files {self.times['files']:.1f} s"
         )
         if not result.feasible:
             ev = result.evaluation

@@ -86,13 +86,22 @@ class Refined:
     )
 
 
-def refine(ws: Workspace, grad: GradientMethod, options: RefineOptions, hooks: Hooks) -> Refined:
+def refine(
+    ws: Workspace,
+    grad: GradientMethod,
+    options: RefineOptions,
+    hooks: Hooks,
+    x_start: np.ndarray | None = None,
+) -> Refined:
     """Solve, verify at dt/5, re-solve with grown margins, polish (see the module).
+
+    ``x_start``: the first solve's first start (default: the problem's x0, which is
+    still evaluated first; see :func:`~sotseq.optimization.solvers.solve`).
 
     Signals: a :class:`~sotseq.interrupts.Stopped` between two verifications keeps what
     was found, written as not verified (re-raised if nothing was).
     """
-    return _Refiner(ws, grad, options, hooks).run()
+    return _Refiner(ws, grad, options, hooks, x_start).run()
 
 
 @dataclass
@@ -101,13 +110,18 @@ class _Refiner:
     grad: GradientMethod
     options: RefineOptions
     hooks: Hooks
+    x_start: np.ndarray | None = None
     out: Refined = field(default_factory=Refined)
 
     def run(self) -> Refined:
         out, opts = self.out, self.options
         try:
             result = self.solve(
-                opts.method, max_iter=opts.max_iter, starts=opts.starts, progress=self.hooks.report
+                opts.method,
+                max_iter=opts.max_iter,
+                starts=opts.starts,
+                progress=self.hooks.report,
+                x_start=self.x_start,
             )
             out.result, out.last_method = result, opts.method
             out.check = self.checked(result)
