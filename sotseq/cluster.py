@@ -18,6 +18,7 @@ from __future__ import annotations
 import hashlib
 import logging
 import os
+import signal
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from typing import TYPE_CHECKING, Any
@@ -25,7 +26,7 @@ from typing import TYPE_CHECKING, Any
 from sotseq.errors import SotseqError
 
 if TYPE_CHECKING:
-    from distributed import Client, Future
+    from distributed import Client, Future, LocalCluster
 
 __all__ = ["RETRIES", "batch_tag", "dask_client", "gather", "submit_indexed", "worker_name"]
 
@@ -47,17 +48,11 @@ def dask_client(scheduler: str | None, workers: int | None = None) -> Iterator[t
     Raises:
         SotseqError: The scheduler cannot be reached.
     """
-    from distributed import Client, LocalCluster
+    from distributed import Client
 
     cluster = None
     if scheduler is None:
-        cluster = LocalCluster(
-            n_workers=workers or os.cpu_count() or 1,
-            threads_per_worker=1,
-            processes=True,
-            dashboard_address=None,
-            silence_logs=logging.ERROR,
-        )
+        cluster = _local_cluster(workers or os.cpu_count() or 1)
         client = Client(cluster)
         where = "local"
     else:
@@ -72,6 +67,33 @@ def dask_client(scheduler: str | None, workers: int | None = None) -> Iterator[t
         client.close()
         if cluster is not None:
             cluster.close()
+
+
+def _local_cluster(workers: int) -> LocalCluster:
+    """A local cluster whose worker processes ignore SIGINT.
+
+    A Ctrl-C at the terminal reaches the whole process group: the workers would die
+    with their tasks, and the command could no longer stop cleanly (see
+    :mod:`sotseq.interrupts`). A process started while SIGINT is ignored keeps ignoring
+    it, so it is ignored while the workers start, here, then restored.
+    """
+    from distributed import LocalCluster
+
+    try:
+        old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    except ValueError:  # not the main thread: signals are not ours to change
+        old = None
+    try:
+        return LocalCluster(
+            n_workers=workers,
+            threads_per_worker=1,
+            processes=True,
+            dashboard_address=None,
+            silence_logs=logging.ERROR,
+        )
+    finally:
+        if old is not None:
+            signal.signal(signal.SIGINT, old)
 
 
 def batch_tag(*parts: object) -> str:

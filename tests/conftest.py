@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import copy
 import os
+from pathlib import Path
 
 import numpy as np
 import pytest
-from support import schedule_of, talos_robot
+from support import DASK, dask_cluster, schedule_of, talos_robot
 
 from sotseq.mission.model import Mission, mission_from_dict
 from sotseq.outputs.browser import find_chromium
@@ -20,6 +21,15 @@ def talos() -> RobotModel:
     """Talos with its legs locked in the half-sitting pose: the 20-DOF upper body."""
     full = load_robot("talos")
     return load_robot("talos", [n for n in full.joint_names if n.startswith("leg")])
+
+
+@pytest.fixture()
+def cluster():
+    """A real ``dask scheduler`` and two ``dask worker`` processes on 127.0.0.1 (w0, w1)."""
+    if not Path(DASK).exists():
+        pytest.skip("the dask command is not installed")
+    with dask_cluster(2) as (addr, workers):
+        yield addr, workers
 
 
 @pytest.fixture(scope="session")

@@ -2,6 +2,15 @@
 
 from __future__ import annotations
 
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -413,3 +422,71 @@ def mission(relations=(), velocity=True, tasks=None, initial=None):
             "constraints": {"joint_limits": True, "velocity_limits": velocity},
         }
     )
+
+
+# -- a real Dask cluster on 127.0.0.1 -------------------------------------------------------
+#: The ``dask`` command of this environment.
+DASK = shutil.which("dask") or str(Path(sys.executable).with_name("dask"))
+
+
+def free_port() -> int:
+    """A TCP port of 127.0.0.1 free right now."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _stop(procs: list[subprocess.Popen]) -> None:
+    for p in reversed(procs):
+        if p.poll() is None:
+            p.send_signal(signal.SIGTERM)
+    for p in procs:
+        try:
+            p.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()
+
+
+@contextmanager
+def dask_cluster(workers: int = 2) -> Iterator[tuple[str, list[subprocess.Popen]]]:
+    """``dask scheduler`` and ``workers`` ``dask worker`` processes (no nanny, named w0,
+    w1...) on 127.0.0.1, importing this checkout; shut down on exit.
+
+    Yields:
+        The scheduler's address and the worker processes.
+    """
+    port = free_port()
+    addr = f"tcp://127.0.0.1:{port}"
+    env = dict(
+        os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])
+    )
+    quiet = {"stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL, "env": env}
+    scheduler = [DASK, "scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"]
+    procs = [subprocess.Popen(scheduler, **quiet)]
+    from distributed import Client
+
+    try:
+        deadline = time.monotonic() + 60
+        while True:
+            try:
+                with socket.create_connection(("127.0.0.1", port), timeout=1):
+                    break
+            except OSError:
+                if time.monotonic() > deadline:
+                    raise
+                time.sleep(0.2)
+        started = [
+            subprocess.Popen(
+                [DASK, "worker", addr, "--nthreads", "1", "--no-nanny", "--no-dashboard"]
+                + ["--host", "127.0.0.1", "--name", f"w{i}"],
+                **quiet,
+            )
+            for i in range(workers)
+        ]
+        procs += started
+        with Client(addr, timeout=30) as client:
+            client.wait_for_workers(workers, timeout=60)
+        yield addr, started
+    finally:
+        _stop(procs)

@@ -3,13 +3,7 @@
 from __future__ import annotations
 
 import json
-import os
-import shutil
 import signal
-import socket
-import subprocess
-import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -23,7 +17,6 @@ from sotseq.simulation.baseline import sequential_baseline
 ROOT = Path(__file__).resolve().parents[1]
 PICK = ROOT / "tests" / "data" / "pick_can.yaml"
 SPEC = "can.position=0.03,table.position.z=0.005"
-DASK = shutil.which("dask") or str(Path(sys.executable).with_name("dask"))
 
 
 @pytest.fixture(scope="module")
@@ -34,65 +27,6 @@ def pick():
 @pytest.fixture(scope="module")
 def schedule(pick):
     return sequential_baseline(pick, simulator="fast")
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-@pytest.fixture()
-def cluster():
-    """``dask scheduler`` and two ``dask worker`` processes (no nanny), shut down after."""
-    if not Path(DASK).exists():
-        pytest.skip("the dask command is not installed")
-    port = _free_port()
-    addr = f"tcp://127.0.0.1:{port}"
-    env = dict(
-        os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])
-    )
-    quiet = {"stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL, "env": env}
-    procs = [
-        subprocess.Popen(
-            [DASK, "scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"],
-            **quiet,
-        )
-    ]
-    from distributed import Client
-
-    try:
-        deadline = time.monotonic() + 60
-        while True:
-            try:
-                with socket.create_connection(("127.0.0.1", port), timeout=1):
-                    break
-            except OSError:
-                if time.monotonic() > deadline:
-                    raise
-                time.sleep(0.2)
-        workers = [
-            subprocess.Popen(
-                [DASK, "worker", addr, "--nthreads", "1", "--no-nanny", "--no-dashboard"]
-                + ["--host", "127.0.0.1", "--name", f"w{i}"],
-                **quiet,
-            )
-            for i in range(2)
-        ]
-        procs += workers
-        with Client(addr, timeout=30) as client:
-            client.wait_for_workers(2, timeout=60)
-        yield addr, workers
-    finally:
-        for p in reversed(procs):
-            if p.poll() is None:
-                p.send_signal(signal.SIGTERM)
-        for p in procs:
-            try:
-                p.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait()
 
 
 def _local(pick, schedule, n, seed):

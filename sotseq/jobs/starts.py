@@ -5,10 +5,12 @@ verification, grown margins, polish) in a workspace of its own, from its startin
 start 0 from the problem's x0 (the baseline, or ``--from``), start s ≥ 1 from x0
 perturbed by :func:`~sotseq.optimization.solvers.perturb` with the generator of
 ``SeedSequence(seed, spawn_key=(STARTS_STREAM, s))``. A start is therefore a pure
-function of (mission file, :class:`StartSetup`, s): it gives the same result wherever and
-in whatever order it runs (its trials are simulated in its own process: the
-parallelism is across starts), and a lost worker's start is run again elsewhere by Dask
-(:mod:`sotseq.cluster`), counted once.
+function of (mission file, :class:`StartSetup`, s): it gives the same result, bit for bit,
+wherever and in whatever order it runs. Its trials are simulated in its own process (the
+parallelism is across starts) and its BLAS calls run on one thread: a Dask nanny sets
+``OPENBLAS_NUM_THREADS=1`` in its workers, a ``dask worker --no-nanny`` or this process
+does not, and the thread count changes the last bits of the result. A lost worker's
+start is run again elsewhere by Dask (:mod:`sotseq.cluster`), counted once.
 
 :func:`run_starts` runs the N starts on a Dask cluster (a local one by default) or, for a
 mission without a file, one after another in this process; :func:`best_start` picks the
@@ -32,6 +34,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from sotseq.cluster import batch_tag, dask_client, gather, submit_indexed, worker_name
 from sotseq.errors import SotseqError
@@ -164,7 +167,8 @@ def solve_start(
     hooks = Hooks(verify, lines.append, report, None, stopping)
     x_start = start_point(ws.problem, index, setup.seed, setup.method)
     try:
-        refined = refine(ws, grad, setup.refine_options(), hooks, x_start=x_start)
+        with threadpool_limits(limits=1):  # BLAS's threads change the last bits
+            refined = refine(ws, grad, setup.refine_options(), hooks, x_start=x_start)
     finally:
         grad.close()
     simulations = ws.evaluations + int(getattr(grad, "simulations", 0))
