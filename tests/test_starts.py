@@ -185,3 +185,24 @@ def test_cli_starts_bad_scheduler_exits_2(ur5_file, tmp_path, capsys):
     assert rc == 2 and len(err) == 1, err
     assert "cannot reach the Dask scheduler at tcp://127.0.0.1:9" in err[0]
     assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.slow  # robust starts: each trial simulates the nominal mission and 2 scenes
+def test_starts_with_scenarios_on_a_local_cluster_equal_the_in_process_run(ur5_file, ur5, tmp_path):
+    mission, baseline = ur5
+    here = mission_from_dict(yaml.safe_load(ur5_file.read_text()))
+    opts = {"max_iter": 2, "starts": 2, "baseline": baseline, "log": lambda _m: None}
+    opts |= {"scenarios": 2, "perturb": "initial=0.02", "seed": 3, "workers": 2}
+    optimize_mission(here, tmp_path / "here", **opts)
+    optimize_mission(mission, tmp_path / "local", **opts)
+    a = json.loads((tmp_path / "here" / "optimization.json").read_text())
+    b = json.loads((tmp_path / "local" / "optimization.json").read_text())
+    assert a["cluster"] == "in-process" and b["cluster"] == "local"
+    assert [_record(s) for s in a["starts"]] == [_record(s) for s in b["starts"]]
+    assert a["x"] == b["x"]
+    # every start optimized on the same scenes, and the winner verified in each of them
+    assert a["robust"]["worlds"] == b["robust"]["worlds"] and len(b["robust"]["worlds"]) == 2
+    scenes = b["robust"]["verification"]
+    assert [v["scene"] for v in scenes] == [0, 1, 2]
+    assert all(v["passed"] for v in scenes) == b["starts"][b["best_start"]]["verified"]
+    assert any(n.startswith("scene") for n in b["constraints"])  # the stacked problem
