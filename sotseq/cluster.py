@@ -28,7 +28,15 @@ from sotseq.errors import SotseqError
 if TYPE_CHECKING:
     from distributed import Client, Future, LocalCluster
 
-__all__ = ["RETRIES", "batch_tag", "dask_client", "gather", "submit_indexed", "worker_name"]
+__all__ = [
+    "RETRIES",
+    "batch_tag",
+    "check_address",
+    "dask_client",
+    "gather",
+    "submit_indexed",
+    "worker_name",
+]
 
 #: Times Dask runs a task again after its worker was lost.
 RETRIES = 3
@@ -56,6 +64,7 @@ def dask_client(scheduler: str | None, workers: int | None = None) -> Iterator[t
         client = Client(cluster)
         where = "local"
     else:
+        check_address(scheduler)
         try:
             client = Client(scheduler, timeout=10)
         except (OSError, TimeoutError) as exc:
@@ -67,6 +76,28 @@ def dask_client(scheduler: str | None, workers: int | None = None) -> Iterator[t
         client.close()
         if cluster is not None:
             cluster.close()
+
+
+def check_address(address: str) -> str:
+    """``address`` if it is a scheduler address Dask can dial (``tcp://HOST:PORT``).
+
+    Raises:
+        SotseqError: Not one, with the valid form.
+    """
+    from distributed.comm.addressing import parse_address, parse_host_port
+    from distributed.comm.registry import backends
+
+    try:
+        scheme, location = parse_address(address, strict=True)
+        if scheme not in backends:
+            raise ValueError(f"unknown scheme '{scheme}'")
+        if scheme in ("tcp", "tls"):
+            parse_host_port(location)
+    except ValueError as exc:
+        raise SotseqError(
+            f"--scheduler: bad address '{address}' ({exc}); valid: tcp://HOST:PORT"
+        ) from exc
+    return address
 
 
 def _local_cluster(workers: int) -> LocalCluster:

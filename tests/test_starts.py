@@ -206,3 +206,18 @@ def test_starts_with_scenarios_on_a_local_cluster_equal_the_in_process_run(ur5_f
     assert [v["scene"] for v in scenes] == [0, 1, 2]
     assert all(v["passed"] for v in scenes) == b["starts"][b["best_start"]]["verified"]
     assert any(n.startswith("scene") for n in b["constraints"])  # the stacked problem
+
+
+@pytest.mark.parametrize("address", ["foo", "tcp://127.0.0.1:x", "http://h:1"])
+def test_cli_starts_bad_scheduler_address_exits_2_before_the_baseline(
+    ur5_file, tmp_path, capsys, address
+):
+    rc = main(
+        ["optimize", str(ur5_file), "--out", str(tmp_path / "o"), "--starts", "2"]
+        + ["--scheduler", address]
+    )
+    captured = capsys.readouterr()
+    err = captured.err.strip().splitlines()
+    assert rc == 2 and len(err) == 1, err
+    assert f"--scheduler: bad address '{address}'" in err[0] and "tcp://HOST:PORT" in err[0]
+    assert "baseline:" not in captured.out

@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from sotseq.cluster import batch_tag, dask_client, gather, submit_indexed
+from sotseq.cluster import batch_tag, check_address, dask_client, gather, submit_indexed
 from sotseq.execution.execute import MODES, Plan, execute_both
 from sotseq.mission.model import Mission, load_mission
 from sotseq.scene.perturb import PerturbationSpec, draw_world, parse_perturbation, scene_seeds
@@ -183,6 +183,8 @@ def run_robustness(
         raise SotseqError(f"--scenarios must be >= 1, got {n}")
     if mission.source is None:
         raise SotseqError("robustness needs a mission loaded from a file (workers read it)")
+    if scheduler is not None:
+        check_address(scheduler)
     text = spec.text if isinstance(spec, PerturbationSpec) else spec
     parse_perturbation(text, mission)  # bad specs fail here, not on a worker
     sched_json = json.dumps(schedule_to_dict(mission, schedule))

@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from sotseq._io import staged_folder, write_json
+from sotseq.cluster import check_address
 from sotseq.constraints.collisions import FastCollisionModel
 from sotseq.constraints.dynamics import dynamics_record
 from sotseq.constraints.evaluate import Constraint, evaluate_constraints
@@ -110,6 +111,8 @@ class OptimizeOptions:
         baseline_out: Also write the baseline's own files there.
         progress: Called after each solver iteration; the default prints a line per
             iteration, replaced on a terminal by a bar and silenced by its quiet mode.
+            With ``starts`` > 1 the iterations run in the starts' workers: a line per
+            start is logged instead.
         log: Prints one line.
         camera: That of the report.html replays.
         replay: Also write replay.html beside the optimized run's report.html (the same
@@ -210,6 +213,8 @@ def optimize_mission(
     check_options(opts.scenarios, opts.perturb)
     if opts.scheduler is not None and mission.source is None:
         raise SotseqError("--scheduler needs a mission loaded from a file (workers read it)")
+    if opts.scheduler is not None:
+        check_address(opts.scheduler)  # before the baseline, not after it
     if opts.scheduler is not None and opts.starts == 1:
         opts.log("note: --scheduler serves --starts N > 1; the one start runs in this process")
     job = _Job(mission, Path(out), opts)
