@@ -280,3 +280,25 @@ def test_torque_beyond_the_urdf_effort_is_a_failure(tmp_path):
     assert {f.cause for f in ex.over_budget} == {"torque_limits"}  # 100 % of it: the same bound
     grasped = next(g["time"] for g in ex.grasps if g["object"] == "can")
     assert effort[0].time >= grasped - 1e-9
+
+
+def test_first_contact_matches_coal_at_every_point(pick, plan):
+    # the pruned check (bounds, then swept lengths between coal queries) finds the same
+    # first contact as coal queried at every point for every pair
+    from sotseq.execution.execute import _collision_failures
+
+    world = World(moves={"table": np.array([0.0, 0.0, 0.15])})
+    result = execute(plan, world, "time").result
+    model = plan.collisions
+    expected = {}
+    for label, ids in zip(model.labels, model.spec_pairs, strict=True):
+        for n in range(result.t.size):
+            d = [model.distance(result.q[n], result.object_poses[n], int(i)) for i in ids]
+            if min(d) < 0.0:
+                expected[label] = (float(result.t[n]), -min(d))
+                break
+    found = {f.detail.rsplit(": penetration", 1)[0]: f for f in _collision_failures(plan, result)}
+    assert expected and set(found) == set(expected)
+    for label, (t, depth) in expected.items():
+        assert found[label].time == t
+        assert f"penetration {depth:.3g} m" in found[label].detail

@@ -418,6 +418,7 @@ def _lower_bounds_kernel(
     pairs: PairVolumes,
     bodies: BodyPrimitives,
     slack: float,
+    enough: float,
     out: np.ndarray,
     sweep: np.ndarray,
 ) -> None:
@@ -425,10 +426,12 @@ def _lower_bounds_kernel(
 
     ``out[n, i]`` ≤ signed distance of pair i at point n: the best of the link sphere's
     exact signed distance to the body's primitive and the separating-axis gaps of
-    :func:`_axis_gaps`. ``sweep[n, i]`` is a path length: over the steps up to point n,
-    the sum of bounds on how far any point of the link geometry moved plus how far any
-    point of the body moved (:func:`_motion`), so that the distance at n and at m differs
-    by at most ``|sweep[n, i] − sweep[m, i]|``. ``poses``: the bodies' frames
+    :func:`_axis_gaps`; the gaps are skipped where the sphere's bound already exceeds
+    ``enough`` (a caller that only asks whether a bound is below it gets the same answer
+    sooner; ``inf`` always tightens). ``sweep[n, i]`` is a path length: over the steps up to
+    point n, the sum of bounds on how far any point of the link geometry moved plus how far
+    any point of the body moved (:func:`_motion`), so that the distance at n and at m
+    differs by at most ``|sweep[n, i] − sweep[m, i]|``. ``poses``: the bodies' frames
     (:meth:`FastCollisionModel.body_poses`).
     """
     parents, placement_rotation, placement_translation, axis, is_prismatic, idx_q = tree
@@ -476,7 +479,8 @@ def _lower_bounds_kernel(
                     R[0, a] * (cw[0] - t[0]) + R[1, a] * (cw[1] - t[1]) + R[2, a] * (cw[2] - t[2])
                 )
             best = _sphere_distance(kind, p, d, closest) - pairs.sphere_radius[i]
-            best = _axis_gaps(kind, p, R, t, cw, bw, uw, pairs.obb_half, i, closest, cand, best)
+            if best - slack <= enough:
+                best = _axis_gaps(kind, p, R, t, cw, bw, uw, pairs.obb_half, i, closest, cand, best)
             out[n, i] = best - slack
 
 
@@ -1146,12 +1150,16 @@ class FastCollisionModel:
         return out
 
     # -- bounds ---------------------------------------------------------------------------
-    def bounds(self, q: np.ndarray, object_poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def bounds(
+        self, q: np.ndarray, object_poses: np.ndarray, enough: float = math.inf
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Distance lower bounds and swept lengths of every pair at every point [m].
 
         Args:
             q: Configurations, ``(N, nq)``.
             object_poses: World pose of every object, ``(N, n_objects, 4, 4)``.
+            enough: Bounds above this are not tightened further (whether a bound is
+                below it is decided as with the tightest bounds, sooner).
 
         Returns:
             ``(lb, sweep)``, both ``(N, n_pairs)``: ``lb`` ≤ coal's distance (``-inf``
@@ -1159,7 +1167,7 @@ class FastCollisionModel:
             ``|sweep[n] − sweep[m]|`` between points n and m (up to coal's own error).
         """
         qa, poses = self._checked(q, object_poses)
-        return self._bounds(qa, self.body_poses(qa, poses))
+        return self._bounds(qa, self.body_poses(qa, poses), enough)
 
     def _checked(self, q: np.ndarray, object_poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         qa = np.ascontiguousarray(q, dtype=np.float64)
@@ -1188,7 +1196,9 @@ class FastCollisionModel:
             _body_poses_kernel(*self._tree, q, self._body_joint, self._body_frame, out)
         return out
 
-    def _bounds(self, qa: np.ndarray, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _bounds(
+        self, qa: np.ndarray, poses: np.ndarray, enough: float = math.inf
+    ) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`bounds` with the bodies' poses of :meth:`body_poses`."""
         lb = np.empty((qa.shape[0], self.n_pairs))
         sweep = np.empty((qa.shape[0], self.n_pairs))
@@ -1204,12 +1214,17 @@ class FastCollisionModel:
             self._obb_half,
         )
         bodies = BodyPrimitives(self._object_kind, self._object_param, self._object_radius)
-        _lower_bounds_kernel(self._tree, qa, poses, pairs, bodies, self.slack, lb, sweep)
+        _lower_bounds_kernel(self._tree, qa, poses, pairs, bodies, self.slack, enough, lb, sweep)
         return lb, sweep
 
-    def lower_bounds(self, q: np.ndarray, object_poses: np.ndarray) -> np.ndarray:
-        """Lower bounds lb ≤ coal's distance of every pair at every point, ``(N, n_pairs)``."""
-        return self.bounds(q, object_poses)[0]
+    def lower_bounds(
+        self, q: np.ndarray, object_poses: np.ndarray, enough: float = math.inf
+    ) -> np.ndarray:
+        """Lower bounds lb ≤ coal's distance of every pair at every point, ``(N, n_pairs)``.
+
+        ``enough``: as in :meth:`bounds`.
+        """
+        return self.bounds(q, object_poses, enough)[0]
 
     def repeats(self, q: np.ndarray, object_poses: np.ndarray) -> np.ndarray:
         """Whether each pair is in the very same state as at the previous point, (N, n_pairs).

@@ -465,28 +465,38 @@ def _collision_failures(plan: Plan, result: SimulationResult) -> list[Failure]:
     """First contact (coal distance < 0) per collision constraint.
 
     The compiled lower bounds of every pair's distance rule out most points; coal is
-    queried, in time order, only where a bound is negative.
+    queried, in time order, only where a bound is negative, and not where the swept
+    lengths prove the distance still positive: a pair at distance d at point n stays
+    apart while its sweep has grown by less than d (:meth:`FastCollisionModel.bounds`).
     """
     model = plan.collisions
     if model is None or result.t.size == 0:
         return []
-    lb = model.lower_bounds(result.q, result.object_poses)
+    q, poses = result.q, result.object_poses
+    lb, sweep = model.bounds(q, poses, enough=0.0)  # only the sign of lb is read
+
+    def distance(n: int, i: int) -> float:
+        return model.distance(q[n], poses[n], i)
+
     out = []
     for label, ids in zip(model.labels, model.spec_pairs, strict=True):
-        sub = lb[:, ids]
-        for n in np.flatnonzero(np.any(sub < 0.0, axis=1)).tolist():
+        first = result.t.size  # the earliest contact of any pair of the constraint
+        for i in ids.tolist():
+            apart_until = -math.inf  # the sweep up to which pair i is proven apart
+            for n in np.flatnonzero(lb[:first, i] < 0.0).tolist():
+                if sweep[n, i] < apart_until:
+                    continue
+                d = distance(n, i)
+                if d < 0.0:
+                    first = n
+                    break
+                apart_until = sweep[n, i] + d
+        if first < result.t.size:
             hit = [
-                d
-                for i in np.flatnonzero(sub[n] < 0.0).tolist()
-                if (d := model.distance(result.q[n], result.object_poses[n], int(ids[i]))) < 0.0
+                d for i in ids.tolist() if lb[first, i] < 0.0 and (d := distance(first, i)) < 0.0
             ]
-            if hit:
-                out.append(
-                    Failure(
-                        "collision", float(result.t[n]), f"{label}: penetration {-min(hit):.3g} m"
-                    )
-                )
-                break
+            detail = f"{label}: penetration {-min(hit):.3g} m"
+            out.append(Failure("collision", float(result.t[first]), detail))
     return out
 
 
