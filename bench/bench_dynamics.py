@@ -59,8 +59,7 @@ def main() -> None:
             f"  max |q̈| {label:<27} {peak.max():9.1f} rad/s² ({names[j]}, t = {run.t[n]:.3f} s)"
             f", 99th percentile {np.percentile(peak, 99):.1f}"
         )
-    effort = np.asarray(mission.robot.model.effortLimit, dtype=float)
-    effort = np.where(effort > 0, effort, np.inf)
+    effort = mission.robot.effort_limits
     still = dataclasses.replace(run, qd=np.zeros_like(run.qd))
     for label, m, r, a in (
         ("with the objects' masses", mission, run, qdd),

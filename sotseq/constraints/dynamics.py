@@ -309,9 +309,7 @@ def effort_limits(mission: Mission) -> np.ndarray:
     """
     if mission.constraints.torque_limits is not None:
         return np.asarray(mission.constraints.torque_limits, dtype=float)
-    limits = np.asarray(mission.robot.model.effortLimit, dtype=float).copy()
-    limits[~(np.isfinite(limits) & (limits > 0))] = np.inf
-    return limits
+    return mission.robot.effort_limits
 
 
 def dynamics_record(
@@ -325,9 +323,7 @@ def dynamics_record(
     names = mission.robot.joint_names
     acc = np.abs(qdd)
     n_a, j_a = np.unravel_index(int(np.argmax(acc)), acc.shape)
-    effort = np.asarray(mission.robot.model.effortLimit, dtype=float)
-    effort = np.where(np.isfinite(effort) & (effort > 0), effort, np.inf)
-    ratio = np.abs(tau) / effort
+    ratio = np.abs(tau) / mission.robot.effort_limits
     n_t, j_t = np.unravel_index(int(np.argmax(ratio)), ratio.shape)
     cons = mission.constraints
 

@@ -289,8 +289,7 @@ def dynamics_signals(
         tau = np.abs(RobotDynamics(mission).torques(result, qdd))
         out["torque_limits"] = (np.max(tau / tmax, axis=1) - 1.0, "ratio")
         if effort:
-            urdf = np.asarray(mission.robot.model.effortLimit, dtype=float)
-            urdf = np.where(np.isfinite(urdf) & (urdf > 0), urdf, np.inf)
+            urdf = mission.robot.effort_limits
             out["effort_limits"] = (np.max(tau / urdf, axis=1) - 1.0, "ratio")
     return out
 

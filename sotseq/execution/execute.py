@@ -450,8 +450,8 @@ def _limit_failures(
     for label, (sig, unit) in signals.items():
         n = _first(sig, result.t)
         if n is not None:
-            cause = label if label in (*BUDGETS, "effort_limits") else None
-            cause = cause or ConstraintFamily.of_label(label).value
+            # effort_limits is an execution's check, not a constraint family
+            cause = label if label == "effort_limits" else ConstraintFamily.of_label(label).value
             if label in BUDGETS:  # by how much over the whole run, not at its first point
                 detail = f"{label} exceeded from t = {result.t[n]:.3f} s, by up to "
                 over.append(Failure(cause, float(result.t[n]), f"{detail}{sig.max():.3g} {unit}"))

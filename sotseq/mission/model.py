@@ -1237,10 +1237,7 @@ def _joint_bounds(
                 f"joint: N m, got {value!r}",
             )
             return None
-        limits = np.asarray(robot.model.effortLimit, dtype=float)
-        usable = np.isfinite(limits) & (limits > 0)
-        bounds = np.where(usable, value * limits, np.inf)
-        return tuple(float(b) for b in bounds)
+        return tuple(float(value * b) for b in robot.effort_limits)
     b = _number(p, where, value, positive=True)
     if b is None:
         return None

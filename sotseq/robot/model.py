@@ -151,6 +151,12 @@ class RobotModel:
         """Symmetric joint velocity limits [rad/s or m/s]."""
         return np.asarray(self.model.velocityLimit).copy()
 
+    @property
+    def effort_limits(self) -> np.ndarray:
+        """URDF effort limits [N m or N], ``inf`` where the URDF gives none (0 or missing)."""
+        limits = np.asarray(self.model.effortLimit, dtype=float)
+        return np.where(np.isfinite(limits) & (limits > 0), limits, np.inf)
+
     # -- lookups -----------------------------------------------------------------------
     def frame_id(self, name: str) -> int:
         """Index of frame ``name``.
