@@ -159,7 +159,9 @@ def test_cli_starts_on_a_local_cluster_and_ctrl_c(ur5_file, tmp_path):
     for line in proc.stdout:  # one worker: the starts run in turn; stop during the second
         lines.append(line)
         if line.startswith("start 0:"):
-            time.sleep(1.0)
+            # start 1 began as start 0 ended, and takes about 1 s on an idle machine (more
+            # when loaded): 0.3 s lands in its search (1 s raced its convergence)
+            time.sleep(0.3)
             os.killpg(proc.pid, signal.SIGINT)  # as a terminal does: the workers get it too
             break
     lines += proc.stdout.readlines()
