@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 from support import _assert_matches_central_differences, _smooth_point
 
@@ -17,6 +19,7 @@ from sotseq.mission.model import load_mission
 from sotseq.optimization import Workspace, build_problem, scene_prefix, with_scenes, world_dependent
 from sotseq.optimization.gradients import ExactGradient
 from sotseq.optimization.robust import draw_scenes, scene_missions
+from sotseq.scene.perturb import World
 from sotseq.simulation.baseline import sequential_baseline
 from sotseq.simulation.reference import simulate
 
@@ -145,3 +148,51 @@ def test_robust_schedule_is_at_least_as_robust_on_fresh_scenes(schedules):
         counts[name] = sum(s["time"]["success"] for s in report.scenes)
     assert counts["robust"] >= counts["nominal"], counts
     assert counts["robust"] >= 15, counts  # not trivially equal: most scenes succeed
+
+
+def test_scene_asks_what_the_execution_asks():
+    """A scene keeps the URDF effort, not the mission's dynamics budget (the plan's)."""
+    mission = load_mission(ROOT / "sotseq" / "scenes" / "fridge" / "mission.yaml")
+    assert mission.constraints.acceleration_limits is not None
+    (scene,) = scene_missions(mission, [World(moves={"can": np.array([0.01, 0.0, 0.0])})])
+    assert scene.constraints.acceleration_limits is None
+    np.testing.assert_array_equal(scene.constraints.torque_limits, mission.robot.effort_limits)
+    assert scene.constraints.velocity_scale == mission.constraints.velocity_scale
+
+
+@pytest.mark.slow
+def test_scene_the_baseline_breaks_is_discarded_and_start_pulled_back(
+    schedules, tmp_path, monkeypatch
+):
+    """A drawn scene that the sequential baseline breaks (the table raised into the hand's
+    path) is left out and named; a start (--from) that breaks a kept scene is pulled back
+    towards the baseline until it holds there; the result holds in the kept scene."""
+    mission, nominal, _ = schedules
+    worlds = [
+        World(moves={"can": np.array([0.03, 0.03, 0.0])}),
+        World(moves={"table": np.array([0.0, 0.0, 0.15])}),
+    ]
+    monkeypatch.setattr("sotseq.jobs.optimize.draw_scenes", lambda *a, **k: list(worlds))
+    lines: list[str] = []
+    start = nominal.result.schedule
+    out = optimize_mission(
+        mission,
+        tmp_path / "o",
+        start=start,
+        scenarios=2,
+        perturb=SPEC,
+        max_iter=3,
+        workers=1,
+        polish=False,
+        progress=None,
+        log=lines.append,
+    )
+    text = "\n".join(lines)
+    assert "scene 2 discarded: the sequential baseline breaks collision" in text
+    assert "search starts from the furthest point towards it" in text
+    record = json.loads((tmp_path / "o" / "optimization.json").read_text())["robust"]
+    assert [d["scene"] for d in record["discarded"]] == [2] and record["kept"] == [1]
+    assert out.summary["scenarios"] == 1 and out.summary["discarded_scenes"] == 1
+    assert out.exit_code == 0 and out.verification["passed"]
+    ex = execute(Plan(mission, out.result.schedule), worlds[0], "time")
+    assert ex.success, ex.failure

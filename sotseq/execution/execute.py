@@ -66,6 +66,7 @@ from sotseq.constraints.evaluate import (
     robot_signals,
 )
 from sotseq.errors import SotseqError
+from sotseq.execution.truth import true_result
 from sotseq.mission.model import Mission
 from sotseq.scene.perturb import World, apply_world, fixed_to
 from sotseq.schedule.model import Schedule, dependency_order
@@ -353,25 +354,6 @@ def _crossing(result: SimulationResult, k: int, threshold: float, limit: float) 
 # -- outcome -------------------------------------------------------------------------------
 
 
-def _true_result(result: SimulationResult, mission: Mission, world: World) -> SimulationResult:
-    """The run with the true object poses (the robot moved towards the sensed ones)."""
-    if not world.sensed:
-        return result
-    owner = fixed_to(mission, list(world.sensed))
-    poses = result.object_poses.copy()
-    for k, obj in enumerate(mission.objects):
-        root = owner.get(obj.name)
-        if root is None:
-            continue
-        # true(t) = sensed(t) · sensed(0)⁻¹ · true(0): held or not, the same rigid offset
-        R0 = obj.pose.rotation
-        local = -R0.T @ np.asarray(world.sensed[root], dtype=float)
-        poses[:, k, :3, 3] += np.einsum("nab,b->na", poses[:, k, :3, :3], local)
-    from dataclasses import replace
-
-    return replace(result, object_poses=poses)
-
-
 def _grasps(
     plan: Plan, mission: Mission, result: SimulationResult
 ) -> tuple[list[dict[str, Any]], list[Failure]]:
@@ -390,13 +372,14 @@ def _grasps(
         tg = float(times[event][mission.task_index(task)])
         if not np.isfinite(tg) or tg > result.duration:
             continue
-        # the reaching task: the last to enter before the grasp with this hand and object
+        # the reaching task: the last to enter before the grasp with this hand, towards
+        # the object or a part fixed to it (a door's handle)
+        parts = fixed_to(mission, [obj.name])
         reach = [
             k
             for k, spec in enumerate(mission.tasks)
             if spec.params.get("frame") == obj.attach.frame
-            and isinstance(spec.params.get("target"), Mapping)
-            and str(spec.params["target"].get("frame", "")).partition(".")[0] == obj.name
+            and _target_object(spec.params) in parts
             and sched.entry[k] <= tg
         ]
         if not reach:
@@ -428,6 +411,13 @@ def _grasps(
                 )
             )
     return out, failures
+
+
+def _target_object(params: Mapping[str, Any]) -> str | None:
+    """The object a task moves its frame to (a target frame's or a relative task's reference)."""
+    target = params.get("target")
+    frame = target.get("frame") if isinstance(target, Mapping) else params.get("reference")
+    return None if frame is None else str(frame).partition(".")[0]
 
 
 def _first(signal: np.ndarray, t: np.ndarray) -> int | None:
@@ -516,7 +506,7 @@ def outcome(
         if not np.isfinite(reg):
             when = float(min(sched.removal[k], result.duration))
             failures.append(Failure("not_regulated", when, f"{spec.name} never regulated"))
-    true = _true_result(result, mission, world)
+    true = true_result(result, mission, world)
     grasps, bad = _grasps(plan, mission, true)
     failures += bad
     broken, over = _limit_failures(mission, true)

@@ -17,6 +17,8 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from sotseq._io import staged_folder, write_json
 from sotseq.cluster import check_address
 from sotseq.constraints.collisions import FastCollisionModel
@@ -31,10 +33,18 @@ from sotseq.optimization.bound import LowerBound, lower_bound
 from sotseq.optimization.build import with_scenes
 from sotseq.optimization.gradients import ExactGradient
 from sotseq.optimization.margins import skipped_verification
+from sotseq.optimization.moves import restore
 from sotseq.optimization.parallel import FiniteDifferences
 from sotseq.optimization.problem import Problem
 from sotseq.optimization.refine import Hooks, Refined, RefineOptions, refine
-from sotseq.optimization.robust import check_options, draw_scenes, scene_missions, verify_stacked
+from sotseq.optimization.robust import (
+    BASELINE_SLOWDOWN,
+    check_options,
+    draw_scenes,
+    scene_missions,
+    unsatisfied_scenes,
+    verify_stacked,
+)
 from sotseq.optimization.solvers import IterationRecord, Result
 from sotseq.optimization.workspace import Workspace
 from sotseq.outputs.run import Camera, run_dynamics, write_run
@@ -242,6 +252,8 @@ class _Job:
     bound_record: dict[str, Any] = field(default_factory=dict)
     all_cons: list[Constraint] = field(default_factory=list)
     starts: StartsOutcome | None = None
+    discarded: dict[int, list[str]] = field(default_factory=dict)  # scene (1-based): rows
+    x_start: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         o = self.opts
@@ -315,6 +327,7 @@ class _Job:
             o.scenarios,
             o.perturb,
             o.seed,
+            tuple(k - 1 for k in self.discarded),
         )
 
     def build(self) -> Workspace:
@@ -323,7 +336,12 @@ class _Job:
         t = time.perf_counter()
         with progress_bar(None, "problem (7)"):
             problem = self.setup().problem(self.mission, [])
-        ws = self._stack(problem) if self.worlds else Workspace(problem)
+        if self.worlds:
+            # the robust problem is scaled at the baseline, whatever the start (--from)
+            base = problem if o.start is None else self._baseline_problem()
+            ws = self._stack(base, problem.x0)
+        else:
+            ws = Workspace(problem)
         problem = ws.problem
         self.times["problem"] = time.perf_counter() - t
         gradients = "no gradients" if o.method == "search" else o.gradient + " gradients"
@@ -333,29 +351,69 @@ class _Job:
         )
         return ws
 
-    def _stack(self, problem: Problem) -> Workspace:
-        o, log, k = self.opts, self.opts.log, len(self.worlds)
+    def _stack(self, problem: Problem, start: np.ndarray) -> Workspace:
+        """The robust problem: the scenes the baseline holds, and a start feasible in each.
+
+        ``problem`` starts from the sequential baseline; ``start`` is where the search
+        starts (the baseline, or ``--from``). A drawn scene that the baseline, slowed down
+        by :data:`~sotseq.optimization.robust.BASELINE_SLOWDOWN`, breaks is discarded
+        (:func:`~sotseq.optimization.robust.unsatisfied_scenes`). A start that breaks a
+        kept scene is pulled back towards that slowed baseline, to the furthest point of
+        the segment that holds in every scene: the search needs a feasible start.
+        """
+        o, log = self.opts, self.opts.log
+        ws = self._stacked(problem)
+        base = problem.time_scaled(problem.x0, BASELINE_SLOWDOWN)
+        bad = unsatisfied_scenes(ws.problem, ws.evaluate(base).g)
+        if bad:
+            for k, rows in sorted(bad.items()):
+                more = f" and {len(rows) - 2} more" if len(rows) > 2 else ""
+                log(
+                    f"robust: scene {k + 1} discarded: the sequential baseline breaks "
+                    f"{', '.join(rows[:2])}{more} there"
+                )
+            if len(bad) == len(self.worlds):
+                raise SotseqError(
+                    "the sequential baseline breaks constraints in every scene drawn from "
+                    f"'{o.perturb}': no robust schedule to search for; try a smaller "
+                    "perturbation"
+                )
+            self.discarded = {k + 1: rows for k, rows in sorted(bad.items())}
+            ws = self._stacked(problem)
+        if not ws.feasible(start) and ws.feasible(base):
+            self.x_start = restore(ws, base, start)
+            log(
+                "robust: the start breaks constraints in some scenes; the search starts "
+                "from the furthest point towards it from the slowed baseline that holds "
+                f"in every scene (tEnd {self.x_start[problem.end_index]:.3f} s)"
+            )
+        elif start is not problem.x0:
+            self.x_start = start
+        return ws
+
+    def _stacked(self, problem: Problem) -> Workspace:
+        o, log = self.opts, self.opts.log
+        worlds = self.kept_worlds
         with (
             library_errors("the scenes of the robust problem"),
-            progress_bar(None, f"problem (7) in {k} scenes"),
+            progress_bar(None, f"problem (7) in {len(worlds)} scenes"),
         ):
-            problem = with_scenes(problem, scene_missions(self.mission, self.worlds))
+            problem = with_scenes(problem, scene_missions(self.mission, worlds))
         log(
-            f"robust: problem (7) in the nominal world and {k} scenes drawn from "
+            f"robust: problem (7) in the nominal world and {len(worlds)} scenes drawn from "
             f"'{o.perturb}' (seed {o.seed}), stacked"
         )
-        ws = Workspace(problem)
-        n0 = problem.nominal_constraints
-        g0 = ws.evaluate(problem.x0).g[n0:]
-        bad = [n for n, g in zip(problem.constraint_names[n0:], g0, strict=True) if g > 0]
-        if bad:
-            log(
-                "warning: the start schedule breaks constraints in some scenes "
-                f"({', '.join(bad)}); the optimizer starts from an "
-                "infeasible point, and a scene no schedule can satisfy makes the robust "
-                "problem infeasible"
-            )
-        return ws
+        return Workspace(problem)
+
+    @property
+    def kept_worlds(self) -> list[World]:
+        """The drawn scenes less the discarded ones."""
+        return [w for k, w in enumerate(self.worlds) if k + 1 not in self.discarded]
+
+    def _baseline_problem(self) -> Problem:
+        """Problem (7) from the sequential baseline (whatever ``--from`` says)."""
+        assert self.baseline is not None
+        return replace(self.setup(), start=self.baseline).problem(self.mission, [])
 
     def solve(self, ws: Workspace, grad: FiniteDifferences | ExactGradient) -> Refined:
         """The solve–verify–refine loop (and the polish), under a progress bar."""
@@ -386,7 +444,7 @@ class _Job:
         hooks = Hooks(verify, o.log, report, o.progress, lambda: self.guard.stop_requested)
         options = RefineOptions(o.method, o.max_iter, o.starts, o.polish)
         try:
-            return refine(ws, grad, options, hooks)
+            return refine(ws, grad, options, hooks, x_start=self.x_start)
         finally:
             grad.close()
             bars.close()
@@ -494,7 +552,8 @@ class _Job:
             "gap": bound_record["gap"],
             "binding": binding,
             "binding_wall_time": timed["binding"],
-            "scenarios": len(self.worlds),
+            "scenarios": len(self.kept_worlds),
+            "discarded_scenes": len(self.discarded),
             "starts": o.starts,
         }
         if self.starts is not None:
@@ -553,6 +612,12 @@ class _Job:
                 "perturb": o.perturb,
                 "seed": o.seed,
                 "worlds": [w.to_dict() for w in self.worlds],
+                "discarded": [
+                    {"scene": k, "broken_by_the_baseline": rows}
+                    for k, rows in self.discarded.items()
+                ],
+                # the verification's scene k (and the problem's sceneK/ rows) is kept[k - 1]
+                "kept": [k for k in range(1, len(self.worlds) + 1) if k not in self.discarded],
                 "verification": refined.check.get("scenes", []),
             }
         return record

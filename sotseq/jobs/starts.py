@@ -81,6 +81,8 @@ class StartSetup:
         gradient, fd_scheme: The SQP methods' and the polish's Jacobian.
         scenarios, perturb, seed: The scenes of a robust schedule; ``seed`` also seeds
             the starts' perturbations.
+        discarded: Indices (0-based) of the drawn scenes left out, those the sequential
+            baseline cannot hold (:func:`~sotseq.optimization.robust.unsatisfied_scenes`).
     """
 
     start: Schedule
@@ -95,12 +97,14 @@ class StartSetup:
     scenarios: int | None = None
     perturb: str | None = None
     seed: int = 0
+    discarded: tuple[int, ...] = ()
 
     def worlds(self, mission: Mission) -> list[World]:
-        """The scenes of a robust schedule (none without ``scenarios``)."""
+        """The scenes of a robust schedule (none without ``scenarios``), less the discarded."""
         if not (self.perturb and self.scenarios):
             return []
-        return draw_scenes(mission, self.perturb, self.scenarios, self.seed)
+        drawn = draw_scenes(mission, self.perturb, self.scenarios, self.seed)
+        return [w for k, w in enumerate(drawn) if k not in self.discarded]
 
     def problem(self, mission: Mission, worlds: list[World]) -> Problem:
         """Problem (7) from :attr:`start`, stacked over ``worlds`` when there are some."""

@@ -23,6 +23,8 @@ from __future__ import annotations
 from dataclasses import replace
 from typing import Any
 
+import numpy as np
+
 from sotseq.errors import SotseqError
 from sotseq.mission.model import Mission
 from sotseq.optimization.evaluation import scene_prefix, world_dependent
@@ -40,7 +42,21 @@ from sotseq.scene.perturb import (
 from sotseq.schedule.model import Schedule
 from sotseq.simulation.result import SimulationResult
 
-__all__ = ["check_options", "draw_scenes", "scene_missions", "verify_stacked"]
+__all__ = [
+    "BASELINE_SLOWDOWN",
+    "check_options",
+    "draw_scenes",
+    "scene_missions",
+    "unsatisfied_scenes",
+    "verify_stacked",
+]
+
+
+#: Time factor on the sequential baseline that judges the drawn scenes: a scene where a
+#: task takes longer than planned breaks the baseline replayed by its instants (its
+#: removals sit at the nominal regulations), which slowing down repairs; a scene that
+#: even the slowed baseline breaks is discarded (:func:`unsatisfied_scenes`).
+BASELINE_SLOWDOWN = 1.5
 
 
 def check_options(scenarios: int | None, perturb: str | None) -> None:
@@ -88,14 +104,40 @@ def scene_missions(mission: Mission, worlds: list[World]) -> list[Mission]:
     An actuator ``saturation`` F becomes the velocity limit F × the mission's: a run that
     keeps it leaves the controller's saturation of ``execute`` nothing to do, so the
     scene's run is the execution's.
+
+    A scene asks what an execution's outcome asks (:mod:`sotseq.execution.execute`): the
+    mission's ``acceleration_limits`` and ``torque_limits`` are the plan's dynamics
+    budget, held in the nominal world only; in a scene, torques are bounded by the URDF
+    effort and accelerations are free. (With the budget in every scene, the fridge plan,
+    which sits on both limits, breaks it in 5 of 5 scenes that it executes successfully.)
     """
     out = []
     for w in worlds:
         m = apply_world(mission, w)
-        if w.saturation is not None and m.constraints.velocity_scale is not None:
-            c = replace(m.constraints, velocity_scale=m.constraints.velocity_scale * w.saturation)
-            m = replace(m, constraints=c)
-        out.append(m)
+        c = m.constraints
+        if w.saturation is not None and c.velocity_scale is not None:
+            c = replace(c, velocity_scale=c.velocity_scale * w.saturation)
+        effort = None if c.torque_limits is None else tuple(m.robot.effort_limits.tolist())
+        c = replace(c, acceleration_limits=None, torque_limits=effort)
+        out.append(replace(m, constraints=c))
+    return out
+
+
+def unsatisfied_scenes(problem: Problem, g: np.ndarray) -> dict[int, list[str]]:
+    """The scenes (0-based) of a stacked problem that g breaks, with their broken rows.
+
+    Applied to the sequential baseline slowed down by :data:`BASELINE_SLOWDOWN` (each
+    task alone in the stack, with time to spare): a scene it cannot hold, such as a can
+    moved where reaching it needs a joint beyond its limit, is one that no schedule of the
+    mission is likely to hold, and would make the whole robust problem infeasible.
+    ``sotseq optimize --scenarios`` discards those scenes (sampling and discarding,
+    Campi & Garatti 2011) and says which.
+    """
+    out: dict[int, list[str]] = {}
+    for name, value in zip(problem.constraint_names, g, strict=True):
+        if value > 0 and name.startswith("scene"):
+            head, _, rest = name.partition("/")
+            out.setdefault(int(head[len("scene") :]) - 1, []).append(rest)
     return out
 
 

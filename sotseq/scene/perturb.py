@@ -18,12 +18,13 @@ separated list of ``KEY=VALUE`` terms, each drawn uniformly in ``[-VALUE, VALUE]
 - ``initial=R`` [rad]: every joint of the initial configuration, clipped to its limits;
 - ``OBJ[+OBJ...].noise=R`` [m]: the sensed position of the objects (x, y and z) differs
   from the true one; tasks target the sensed objects, grasps and collisions are checked
-  against the true ones;
+  against the true ones (a hinged object turns about its true hinge:
+  :mod:`sotseq.execution.truth`);
 - ``saturation=F`` (not drawn): the actuators saturate at F × the URDF velocity limits
   (0 < F ≤ 1);
 - ``latency=T`` (not drawn) [s]: the joint velocity applied at each step is the one the
-  controller commanded T earlier (T ≥ 0, rounded to whole steps by the simulation:
-  :func:`sotseq.simulation.result.latency_steps`).
+  controller commanded T earlier (T ≥ 0; exact, not rounded to steps: each step applies
+  the mean of the delayed command, :mod:`sotseq.execution.execute`).
 
 Draws are made in the order the terms are written, from one ``numpy`` generator seeded by
 the scene's seed, so a scene is the same wherever it is drawn.
@@ -170,7 +171,7 @@ def parse_perturbation(text: str, mission: Mission) -> PerturbationSpec:
 
     Raises:
         PerturbationError: A malformed term, an unknown object, an axis on an object
-            without a hinge, noise on a hinged object, or a bound out of range; the
+            without a hinge, or a bound out of range; the
             message names the term and the valid choices.
     """
     names = [o.name for o in mission.objects]
@@ -225,27 +226,8 @@ def parse_perturbation(text: str, mission: Mission) -> PerturbationSpec:
                     f"valid: {', '.join(hinged) or 'none'}"
                 )
             axes = (0, 1)
-        if kind == "noise":
-            for o in objs:
-                if _hinged_root(mission, o) is not None:
-                    raise PerturbationError(
-                        f"perturbation term '{raw}': noise on '{o}', which turns with a "
-                        "hinge, is not supported (sensed poses of free and fixed objects only)"
-                    )
         terms.append(Term(kind, objs, axes, value))
     return PerturbationSpec(tuple(terms))
-
-
-def _hinged_root(mission: Mission, name: str) -> str | None:
-    """The hinged object that ``name`` is (or is fixed to), if any."""
-    seen: set[str] = set()
-    obj: ObjectSpec | None = mission.object(name)
-    while obj is not None and obj.name not in seen:
-        if obj.hinge is not None:
-            return obj.name
-        seen.add(obj.name)
-        obj = mission.object(obj.parent) if obj.parent else None
-    return None
 
 
 def scene_seeds(seed: int, n: int) -> list[np.random.SeedSequence]:
@@ -330,11 +312,6 @@ def world_from_dict(data: Any, mission: Mission, where: str = "world") -> World:
                 target[name] = np.append(vec, 0.0) if size == 2 else vec
         if name in tilts and mission.object(name).hinge is None:
             raise PerturbationError(f"{where}: objects.{name}.axis_tilt: '{name}' has no hinge")
-        if name in sensed and _hinged_root(mission, name) is not None:
-            raise PerturbationError(
-                f"{where}: objects.{name}.noise: noise on an object that turns with a hinge "
-                "is not supported"
-            )
     initial = None
     if data.get("initial") is not None:
         raw = data["initial"]
