@@ -8,12 +8,14 @@ uniformly by ±2 cm in x and y, the whole fridge (body, door, handle) by ±1 cm 
 table of ``sotseq robustness`` and the targets, and the wall time of the batch on a local
 Dask cluster (its start and each worker's first plan included in ``total``).
 
-``--robust K [--robust-seed N]`` then optimizes a robust schedule (``sotseq optimize
---scenarios K --perturb SPEC --seed N``: problem (7) on K scenes drawn with seed N, 1 by
-default so that they differ from the batch's scenes of ``--seed``), runs the same batch
-(fresh scenes) on it and prints the issue's target: time-mode success >= 90 % at <= 1.3 x
-the nominal optimized duration. On the fridge each trial then costs K + 1 simulations:
-expect roughly (K + 1) x the nominal optimization time.
+``--robust K [--robust-seed N] [--robust-iter I]`` then optimizes a robust schedule from
+the nominal one (``sotseq optimize --from S --scenarios K --perturb SPEC --seed N
+--max-iter I``: problem (7) on K scenes drawn with seed N, 1 by default so that they
+differ from the batch's scenes of ``--seed``; scenes the slowed baseline breaks are
+discarded, and printed), runs the same batch (fresh scenes) on it and prints the issue's
+target: time-mode success >= 90 % at <= 1.3 x the nominal optimized duration. On the
+fridge each trial then costs K + 1 simulations (about 15-20 minutes for K = 5 and 10
+iterations on 2 cores).
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ from typing import TYPE_CHECKING
 if TYPE_CHECKING:
     from sotseq.execution.robustness import RobustnessReport
     from sotseq.mission.model import Mission
+    from sotseq.schedule.model import Schedule
 
 HERE = Path(__file__).resolve().parent
 FRIDGE = HERE.parent / "sotseq" / "scenes" / "fridge" / "mission.yaml"
@@ -46,6 +49,9 @@ def main() -> None:
     ap.add_argument("--out", type=Path, help="also write robustness.json and .png here")
     ap.add_argument("--robust", type=int, metavar="K", help="also a robust schedule on K scenes")
     ap.add_argument("--robust-seed", type=int, default=1, help="seed of its K scenes (default 1)")
+    ap.add_argument(
+        "--robust-iter", type=int, default=10, help="search iterations of the robust schedule"
+    )
     args = ap.parse_args()
 
     from sotseq.execution.robustness import format_table, plot_robustness, run_robustness
@@ -110,24 +116,36 @@ def main() -> None:
         (args.out / "robustness.json").write_text(json.dumps(report.to_dict(), indent=1))
         plot_robustness(args.out / "robustness.png", report)
     if args.robust:
-        _robust(args, mission, report)
+        _robust(args, mission, schedule, report)
 
 
-def _robust(args: argparse.Namespace, mission: Mission, nominal: RobustnessReport) -> None:
-    """Optimize on --robust scenes, then the same fresh batch on the robust schedule."""
+def _robust(
+    args: argparse.Namespace,
+    mission: Mission,
+    nominal_schedule: Schedule,
+    nominal: RobustnessReport,
+) -> None:
+    """Optimize on --robust scenes from the nominal schedule, then the same fresh batch."""
     from sotseq.execution.robustness import format_table, run_robustness
     from sotseq.jobs.optimize import optimize_mission
 
     tmp = Path(tempfile.mkdtemp(prefix="bench-robust-"))
     t0 = time.perf_counter()
+
+    def log(line: str) -> None:
+        if line.startswith("robust:"):  # the scenes kept, discarded, and the start
+            print(f"  {line}")
+
     outcome = optimize_mission(
         mission,
         tmp,
+        start=nominal_schedule,  # robustify the nominal plan, as a user would
         scenarios=args.robust,
         perturb=args.perturb,
         seed=args.robust_seed,
+        max_iter=args.robust_iter,
         progress=None,
-        log=lambda _m: None,
+        log=log,
     )
     print(
         f"robust schedule on {args.robust} scenes (seed {args.robust_seed}): "

@@ -54,9 +54,12 @@ def _polish_line(record: dict[str, Any]) -> str:
         return "not run"
     end = record.get("end")
     found = f"{end:.2f} s" if end is not None else "no feasible point"
+    rounds = record.get("rounds") or []
+    more = f", then {len(rounds)} rounds of search and polish" if rounds else ""
     return (
         f"{'kept' if record['kept'] else 'not kept'} ({record['start']:.2f} s -> {found}, "
-        f"{record.get('iterations', 0)} iterations, {record.get('wall_time', 0.0):.1f} s)"
+        f"{record.get('iterations', 0)} iterations, {record.get('wall_time', 0.0):.1f} s"
+        f"{more})"
     )
 
 

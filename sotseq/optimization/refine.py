@@ -28,6 +28,8 @@ from sotseq.optimization.workspace import Workspace
 REFINEMENTS = 2
 #: Polish: SLSQP iterations from the search's result.
 POLISH_ITERATIONS = 20
+#: After a kept polish: rounds of search, then polish, from the last verified point.
+POLISH_ROUNDS = 2
 #: Time factors tried on the previous result before a re-solve, per solver.
 _SQP_RESTARTS = (1.02, 1.05)
 _SEARCH_RESTARTS = (1.05, 1.1, 1.2, 1.4, 1.8)
@@ -129,6 +131,7 @@ class _Refiner:
             if self._polish_first(result):
                 self.polish()
                 if out.polish.get("kept"):
+                    self.more_rounds()
                     return out
             out.check = self.checked(out.result)
             for round_ in range(REFINEMENTS):
@@ -283,6 +286,56 @@ class _Refiner:
         out.polish = record
         out.iterations += int(record.get("iterations", 0))
 
+    def more_rounds(self) -> None:
+        """Search again from the polished point, then polish again, while that shortens it.
+
+        SLSQP moves every variable at once and leaves the gains in a shape the coordinate
+        moves had not reached, from which they go on (on the two-hands example a wider
+        eq. (5) of the gripper task regulates it 0.6 s sooner). At most
+        :data:`POLISH_ROUNDS` rounds; each keeps only a point verified at dt/5 (a polish
+        kept, or the search's result verified), else the last verified one stands. A
+        signal stops the rounds; the last verified point is written.
+        """
+        out, log, dt = self.out, self.hooks.log, self.ws.problem.dt
+        record = out.polish
+        rounds: list[dict[str, Any]] = []
+        for _ in range(POLISH_ROUNDS):
+            if self.hooks.stopping() or not out.polish.get("kept"):
+                break
+            previous, previous_check = out.result, out.check
+            assert previous is not None
+            start = previous.schedule.duration
+            log(f"search again from the polished {start:.3f} s")
+            searched = self.solve(
+                "search",
+                max_iter=max(10, self.options.max_iter // 3),
+                progress=self.hooks.report,
+                x_start=previous.x,
+            )
+            out.iterations += searched.nit
+            done = searched.schedule.duration if searched.feasible else None
+            step: dict[str, Any] = {"start": start, "search": done, "polish": None}
+            rounds.append(step)
+            if searched.status == "interrupted" or done is None or done >= start - 0.5 * dt:
+                log("search: no shorter point; the polished result stands")
+                break
+            out.result = searched
+            self.polish()
+            record = _merged(record, out.polish)
+            if out.polish.get("kept"):
+                step["polish"] = out.result.schedule.duration
+                continue
+            check = self.checked(searched)
+            step["verified"] = bool(check["passed"])
+            if check["passed"]:
+                out.check = check
+            else:
+                out.result, out.check = previous, previous_check
+            break
+        assert out.result is not None
+        record.update(rounds=rounds, end=out.result.schedule.duration, kept=True)
+        out.polish = record
+
     def _verified_polish(
         self, polished: Result, start: float, record: dict[str, Any]
     ) -> tuple[Result, dict[str, Any]] | None:
@@ -307,3 +360,12 @@ class _Refiner:
             f"({', '.join(verdict['violated'])}); the search's result stands"
         )
         return None
+
+
+def _merged(first: dict[str, Any], later: dict[str, Any]) -> dict[str, Any]:
+    """The polish record of several rounds: the first's start, the sums of their costs."""
+    out = dict(first)
+    for key in ("iterations", "wall_time", "solve_wall_time"):
+        out[key] = first.get(key, 0) + later.get(key, 0)
+    out["simulations"] = max(first.get("simulations", 0), later.get("simulations", 0))
+    return out
