@@ -96,7 +96,8 @@ def test_bad_latency_in_a_world_file(value):
 @pytest.mark.parametrize("text", ["latency=-0.01", "latency=inf", "latency=nan"])
 def test_bad_latency_term(text):
     mission, _ = _pick()
-    with pytest.raises(PerturbationError, match="latency is a delay in seconds finite and >= 0"):
+    match = "latency must be a delay in seconds, finite and >= 0"
+    with pytest.raises(PerturbationError, match=match):
         parse_perturbation(text, mission)
 
 

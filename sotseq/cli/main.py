@@ -267,8 +267,9 @@ def _optimization_options(p: argparse.ArgumentParser, demo: bool = False) -> Non
         "--no-polish",
         action="store_true",
         help="skip the SLSQP polish after the search (by default it runs with --gradient "
-        "from the search's result and is kept only if it verifies at dt/5; else the "
-        "search's result is verified and stands)",
+        "from the search's result and is kept only if it verifies at dt/5, else the "
+        "search's result is verified and stands; a kept polish is searched on from and "
+        "polished again, at most 2 rounds)",
     )
     if demo:
         return
@@ -279,7 +280,10 @@ def _optimization_options(p: argparse.ArgumentParser, demo: bool = False) -> Non
         help="robust schedule: the constraints must also hold in each of K scenes drawn "
         "once from --perturb (the schedule replayed by its instants, as execute --mode "
         "time does; the scenario approach), the dt/5 verification included; check the "
-        "result on fresh scenes with 'sotseq robustness' and another --seed",
+        "result on fresh scenes with 'sotseq robustness' and another --seed; a scene "
+        "that the sequential baseline (slowed down 1.5x) breaks is discarded and named; "
+        "scenes bound torques by the URDF effort, the mission's acceleration and torque "
+        "limits hold in the nominal world",
     )
     p.add_argument(
         "--perturb",

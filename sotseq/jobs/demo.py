@@ -55,7 +55,8 @@ def _polish_line(record: dict[str, Any]) -> str:
     end = record.get("end")
     found = f"{end:.2f} s" if end is not None else "no feasible point"
     rounds = record.get("rounds") or []
-    more = f", then {len(rounds)} rounds of search and polish" if rounds else ""
+    n = len(rounds)
+    more = f", then {n} round{'s' if n > 1 else ''} of search and polish" if n else ""
     return (
         f"{'kept' if record['kept'] else 'not kept'} ({record['start']:.2f} s -> {found}, "
         f"{record.get('iterations', 0)} iterations, {record.get('wall_time', 0.0):.1f} s"

@@ -313,6 +313,7 @@ class _Refiner:
                 x_start=previous.x,
             )
             out.iterations += searched.nit
+            record["simulations"] = max(record.get("simulations", 0), searched.nfev)
             done = searched.schedule.duration if searched.feasible else None
             step: dict[str, Any] = {"start": start, "search": done, "polish": None}
             rounds.append(step)

@@ -191,8 +191,8 @@ def parse_perturbation(text: str, mission: Mission) -> PerturbationSpec:
                 f"perturbation term '{raw}': '{value_text}' is not a number"
             ) from None
         if not np.isfinite(value) or value < 0:
-            what = "latency is a delay in seconds" if key == "latency" else "the bound must be"
-            raise PerturbationError(f"perturbation term '{raw}': {what} finite and >= 0")
+            what = "latency must be a delay in seconds" if key == "latency" else "the bound must be"
+            raise PerturbationError(f"perturbation term '{raw}': {what}, finite and >= 0")
         if key in _GLOBAL:
             if key == "saturation" and not 0 < value <= 1:
                 raise PerturbationError(
