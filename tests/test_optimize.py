@@ -186,3 +186,22 @@ def test_a_solve_leaves_the_problem_unchanged_and_a_second_solve_repeats_it():
     assert ws.evaluations > 0 and ws.best is not None
     with pytest.raises(SotseqError, match="another problem"):
         solve(build_problem(mission(), simulator="reference"), workspace=ws)
+
+
+def test_the_search_retries_every_gain_move_before_it_stops(monkeypatch):
+    """The move memory skips moves that failed; before stopping for lack of progress the
+    search runs one more iteration with it cleared (every move at every factor)."""
+    import sotseq.optimization.search as search_module
+
+    memories: list[dict] = []
+    speed_up = search_module.speed_up
+
+    def recording(ws, evaluator, x, memory=None):
+        memories.append(dict(memory or {}))
+        return speed_up(ws, evaluator, x, memory)
+
+    monkeypatch.setattr(search_module, "speed_up", recording)
+    _, r = optimize(mission(relations=[{"before": "a", "after": "b", "type": "begin-begin"}]))
+    assert "ftol" in r.message  # stopped for lack of progress, not by the iteration limit
+    assert memories[0] == {} and any(memories[1:])  # the memory was in use
+    assert memories[-1] == {}  # the last iteration retried every move

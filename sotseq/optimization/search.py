@@ -44,6 +44,7 @@ class _State:
     repaired_last: bool = False
     stale: int = 0  # iterations in a row that did not shorten the best iterate
     memory: dict[tuple[str, str], float] = field(default_factory=dict)  # gain moves
+    refreshed: bool = False  # the memory was cleared since the last progress
     message: str = "iteration limit reached"
     success: bool = False
 
@@ -90,9 +91,12 @@ def search(
     only the coarse step allows.
 
     Stops when :data:`SEARCH_PATIENCE` iterations in a row (not repairs) shorten the best
-    iterate by less than ``ftol`` (at least :data:`SEARCH_RESOLUTION`), or after
-    ``max_iter`` iterations. The result is the best iterate that held at dt/5 and holds
-    the margins as they are at the end.
+    iterate by less than ``ftol`` (at least :data:`SEARCH_RESOLUTION`) and one more
+    iteration with the gain moves' memory cleared (every move at every factor, as in
+    the first iteration) does not either, or after ``max_iter`` iterations. (The memory
+    saves trials but can hide a move that has become feasible: on the two-hands example
+    the search stopped at 3.22 s where the gripper's ``wide`` × 2 held.) The result is
+    the best iterate that held at dt/5 and holds the margins as they are at the end.
     """
     problem = ws.problem
     x = np.clip(np.array(x0, dtype=float), problem.lower, problem.upper)
@@ -154,7 +158,14 @@ def _accept(
     progress = before - float(x[end])
     progressed = progress >= max(ftol, SEARCH_RESOLUTION) or st.repaired_last
     st.stale = 0 if progressed else st.stale + 1
+    if progressed:
+        st.refreshed = False
     if st.nit > 0 and st.stale >= SEARCH_PATIENCE:
+        if st.memory and not st.refreshed:  # first, every gain move at every factor again
+            st.memory.clear()
+            st.refreshed = True
+            st.stale -= 1
+            return False
         st.message = f"{SEARCH_PATIENCE} iterations shortened the mission by less than ftol"
         st.success = True
         return True
