@@ -108,8 +108,14 @@ def test_a_binding_velocity_limit_is_just_met_and_verified(tmp_path):
     binding = outcome.summary["binding"]
     assert set(binding) == {"a", "b"}
     assert any(b["gains"].startswith("velocity_limits") for b in binding.values())
-    for b in binding.values():  # at t = 0, or kept later by the shared velocity limit
-        assert b["entry"].startswith(("its bound", "velocity_limits")), b
+    # each entry is at t = 0, kept later by the shared velocity limit, or free: the
+    # polish (SLSQP) may leave an entry off the critical path a few ms after its bound
+    for name, b in binding.items():
+        assert b["entry"].startswith(("its bound", "velocity_limits", "free")), b
+        if b["entry"] == "free":
+            k = m.task_index(name)
+            assert outcome.result.schedule.entry[k] < 0.05  # a few ms of slack, no more
+    assert any(b["entry"] != "free" for b in binding.values())
 
 
 def test_an_infeasible_mission_is_reported_with_its_violated_constraints():

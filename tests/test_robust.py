@@ -116,7 +116,7 @@ def schedules(tmp_path_factory):
 
 @pytest.mark.slow
 def test_robust_schedule_holds_in_each_of_its_scenes(schedules):
-    mission, nominal, robust = schedules
+    mission, _, robust = schedules
     assert robust.exit_code == 0 and robust.verification["passed"]
     assert [v["passed"] for v in robust.verification["scenes"]] == [True] * 5
     assert robust.summary["scenarios"] == 4
@@ -133,8 +133,9 @@ def test_robust_schedule_holds_in_each_of_its_scenes(schedules):
         # and executed by its instants, as sotseq execute --mode time does
         ex = execute(plan, world, "time")
         assert ex.success, ex.failure
-    # the price of robustness: no shorter than the nominal schedule
-    assert sched.duration >= nominal.result.schedule.duration - mission.dt
+    # no comparison of durations with the nominal schedule: both are local optima of the
+    # search, and the robust one, feasible in the nominal world (verified above), may be
+    # the shorter (4.48 s against 4.80 s since the search retries before it stops)
 
 
 @pytest.mark.slow

@@ -380,15 +380,21 @@ class _Job:
                 )
             self.discarded = {k + 1: rows for k, rows in sorted(bad.items())}
             ws = self._stacked(problem)
-        if not ws.feasible(start) and ws.feasible(base):
+        if ws.feasible(start):
+            self.x_start = None if start is problem.x0 else start
+        elif ws.feasible(base):
             self.x_start = restore(ws, base, start)
             log(
                 "robust: the start breaks constraints in some scenes; the search starts "
                 "from the furthest point towards it from the slowed baseline that holds "
                 f"in every scene (tEnd {self.x_start[problem.end_index]:.3f} s)"
             )
-        elif start is not problem.x0:
-            self.x_start = start
+        else:
+            self.x_start = None if start is problem.x0 else start
+            log(
+                "warning: the start and the slowed baseline break constraints of the robust "
+                "problem; the optimizer starts from an infeasible point"
+            )
         return ws
 
     def _stacked(self, problem: Problem) -> Workspace:

@@ -5,7 +5,8 @@ and checks the result at dt/5 (the verification given by the caller). When the c
 fails, the margins grow by the rule of :func:`sotseq.optimization.margins.after_verification`
 and the problem is solved again, at most :data:`REFINEMENTS` times. A search result that
 holds at dt/5 is then polished by SLSQP (:meth:`_Refiner.polish`); the reference
-verification goes to the point written (:meth:`_Refiner._polish_first`).
+verification goes to the point written (:meth:`_Refiner._polish_first`). A kept polish
+is searched on from and polished again (:meth:`_Refiner.more_rounds`).
 """
 
 from __future__ import annotations
@@ -141,6 +142,8 @@ class _Refiner:
                     break
             if self._may_polish() and out.check["passed"] and not out.polish["tried"]:
                 self.polish()
+                if out.polish.get("kept"):
+                    self.more_rounds()
         except Stopped:  # a second signal between two verifications: keep what was found
             if out.result is None:
                 raise
