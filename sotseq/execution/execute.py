@@ -361,7 +361,6 @@ def _grasps(
     from sotseq.simulation.reference import SimulationWorkspace
 
     sched = result.schedule
-    times = {"entry": sched.entry, "removal": sched.removal, "regulated": result.regulation}
     sim: SimulationWorkspace | None = None
     out: list[dict[str, Any]] = []
     failures: list[Failure] = []
@@ -369,7 +368,7 @@ def _grasps(
         if obj.attach is None:
             continue
         task, event = obj.attach.start
-        tg = float(times[event][mission.task_index(task)])
+        tg = result.event_time(mission.task_index(task), event)
         if not np.isfinite(tg) or tg > result.duration:
             continue
         # the reaching task: the last to enter before the grasp with this hand, towards
@@ -385,8 +384,7 @@ def _grasps(
         if not reach:
             continue
         k = max(reach, key=lambda i: float(sched.entry[i]))
-        n = int(np.clip(np.searchsorted(result.t, tg, side="right") - 1, 0, result.t.size - 1))
-        q = result.q[n] + (tg - result.t[n]) * result.qd[n]
+        q = result.q_at(tg)
         if sim is None:
             sim = SimulationWorkspace(mission)
         sim.probe.update(q)

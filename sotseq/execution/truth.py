@@ -9,7 +9,8 @@ from the robot's own motion q(t):
   held or not (the hand carries the true object with the same offset);
 - a hinged object (and what is fixed to it) turns about its *true* hinge: the true scene
   is replayed along q(t), the hand grasping the true handle at the same instant as in the
-  run (its q interpolated inside the step) and releasing it at the same instant. The door
+  run (its q on the Euler step, :meth:`~sotseq.simulation.result.SimulationResult.q_at`)
+  and releasing it at the same instant. The door
   angle is then the hand's angle about the true axis, and the grasp gap is the hand's
   distance to the true door's circle, which a wrongly sensed hinge point opens up as the
   door turns.
@@ -23,7 +24,7 @@ import numpy as np
 
 from sotseq.mission.model import Mission
 from sotseq.robot.configuration import Configuration
-from sotseq.scene.model import Scene, SceneState
+from sotseq.scene.model import Scene
 from sotseq.scene.perturb import World, fixed_to
 from sotseq.simulation.result import SimulationResult
 
@@ -80,7 +81,7 @@ def _replay_hinged(
             continue
         for order, (end, attach) in enumerate(((obj.attach.start, True), (obj.attach.end, False))):
             if end is not None:
-                te = _event_time(result, mission, *end)
+                te = result.event_time(mission.task_index(end[0]), end[1])
                 if np.isfinite(te):
                     events.append((te, order, root, attach))
     events.sort()
@@ -93,7 +94,7 @@ def _replay_hinged(
     for n in range(t.size):
         while events and events[0][0] <= t[n]:
             te, _, root, attach = events.pop(0)
-            probe.update(_q_at(result, te))
+            probe.update(result.q_at(te))
             if attach:
                 state.attach(root, probe)
             else:
@@ -102,31 +103,5 @@ def _replay_hinged(
         for root in roots:
             for k in members[root]:
                 poses[n, k] = state.object_pose(mission.objects[k].name, conf).homogeneous
-            angles[n, columns[root]], gaps[n, columns[root]] = _hinge_state(state, root, conf)
-
-
-def _hinge_state(state: SceneState, root: str, conf: Configuration) -> tuple[float, float]:
-    """The hinge angle of ``root`` and the grasp gap of the hand that holds it (0 if none)."""
-    theta, _, rho, z = state.hinge_geometry(root, conf)
-    g = state.grasp.get(root)
-    return theta, 0.0 if g is None else float(np.hypot(rho - g.rho0, z - g.z0))
-
-
-def _event_time(result: SimulationResult, mission: Mission, task: str, event: str) -> float:
-    """The instant of ``task``'s ``event`` (entry, removal, regulated) in the run."""
-    k = mission.task_index(task)
-    sched = result.schedule
-    times = {"entry": sched.entry, "removal": sched.removal, "regulated": result.regulation}
-    return float(times[event][k])
-
-
-def _q_at(result: SimulationResult, te: float) -> np.ndarray:
-    """The configuration at instant te, on the Euler step that holds it (linear inside)."""
-    t = result.t
-    n = int(np.searchsorted(t, te, side="left"))
-    if n <= 0:
-        return result.q[0].copy()
-    if n >= t.size:
-        return result.q[-1].copy()
-    s = (te - t[n - 1]) / (t[n] - t[n - 1])
-    return result.q[n - 1] + s * (result.q[n] - result.q[n - 1])
+            angles[n, columns[root]] = state.hinge_angle(root, conf)
+            gaps[n, columns[root]] = state.grasp_gap(root, conf)

@@ -41,6 +41,7 @@ from sotseq.optimization.robust import (
     BASELINE_SLOWDOWN,
     check_options,
     draw_scenes,
+    kept_scenes,
     scene_missions,
     unsatisfied_scenes,
     verify_stacked,
@@ -252,7 +253,7 @@ class _Job:
     bound_record: dict[str, Any] = field(default_factory=dict)
     all_cons: list[Constraint] = field(default_factory=list)
     starts: StartsOutcome | None = None
-    discarded: dict[int, list[str]] = field(default_factory=dict)  # scene (1-based): rows
+    discarded: dict[int, list[str]] = field(default_factory=dict)  # drawn scene k: rows
     x_start: np.ndarray | None = None
 
     def __post_init__(self) -> None:
@@ -327,7 +328,7 @@ class _Job:
             o.scenarios,
             o.perturb,
             o.seed,
-            tuple(k - 1 for k in self.discarded),
+            tuple(self.discarded),
         )
 
     def build(self) -> Workspace:
@@ -378,11 +379,12 @@ class _Job:
                     f"'{o.perturb}': no robust schedule to search for; try a smaller "
                     "perturbation"
                 )
-            self.discarded = {k + 1: rows for k, rows in sorted(bad.items())}
+            self.discarded = dict(sorted(bad.items()))
             ws = self._stacked(problem)
+        self.x_start = None if start is problem.x0 else start
         if ws.feasible(start):
-            self.x_start = None if start is problem.x0 else start
-        elif ws.feasible(base):
+            return ws
+        if ws.feasible(base):
             self.x_start = restore(ws, base, start)
             log(
                 "robust: the start breaks constraints in some scenes; the search starts "
@@ -390,7 +392,6 @@ class _Job:
                 f"in every scene (tEnd {self.x_start[problem.end_index]:.3f} s)"
             )
         else:
-            self.x_start = None if start is problem.x0 else start
             log(
                 "warning: the start and the slowed baseline break constraints of the robust "
                 "problem; the optimizer starts from an infeasible point"
@@ -414,7 +415,7 @@ class _Job:
     @property
     def kept_worlds(self) -> list[World]:
         """The drawn scenes less the discarded ones."""
-        return [w for k, w in enumerate(self.worlds) if k + 1 not in self.discarded]
+        return kept_scenes(self.worlds, tuple(self.discarded))
 
     def _baseline_problem(self) -> Problem:
         """Problem (7) from the sequential baseline (whatever ``--from`` says)."""
@@ -619,11 +620,11 @@ class _Job:
                 "seed": o.seed,
                 "worlds": [w.to_dict() for w in self.worlds],
                 "discarded": [
-                    {"scene": k, "broken_by_the_baseline": rows}
+                    {"scene": k + 1, "broken_by_the_baseline": rows}
                     for k, rows in self.discarded.items()
                 ],
                 # the verification's scene k (and the problem's sceneK/ rows) is kept[k - 1]
-                "kept": [k for k in range(1, len(self.worlds) + 1) if k not in self.discarded],
+                "kept": [k + 1 for k in range(len(self.worlds)) if k not in self.discarded],
                 "verification": refined.check.get("scenes", []),
             }
         return record

@@ -45,7 +45,7 @@ from sotseq.optimization.gradients import ExactGradient
 from sotseq.optimization.parallel import FiniteDifferences
 from sotseq.optimization.problem import Problem
 from sotseq.optimization.refine import Hooks, Refined, RefineOptions, refine
-from sotseq.optimization.robust import draw_scenes, scene_missions, verify_stacked
+from sotseq.optimization.robust import draw_scenes, kept_scenes, scene_missions, verify_stacked
 from sotseq.optimization.solvers import IterationRecord, Result, perturb
 from sotseq.optimization.workspace import Workspace
 from sotseq.scene.perturb import World
@@ -104,7 +104,7 @@ class StartSetup:
         if not (self.perturb and self.scenarios):
             return []
         drawn = draw_scenes(mission, self.perturb, self.scenarios, self.seed)
-        return [w for k, w in enumerate(drawn) if k not in self.discarded]
+        return kept_scenes(drawn, self.discarded)
 
     def problem(self, mission: Mission, worlds: list[World]) -> Problem:
         """Problem (7) from :attr:`start`, stacked over ``worlds`` when there are some."""

@@ -46,6 +46,7 @@ __all__ = [
     "BASELINE_SLOWDOWN",
     "check_options",
     "draw_scenes",
+    "kept_scenes",
     "scene_missions",
     "unsatisfied_scenes",
     "verify_stacked",
@@ -134,11 +135,21 @@ def unsatisfied_scenes(problem: Problem, g: np.ndarray) -> dict[int, list[str]]:
     Campi & Garatti 2011) and says which.
     """
     out: dict[int, list[str]] = {}
-    for name, value in zip(problem.constraint_names, g, strict=True):
-        if value > 0 and name.startswith("scene"):
-            head, _, rest = name.partition("/")
-            out.setdefault(int(head[len("scene") :]) - 1, []).append(rest)
+    for k in range(len(problem.scenes)):
+        prefix = scene_prefix(k)
+        rows = [
+            name[len(prefix) :]
+            for name, value in zip(problem.constraint_names, g, strict=True)
+            if value > 0 and name.startswith(prefix)
+        ]
+        if rows:
+            out[k] = rows
     return out
+
+
+def kept_scenes(worlds: list[World], discarded: tuple[int, ...]) -> list[World]:
+    """The drawn ``worlds`` less those at the (0-based) indices ``discarded``."""
+    return [w for k, w in enumerate(worlds) if k not in discarded]
 
 
 def verify_stacked(

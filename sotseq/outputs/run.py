@@ -61,8 +61,6 @@ def object_events(mission: Mission, result: SimulationResult) -> list[dict[str, 
     An object is grasped or released at a task's entry, regulation or removal (the
     mission's ``attach``); one tied to a regulation that never came is not listed.
     """
-    sched = result.schedule
-    times = {"entry": sched.entry, "regulated": result.regulation, "removal": sched.removal}
     events = []
     for obj in mission.objects:
         if obj.attach is None:
@@ -71,8 +69,7 @@ def object_events(mission: Mission, result: SimulationResult) -> list[dict[str, 
         for what, ev in ends:
             if ev is None:
                 continue
-            k = mission.task_index(ev[0])
-            t = float(times[ev[1]][k])
+            t = result.event_time(mission.task_index(ev[0]), ev[1])
             if np.isfinite(t):
                 events.append(
                     {

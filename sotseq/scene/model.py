@@ -182,6 +182,17 @@ class SceneState:
         """Current hinge angle of ``name`` [rad]."""
         return self.hinge_geometry(name, conf)[0]
 
+    def grasp_gap(self, name: str, conf: Configuration) -> float:
+        """How far the hand holding hinged ``name`` is from its grasp circle [m] (0: not held).
+
+        The distance, in the hinge's radius and height, from where the hand grasped it.
+        """
+        g = self.grasp.get(name)
+        if g is None:
+            return 0.0
+        _, _, rho, z = self.hinge_geometry(name, conf)
+        return float(np.hypot(rho - g.rho0, z - g.z0))
+
     def root_pose(self, name: str, conf: Configuration) -> pin.SE3:
         """World placement of root object ``name``."""
         obj = self.scene.objects[name]

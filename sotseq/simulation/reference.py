@@ -136,12 +136,8 @@ class SimulationWorkspace:
             if self.scene.names
             else np.zeros((0, 4, 4))
         )
-        angles, gaps = [], []
-        for name in self.scene.hinged:
-            theta, _, rho, z = self.state.hinge_geometry(name, self.conf)
-            angles.append(theta)
-            g = self.state.grasp.get(name)
-            gaps.append(0.0 if g is None else float(np.hypot(rho - g.rho0, z - g.z0)))
+        angles = [self.state.hinge_angle(name, self.conf) for name in self.scene.hinged]
+        gaps = [self.state.grasp_gap(name, self.conf) for name in self.scene.hinged]
         return poses, np.array(angles), np.array(gaps)
 
 

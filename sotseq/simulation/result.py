@@ -66,6 +66,23 @@ class SimulationResult:
         """Length of the run [s]."""
         return float(self.t[-1])
 
+    def event_time(self, task: int, event: str) -> float:
+        """The instant of task ``task``'s ``event`` (entry, regulated, removal) in this run [s].
+
+        NaN for a regulation that never came.
+        """
+        sched = self.schedule
+        times = {"entry": sched.entry, "regulated": self.regulation, "removal": sched.removal}
+        return float(times[event][task])
+
+    def q_at(self, instant: float) -> np.ndarray:
+        """The configuration at ``instant``, on the Euler step that holds it.
+
+        q_n + (instant − t_n) q̇_n, as the simulators fire an event inside a step.
+        """
+        n = int(np.clip(np.searchsorted(self.t, instant, side="right") - 1, 0, self.t.size - 1))
+        return self.q[n] + (instant - self.t[n]) * self.qd[n]
+
     def select(self, points: slice | np.ndarray) -> SimulationResult:
         """The same run restricted to some integration points (a prefix, a sample)."""
         return replace(
