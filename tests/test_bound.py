@@ -3,15 +3,19 @@ found (baseline, search, polish, SLSQP, random feasible points) is shorter."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pinocchio as pin
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from support import ROOT, TWO_HANDS, _carry_mission, _pose_mission, joint_task, mission
 
 from sotseq.jobs.optimize import optimize_mission
 from sotseq.mission.model import load_mission
 from sotseq.optimization import FEASIBILITY, Workspace, build_problem, perturb, solve
-from sotseq.optimization.bound import _Kinematics, keeps_order, lower_bound
+from sotseq.optimization.bound import _Kinematics, gain_caps, keeps_order, lower_bound
 from sotseq.optimization.gradients import ExactGradient
 from sotseq.scenes.fridge import fridge_mission_path
 from sotseq.simulation.baseline import sequential_baseline
@@ -26,10 +30,59 @@ MISSIONS = {
 }
 
 
-def _travel(m, joint, target):
+def _travel(m, joint, target, start=None, slack=0.0):
+    """One joint's travel to within 0.01 of target: from q0 at rest, or from within
+    ``slack`` of ``start`` (checked against a discrete run below)."""
     k = m.robot.joint_index(joint)
-    v = m.constraints.velocity_scale * m.robot.velocity_limits[k]
-    return (abs(m.q0[k] - target) - 0.01) / v
+    kin = _Kinematics(m, gain_caps(m))
+    at_rest = start is None
+    origin = float(m.q0[k]) if at_rest else start
+    return kin.joint_time(k, origin, target, slack, 0.01, at_rest=at_rest)
+
+
+def _fastest_run(e0, eps, v, lam, dt, accel, rng, offset):
+    """First instant |q − g| ≤ eps of the fastest run the stack allows (module docstring
+    of bound.py), on a grid of Euler steps ≤ dt with random extra points: each step
+    moves at min(v, λ e_n, a (t_n + 2 dt)) from rest at t = 0 (``accel``), else at v over
+    the first, partial step (started ``offset`` of dt into it) and min(v, λ e_n) after."""
+    t, e, first = 0.0, e0, not accel
+    while True:
+        s = dt * (rng.uniform(0.05, 1.0) if rng.random() < 0.3 else 1.0)
+        if first:
+            s, speed, first = dt * (1.0 - offset), v, False
+        else:
+            speed = min(v, lam * e, accel * (t + 2 * dt) if accel else np.inf)
+        if e - s * speed <= eps:
+            return t + (e - eps) / speed
+        t, e = t + s, e - s * speed
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    e0=st.floats(0.02, 1.5),
+    eps=st.floats(1e-3, 0.05),
+    v=st.floats(0.1, 3.0),
+    dt=st.sampled_from([0.001, 0.005, 0.01]),
+    accel=st.sampled_from([0.0, 2.0, 10.0, 50.0]),
+    offset=st.floats(0.0, 0.999),
+    seed=st.integers(0, 2**16),
+)
+def test_a_joint_travel_is_never_longer_than_the_fastest_discrete_run(
+    e0, eps, v, dt, accel, offset, seed
+):
+    m = mission(velocity=0.3)
+    kin = _Kinematics(m, gain_caps(m))
+    k = m.robot.joint_index("shoulder_pan_joint")
+    kin.v[k], kin.dt = v, dt
+    kin.a[k] = accel if accel else np.inf
+    kin.caps = (0.1 / dt,) * len(m.tasks)
+    bound = kin.joint_time(k, e0, 0.0, 0.0, eps, at_rest=bool(accel))
+    if e0 <= eps:
+        assert bound == 0.0
+        return
+    fastest = _fastest_run(e0, eps, v, 0.1 / dt, dt, accel, np.random.default_rng(seed), offset)
+    assert bound <= fastest * (1.0 + 1e-9)  # the run sums thousands of steps
+    assert bound >= (e0 - eps) / v - 1e-12  # never below the plain velocity bound
 
 
 def test_an_end_begin_chain_needs_both_travels_at_the_velocity_limits():
@@ -37,6 +90,17 @@ def test_an_end_begin_chain_needs_both_travels_at_the_velocity_limits():
     bound = lower_bound(m)
     expected = _travel(m, "shoulder_pan_joint", 0.8) + _travel(m, "elbow_joint", 0.6)
     assert bound.value == pytest.approx(expected, rel=1e-12)
+    # each joint task alone on its joint: the gain bound adds the last part's decay
+    plain = sum(
+        (abs(m.q0[m.robot.joint_index(j)] - g) - 0.01) / _Kinematics(m).v[m.robot.joint_index(j)]
+        for j, g in (("shoulder_pan_joint", 0.8), ("elbow_joint", 0.6))
+    )
+    assert expected > plain + 0.1
+    assert bound.uncapped[0] == pytest.approx(plain, rel=1e-12)
+    base = sequential_baseline(m, simulator="fast")
+    assert bound.for_schedule(m, base) == bound.value
+    high = dataclasses.replace(base, lambda_f=np.full(len(m.tasks), 50.0))  # above 0.1/dt
+    assert bound.for_schedule(m, high) == bound.uncapped[0]
     assert bound.any_order == pytest.approx(expected, rel=1e-12)  # no regulated relation
     assert bound.path[-1].startswith("tEnd ≥ tF:b")
     # without the relation the two tasks overlap: the longer travel alone
@@ -61,7 +125,9 @@ def test_regulated_relations_order_there_and_back_on_one_joint():
     v = 0.3 * m.robot.velocity_limits[k]
     there = _travel(m, "shoulder_pan_joint", 0.8)
     # in the paper's order (6b): q0 → within ε of 0.8, then back to within ε of 0
-    assert bound.value == pytest.approx(there + (0.8 - 0.02) / v, rel=1e-12)
+    back = _travel(m, "shoulder_pan_joint", 0.0, start=0.8, slack=0.01)
+    assert back > (0.8 - 0.02) / v
+    assert bound.value == pytest.approx(there + back, rel=1e-12)
     # in any order 'back' may come first; still, 'mid' enters once the shoulder is at
     # 0.8 (9), and the elbow moves only while 'mid' is in the stack (eq. 4)
     assert m.q0[k] == 0.0

@@ -289,7 +289,8 @@ class _Job:
         self.baseline = baseline
         self.bound = bound = lower_bound(mission)
         log(
-            f"lower bound on tEnd: {bound.value:.3f} s (velocity limits through the "
+            f"lower bound on tEnd: {bound.value:.3f} s (velocity, acceleration and gain "
+            "limits through the "
             f"relations; {bound.any_order:.3f} s without the paper's order of regulated "
             "relations)"
         )

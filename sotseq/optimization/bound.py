@@ -27,6 +27,23 @@ value. The argument (docs/architecture.md, "A lower bound on tEnd"):
   while a task whose Jacobian can involve it is in the stack. A fact that q0 does not
   meet is reached at the earliest at the first entry of such a task plus the travel
   from q0.
+- **Starting from rest (acceleration limits).** Before the first entry of a task that
+  can move joint j, q̇_j = 0; the run's q̈_n = (q̇_n − q̇_m)/(t_n − t_m) over windows
+  shorter than 2 dt (:func:`sotseq.constraints.dynamics.acceleration_window`) then
+  gives |q̇_j(t)| ≤ min(v_j, a_j (t − t_r + 2 dt)) from that entry t_r: a travel from q0
+  takes (v_j/a_j − 2 dt)² a_j / (2 v_j) longer than at full speed.
+- **The last part of a joint task (the gain bound).** Where every task that can move
+  joint j is a joint task, and none of their targets lies beyond the goal g seen from
+  the start, the stack gives q̇_j a convex combination of 0 and the references
+  −λ_s e_{s,j} (the continuous inverse weighs subsets; in each, the highest task on j
+  sets q̇_j, an equal-priority level averages), so e = |q_j − g| falls by at most
+  s·min(v_j, λmax e) over an Euler step of length s ≤ dt, λmax = 0.1/dt the gain bound
+  of problem (7) (or a larger gain of the mission). With κ = −ln(1 − λmax dt)/dt
+  ((1 − sλ) ≥ e^{−κs} for s ≤ dt by concavity) and c = v_j/κ + v_j dt, the potential
+  Φ(e) = e/v_j above c, c/v_j + ln(e/c)/κ below, drops by at most s over any step (a
+  step across c included), and by at most dt more over the step the interval starts
+  in: the travel takes at least Φ(e_start) − Φ(ε) − dt. A schedule with a larger gain
+  gets the bound without this term (:meth:`LowerBound.for_schedule`).
 
 The bound is the longest path of these inequalities, propagated to a fixed point
 (every update takes a maximum of valid lower bounds, so every value stays one). Facts
@@ -74,16 +91,28 @@ class LowerBound:
         path: The inequalities of the longest path to tEnd (for ``value``), earliest
             first.
         events: Bound on each event (``tI:task``, ``tF:task``) [s].
+        gain_caps: Largest λ of each task that the joint tasks' last part assumes [1/s].
+        uncapped: (``value``, ``any_order``) without that assumption, for a schedule
+            with a larger gain.
     """
 
     value: float
     any_order: float
     path: list[str] = field(default_factory=list)
     events: dict[str, float] = field(default_factory=dict)
+    gain_caps: tuple[float, ...] = ()
+    uncapped: tuple[float, float] | None = None
 
     def for_schedule(self, mission: Mission, schedule: Schedule) -> float:
-        """The bound that applies to ``schedule``: ``value`` if it keeps the order."""
-        return self.value if keeps_order(mission, schedule) else self.any_order
+        """The bound that applies to ``schedule``: ``value`` if it keeps the order.
+
+        A schedule with a gain above :attr:`gain_caps` gets the bound without the joint
+        tasks' last part (:attr:`uncapped`).
+        """
+        value, any_order = self.value, self.any_order
+        if self.uncapped is not None and not within_caps(schedule, self.gain_caps):
+            value, any_order = self.uncapped
+        return value if keeps_order(mission, schedule) else any_order
 
     def record(self, mission: Mission, schedule: Schedule) -> dict[str, Any]:
         """``lower_bound`` and ``gap`` (tEnd / bound) for report.json, with the details."""
@@ -110,11 +139,31 @@ def keeps_order(mission: Mission, schedule: Schedule) -> bool:
     )
 
 
+def within_caps(schedule: Schedule, caps: tuple[float, ...]) -> bool:
+    """Whether every task's λI and λF are at most its cap."""
+    gains = np.maximum(schedule.lambda_i, schedule.lambda_f)
+    return bool(np.all(gains <= np.asarray(caps) * (1.0 + 1e-12)))
+
+
+def gain_caps(mission: Mission) -> tuple[float, ...]:
+    """The largest λ of each task in problem (7): its bound, or the mission's own gain."""
+    from sotseq.optimization.build import GAIN_BOUNDS, MAX_GAIN_STEP
+
+    bound = min(GAIN_BOUNDS[1], MAX_GAIN_STEP / mission.dt)
+    return tuple(max(bound, t.gain.lambda_i, t.gain.lambda_f) for t in mission.tasks)
+
+
 def lower_bound(mission: Mission) -> LowerBound:
     """The lower bound on tEnd of any schedule of ``mission`` (see the module docstring)."""
-    ordered, path, events = _propagate(mission, paper_order=True)
-    loose, _, _ = _propagate(mission, paper_order=False)
-    return LowerBound(ordered, loose, path, events)
+    caps = gain_caps(mission)
+    ordered, path, events = _propagate(mission, paper_order=True, caps=caps)
+    loose, _, _ = _propagate(mission, paper_order=False, caps=caps)
+    plain = (
+        _propagate(mission, paper_order=True, caps=None)[0],
+        _propagate(mission, paper_order=False, caps=None)[0],
+    )
+    uncapped = None if plain == (ordered, loose) else plain
+    return LowerBound(ordered, loose, path, events, caps, uncapped)
 
 
 # ---------------------------------------------------------------------------------------
@@ -123,16 +172,22 @@ def lower_bound(mission: Mission) -> LowerBound:
 class _Kinematics:
     """Speeds of joints and frames under the velocity limits, facts of each task."""
 
-    def __init__(self, mission: Mission) -> None:
+    def __init__(self, mission: Mission, caps: tuple[float, ...] | None = None) -> None:
         robot = mission.robot
         self.model = robot.model
         self.nv = robot.nv
-        scale = mission.constraints.velocity_scale
+        cons = mission.constraints
+        scale = cons.velocity_scale
         self.v = scale * robot.velocity_limits if scale is not None else np.full(self.nv, np.inf)
+        acc = cons.acceleration_limits
+        self.a = np.asarray(acc, dtype=float) if acc is not None else np.full(self.nv, np.inf)
+        self.dt = float(mission.dt)
         self.data = self.model.createData()
         pin.framesForwardKinematics(self.model, self.data, mission.q0)
         self.q0 = mission.q0
         self.mission = mission
+        self.caps = caps
+        self.supports = [self.support(t) for t in mission.tasks]
 
     def chain(self, frame_id: int) -> list[int]:
         """Joint ids from the frame's parent joint up to the root (root excluded)."""
@@ -230,9 +285,13 @@ class _Kinematics:
     def from_start(self, fact: _Fact) -> float:
         """Shortest time from q0 to a configuration that meets the fact [s]."""
         if fact.kind == "joints":
-            return _joint_travel(
-                self.q0[list(fact.key)], fact.target, fact.eps, self.v[list(fact.key)]
+            start = self.q0[list(fact.key)]
+            each = (
+                self.joint_time(j, float(q), float(g), 0.0, fact.eps, at_rest=True)
+                for j, q, g in zip(fact.key, start, fact.target, strict=True)
             )
+            plain = _joint_travel(start, fact.target, fact.eps, self.v[list(fact.key)])
+            return max(plain, *each)
         placement = self.data.oMf[fact.key]
         linear, angular = self.frame_speeds(fact.key)
         if fact.kind == "position":
@@ -252,7 +311,11 @@ class _Kinematics:
                 return 0.0
             ta = np.array([a.target[a.key.index(j)] for j in common])
             tb = np.array([b.target[b.key.index(j)] for j in common])
-            return _joint_travel(ta, tb, a.eps + b.eps, self.v[common])
+            each = (
+                self.joint_time(j, float(qa), float(qb), a.eps, b.eps, at_rest=False)
+                for j, qa, qb in zip(common, ta, tb, strict=True)
+            )
+            return max(_joint_travel(ta, tb, a.eps + b.eps, self.v[common]), *each)
         if a.key != b.key:
             return 0.0
         linear, angular = self.frame_speeds(a.key)
@@ -260,6 +323,54 @@ class _Kinematics:
             return _ratio(float(np.linalg.norm(a.target - b.target)) - a.eps - b.eps, linear)
         angle = float(np.linalg.norm(pin.log3(a.target.T @ b.target)))
         return _ratio(angle - a.eps - b.eps, angular)
+
+
+    def joint_time(
+        self, j: int, start: float, goal: float, slack: float, eps: float, *, at_rest: bool
+    ) -> float:
+        """Shortest time for joint j from within ``slack`` of ``start`` to within ``eps``
+        of ``goal``: at rest first (``at_rest``, acceleration limits), the gain bound at
+        the end where only joint tasks move j (the module docstring) [s]."""
+        v, a, dt = float(self.v[j]), float(self.a[j]), self.dt
+        e0 = abs(start - goal) - slack
+        if e0 <= eps or not np.isfinite(v):
+            return 0.0
+        elapsed = 0.0
+        if at_rest and np.isfinite(a):
+            ramp = max(0.0, v / a - 2.0 * dt)  # until |q̇_j| ≤ a (t − t_r + 2 dt) reaches v
+            covered = a * ramp * ramp / 2.0 + 2.0 * a * dt * ramp
+            if covered >= e0 - eps:  # the goal is reached while still accelerating
+                return -2.0 * dt + float(np.sqrt(4.0 * dt * dt + 2.0 * (e0 - eps) / a))
+            elapsed, e0 = ramp, e0 - covered
+        rate = self._decay_rate(j, start, goal)
+        linear = (e0 - eps) / v
+        if rate is None:
+            return elapsed + linear
+        c = v / rate + v * dt
+
+        def phi(e: float) -> float:
+            return e / v if e >= c else c / v + float(np.log(e / c)) / rate
+
+        return elapsed + max(linear, phi(e0) - phi(eps) - dt)
+
+    def _decay_rate(self, j: int, start: float, goal: float) -> float | None:
+        """κ = −ln(1 − λmax dt)/dt where only joint tasks move j, none past the goal."""
+        if self.caps is None:
+            return None
+        side = np.sign(start - goal)
+        caps = []
+        for k, spec in enumerate(self.mission.tasks):
+            if j not in self.supports[k]:
+                continue
+            if spec.type != "joints":
+                return None
+            joints = [self.mission.robot.joint_index(n) for n in spec.params["joints"]]
+            target = float(spec.params["target"][joints.index(j)])
+            if side * (target - goal) < 0.0:  # it pulls past the goal
+                return None
+            caps.append(self.caps[k])
+        step = max(caps, default=np.inf) * self.dt
+        return float(-np.log(1.0 - step) / self.dt) if step < 1.0 else None
 
 
 def _ratio(distance: float, speed: float) -> float:
@@ -275,9 +386,14 @@ def _joint_travel(qa: np.ndarray, qb: np.ndarray, eps: float, v: np.ndarray) -> 
     return max(per_joint, _ratio(float(np.linalg.norm(d)) - eps, float(np.linalg.norm(v))))
 
 
-def _propagate(mission: Mission, *, paper_order: bool) -> tuple[float, list[str], dict[str, float]]:
-    """Longest path of the inequalities of the module docstring, to a fixed point."""
-    kin = _Kinematics(mission)
+def _propagate(
+    mission: Mission, *, paper_order: bool, caps: tuple[float, ...] | None
+) -> tuple[float, list[str], dict[str, float]]:
+    """Longest path of the inequalities of the module docstring, to a fixed point.
+
+    ``caps``: the largest λ of each task (the joint tasks' last part), None to leave it.
+    """
+    kin = _Kinematics(mission, caps)
     n = len(mission.tasks)
     names = mission.task_names
     idx = {name: k for k, name in enumerate(names)}
@@ -310,7 +426,7 @@ def _propagate(mission: Mission, *, paper_order: bool) -> tuple[float, list[str]
     for m in range(size):  # transitive closure (Floyd–Warshall)
         closure |= closure[:, m : m + 1] & closure[m : m + 1, :]
     facts = [kin.facts(t) for t in mission.tasks]
-    support = [kin.support(t) for t in mission.tasks]
+    support = kin.supports
     bound = np.zeros(size)
 
     def best_of(b: int) -> tuple[float, tuple[int, str]]:
@@ -373,5 +489,5 @@ def _propagate(mission: Mission, *, paper_order: bool) -> tuple[float, list[str]
 
 def _describe(f: _Fact) -> str:
     if f.kind == "joints":
-        return "joints at their velocity limits"
+        return "joints at their velocity limits, from rest, then the gain bound"
     return f"frame {f.kind} at its largest speed"
