@@ -324,13 +324,14 @@ class _Kinematics:
         angle = float(np.linalg.norm(pin.log3(a.target.T @ b.target)))
         return _ratio(angle - a.eps - b.eps, angular)
 
-
     def joint_time(
         self, j: int, start: float, goal: float, slack: float, eps: float, *, at_rest: bool
     ) -> float:
-        """Shortest time for joint j from within ``slack`` of ``start`` to within ``eps``
-        of ``goal``: at rest first (``at_rest``, acceleration limits), the gain bound at
-        the end where only joint tasks move j (the module docstring) [s]."""
+        """Shortest time of joint j from within ``slack`` of ``start`` to ``eps`` of ``goal`` [s].
+
+        From rest first (``at_rest``, the acceleration limits), the gain bound at the end
+        where only joint tasks move j (the module docstring).
+        """
         v, a, dt = float(self.v[j]), float(self.a[j]), self.dt
         e0 = abs(start - goal) - slack
         if e0 <= eps or not np.isfinite(v):
