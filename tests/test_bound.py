@@ -43,13 +43,17 @@ def _travel(m, joint, target, start=None, slack=0.0):
 def _fastest_run(e0, eps, v, lam, dt, accel, rng, offset):
     """First instant |q − g| ≤ eps of the fastest run the stack allows (module docstring
     of bound.py), on a grid of Euler steps ≤ dt with random extra points: each step
-    moves at min(v, λ e_n, a (t_n + 2 dt)) from rest at t = 0 (``accel``), else at v over
-    the first, partial step (started ``offset`` of dt into it) and min(v, λ e_n) after."""
+    moves at min(v, λ e_n, a (t_n + 2 dt)) from rest at t = 0 (``accel``). Otherwise the
+    interval starts ``offset`` of dt into a step that began at a larger error e_m, and
+    that step's speed is the fastest that e_m allows: min(v, λ e_m), with
+    e_m = e0 + offset dt · speed."""
     t, e, first = 0.0, e0, not accel
     while True:
         s = dt * (rng.uniform(0.05, 1.0) if rng.random() < 0.3 else 1.0)
         if first:
-            s, speed, first = dt * (1.0 - offset), v, False
+            grown = offset * dt * lam
+            speed = v if lam * (e0 + offset * dt * v) >= v else lam * e0 / (1.0 - grown)
+            s, first = dt * (1.0 - offset), False
         else:
             speed = min(v, lam * e, accel * (t + 2 * dt) if accel else np.inf)
         if e - s * speed <= eps:
@@ -91,8 +95,9 @@ def test_an_end_begin_chain_needs_both_travels_at_the_velocity_limits():
     expected = _travel(m, "shoulder_pan_joint", 0.8) + _travel(m, "elbow_joint", 0.6)
     assert bound.value == pytest.approx(expected, rel=1e-12)
     # each joint task alone on its joint: the gain bound adds the last part's decay
+    speeds = _Kinematics(m).v
     plain = sum(
-        (abs(m.q0[m.robot.joint_index(j)] - g) - 0.01) / _Kinematics(m).v[m.robot.joint_index(j)]
+        (abs(m.q0[m.robot.joint_index(j)] - g) - 0.01) / speeds[m.robot.joint_index(j)]
         for j, g in (("shoulder_pan_joint", 0.8), ("elbow_joint", 0.6))
     )
     assert expected > plain + 0.1
