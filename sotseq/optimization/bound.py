@@ -147,7 +147,7 @@ def within_caps(schedule: Schedule, caps: tuple[float, ...]) -> bool:
 
 def gain_caps(mission: Mission) -> tuple[float, ...]:
     """The largest λ of each task in problem (7): its bound, or the mission's own gain."""
-    from sotseq.optimization.build import GAIN_BOUNDS, MAX_GAIN_STEP
+    from sotseq.optimization.build import GAIN_BOUNDS, MAX_GAIN_STEP  # build loads simulators
 
     bound = min(GAIN_BOUNDS[1], MAX_GAIN_STEP / mission.dt)
     return tuple(max(bound, t.gain.lambda_i, t.gain.lambda_f) for t in mission.tasks)
@@ -156,11 +156,12 @@ def gain_caps(mission: Mission) -> tuple[float, ...]:
 def lower_bound(mission: Mission) -> LowerBound:
     """The lower bound on tEnd of any schedule of ``mission`` (see the module docstring)."""
     caps = gain_caps(mission)
-    ordered, path, events = _propagate(mission, paper_order=True, caps=caps)
-    loose, _, _ = _propagate(mission, paper_order=False, caps=caps)
+    capped, uncapped_kin = _Kinematics(mission, caps), _Kinematics(mission)
+    ordered, path, events = _propagate(mission, capped, paper_order=True)
+    loose, _, _ = _propagate(mission, capped, paper_order=False)
     plain = (
-        _propagate(mission, paper_order=True, caps=None)[0],
-        _propagate(mission, paper_order=False, caps=None)[0],
+        _propagate(mission, uncapped_kin, paper_order=True)[0],
+        _propagate(mission, uncapped_kin, paper_order=False)[0],
     )
     uncapped = None if plain == (ordered, loose) else plain
     return LowerBound(ordered, loose, path, events, caps, uncapped)
@@ -388,13 +389,12 @@ def _joint_travel(qa: np.ndarray, qb: np.ndarray, eps: float, v: np.ndarray) -> 
 
 
 def _propagate(
-    mission: Mission, *, paper_order: bool, caps: tuple[float, ...] | None
+    mission: Mission, kin: _Kinematics, *, paper_order: bool
 ) -> tuple[float, list[str], dict[str, float]]:
     """Longest path of the inequalities of the module docstring, to a fixed point.
 
-    ``caps``: the largest λ of each task (the joint tasks' last part), None to leave it.
+    ``kin`` carries the limits (with its ``caps``, the joint tasks' last part).
     """
-    kin = _Kinematics(mission, caps)
     n = len(mission.tasks)
     names = mission.task_names
     idx = {name: k for k, name in enumerate(names)}
@@ -448,7 +448,7 @@ def _propagate(
                     reason = (
                         entry(first),
                         f"{labels[b]} ≥ {labels[entry(first)]} + {travel:.3f} s "
-                        f"({names[k]} regulated: {_describe(f)} from q0)",
+                        f"({names[k]} regulated: {_describe(f, from_rest=True)})",
                     )
         for a in np.flatnonzero(closure[:, b]):
             if a == b or a == 0:
@@ -463,7 +463,8 @@ def _propagate(
                                 reason = (
                                     int(a),
                                     f"{labels[b]} ≥ {labels[a]} + {travel:.3f} s "
-                                    f"({names[i]} then {names[k]} regulated: {_describe(fb)})",
+                                    f"({names[i]} then {names[k]} regulated: "
+                                    f"{_describe(fb, from_rest=False)})",
                                 )
         return best, reason
 
@@ -488,7 +489,9 @@ def _propagate(
     return float(bound[end]), path[::-1], events
 
 
-def _describe(f: _Fact) -> str:
+def _describe(f: _Fact, *, from_rest: bool) -> str:
     if f.kind == "joints":
-        return "joints at their velocity limits, from rest, then the gain bound"
-    return f"frame {f.kind} at its largest speed"
+        start = ", from rest at q0 under the acceleration limits" if from_rest else ""
+        gain = "the gain bound where joint tasks alone move them"
+        return f"joints at their velocity limits{start}, {gain}"
+    return f"frame {f.kind} at its largest speed" + (" from q0" if from_rest else "")
