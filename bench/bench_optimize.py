@@ -6,7 +6,9 @@ which is what ``sotseq optimize`` runs, and SLSQP with exact gradients from the
 baseline): the ratio to the sequential baseline, the ratio to the lower bound of
 :func:`sotseq.optimization.bound.lower_bound` (its gap), the number of simulations, the wall time
 of the optimization (dt/5 verification excluded), and whether the result verified at
-dt/5. "search" is the search part of the "search + polish" run. ``--skip-slsqp`` leaves
+dt/5. "search" is the search part of the "search + polish" run. For the joint tasks
+(grippers) of its result, the time from entry to regulation and its ratio to the best
+eq. (5) time (:func:`sotseq.optimization.shape.shape_ratios`). ``--skip-slsqp`` leaves
 SLSQP out; ``--fd`` adds SLSQP with finite differences (the paper's method);
 ``--only NAME`` runs one mission (``two-hands``, ``11-task``, ``fridge``).
 """
@@ -33,6 +35,8 @@ def run(
 ) -> dict:
     from sotseq.jobs.optimize import optimize_mission
     from sotseq.mission.model import load_mission
+    from sotseq.optimization.shape import shape_ratios
+    from sotseq.simulation import get_simulator
 
     m = load_mission(path)
     with tempfile.TemporaryDirectory() as out:
@@ -51,6 +55,9 @@ def run(
         wall = time.perf_counter() - t0
     s = dict(outcome.summary)
     s["total_wall_time"] = wall
+    if outcome.result.feasible:
+        run = get_simulator("fast")(m, outcome.result.schedule, m.dt)
+        s["shapes"] = shape_ratios(m, run)
     return s
 
 
@@ -109,6 +116,12 @@ def main() -> None:
             )
             + f"  (polish {'kept' if polish.get('kept') else 'not kept'})"
         )
+        if both.get("shapes"):
+            ratios = ", ".join(
+                f"{name} {taken:.2f} s ({taken / best:.2f}x)"
+                for name, (taken, best) in both["shapes"].items()
+            )
+            print(f"  joint tasks, entry to regulation (x their best eq. (5) time): {ratios}")
         if "--skip-slsqp" not in sys.argv:
             for gradient in ("exact", "fd") if "--fd" in sys.argv else ("exact",):
                 s = run(path, "fast", 40, method="slsqp", gradient=gradient)

@@ -104,17 +104,24 @@ def test_a_binding_velocity_limit_is_just_met_and_verified(tmp_path):
     assert np.max(np.abs(fine.qd) / (0.3 * m.robot.velocity_limits)) <= 1.0
     _, free = optimize(mission())  # without the limit, the same tasks go faster
     assert outcome.result.schedule.duration > free.schedule.duration
-    # the binding constraints name it: the gains of at least one task stop at it
+    # the binding constraints: the gains stop at the velocity limit, or (at eq. (5)'s best
+    # 1-D shape, at 99 % of the limit, where the probe's gains × 1.1 make the task miss
+    # ε at its removal) at the task's own termination (8b); off the critical path (removed
+    # before the end) they may be free
     binding = outcome.summary["binding"]
-    assert set(binding) == {"a", "b"}
-    assert any(b["gains"].startswith("velocity_limits") for b in binding.values())
-    # each entry is at t = 0, kept later by the shared velocity limit, or free: the
-    # polish (SLSQP) may leave an entry off the critical path a few ms after its bound
+    assert set(binding) == {"a", "b"}, binding
+    sched = outcome.result.schedule
     for name, b in binding.items():
-        assert b["entry"].startswith(("its bound", "velocity_limits", "free")), b
+        if b["gains"] == "free":
+            assert sched.removal[m.task_index(name)] < sched.duration - m.dt, binding
+        else:
+            assert b["gains"].startswith(("velocity_limits", f"termination:{name}")), binding
+    # each entry is at t = 0, kept later by the shared velocity limit, or free: an entry
+    # off the critical path (its task removed before the end) may keep some slack
+    for name, b in binding.items():
+        assert b["entry"].startswith(("its bound", "velocity_limits", "free")), binding
         if b["entry"] == "free":
-            k = m.task_index(name)
-            assert outcome.result.schedule.entry[k] < 0.05  # a few ms of slack, no more
+            assert sched.removal[m.task_index(name)] < sched.duration - m.dt, binding
     assert any(b["entry"] != "free" for b in binding.values())
 
 
@@ -196,7 +203,8 @@ def test_a_solve_leaves_the_problem_unchanged_and_a_second_solve_repeats_it():
 
 def test_the_search_retries_every_gain_move_before_it_stops(monkeypatch):
     """The move memory skips moves that failed; before stopping for lack of progress the
-    search runs one more iteration with it cleared (every move at every factor)."""
+    search runs one more iteration with it cleared (every move at every factor), then
+    its finishing moves (which here shorten the mission, and the search goes on)."""
     import sotseq.optimization.search as search_module
 
     memories: list[dict] = []
@@ -210,4 +218,42 @@ def test_the_search_retries_every_gain_move_before_it_stops(monkeypatch):
     _, r = optimize(mission(relations=[{"before": "a", "after": "b", "type": "begin-begin"}]))
     assert "ftol" in r.message  # stopped for lack of progress, not by the iteration limit
     assert memories[0] == {} and any(memories[1:])  # the memory was in use
-    assert memories[-1] == {}  # the last iteration retried every move
+    used = next(i for i, m in enumerate(memories) if m)
+    assert {} in memories[used:]  # and was cleared to retry every move
+
+
+def test_a_schedule_maps_back_to_its_point():
+    for timing in ("relative", "absolute"):
+        p = build_problem(
+            mission([{"before": "a", "after": "b", "type": "end-begin"}]),
+            simulator="fast",
+            timing=timing,
+        )
+        x = p.time_scaled(p.x0, 0.9)
+        np.testing.assert_allclose(p.point(p.schedule(x)), x, atol=1e-12)
+    fixed = [joint_task("a", "shoulder_pan_joint", 0.8), joint_task("b", "elbow_joint", 0.6)]
+    fixed[1]["fixed"] = ["entry"]
+    p = build_problem(mission(tasks=fixed), simulator="fast")
+    s = p.schedule(p.x0)
+    with pytest.raises(SotseqError, match="fixed parameter"):
+        p.point(s.with_times(s.entry + np.array([0.0, 0.5]), s.removal + 0.5))
+
+
+def test_close_gaps_shifts_what_follows_an_idle_stretch_together():
+    """Two tasks, the second long after the first: shifting it with its removal and tEnd
+    by the gap keeps the run feasible and the second task's own timing."""
+    from sotseq.optimization.moves import SEARCH_GAP_MIN, close_gaps
+
+    rel = [{"before": "a", "after": "b", "type": "regulated-begin"}]
+    p = build_problem(mission(rel), simulator="fast")
+    ws = Workspace(p)
+    s = p.schedule(p.x0)
+    late = s.with_times(s.entry + np.array([0.0, 3.0]), s.removal + np.array([0.0, 3.0]))
+    x = p.point(late)
+    assert ws.feasible(x)
+    out = close_gaps(ws, ParallelEvaluator(workers=1), x)
+    t = p.schedule(out)
+    assert ws.feasible(out)
+    assert t.duration <= late.duration - 3.0 + SEARCH_GAP_MIN
+    assert t.removal[1] - t.entry[1] == pytest.approx(late.removal[1] - late.entry[1])
+    assert t.entry[0] == late.entry[0] and t.removal[0] == late.removal[0]

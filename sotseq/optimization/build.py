@@ -22,8 +22,8 @@ from sotseq.optimization.evaluation import (
     scene_prefix,
     world_dependent,
 )
-from sotseq.optimization.problem import TIMINGS, Problem, parameter_layout
-from sotseq.schedule.model import Schedule, to_relative
+from sotseq.optimization.problem import TIMINGS, Problem, parameter_layout, parameters
+from sotseq.schedule.model import Schedule
 from sotseq.simulation import get_simulator
 from sotseq.simulation.baseline import sequential_baseline
 
@@ -68,23 +68,6 @@ def _start(
             sched.entry * time_scale, sched.removal * time_scale, sched.end * time_scale
         )
     return sched
-
-
-def _parameters(mission: Mission, sched: Schedule, timing: str) -> np.ndarray:
-    """All 5n + 1 parameters of a schedule, in the timing's coordinates."""
-    if timing == "relative":
-        a, b = to_relative(mission, sched)
-        if np.any(a < -1e-9):
-            bad = [mission.task_names[k] for k in np.flatnonzero(a < -1e-9)]
-            raise SotseqError(
-                f"the start schedule enters {', '.join(bad)} before their "
-                "begin-begin/end-begin predecessors: use --timing absolute"
-            )
-        a = np.maximum(a, 0.0)
-    else:
-        a, b = sched.entry, sched.removal
-    cols = np.stack([a, b, sched.lambda_i, sched.lambda_f, sched.beta], axis=1)
-    return np.append(cols.reshape(-1), sched.end)
 
 
 def _bounds(n: int, timing: str, dt: float, duration: float) -> tuple[np.ndarray, np.ndarray]:
@@ -173,7 +156,7 @@ def build_problem(
     dt = float(dt if dt is not None else mission.dt)
     sched = _start(mission, dt, simulator, start, time_scale)
     lo, hi = _bounds(len(mission.tasks), timing, dt, sched.duration)
-    start_parameters = np.clip(_parameters(mission, sched, timing), lo, hi)
+    start_parameters = np.clip(parameters(mission, sched, timing), lo, hi)
     free = _free(mission)
     layout = parameter_layout(mission, timing)
     problem = Problem(

@@ -10,9 +10,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from sotseq.errors import SotseqError
 from sotseq.optimization.evaluation import FEASIBILITY, Interrupted
 from sotseq.optimization.parallel import ParallelEvaluator
 from sotseq.optimization.problem import GAIN_KINDS, TIME_KINDS, VariableKind
+from sotseq.optimization.shape import joint_law
 from sotseq.optimization.workspace import Workspace
 
 #: Search: factors tried on a task's gains, largest first.
@@ -30,6 +32,14 @@ SEARCH_HALVINGS = 5
 #: goal, less in between: the trade a velocity limit needs). The first four make λ(e)
 #: larger at every ‖e‖.
 GAIN_MOVES = ("scale", "far", "near", "wide", "sharp")
+#: Finish: the largest gaps between consecutive events that :func:`close_gaps` tries to
+#: close in a pass, and the smallest gap it tries [s].
+SEARCH_GAPS = 3
+SEARCH_GAP_MIN = 0.05
+#: Finish: a joint task's gains are tried at eq. (5)'s best 1-D shape
+#: (:mod:`sotseq.optimization.shape`), at these fractions of its velocity and
+#: acceleration caps (at 100 %, a UR5 mission's result failed its dt/5 verification).
+SHAPE_CAPS = (0.99, 0.97)
 
 
 def with_value(x: np.ndarray, i: int, value: float) -> np.ndarray:
@@ -66,6 +76,58 @@ def compress(ws: Workspace, evaluator: ParallelEvaluator, x: np.ndarray) -> np.n
     end = problem.end_index
     last = float(np.max(problem.schedule(x).removal))
     return earliest(ws, evaluator, x, end, max(problem.lower[end], last))
+
+
+def close_gaps(ws: Workspace, evaluator: ParallelEvaluator, x: np.ndarray) -> np.ndarray:
+    """Shift every event after a gap between consecutive events earlier, together.
+
+    :func:`compress` moves one time at a time; two tasks whose runs depend on each other
+    (one converges only while the other is in the stack) then hold each other in place,
+    however long the robot waits before them. Shifting all the entries, removals and
+    tEnd after the gap by the same Δ keeps their relative timing. The
+    :data:`SEARCH_GAPS` largest gaps of at least :data:`SEARCH_GAP_MIN` are tried, each
+    at its whole length and half of it (a removal across the gap keeps
+    ``MIN_DURATION``), and the furthest feasible shift is kept.
+    """
+    from sotseq.optimization.build import MIN_DURATION
+
+    problem = ws.problem
+    k = max(1, evaluator.workers)
+    for _ in range(SEARCH_GAPS):
+        s = problem.schedule(x)
+        events = np.unique(np.concatenate([s.entry, s.removal]))
+        gaps = np.diff(events)
+        order = [i for i in np.argsort(-gaps) if gaps[i] >= SEARCH_GAP_MIN]
+        shifted = False
+        for i in order[:SEARCH_GAPS]:
+            b = float(events[i + 1])
+            after = s.entry >= b - 1e-12
+            late = s.removal >= b - 1e-12
+            room = s.removal[~after & late] - s.entry[~after & late] - MIN_DURATION
+            delta = min(float(gaps[i]), float(np.min(room, initial=np.inf)))
+            trials = []
+            for d in (delta, delta / 2):
+                if d < SEARCH_GAP_MIN / 2:
+                    continue
+                moved = s.with_times(
+                    np.where(after, s.entry - d, s.entry),
+                    np.where(late, s.removal - d, s.removal),
+                    s.end - d,
+                )
+                try:
+                    trials.append(problem.point(moved))
+                except SotseqError:  # a delay would be negative, or a fixed time move
+                    continue
+            for start in range(0, len(trials), k):
+                ok = feasible(ws, evaluator, trials[start : start + k])
+                if any(ok):
+                    x, shifted = trials[start + ok.index(True)], True
+                    break
+            if shifted:
+                break  # the events moved: find the gaps again
+        if not shifted:
+            return x
+    return x
 
 
 def earliest(
@@ -151,6 +213,53 @@ def _gain_trials(
     return trials
 
 
+def _shape_trials(ws: Workspace, x: np.ndarray, task: str) -> list[np.ndarray]:
+    """A joint task's gains at eq. (5)'s best 1-D shape, one trial per :data:`SHAPE_CAPS`.
+
+    Only for a joint task whose gains are all free, and only the shapes that regulate it
+    sooner in 1-D than its gains in x, by a step.
+    """
+    problem = ws.problem
+    k = problem.mission.task_names.index(task)
+    ids = [problem.index(kind, task) for kind in GAIN_KINDS]
+    law = joint_law(problem.mission, ws.evaluate(x).result, k) if min(ids) >= 0 else None
+    if law is None:
+        return []
+    bounds = [(float(problem.lower[i]), float(problem.upper[i])) for i in (ids[0], ids[2])]
+    li, lf, beta = (float(g) for g in x[ids])
+    now = law.time((li, lf, beta))
+    trials = []
+    for fraction in SHAPE_CAPS:
+        shape = law.best(bounds[0], bounds[1], fraction)
+        if shape is None or law.time(shape, fraction) >= now - law.timing[0]:
+            continue
+        trial = x.copy()
+        trial[ids] = np.clip(shape, problem.lower[ids], problem.upper[ids])
+        trials.append(trial)
+    return trials
+
+
+def shape_joint_tasks(ws: Workspace, evaluator: ParallelEvaluator, x: np.ndarray) -> np.ndarray:
+    """Each joint task's gains snapped to eq. (5)'s best 1-D shape, where that holds.
+
+    The coordinate moves change eq. (5)'s parameters one at a time and keep a move only
+    if every constraint holds, so a shape that needs λI lower and the high-gain region
+    wider at once is out of their reach (on the fridge, ``close_left_gripper`` stopped
+    at 1.33× its best time).
+    """
+    problem = ws.problem
+    k = max(1, evaluator.workers)
+    for task in problem.mission.task_names:
+        trials = _shape_trials(ws, x, task)
+        for start in range(0, len(trials), k):
+            chunk = trials[start : start + k]
+            ok = feasible(ws, evaluator, chunk)
+            if any(ok):
+                x = chunk[ok.index(True)]
+                break
+    return x
+
+
 def speed_up(
     ws: Workspace,
     evaluator: ParallelEvaluator,
@@ -187,6 +296,17 @@ def speed_up(
                     memory[(task, move)] = factor
                     break
     return x
+
+
+def finish(ws: Workspace, evaluator: ParallelEvaluator, x: np.ndarray) -> np.ndarray:
+    """The moves the search makes before it stops: shapes, gaps, then :func:`compress`.
+
+    :func:`shape_joint_tasks` and :func:`close_gaps` change many variables at once,
+    which the coordinate moves cannot; they come last so that they do not steer the
+    search's path (placed first, the shape move took the 11-task benchmark from 0.065 to
+    0.401 of its baseline).
+    """
+    return compress(ws, evaluator, close_gaps(ws, evaluator, shape_joint_tasks(ws, evaluator, x)))
 
 
 def restore(ws: Workspace, good: np.ndarray, target: np.ndarray, steps: int = 8) -> np.ndarray:

@@ -21,8 +21,9 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from sotseq.constraints.evaluate import Constraint
+from sotseq.errors import SotseqError
 from sotseq.mission.model import Mission
-from sotseq.schedule.model import Schedule, from_relative
+from sotseq.schedule.model import Schedule, from_relative, to_relative
 
 if TYPE_CHECKING:
     pass
@@ -77,6 +78,30 @@ def parameter_layout(mission: Mission, timing: str) -> list[Variable]:
         for slot, prefix in enumerate(prefixes)
     ]
     return [*out, Variable("t_end", VariableKind.END)]
+
+
+def parameters(mission: Mission, sched: Schedule, timing: str) -> np.ndarray:
+    """All 5n + 1 parameters of a schedule, in the timing's coordinates.
+
+    The inverse of :meth:`Problem.schedule`.
+
+    Raises:
+        SotseqError: In relative timing, a task enters before its begin-begin/end-begin
+            predecessors (a negative delay, outside eq. (14)).
+    """
+    if timing == "relative":
+        a, b = to_relative(mission, sched)
+        if np.any(a < -1e-9):
+            bad = [mission.task_names[k] for k in np.flatnonzero(a < -1e-9)]
+            raise SotseqError(
+                f"the start schedule enters {', '.join(bad)} before their "
+                "begin-begin/end-begin predecessors: use --timing absolute"
+            )
+        a = np.maximum(a, 0.0)
+    else:
+        a, b = sched.entry, sched.removal
+    cols = np.stack([a, b, sched.lambda_i, sched.lambda_f, sched.beta], axis=1)
+    return np.append(cols.reshape(-1), sched.end)
 
 
 def _frozen(a: np.ndarray, dtype: type = float) -> np.ndarray:
@@ -196,6 +221,19 @@ class Problem:
             cols[:, 4].copy(),
             float(p[-1]),
         )
+
+    def point(self, schedule: Schedule) -> np.ndarray:
+        """The x of a schedule (the inverse of :meth:`schedule`), clipped to the bounds.
+
+        Raises:
+            SotseqError: A fixed parameter would change, or (relative timing) a delay
+                would be negative.
+        """
+        full = parameters(self.mission, schedule, self.timing)
+        fixed = np.setdiff1d(np.arange(full.size), self.free_indices)
+        if not np.allclose(full[fixed], self.start_parameters[fixed], rtol=0.0, atol=1e-12):
+            raise SotseqError("the schedule changes a fixed parameter")
+        return np.clip(full[self.free_indices], self.lower, self.upper)
 
     def values(self, constraints: list[Constraint]) -> np.ndarray:
         """value/scale of each of the problem's constraints (no margin), by name."""

@@ -18,6 +18,7 @@ from sotseq.optimization.moves import (
     SEARCH_RESOLUTION,
     compress,
     fine_restore,
+    finish,
     restore,
     speed_up,
 )
@@ -45,6 +46,8 @@ class _State:
     stale: int = 0  # iterations in a row that did not shorten the best iterate
     memory: dict[tuple[str, str], float] = field(default_factory=dict)  # gain moves
     refreshed: bool = False  # the memory was cleared since the last progress
+    finished: bool = False  # the finishing moves ran since the last progress
+    final: bool = False  # they ran at the iteration limit
     message: str = "iteration limit reached"
     success: bool = False
 
@@ -107,14 +110,24 @@ def search(
     st = _State(passed=[x])
     x = compress(ws, evaluator, x)
     while True:
+        stop = False
         if fine_check:
             x, verdict = _fine_gate(ws, st, x)
             if verdict == "repaired":
                 continue  # checked again before it counts
-            if verdict == "stop":
+            stop = verdict == "stop"
+        if stop or _accept(ws, st, x, ftol, callback) or st.nit >= max_iter:
+            if st.finished or st.final:
                 break
-        if _accept(ws, st, x, ftol, callback) or st.nit >= max_iter:
-            break
+            # before stopping, the moves of many variables at once (once more only, at
+            # the iteration limit)
+            st.finished, st.final = True, st.nit >= max_iter
+            best = _best(ws, st, x)  # an iteration from the slack may end slower
+            done = finish(ws, evaluator, best)
+            if float(done[problem.end_index]) > float(best[problem.end_index]) - SEARCH_RESOLUTION:
+                break
+            x, st.stale, st.message, st.success = done, 0, _State.message, False
+            continue
         # the gains move on a slightly slower schedule (every time and delay × (1 +
         # SEARCH_SLACK)): at a compressed point, each removal sits on its termination
         # (8b) and each entry on its relation (9), which any change of the trajectory
@@ -159,7 +172,7 @@ def _accept(
     progressed = progress >= max(ftol, SEARCH_RESOLUTION) or st.repaired_last
     st.stale = 0 if progressed else st.stale + 1
     if progressed:
-        st.refreshed = False
+        st.refreshed = st.finished = False
     if st.nit > 0 and st.stale >= SEARCH_PATIENCE:
         if st.memory and not st.refreshed:  # first, every gain move at every factor again
             st.memory.clear()
@@ -172,15 +185,19 @@ def _accept(
     return False
 
 
+def _best(ws: Workspace, st: _State, x: np.ndarray) -> np.ndarray:
+    """The shortest iterate that held at dt/5 and holds the margins as they are (else x)."""
+    end = ws.problem.end_index
+    held = [p for p in st.passed if ws.feasible(p)]
+    return min(held, key=lambda p: float(p[end])) if held else x
+
+
 def _result(ws: Workspace, st: _State, x: np.ndarray) -> OptimizeResult:
     """The best iterate that held at dt/5 and still holds the margins.
 
     An iteration from the slack may end slower than it started.
     """
-    end = ws.problem.end_index
-    held = [p for p in st.passed if ws.feasible(p)]
-    if held:
-        x = min(held, key=lambda p: float(p[end]))
+    x = _best(ws, st, x)
     message, success = st.message, st.success
     if not ws.feasible(x):  # the start, under grown margins
         message, success = f"{message}; the last iterate no longer holds the margins", False
