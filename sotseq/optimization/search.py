@@ -94,9 +94,11 @@ def search(
     only the coarse step allows.
 
     Stops when :data:`SEARCH_PATIENCE` iterations in a row (not repairs) shorten the best
-    iterate by less than ``ftol`` (at least :data:`SEARCH_RESOLUTION`) and one more
+    iterate by less than ``ftol`` (at least :data:`SEARCH_RESOLUTION`), one more
     iteration with the gain moves' memory cleared (every move at every factor, as in
-    the first iteration) does not either, or after ``max_iter`` iterations. (The memory
+    the first iteration) does not either, and the finishing moves from the best iterate
+    (:func:`~sotseq.optimization.moves.finish`) do not either; or after ``max_iter``
+    iterations (the finishing moves run once more there). (The memory
     saves trials but can hide a move that has become feasible: on the two-hands example
     the search stopped at 3.22 s where the gripper's ``wide`` × 2 held.) The result is
     the best iterate that held at dt/5 and holds the margins as they are at the end.
