@@ -61,3 +61,38 @@ def test_foreign_errors_become_one_line_simulation_errors():
             assert "\n" not in str(err)
         else:
             raise AssertionError("not converted")
+
+
+@pytest.mark.slow  # Talos, collisions
+def test_a_trials_verdict_is_that_of_its_full_evaluation(rng):
+    """The search's trials reduce the collisions last (evaluation.trial): a trial that
+    fails before them is infeasible in full, and one that does not is evaluated in full,
+    to the bit; the workspace's verdict is the full evaluation's."""
+    from support import TWO_HANDS
+
+    from sotseq.mission.model import load_mission
+
+    problem = build_problem(load_mission(TWO_HANDS))
+    full, lazy = Workspace(problem), Workspace(problem)
+    collision = np.array([c.startswith("collision") for c in problem.constraint_names])
+    assert np.any(collision)
+    gains = [i for i, v in enumerate(problem.variables) if v.kind.is_gain]
+    seen = {"cut": 0, "full": 0}
+    for k in range(12):
+        if k % 2:  # slower than the baseline: every constraint but the collisions holds
+            x = problem.time_scaled(problem.x0, rng.uniform(1.0, 1.3))
+        else:  # faster, with larger gains: most fail before the collisions
+            x = problem.time_scaled(problem.x0, rng.uniform(0.3, 1.0))
+            x[gains] *= rng.uniform(0.8, 3.0, size=len(gains))
+        x = np.clip(x, problem.lower, problem.upper)
+        ev = full.evaluate(x)
+        cut = evaluation.trial(lazy, x)
+        if cut is None:
+            seen["cut"] += 1
+            assert np.max(ev.g[~collision]) > FEASIBILITY  # it failed before the collisions
+        else:
+            seen["full"] += 1
+            np.testing.assert_array_equal(cut.g, ev.g)
+            assert [c.name for c in cut.constraints] == [c.name for c in ev.constraints]
+        assert Workspace(problem).feasible(x) == (ev.max_violation <= FEASIBILITY)
+    assert seen["cut"] and seen["full"], seen

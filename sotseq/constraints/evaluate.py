@@ -438,7 +438,6 @@ def _robot_constraints(
     collisions: CollisionModel | CollisionReductions | None,
 ) -> list[Constraint]:
     """Robot constraints (11), reduced over the whole run, then per task's stack time."""
-    out: list[Constraint] = []
     # -- robot, whole run and per task ----------------------------------------------------
     weights = step_weights(result)
     reducer = collisions if isinstance(collisions, CollisionReductions) else None
@@ -461,6 +460,18 @@ def _robot_constraints(
         values.update(
             {label: (list(v), "m") for label, v in reducer.task_reductions(result).items()}
         )
+    return named_robot_constraints(mission, values)
+
+
+def named_robot_constraints(
+    mission: Mission, values: dict[str, tuple[list[float], str]]
+) -> list[Constraint]:
+    """The constraints of reduced robot signals: label -> ([whole run, task 0, ...], unit).
+
+    Each label over the whole run, then each ``label@task`` over the task's stack time,
+    in the order of :func:`evaluate_constraints`.
+    """
+    out: list[Constraint] = []
     families = {label: ConstraintFamily.of_label(label) for label in values}
     for label, (v, unit) in values.items():
         out.append(Constraint(label, float(v[0]), "robot", unit, family=families[label]))

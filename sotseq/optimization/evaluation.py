@@ -11,13 +11,19 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING
 
 import numpy as np
 
 from sotseq.constraints.collisions import FastCollisionModel
-from sotseq.constraints.evaluate import Constraint, ConstraintFamily, evaluate_constraints
+from sotseq.constraints.evaluate import (
+    CollisionReductions,
+    Constraint,
+    ConstraintFamily,
+    evaluate_constraints,
+)
 from sotseq.errors import SotseqError
 from sotseq.mission.model import Mission
 from sotseq.optimization.problem import Problem
@@ -143,7 +149,7 @@ def implied_by_bounds(c: Constraint) -> bool:
 
 
 def raw_values(
-    problem: Problem, result: SimulationResult, collisions: SampledCollisions
+    problem: Problem, result: SimulationResult, collisions: CollisionReductions
 ) -> list[Constraint]:
     """The problem's constraints of a run (collisions sampled by ``collisions``)."""
     cons = evaluate_constraints(problem.mission, result, collisions)
@@ -183,17 +189,38 @@ def stacked_run(
         (the nominal ones, then each scene's world-dependent ones, prefixed); each
         scene's run with all its constraints under their own names.
     """
+    runs = stacked_runs(problem, sched, dt)
+    cons, owns = stacked_constraints(problem, runs, [c.finer(refinement) for c in collisions])
+    return runs[0], cons, list(zip(runs[1:], owns[1:], strict=True))
+
+
+def stacked_runs(problem: Problem, sched: Schedule, dt: float) -> list[SimulationResult]:
+    """The runs of a schedule in the nominal world, then in each scene."""
     simulate = get_simulator(problem.simulator)
-    result = simulate(problem.mission, sched, dt)
-    cons = raw_values(problem, result, collisions[0].finer(refinement))
-    runs = []
-    for k, scene in enumerate(problem.scenes):
-        run = simulate(scene.mission, sched, dt)
-        own = raw_values(scene, run, collisions[k + 1].finer(refinement))
-        runs.append((run, own))
+    return [simulate(p.mission, sched, dt) for p in (problem, *problem.scenes)]
+
+
+def stacked_constraints(
+    problem: Problem,
+    runs: list[SimulationResult],
+    collisions: Sequence[CollisionReductions],
+) -> tuple[list[Constraint], list[list[Constraint]]]:
+    """The stacked constraints of the runs of :func:`stacked_runs`, and each world's own."""
+    worlds = (problem, *problem.scenes)
+    owns = [raw_values(w, run, c) for w, run, c in zip(worlds, runs, collisions, strict=True)]
+    cons = list(owns[0])
+    for k, own in enumerate(owns[1:]):
         prefix = scene_prefix(k)
         cons += [replace(c, name=prefix + c.name) for c in own if world_dependent(c)]
-    return result, cons, runs
+    return cons, owns
+
+
+class _NoCollisions:
+    """A collision reducer that reduces nothing: the first stage of :func:`trial`."""
+
+    def task_reductions(self, result: SimulationResult) -> dict[str, list[float]]:
+        """No collision constraint."""
+        return {}
 
 
 def failed_run(mission: Mission, sched: Schedule, dt: float) -> SimulationResult:
@@ -229,11 +256,32 @@ def simulate_and_scale(ws: Workspace, x: np.ndarray) -> Evaluation:
     The cause is logged (logger ``sotseq.optimization``) and every constraint gets
     :data:`FAILED_TRIAL`, so that a solver moves away from it; the optimization goes on.
     """
+    ev = _simulate_and_scale(ws, x, verdict=False)
+    assert ev is not None
+    return ev
+
+
+def trial(ws: Workspace, x: np.ndarray) -> Evaluation | None:
+    """:func:`simulate_and_scale`, or None as soon as x is known to be infeasible.
+
+    The collision constraints (about 60 % of a fridge trial) are reduced only when every
+    other constraint holds: None when one of those fails, else the same evaluation as
+    :func:`simulate_and_scale`. For the search, which needs only whether a trial holds
+    (on the fridge, over half of its trials fail before the collisions).
+    """
+    return _simulate_and_scale(ws, x, verdict=True)
+
+
+def _simulate_and_scale(ws: Workspace, x: np.ndarray, *, verdict: bool) -> Evaluation | None:
     problem = ws.problem
     sched = problem.schedule(x)
     t0 = time.perf_counter()
     try:
-        result, cons, scene_runs = stacked_run(problem, ws.collisions, sched, problem.dt)
+        runs = stacked_runs(problem, sched, problem.dt)
+        if verdict and _fails_before_collisions(ws, runs):
+            ws.simulation_time += time.perf_counter() - t0
+            return None
+        cons, owns = stacked_constraints(problem, runs, ws.collisions)
     except TRIAL_ERRORS as exc:
         ws.simulation_time += time.perf_counter() - t0
         log_failed_trial("a trial schedule", exc)
@@ -242,4 +290,14 @@ def simulate_and_scale(ws: Workspace, x: np.ndarray) -> Evaluation:
     ws.simulation_time += time.perf_counter() - t0
     values = np.array([c.value for c in cons])
     g = values / problem.scale + ws.margins
-    return Evaluation(x, sched, result, cons, g, scene_runs)
+    return Evaluation(x, sched, runs[0], cons, g, list(zip(runs[1:], owns[1:], strict=True)))
+
+
+def _fails_before_collisions(ws: Workspace, runs: list[SimulationResult]) -> bool:
+    """Whether a constraint other than the collisions fails in these runs."""
+    problem = ws.problem
+    cons, _ = stacked_constraints(problem, runs, [_NoCollisions()] * len(runs))
+    index = ws.constraint_index
+    rows = np.array([index[c.name] for c in cons], dtype=int)
+    g = np.array([c.value for c in cons]) / problem.scale[rows] + ws.margins[rows]
+    return bool(g.size) and float(np.max(g)) > FEASIBILITY

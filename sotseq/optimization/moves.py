@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from sotseq.errors import SotseqError
-from sotseq.optimization.evaluation import FEASIBILITY, Interrupted
+from sotseq.optimization.evaluation import Interrupted
 from sotseq.optimization.parallel import ParallelEvaluator
 from sotseq.optimization.problem import GAIN_KINDS, TIME_KINDS, VariableKind
 from sotseq.optimization.shape import joint_law
@@ -54,10 +54,8 @@ def feasible(ws: Workspace, evaluator: ParallelEvaluator, xs: list[np.ndarray]) 
     if ws.stop_requested:
         raise Interrupted
     if evaluator.workers > 1 and len(xs) > 1:
-        gs = evaluator.g(ws, xs)
-    else:
-        gs = [ws.evaluate(x).g for x in xs]
-    return [not g.size or float(np.max(g)) <= FEASIBILITY for g in gs]
+        return evaluator.holds(ws, xs)
+    return [ws.feasible(x) for x in xs]
 
 
 def compress(ws: Workspace, evaluator: ParallelEvaluator, x: np.ndarray) -> np.ndarray:

@@ -11,16 +11,19 @@ from __future__ import annotations
 import multiprocessing
 import os
 import signal
+from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
-from typing import Protocol
+from typing import Protocol, TypeVar
 
 import numpy as np
 
 from sotseq.errors import SotseqError
 from sotseq.interrupts import die_with_parent
-from sotseq.optimization.evaluation import simulate_and_scale
+from sotseq.optimization.evaluation import FEASIBILITY, Evaluation, simulate_and_scale, trial
 from sotseq.optimization.problem import Problem
 from sotseq.optimization.workspace import Workspace
+
+T = TypeVar("T")
 
 
 class GradientMethod(Protocol):
@@ -37,6 +40,15 @@ _WORKER_WORKSPACE: Workspace | None = None
 def _worker_eval(xs: list[np.ndarray]) -> list[np.ndarray]:
     assert _WORKER_WORKSPACE is not None
     return [simulate_and_scale(_WORKER_WORKSPACE, x).g for x in xs]
+
+
+def _worker_verdicts(xs: list[np.ndarray]) -> list[bool]:
+    assert _WORKER_WORKSPACE is not None
+    return [_holds(trial(_WORKER_WORKSPACE, x)) for x in xs]
+
+
+def _holds(ev: Evaluation | None) -> bool:
+    return ev is not None and ev.max_violation <= FEASIBILITY
 
 
 def ignore_sigint() -> None:
@@ -93,6 +105,19 @@ class ParallelEvaluator:
         self.simulations += len(xs)
         if self.workers <= 1 or len(xs) < 2:
             return [simulate_and_scale(ws, x).g for x in xs]
+        return self._map(ws, _worker_eval, xs)
+
+    def holds(self, ws: Workspace, xs: list[np.ndarray]) -> list[bool]:
+        """Whether each x satisfies every constraint (:func:`trial`: the collisions last)."""
+        self.simulations += len(xs)
+        if self.workers <= 1 or len(xs) < 2:
+            return [_holds(trial(ws, x)) for x in xs]
+        return self._map(ws, _worker_verdicts, xs)
+
+    def _map(
+        self, ws: Workspace, work: Callable[[list[np.ndarray]], list[T]], xs: list[np.ndarray]
+    ) -> list[T]:
+        """``work`` on xs, spread over the workers, in the order of xs."""
         global _WORKER_WORKSPACE
         key = (id(ws), ws.margins.tobytes())
         if self._pool is None or self._pool_key != key:
@@ -105,11 +130,11 @@ class ParallelEvaluator:
             )
             self._pool_key = key
         chunks = [xs[i :: self.workers] for i in range(self.workers)]
-        parts = list(self._pool.map(_worker_eval, chunks))
-        out: list[np.ndarray] = [np.empty(0)] * len(xs)
+        parts = list(self._pool.map(work, chunks))
+        out: list[T] = [None] * len(xs)  # type: ignore[list-item]
         for i, part in enumerate(parts):
-            for j, g in enumerate(part):
-                out[i + j * self.workers] = g
+            for j, value in enumerate(part):
+                out[i + j * self.workers] = value
         return out
 
     def close(self) -> None:

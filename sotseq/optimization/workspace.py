@@ -24,6 +24,7 @@ from sotseq.optimization.evaluation import (
     log_failed_trial,
     simulate_and_scale,
     stacked_run,
+    trial,
 )
 from sotseq.optimization.margins import FINER_FACTOR, broken_at_finer
 from sotseq.optimization.problem import Problem
@@ -58,6 +59,16 @@ class Workspace:
         self.stop_requested = False
         self._collisions: list[SampledCollisions] | None = None
         self._cache: dict[bytes, Evaluation] = {}
+        self._infeasible: set[bytes] = set()  # trials that failed before the collisions
+        self._constraint_index: dict[str, int] | None = None
+
+    @property
+    def constraint_index(self) -> dict[str, int]:
+        """The row of each constraint name in g."""
+        if self._constraint_index is None:
+            names = self.problem.constraint_names
+            self._constraint_index = {name: i for i, name in enumerate(names)}
+        return self._constraint_index
 
     @property
     def collisions(self) -> list[SampledCollisions]:
@@ -69,6 +80,20 @@ class Workspace:
 
     def evaluate(self, x: np.ndarray) -> Evaluation:
         """Simulate x and evaluate every constraint (cached on x)."""
+        ev = self._evaluate(x, verdict=False)
+        assert ev is not None
+        return ev
+
+    def feasible(self, x: np.ndarray) -> bool:
+        """Whether x satisfies every constraint under the current margins.
+
+        A point that fails before its collision constraints are reduced
+        (:func:`~sotseq.optimization.evaluation.trial`) is not cached as an evaluation.
+        """
+        ev = self._evaluate(x, verdict=True)
+        return ev is not None and ev.max_violation <= FEASIBILITY
+
+    def _evaluate(self, x: np.ndarray, *, verdict: bool) -> Evaluation | None:
         # a copy (SLSQP reuses its arrays in place), on the bounds (trust-constr's
         # iterates may cross them slightly)
         p = self.problem
@@ -76,22 +101,24 @@ class Workspace:
         key = x.tobytes()
         if key in self._cache:
             return self._cache[key]
+        if verdict and key in self._infeasible:
+            return None
         if self.stop_requested:
             raise Interrupted
-        ev = simulate_and_scale(self, x)
+        ev = trial(self, x) if verdict else simulate_and_scale(self, x)
         self.evaluations += 1
         if len(self._cache) > CACHE_SIZE:
             self._cache.clear()
+            self._infeasible.clear()
+        if ev is None:
+            self._infeasible.add(key)
+            return None
         self._cache[key] = ev
         if ev.max_violation <= FEASIBILITY and (
             self.best is None or ev.objective < self.best.objective
         ):
             self.best = ev
         return ev
-
-    def feasible(self, x: np.ndarray) -> bool:
-        """Whether x satisfies every constraint under the current margins."""
-        return self.evaluate(x).max_violation <= FEASIBILITY
 
     def least_infeasible(self) -> Evaluation:
         """The cached evaluation of smallest violation (x0 evaluated if none is)."""
@@ -103,6 +130,7 @@ class Workspace:
         """Replace the per-constraint margins; forgets cached evaluations and the best."""
         self.margins = np.asarray(margins, dtype=float)
         self._cache.clear()
+        self._infeasible.clear()
         self.best = None
 
     def scaled(self, constraints: list[Constraint]) -> np.ndarray:
