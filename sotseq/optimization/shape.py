@@ -1,4 +1,4 @@
-"""The best shape of eq. (5) for a joint task alone on its joints: a move of the search.
+"""The best shape of eq. (5) for a joint task alone on its joints: a finishing move.
 
 A joint task e = q_J − q* acting alone on its joints converges along a straight line:
 ė* = −λ(‖e‖) e keeps the direction of e, so its error norm follows the 1-D law
@@ -9,13 +9,14 @@ h the entry ramp (:mod:`sotseq.control.transition`), λ eq. (5). The joints' vel
 limits (11) and acceleration limits cap h λ(‖e‖) ‖e‖ at v = min_j v_j ‖e‖/|e_j| and its
 change per step at a dt (same scaling), over the direction of e at the entry.
 :func:`best_shape` finds (λI, λF, β) that regulate the task soonest under those caps
-(SciPy's differential evolution over λI, λF and log β within problem (7)'s bounds). The
-search tries it as one of a joint task's gain moves (:func:`sotseq.optimization.moves.speed_up`):
-the velocity cap is also checked between the steps' errors, as the dt/5 verification
-sees the law. The coordinate moves scale eq. (5)'s parameters one at a time and keep a move only if
-every constraint holds, so a shape that needs λI lower and the high-gain region wider
-at once is out of their reach (on the fridge, ``close_left_gripper`` stopped at 1.33×
-its best time this way).
+(SciPy's differential evolution over λI, λF and log β within problem (7)'s bounds); the
+velocity cap is also checked between the steps' errors, as the dt/5 verification sees
+the law. The search tries it among its finishing moves
+(:func:`sotseq.optimization.moves.shape_joint_tasks`): its coordinate moves scale eq.
+(5)'s parameters one at a time and keep a move only if every constraint holds, so a shape
+that needs λI lower and the high-gain region wider at once is out of their reach (on the
+fridge, ``close_left_gripper`` stopped at 1.33× its best time this way).
+:func:`shape_ratios` compares a run's joint tasks with their best shapes.
 """
 
 from __future__ import annotations
@@ -60,14 +61,14 @@ def _time(li, lf, log_beta, e0, eps, v, a, dt, tau, horizon):  # type: ignore[no
             inner = e - dt * speed * j / _SUBSAMPLES
             over = max(over, h * compiled_gain(li, lf, beta, inner) * inner - v)
         if over > 1e-12 or not math.isfinite(speed):
-            return 1e3 + over + t
+            return _NEVER + over + t
         if e - dt * speed <= eps:  # regulated inside this step, as the simulators read it
             return t + (e - eps) / speed
         prev = speed
         e -= dt * speed
         t += dt
         if t > horizon:
-            return 1e3
+            return _NEVER
     return t
 
 
