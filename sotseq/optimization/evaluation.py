@@ -2,9 +2,10 @@
 
 Every value the optimizer sees comes from :func:`stacked_run` (the nominal run, then the
 same schedule in every stacked scene) and :func:`simulate_and_scale` (g = value/scale +
-margins; a trial whose simulation raises is infeasible by :data:`FAILED_TRIAL`). Inside
-the optimization the collision distances are sampled every :data:`COLLISION_PERIOD`
-(:class:`SampledCollisions`).
+margins; a trial whose simulation raises is infeasible by :data:`FAILED_TRIAL`), or, for
+a verdict alone, :func:`trial` (the collisions reduced last, only if the rest holds).
+Inside the optimization the collision distances are sampled every
+:data:`COLLISION_PERIOD` (:class:`SampledCollisions`).
 """
 
 from __future__ import annotations

@@ -109,8 +109,9 @@ class Workspace:
         self.evaluations += 1
         if len(self._cache) > CACHE_SIZE:
             self._cache.clear()
-            self._infeasible.clear()
         if ev is None:
+            if len(self._infeasible) > 16 * CACHE_SIZE:  # keys only: a larger bound
+                self._infeasible.clear()
             self._infeasible.add(key)
             return None
         self._cache[key] = ev
