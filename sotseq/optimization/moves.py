@@ -58,6 +58,18 @@ def feasible(ws: Workspace, evaluator: ParallelEvaluator, xs: list[np.ndarray]) 
     return [ws.feasible(x) for x in xs]
 
 
+def first_feasible(
+    ws: Workspace, evaluator: ParallelEvaluator, trials: list[np.ndarray]
+) -> int | None:
+    """Index of the first of ``trials`` that holds, tried in rounds of one per worker."""
+    k = max(1, evaluator.workers)
+    for start in range(0, len(trials), k):
+        ok = feasible(ws, evaluator, trials[start : start + k])
+        if any(ok):
+            return start + ok.index(True)
+    return None
+
+
 def compress(ws: Workspace, evaluator: ParallelEvaluator, x: np.ndarray) -> np.ndarray:
     """Each time/delay to its earliest feasible value, then tEnd to the last removal."""
     problem = ws.problem
@@ -90,7 +102,6 @@ def close_gaps(ws: Workspace, evaluator: ParallelEvaluator, x: np.ndarray) -> np
     from sotseq.optimization.build import MIN_DURATION
 
     problem = ws.problem
-    k = max(1, evaluator.workers)
     for _ in range(SEARCH_GAPS):
         s = problem.schedule(x)
         events = np.unique(np.concatenate([s.entry, s.removal]))
@@ -116,12 +127,9 @@ def close_gaps(ws: Workspace, evaluator: ParallelEvaluator, x: np.ndarray) -> np
                     trials.append(problem.point(moved))
                 except SotseqError:  # a delay would be negative, or a fixed time move
                     continue
-            for start in range(0, len(trials), k):
-                ok = feasible(ws, evaluator, trials[start : start + k])
-                if any(ok):
-                    x, shifted = trials[start + ok.index(True)], True
-                    break
-            if shifted:
+            good = first_feasible(ws, evaluator, trials)
+            if good is not None:
+                x, shifted = trials[good], True
                 break  # the events moved: find the gaps again
         if not shifted:
             return x
@@ -245,16 +253,11 @@ def shape_joint_tasks(ws: Workspace, evaluator: ParallelEvaluator, x: np.ndarray
     wider at once is out of their reach (on the fridge, ``close_left_gripper`` stopped
     at 1.33× its best time).
     """
-    problem = ws.problem
-    k = max(1, evaluator.workers)
-    for task in problem.mission.task_names:
+    for task in ws.problem.mission.task_names:
         trials = _shape_trials(ws, x, task)
-        for start in range(0, len(trials), k):
-            chunk = trials[start : start + k]
-            ok = feasible(ws, evaluator, chunk)
-            if any(ok):
-                x = chunk[ok.index(True)]
-                break
+        good = first_feasible(ws, evaluator, trials)
+        if good is not None:
+            x = trials[good]
     return x
 
 
@@ -273,7 +276,6 @@ def speed_up(
     is tried from its last factor down.
     """
     problem = ws.problem
-    k = max(1, evaluator.workers)
     memory = memory if memory is not None else {}
     for task in problem.mission.task_names:
         if all(problem.index(kind, task) < 0 for kind in GAIN_KINDS):
@@ -286,13 +288,10 @@ def speed_up(
             factors = [f for f in SEARCH_SPEEDUPS if last is None or f <= last]
             trials = _gain_trials(ws, x, task, move, factors or [SEARCH_SPEEDUPS[-1]])
             memory[(task, move)] = 0.0  # failed, unless a trial holds
-            for start in range(0, len(trials), k):
-                chunk = trials[start : start + k]
-                ok = feasible(ws, evaluator, [t for _, t in chunk])
-                if any(ok):
-                    factor, x = chunk[ok.index(True)]
-                    memory[(task, move)] = factor
-                    break
+            good = first_feasible(ws, evaluator, [t for _, t in trials])
+            if good is not None:
+                factor, x = trials[good]
+                memory[(task, move)] = factor
     return x
 
 
