@@ -147,9 +147,9 @@ def within_caps(schedule: Schedule, caps: tuple[float, ...]) -> bool:
 
 def gain_caps(mission: Mission) -> tuple[float, ...]:
     """The largest λ of each task in problem (7): its bound, or the mission's own gain."""
-    from sotseq.optimization.build import GAIN_BOUNDS, MAX_GAIN_STEP  # build loads simulators
+    from sotseq.optimization.build import gain_bound  # build loads simulators
 
-    bound = min(GAIN_BOUNDS[1], MAX_GAIN_STEP / mission.dt)
+    bound = gain_bound(mission.dt)
     return tuple(max(bound, t.gain.lambda_i, t.gain.lambda_f) for t in mission.tasks)
 
 

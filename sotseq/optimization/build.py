@@ -70,6 +70,11 @@ def _start(
     return sched
 
 
+def gain_bound(dt: float) -> float:
+    """The largest λI, λF of problem (7) at step dt [1/s]: the gain bound and λ·dt ≤ 0.1."""
+    return min(GAIN_BOUNDS[1], MAX_GAIN_STEP / dt)
+
+
 def _bounds(n: int, timing: str, dt: float, duration: float) -> tuple[np.ndarray, np.ndarray]:
     """Bounds of the 5n + 1 parameters: (14)–(15), the gain bounds, the horizon."""
     lo = np.zeros(5 * n + 1)
@@ -79,7 +84,7 @@ def _bounds(n: int, timing: str, dt: float, duration: float) -> tuple[np.ndarray
     for k in range(n):
         lo[5 * k + 1] = MIN_DURATION if timing == "relative" else 0.0
         lo[5 * k + 2 : 5 * k + 4] = GAIN_BOUNDS[0]
-        hi[5 * k + 2 : 5 * k + 4] = min(GAIN_BOUNDS[1], MAX_GAIN_STEP / dt)
+        hi[5 * k + 2 : 5 * k + 4] = gain_bound(dt)
         lo[5 * k + 4], hi[5 * k + 4] = BETA_BOUNDS
     return lo, hi
 

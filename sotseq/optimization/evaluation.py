@@ -262,6 +262,11 @@ def simulate_and_scale(ws: Workspace, x: np.ndarray) -> Evaluation:
     return ev
 
 
+def holds(ev: Evaluation | None) -> bool:
+    """Whether an evaluation (None: a :func:`trial` cut short) satisfies every constraint."""
+    return ev is not None and ev.max_violation <= FEASIBILITY
+
+
 def trial(ws: Workspace, x: np.ndarray) -> Evaluation | None:
     """:func:`simulate_and_scale`, or None as soon as x is known to be infeasible.
 
@@ -298,7 +303,6 @@ def _fails_before_collisions(ws: Workspace, runs: list[SimulationResult]) -> boo
     """Whether a constraint other than the collisions fails in these runs."""
     problem = ws.problem
     cons, _ = stacked_constraints(problem, runs, [_NoCollisions()] * len(runs))
-    index = ws.constraint_index
-    rows = np.array([index[c.name] for c in cons], dtype=int)
+    rows = problem.rows(cons)
     g = np.array([c.value for c in cons]) / problem.scale[rows] + ws.margins[rows]
     return bool(g.size) and float(np.max(g)) > FEASIBILITY

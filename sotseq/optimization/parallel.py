@@ -19,7 +19,7 @@ import numpy as np
 
 from sotseq.errors import SotseqError
 from sotseq.interrupts import die_with_parent
-from sotseq.optimization.evaluation import FEASIBILITY, Evaluation, simulate_and_scale, trial
+from sotseq.optimization.evaluation import holds, simulate_and_scale, trial
 from sotseq.optimization.problem import Problem
 from sotseq.optimization.workspace import Workspace
 
@@ -44,11 +44,7 @@ def _worker_eval(xs: list[np.ndarray]) -> list[np.ndarray]:
 
 def _worker_verdicts(xs: list[np.ndarray]) -> list[bool]:
     assert _WORKER_WORKSPACE is not None
-    return [_holds(trial(_WORKER_WORKSPACE, x)) for x in xs]
-
-
-def _holds(ev: Evaluation | None) -> bool:
-    return ev is not None and ev.max_violation <= FEASIBILITY
+    return [holds(trial(_WORKER_WORKSPACE, x)) for x in xs]
 
 
 def ignore_sigint() -> None:
@@ -111,7 +107,7 @@ class ParallelEvaluator:
         """Whether each x satisfies every constraint (:func:`trial`: the collisions last)."""
         self.simulations += len(xs)
         if self.workers <= 1 or len(xs) < 2:
-            return [_holds(trial(ws, x)) for x in xs]
+            return [holds(trial(ws, x)) for x in xs]
         return self._map(ws, _worker_verdicts, xs)
 
     def _map(

@@ -157,6 +157,7 @@ class Problem:
     _index: dict[tuple[VariableKind, str | None], int] = field(
         init=False, repr=False, compare=False
     )
+    _rows: dict[str, int] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         for name in ("lower", "upper", "x0", "scale", "base_margins", "start_parameters"):
@@ -167,6 +168,8 @@ class Problem:
         object.__setattr__(self, "scenes", tuple(self.scenes))
         index = {(v.kind, v.task): i for i, v in enumerate(self.variables)}
         object.__setattr__(self, "_index", index)
+        rows = {name: i for i, name in enumerate(self.constraint_names)}
+        object.__setattr__(self, "_rows", rows)
 
     @property
     def variable_names(self) -> list[str]:
@@ -234,6 +237,10 @@ class Problem:
         if not np.allclose(full[fixed], self.start_parameters[fixed], rtol=0.0, atol=1e-12):
             raise SotseqError("the schedule changes a fixed parameter")
         return np.clip(full[self.free_indices], self.lower, self.upper)
+
+    def rows(self, constraints: list[Constraint]) -> np.ndarray:
+        """The row in g of each of ``constraints``, by name."""
+        return np.array([self._rows[c.name] for c in constraints], dtype=int)
 
     def values(self, constraints: list[Constraint]) -> np.ndarray:
         """value/scale of each of the problem's constraints (no margin), by name."""

@@ -190,9 +190,9 @@ def shape_ratios(mission: Mission, run: SimulationResult) -> dict[str, tuple[flo
     The best time is that of :func:`best_shape` within problem (7)'s bounds (λ·dt ≤ 0.1),
     from the task's error at its entry in the run; tasks never regulated are left out.
     """
-    from sotseq.optimization.build import BETA_BOUNDS, GAIN_BOUNDS, MAX_GAIN_STEP
+    from sotseq.optimization.build import BETA_BOUNDS, GAIN_BOUNDS, gain_bound
 
-    gains = (GAIN_BOUNDS[0], min(GAIN_BOUNDS[1], MAX_GAIN_STEP / mission.dt))
+    gains = (GAIN_BOUNDS[0], gain_bound(mission.dt))
     out = {}
     for k, name in enumerate(mission.task_names):
         law = joint_law(mission, run, k)

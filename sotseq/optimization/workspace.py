@@ -21,6 +21,7 @@ from sotseq.optimization.evaluation import (
     Evaluation,
     Interrupted,
     SampledCollisions,
+    holds,
     log_failed_trial,
     simulate_and_scale,
     stacked_run,
@@ -60,15 +61,6 @@ class Workspace:
         self._collisions: list[SampledCollisions] | None = None
         self._cache: dict[bytes, Evaluation] = {}
         self._infeasible: set[bytes] = set()  # trials that failed before the collisions
-        self._constraint_index: dict[str, int] | None = None
-
-    @property
-    def constraint_index(self) -> dict[str, int]:
-        """The row of each constraint name in g."""
-        if self._constraint_index is None:
-            names = self.problem.constraint_names
-            self._constraint_index = {name: i for i, name in enumerate(names)}
-        return self._constraint_index
 
     @property
     def collisions(self) -> list[SampledCollisions]:
@@ -90,8 +82,7 @@ class Workspace:
         A point that fails before its collision constraints are reduced
         (:func:`~sotseq.optimization.evaluation.trial`) is not cached as an evaluation.
         """
-        ev = self._evaluate(x, verdict=True)
-        return ev is not None and ev.max_violation <= FEASIBILITY
+        return holds(self._evaluate(x, verdict=True))
 
     def _evaluate(self, x: np.ndarray, *, verdict: bool) -> Evaluation | None:
         # a copy (SLSQP reuses its arrays in place), on the bounds (trust-constr's
