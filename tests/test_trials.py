@@ -96,3 +96,54 @@ def test_a_trials_verdict_is_that_of_its_full_evaluation(rng):
             assert [c.name for c in cut.constraints] == [c.name for c in ev.constraints]
         assert Workspace(problem).feasible(x) == (ev.max_violation <= FEASIBILITY)
     assert seen["cut"] and seen["full"], seen
+
+
+@pytest.mark.slow  # Talos
+@pytest.mark.parametrize("acceleration", [None, 150.0])
+def test_a_checked_run_stops_where_a_checked_constraint_fails(rng, acceleration):
+    """A run with the search's checks (evaluation.checked_runs) stops only where its full
+    evaluation breaks a termination, a regulated relation or a limit (velocity,
+    acceleration), and always where it breaks one of the first two; otherwise it is the
+    plain run, to the bit; the trial's verdict is the full one. With acceleration limits
+    (150 rad/s²: the slow trials' first switch reaches 182), a run also stops where they
+    alone fail."""
+    import yaml
+    from support import TWO_HANDS
+
+    data = yaml.safe_load(TWO_HANDS.read_text())
+    if acceleration is not None:
+        data["constraints"]["acceleration_limits"] = acceleration
+    problem = build_problem(mission_from_dict(data, base_dir=TWO_HANDS.parent))
+    names = problem.constraint_names
+    ws = Workspace(problem)
+    events = np.array([n.startswith("termination:") or "regulated-" in n for n in names])
+    accelerations = np.array([n.startswith("acceleration_limits") for n in names])
+    limited = accelerations | np.array([n.startswith("velocity_limits") for n in names])
+    assert any(n.startswith("velocity_limits@") for n in names)
+    assert any("regulated-begin" in n for n in names)
+    assert np.any(accelerations) == (acceleration is not None)
+    gains = [i for i, v in enumerate(problem.variables) if v.kind.is_gain]
+    seen = {"stopped": 0, "run": 0, "by acceleration alone": 0}
+    for k in range(16):
+        x = problem.time_scaled(problem.x0, rng.uniform(1.0, 1.3) if k % 3 == 0 else 0.5)
+        if k % 3:  # faster, larger gains: most break a checked constraint
+            x[gains] *= rng.uniform(0.8, 6.0 if k % 3 == 1 else 2.0, size=len(gains))
+        x = np.clip(x, problem.lower, problem.upper)
+        sched = problem.schedule(x)
+        ev = ws.evaluate(x)
+        runs = evaluation.checked_runs(problem, sched, ws.margins)
+        if runs is None:
+            seen["stopped"] += 1
+            assert np.max(ev.g[events | limited]) > FEASIBILITY
+            seen["by acceleration alone"] += bool(np.max(ev.g[~accelerations]) <= FEASIBILITY)
+        else:
+            assert np.max(ev.g[events]) <= FEASIBILITY
+            seen["run"] += 1
+            plain = evaluation.stacked_runs(problem, sched, problem.dt)
+            np.testing.assert_array_equal(runs[0].q, plain[0].q)
+            np.testing.assert_array_equal(runs[0].errors, plain[0].errors)
+        assert evaluation.holds(evaluation.trial(Workspace(problem), x)) == (
+            ev.max_violation <= FEASIBILITY
+        )
+    assert seen["stopped"] and (seen["run"] or acceleration), seen
+    assert bool(seen["by acceleration alone"]) == (acceleration is not None), seen

@@ -3,7 +3,8 @@
 Every value the optimizer sees comes from :func:`stacked_run` (the nominal run, then the
 same schedule in every stacked scene) and :func:`simulate_and_scale` (g = value/scale +
 margins; a trial whose simulation raises is infeasible by :data:`FAILED_TRIAL`), or, for
-a verdict alone, :func:`trial` (the collisions reduced last, only if the rest holds).
+a verdict alone, :func:`trial` (each run stopped at the first check it breaks, the
+collisions reduced last, only if the rest holds).
 Inside the optimization the collision distances are sampled every
 :data:`COLLISION_PERIOD` (:class:`SampledCollisions`).
 """
@@ -34,6 +35,7 @@ from sotseq.simulation.result import MERGE_TOLERANCE, SimulationResult
 
 if TYPE_CHECKING:
     from sotseq.optimization.workspace import Workspace
+    from sotseq.simulation.compiled import RunChecks
 
 #: Logger of the failed trials (a trial that raises counts as infeasible).
 LOG = logging.getLogger("sotseq.optimization")
@@ -201,6 +203,93 @@ def stacked_runs(problem: Problem, sched: Schedule, dt: float) -> list[Simulatio
     return [simulate(p.mission, sched, dt) for p in (problem, *problem.scenes)]
 
 
+def checked_runs(
+    problem: Problem, sched: Schedule, margins: np.ndarray
+) -> list[SimulationResult] | None:
+    """:func:`stacked_runs` at the problem's step, or None once a run breaks a check.
+
+    With the compiled simulator, each run stops at the first termination (8b), regulated
+    relation (9)–(10), velocity or acceleration limit that fails under ``margins``
+    (:func:`run_checks`); the later worlds are then not simulated. The reference
+    simulator runs in full.
+    """
+    if problem.simulator != "fast":
+        return stacked_runs(problem, sched, problem.dt)
+    from sotseq.simulation.compiled import fast_model
+
+    runs = []
+    for k, world in enumerate((problem, *problem.scenes)):
+        checks = run_checks(problem, world.mission, scene_prefix(k - 1) if k else "", margins)
+        run = fast_model(world.mission).simulate_checked(sched, problem.dt, checks)
+        if run is None:
+            return None
+        runs.append(run)
+    return runs
+
+
+def run_checks(problem: Problem, mission: Mission, prefix: str, margins: np.ndarray) -> RunChecks:
+    """A world's terminations (8b), regulated relations (9)–(10) and limits, as run checks.
+
+    The rows of ``problem`` named ``prefix + name`` (the nominal world: no prefix), with
+    their scale and margin: each error on the point of its event, as
+    :func:`~sotseq.constraints.evaluate.evaluate_constraints` reads it, and the velocity
+    and acceleration limits at every point (:class:`~sotseq.simulation.compiled.RunChecks`).
+    """
+    from sotseq.simulation.compiled import RunChecks
+
+    idx = {name: k for k, name in enumerate(mission.task_names)}
+    found: list[tuple[str, int, int, int, float]] = []  # name, event, its task, error task, eps
+    for r in mission.relations:
+        if r.type in ("regulated-begin", "regulated-end"):
+            i, j = idx[r.before], idx[r.after]
+            event = 0 if r.type == "regulated-begin" else 1
+            name = f"relation:{r.before} {r.type} {r.after}"
+            found.append((name, event, j, i, mission.tasks[i].tolerance))
+    for k, spec in enumerate(mission.tasks):
+        if not spec.optional:
+            found.append((f"termination:{spec.name}", 1, k, k, spec.tolerance))
+    events, tasks, terms = [], [], []
+    for name, event, of, task, eps in found:
+        row = problem.row(prefix + name)
+        if row >= 0:
+            events.append((event, of))
+            tasks.append(task)
+            terms.append((eps, problem.scale[row], margins[row]))
+    cons = mission.constraints
+    vmax = (
+        None if cons.velocity_scale is None else cons.velocity_scale * mission.robot.velocity_limits
+    )
+    amax = cons.acceleration_limits
+    return RunChecks(
+        np.array(events, dtype=np.int64).reshape(-1, 2),
+        np.array(tasks, dtype=np.int64),
+        np.array(terms, dtype=float).reshape(-1, 3),
+        *_limit_rows(problem, mission, prefix + "velocity_limits", vmax, margins),
+        *_limit_rows(problem, mission, prefix + "acceleration_limits", amax, margins),
+        float(problem.dt),
+        FEASIBILITY,
+    )
+
+
+def _limit_rows(
+    problem: Problem, mission: Mission, label: str, limits: object, margins: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """A limit's per-joint bounds (empty: none), and the (scale, margin) of its rows.
+
+    ``label`` over the whole run, then ``label@task`` per task; NaN where ``problem`` has
+    no such row.
+    """
+    rows = np.full((1 + len(mission.tasks), 2), np.nan)
+    if limits is None:
+        return np.zeros(0), rows
+    names = [label, *(f"{label}@{t}" for t in mission.task_names)]
+    for k, name in enumerate(names):
+        row = problem.row(name)
+        if row >= 0:
+            rows[k] = problem.scale[row], margins[row]
+    return np.asarray(limits, dtype=float).reshape(-1), rows
+
+
 def stacked_constraints(
     problem: Problem,
     runs: list[SimulationResult],
@@ -270,8 +359,10 @@ def holds(ev: Evaluation | None) -> bool:
 def trial(ws: Workspace, x: np.ndarray) -> Evaluation | None:
     """:func:`simulate_and_scale`, or None as soon as x is known to be infeasible.
 
-    The collision constraints (about 60 % of a fridge trial) are reduced only when every
-    other constraint holds: None when one of those fails, else the same evaluation as
+    Each run stops at the first check it breaks (:func:`checked_runs`: terminations,
+    regulated relations, velocity and acceleration limits), and the collision
+    constraints (about 60 % of a fridge trial) are reduced only when every other
+    constraint holds: None when one of those fails, else the same evaluation as
     :func:`simulate_and_scale`. For the search, which needs only whether a trial holds
     (on the fridge, over half of its trials fail before the collisions).
     """
@@ -283,8 +374,11 @@ def _simulate_and_scale(ws: Workspace, x: np.ndarray, *, verdict: bool) -> Evalu
     sched = problem.schedule(x)
     t0 = time.perf_counter()
     try:
-        runs = stacked_runs(problem, sched, problem.dt)
-        if verdict and _fails_before_collisions(ws, runs):
+        if verdict:
+            runs = checked_runs(problem, sched, ws.margins)
+        else:
+            runs = stacked_runs(problem, sched, problem.dt)
+        if runs is None or (verdict and _fails_before_collisions(ws, runs)):
             ws.simulation_time += time.perf_counter() - t0
             return None
         cons, owns = stacked_constraints(problem, runs, ws.collisions)

@@ -238,6 +238,10 @@ class Problem:
             raise SotseqError("the schedule changes a fixed parameter")
         return np.clip(full[self.free_indices], self.lower, self.upper)
 
+    def row(self, name: str) -> int:
+        """The row in g of the constraint called ``name``; −1 when it is not one."""
+        return self._rows.get(name, -1)
+
     def rows(self, constraints: list[Constraint]) -> np.ndarray:
         """The row in g of each of ``constraints``, by name."""
         return np.array([self._rows[c.name] for c in constraints], dtype=int)

@@ -25,7 +25,7 @@ from __future__ import annotations
 import math
 import weakref
 from collections.abc import Callable
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 from numba import njit
@@ -72,6 +72,7 @@ __all__ = [
     "FastModel",
     "FrameCache",
     "KernelState",
+    "RunChecks",
     "SolveWork",
     "TaskWork",
     "blend_solve",
@@ -92,6 +93,49 @@ _MAXITER = 100
 
 _STATUS_BRENT_SIGN = 2
 _STATUS_BRENT_MAXITER = 3
+#: The run stopped at a failed :class:`ErrorChecks` check (not an error).
+_STATUS_CHECK_FAILED = 4
+
+
+class RunChecks(NamedTuple):
+    """Constraints checked as the run reaches them: a run that fails one cannot hold.
+
+    Each check compares a scaled constraint value g (in the same floating-point
+    operations as the optimizer's g) with ``feasibility``;
+    :meth:`FastModel.simulate_checked` stops at the first that fails.
+
+    - Error check c, at the point of its event: ``(‖e_task‖ − eps)/scale + margin``, a
+      termination (8b) or a regulated relation (9)–(10).
+    - Velocity limits (11), at every point n but the last: c = max_j |q̇_j|/vmax_j − 1
+      with the (scale, margin) of the whole run (row 0 of ``velocity_terms``) and of
+      each task in the stack at n (row 1 + k); the acceleration limits likewise, on q̈
+      as :func:`~sotseq.constraints.dynamics.accelerations` reads it. The reduction
+      c_V is max c where c ≤ 0 throughout, else the sum of δt·c over the points where
+      c > 0, so it is at least c(n) (c(n) ≤ 0), or δt(n)·c(n) (c(n) > 0, the weight of
+      :func:`~sotseq.constraints.evaluate.step_weights`): where that term alone gives
+      g > ``feasibility``, the constraint fails.
+
+    Attributes:
+        events: (m, 2) int: the event (0 entry, 1 removal) and the task it is of.
+        tasks: (m,) int: the task whose error is checked.
+        terms: (m, 3) float: eps, scale and margin of each check.
+        velocity: vmax_j per joint, or empty for no velocity check.
+        velocity_terms: (1 + nt, 2) float: scale, margin; NaN where not checked.
+        acceleration: q̈max_j per joint, or empty for no acceleration check.
+        acceleration_terms: As ``velocity_terms``.
+        dt: The run's step (the window of q̈).
+        feasibility: The largest g that holds.
+    """
+
+    events: np.ndarray
+    tasks: np.ndarray
+    terms: np.ndarray
+    velocity: np.ndarray
+    velocity_terms: np.ndarray
+    acceleration: np.ndarray
+    acceleration_terms: np.ndarray
+    dt: float
+    feasibility: float
 
 
 class FrameCache(NamedTuple):
@@ -261,6 +305,15 @@ class _KernelInputs(NamedTuple):
             the mean of the command signal over [t_n − T, t_{n+1} − T] (:func:`_delay`).
         commands: The controller's command at every point, (N, nv) ((1, nv) if T = 0).
         cursor: The point whose hold interval holds t_n − T, (1,) (advances with n).
+        check_points: The point of each check of :class:`ErrorChecks` (−1: never reached).
+        check_tasks: The task whose error each check bounds.
+        check_terms: eps, scale and margin of each check, (m, 3).
+        check_velocity: vmax per joint of the velocity check (empty: none).
+        check_velocity_terms: Its scale and margin, whole run then per task, (1 + nt, 2).
+        check_acceleration: q̈max per joint of the acceleration check (empty: none).
+        check_acceleration_terms: As ``check_velocity_terms``.
+        check_dt: The step of the run.
+        feasibility: The largest scaled value that holds.
     """
 
     t: np.ndarray
@@ -277,6 +330,15 @@ class _KernelInputs(NamedTuple):
     latency: float
     commands: np.ndarray
     cursor: np.ndarray
+    check_points: np.ndarray
+    check_tasks: np.ndarray
+    check_terms: np.ndarray
+    check_velocity: np.ndarray
+    check_velocity_terms: np.ndarray
+    check_acceleration: np.ndarray
+    check_acceleration_terms: np.ndarray
+    check_dt: float
+    feasibility: float
 
 
 class _KernelLog(NamedTuple):
@@ -706,6 +768,64 @@ def _record_point(state, qd, inputs, log, n, q):  # type: ignore[no-untyped-def]
     )
 
 
+@internal
+def _check_fails(inputs, log, n):  # type: ignore[no-untyped-def]
+    """Whether a check of :class:`RunChecks` at point n fails."""
+    for c in range(inputs.check_points.shape[0]):
+        if inputs.check_points[c] == n:
+            terms = inputs.check_terms[c]
+            g = (log.errors[n, inputs.check_tasks[c]] - terms[0]) / terms[1] + terms[2]
+            if g > inputs.feasibility:
+                return True
+    t = inputs.t
+    if n == t.shape[0] - 1:  # q̇ and q̈ are 0 at the last point
+        return False
+    vmax = inputs.check_velocity
+    if vmax.shape[0] > 0:
+        c = -math.inf
+        for i in range(vmax.shape[0]):
+            c = max(c, abs(log.qd[n, i]) / vmax[i])
+        if _limit_fails(c - 1.0, n, inputs.check_velocity_terms, inputs, log):
+            return True
+    amax = inputs.check_acceleration
+    if amax.shape[0] > 0:  # q̈ as constraints.dynamics.accelerations reads it
+        dt = inputs.check_dt
+        start = t[n] - dt + MERGE_TOLERANCE
+        m = n
+        while m >= 0 and t[m] > start:
+            m -= 1
+        delta = t[n] - (t[m] if m >= 0 else t[0] - dt)
+        c = -math.inf
+        for i in range(amax.shape[0]):
+            before = log.qd[m, i] if m >= 0 else 0.0
+            c = max(c, abs((log.qd[n, i] - before) / delta) / amax[i])
+        if _limit_fails(c - 1.0, n, inputs.check_acceleration_terms, inputs, log):
+            return True
+    return False
+
+
+@internal
+def _limit_fails(c, n, terms, inputs, log):  # type: ignore[no-untyped-def]
+    """Whether c(n) of a limit signal breaks its whole-run row or an active task's row.
+
+    c(n) ≤ 0 bounds c_V from below; c(n) > 0 through its term δt(n)·c(n) of the sum.
+    """
+    if c > 0.0:
+        t = inputs.t
+        after = t[n + 1] - t[n]
+        before = t[n] - t[n - 1] if n > 0 else 0.0
+        c = 0.5 * (after + before) * c
+    for row in range(terms.shape[0]):
+        if row > 0 and not log.active[n, row - 1]:
+            continue
+        if (
+            terms[row, 0] == terms[row, 0]
+            and c / terms[row, 0] + terms[row, 1] > inputs.feasibility
+        ):
+            return True
+    return False
+
+
 @njit(cache=True)
 def _simulate_kernel(state, solve, inputs, log):  # type: ignore[no-untyped-def]
     """Algorithm 1, statement for statement like ``sotseq.simulation.reference.simulate``.
@@ -716,6 +836,9 @@ def _simulate_kernel(state, solve, inputs, log):  # type: ignore[no-untyped-def]
     controller's q̇ by uniform scaling (:func:`_saturate`) after each solve;
     ``inputs.latency`` T > 0 then applies on each step the command of T earlier
     (:func:`_delay`), which is what is recorded and integrated.
+
+    The run stops at the first point where a check of ``inputs.check_points`` fails
+    (status ``_STATUS_CHECK_FAILED``).
 
     Returns:
         (number of points run, status, task of the error).
@@ -774,6 +897,8 @@ def _simulate_kernel(state, solve, inputs, log):  # type: ignore[no-untyped-def]
         if inputs.latency > 0.0:  # q̇ applied now: the command of T ago
             _delay(solve.qd, inputs.commands, t, n, inputs.latency, inputs.cursor)
         _record_point(state, solve.qd, inputs, log, n, q)
+        if _check_fails(inputs, log, n):
+            return n + 1, _STATUS_CHECK_FAILED, -1
         if inputs.stop_task >= 0 and not math.isnan(log.regulation[inputs.stop_task]):
             last = n + 1
             break
@@ -843,6 +968,30 @@ class FastModel:
                 Brent's method cannot bracket (as the reference).
             RuntimeError: Brent's method did not converge (as SciPy).
         """
+        result = self._run(schedule, dt, stop_on_regulation, velocity_limits, latency, None)
+        assert result is not None
+        return result
+
+    def simulate_checked(
+        self, schedule: Schedule, dt: float | None, checks: RunChecks
+    ) -> SimulationResult | None:
+        """:meth:`simulate`, or None as soon as one of ``checks`` fails.
+
+        For a verdict: a run that breaks a termination (8b) or a regulated relation
+        (9)–(10) at an event, or a velocity limit, stops there (on the fridge, most of
+        the search's trials near its result fail, and a run is stopped about half-way).
+        """
+        return self._run(schedule, dt, None, None, 0.0, checks)
+
+    def _run(
+        self,
+        schedule: Schedule,
+        dt: float | None,
+        stop_on_regulation: int | None,
+        velocity_limits: np.ndarray | None,
+        latency: float,
+        checks: RunChecks | None,
+    ) -> SimulationResult | None:
         mission = self.mission
         dt = float(dt if dt is not None else mission.dt)
         if dt <= 0:
@@ -897,9 +1046,12 @@ class FastModel:
             delay,
             np.zeros((N if delay > 0.0 else 1, self.nv)),
             np.zeros(1, dtype=np.int64),
+            *_check_arrays(checks, entry_idx, removal_idx),
         )
         log = _KernelLog(q_log, qd_log, err_log, act_log, pose_log, hinge_log, gap_log, regulation)
         last, status, bad = _simulate_kernel(kernel_state(enc, work), solve, inputs, log)
+        if status == _STATUS_CHECK_FAILED:
+            return None
         if status != STATUS_OK:
             self._raise(status, int(bad), float(t[min(int(last), N - 1)]))
         return SimulationResult(
@@ -930,6 +1082,28 @@ class FastModel:
         if status == _STATUS_BRENT_MAXITER:
             raise RegulationError(f"task '{name}': regulation root finding failed to converge")
         raise SotseqError(f"compiled simulator failed with status {status}")  # pragma: no cover
+
+
+def _check_arrays(
+    checks: RunChecks | None, entry_index: np.ndarray, removal_index: np.ndarray
+) -> tuple[Any, ...]:
+    """The kernel's check inputs (see :class:`_KernelInputs`)."""
+    if checks is None:
+        none, rows = np.zeros(0, dtype=np.int64), np.zeros((0, 2))
+        return none, none, np.zeros((0, 3)), np.zeros(0), rows, np.zeros(0), rows, 0.0, 0.0
+    events = np.asarray(checks.events, dtype=np.int64).reshape(-1, 2)
+    points = np.where(events[:, 0] == 0, entry_index[events[:, 1]], removal_index[events[:, 1]])
+    return (
+        np.ascontiguousarray(points, dtype=np.int64),
+        np.ascontiguousarray(checks.tasks, dtype=np.int64),
+        np.ascontiguousarray(checks.terms, dtype=np.float64).reshape(-1, 3),
+        np.ascontiguousarray(checks.velocity, dtype=np.float64),
+        np.ascontiguousarray(checks.velocity_terms, dtype=np.float64).reshape(-1, 2),
+        np.ascontiguousarray(checks.acceleration, dtype=np.float64),
+        np.ascontiguousarray(checks.acceleration_terms, dtype=np.float64).reshape(-1, 2),
+        float(checks.dt),
+        float(checks.feasibility),
+    )
 
 
 _CACHE: dict[int, tuple[weakref.ref[Mission], FastModel]] = {}
