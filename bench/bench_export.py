@@ -9,6 +9,7 @@ time and the CPU time of the process, the median of three, and the size written.
 
 from __future__ import annotations
 
+import argparse
 import os
 import platform
 import resource
@@ -47,14 +48,17 @@ def size(path: Path) -> int:
 
 
 def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("run_dir", nargs="?", type=Path, help="a run folder (default: the baseline's)")
+    args = ap.parse_args()
     print(
         f"machine: {platform.machine()} {platform.processor() or ''}, {os.cpu_count()} cores,"
         f" Python {platform.python_version()}, load average {os.getloadavg()[0]:.1f}"
     )
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
-        if len(sys.argv) > 1:
-            run_dir = Path(sys.argv[1])
+        if args.run_dir is not None:
+            run_dir = args.run_dir
         else:
             run_dir = root / "fridge"
             wall, _ = run(["baseline", str(FRIDGE), "--out", str(run_dir), "--quiet"])

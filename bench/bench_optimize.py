@@ -15,9 +15,9 @@ SLSQP out; ``--fd`` adds SLSQP with finite differences (the paper's method);
 
 from __future__ import annotations
 
+import argparse
 import os
 import platform
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -72,21 +72,27 @@ def line(
     )
 
 
+MISSIONS = ("two-hands", "11-task", "fridge")
+
+
 def main() -> None:
     from sotseq.scenes.fridge import fridge_mission_path
 
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--only", choices=MISSIONS, help="run one mission")
+    ap.add_argument("--skip-slsqp", action="store_true", help="leave SLSQP from the baseline out")
+    ap.add_argument("--fd", action="store_true", help="add SLSQP with finite differences")
+    args = ap.parse_args()
     print(
         f"machine: {platform.machine()} {platform.processor() or ''}, {os.cpu_count()} cores,"
         f" Python {platform.python_version()}; {os.cpu_count()} worker processes"
     )
-    missions = [
-        ("two-hands", HERE.parent / "examples" / "talos_two_hands.yaml"),
-        ("11-task", HERE / "talos_11_tasks.yaml"),
-        ("fridge", fridge_mission_path()),
+    paths = [
+        HERE.parent / "examples" / "talos_two_hands.yaml",
+        HERE / "talos_11_tasks.yaml",
+        fridge_mission_path(),
     ]
-    if "--only" in sys.argv:
-        only = sys.argv[sys.argv.index("--only") + 1]
-        missions = [(label, path) for label, path in missions if label == only]
+    missions = [(m, p) for m, p in zip(MISSIONS, paths, strict=True) if args.only in (None, m)]
     for label, path in missions:
         both = run(path, "fast", 40)
         polish = both["polish"]
@@ -122,8 +128,8 @@ def main() -> None:
                 for name, (taken, best) in both["shapes"].items()
             )
             print(f"  joint tasks, entry to regulation (x their best eq. (5) time): {ratios}")
-        if "--skip-slsqp" not in sys.argv:
-            for gradient in ("exact", "fd") if "--fd" in sys.argv else ("exact",):
+        if not args.skip_slsqp:
+            for gradient in ("exact", "fd") if args.fd else ("exact",):
                 s = run(path, "fast", 40, method="slsqp", gradient=gradient)
                 print(
                     line(
