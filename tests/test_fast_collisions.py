@@ -161,6 +161,27 @@ def test_masks(two_hands) -> None:
         fast.reduced(result, [np.ones(n)])
 
 
+@pytest.mark.parametrize("case", ["two_hands", "raised_table"])
+def test_floors_decide_without_the_exact_value(case, request) -> None:
+    """With floors, a c_V is −inf exactly where the exact one is at most its floor, and
+    exact (to the bit) elsewhere; with room below the floors, fewer coal queries."""
+    mission, result = request.getfixturevalue(case)
+    masks = _masks(result)
+    fast = FastCollisionModel(mission)
+    exact = fast.reduced(result, masks)
+    calls = {None: fast.stats.exact_calls}
+    for shift in (-0.05, -1e-4, 0.0, 1e-4, 0.05):
+        floors = {label: [min(0.0, v + shift) for v in vals] for label, vals in exact.items()}
+        decided = fast.reduced(result, masks, floors)
+        calls[shift] = fast.stats.exact_calls
+        for label, vals in exact.items():
+            for v, d, f in zip(vals, decided[label], floors[label], strict=True):
+                assert (d == -np.inf) == (v <= f), (label, shift)
+                assert d == -np.inf or d == v, (label, shift)
+    if case == "two_hands":  # safe: every c_V ≤ 0, so each floor lies 5 cm above it
+        assert calls[0.05] < calls[None], calls
+
+
 def test_signals_at(two_hands) -> None:
     mission, result = two_hands
     fast = FastCollisionModel(mission)

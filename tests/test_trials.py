@@ -67,7 +67,8 @@ def test_foreign_errors_become_one_line_simulation_errors():
 def test_a_trials_verdict_is_that_of_its_full_evaluation(rng):
     """The search's trials reduce the collisions last (evaluation.trial): a trial that
     fails before them is infeasible in full, and one that does not is evaluated in full,
-    to the bit; the workspace's verdict is the full evaluation's."""
+    to the bit; the workspace's verdict, and the workers' (evaluation.verdict, the
+    collisions decided against floors), are the full evaluation's."""
     from support import TWO_HANDS
 
     from sotseq.mission.model import load_mission
@@ -95,6 +96,7 @@ def test_a_trials_verdict_is_that_of_its_full_evaluation(rng):
             np.testing.assert_array_equal(cut.g, ev.g)
             assert [c.name for c in cut.constraints] == [c.name for c in ev.constraints]
         assert Workspace(problem).feasible(x) == (ev.max_violation <= FEASIBILITY)
+        assert evaluation.verdict(Workspace(problem), x) == (ev.max_violation <= FEASIBILITY)
     assert seen["cut"] and seen["full"], seen
 
 

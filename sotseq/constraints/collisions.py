@@ -39,7 +39,7 @@ hulls, shapes, request and transform arithmetic, so they equal the reference's v
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -921,13 +921,14 @@ def _step(
     pos: int,
     best: float,
     positive: bool,
+    above: float,
     n_pending: int,
     s: SearchArrays,
     run: RunGeometry,
 ) -> tuple[int, float, int]:
     """Walk the candidates (decreasing c_ub) to the next point that needs exact distances.
 
-    ``positive``: find every point where c may be > 0 (floor 0); else find the largest c
+    ``positive``: find every point where c may be > ``above`` (the floor); else find the largest c
     (floor: the best exact value so far, updated here from the points already known).
     A point is passed over once its bound (:func:`_passed_over`) is at most the floor.
     The points evaluated since the last call, ``s.pending[:n_pending]``, are recorded
@@ -944,7 +945,7 @@ def _step(
     count = 0
     while pos < cand.shape[0]:
         n = cand[pos]
-        floor = 0.0 if positive else best
+        floor = above if positive else best
         if not positive and s.ub[n] <= best:
             return pos, best, count
         if s.state[n] == 1:
@@ -1287,18 +1288,24 @@ class FastCollisionModel:
         return out
 
     # -- reductions -----------------------------------------------------------------------
-    def task_reductions(self, result: SimulationResult) -> dict[str, list[float]]:
+    def task_reductions(
+        self,
+        result: SimulationResult,
+        floors: Mapping[str, Sequence[float | None]] | None = None,
+    ) -> dict[str, list[float]]:
         """c_V over the whole run, then over each task's stack time (``result.active``).
 
         The sets of :func:`~sotseq.constraints.evaluate.evaluate_constraints`: label -> ``[whole
-        run, task 0, task 1, ...]``.
+        run, task 0, task 1, ...]``; ``floors`` as in :meth:`reduced`.
         """
-        return self.reduced(
-            result, [None, *(result.active[:, k] for k in range(result.active.shape[1]))]
-        )
+        masks = [None, *(result.active[:, k] for k in range(result.active.shape[1]))]
+        return self.reduced(result, masks, floors)
 
     def reduced(
-        self, result: SimulationResult, masks: Sequence[np.ndarray | None]
+        self,
+        result: SimulationResult,
+        masks: Sequence[np.ndarray | None],
+        floors: Mapping[str, Sequence[float | None]] | None = None,
     ) -> dict[str, list[float]]:
         """c_V of every collision constraint over each mask, as the reference gives it.
 
@@ -1309,6 +1316,9 @@ class FastCollisionModel:
         Args:
             result: A simulated run.
             masks: Boolean masks over the points, ``None`` for the whole run.
+            floors: For a verdict: label -> one floor ≤ 0 (or None) per mask. Where every
+                c is proven ≤ its floor, c_V is given as −inf (fewer coal queries);
+                elsewhere it is exact.
 
         Returns:
             label -> one c_V per mask, in the order of ``masks``.
@@ -1325,8 +1335,12 @@ class FastCollisionModel:
             idx.append(np.flatnonzero(mask))
         weights = step_weights(result)
         work = _RunSearch(self, result)
+        none = [None] * len(idx)
         out = {
-            label: [work.reduce(s, pts, weights) for pts in idx]
+            label: [
+                work.reduce(s, pts, weights, f)
+                for pts, f in zip(idx, (floors or {}).get(label, none), strict=True)
+            ]
             for s, label in enumerate(self.labels)
         }
         queried = np.zeros(n_pts, dtype=np.bool_)
@@ -1593,20 +1607,27 @@ class _RunSearch:
             _finish(r, sp.margin, sp.dist, sp.tb[0], sp.lower, sp.prev_eval, sp.next_eval)
         return float(sp.cval[r])
 
-    def _walk(self, s: int, cand: np.ndarray, positive: bool) -> float:
+    def _walk(self, s: int, cand: np.ndarray, positive: bool, above: float = 0.0) -> float:
         sp = self.specs[s]
         arrays = sp.arrays()
         pos, best, count = 0, -math.inf, 0
+        geometry = self._geometry
         while True:
-            pos, best, count = _step(cand, pos, best, positive, count, arrays, self._geometry)
+            pos, best, count = _step(cand, pos, best, positive, above, count, arrays, geometry)
             if count == 0:
                 return best
-            floor = 0.0 if positive else best
+            floor = above if positive else best
             for row, n in enumerate(sp.pending[:count].tolist()):
                 self.evaluate(s, n, floor, row)
 
-    def reduce(self, s: int, pts: np.ndarray, weights: np.ndarray) -> float:
-        """reduce_semi_infinite(c[pts], weights[pts]), with few exact values of c."""
+    def reduce(
+        self, s: int, pts: np.ndarray, weights: np.ndarray, floor: float | None = None
+    ) -> float:
+        """reduce_semi_infinite(c[pts], weights[pts]), with few exact values of c.
+
+        With a ``floor`` ≤ 0: −inf when c ≤ floor is proven at every point (the exact
+        value is then not sought), else the exact value.
+        """
         if pts.size == 0:
             return 0.0
         sp = self.specs[s]
@@ -1615,6 +1636,13 @@ class _RunSearch:
         inside = np.zeros(ub.size, dtype=np.bool_)
         inside[rp] = True
         cand = sp.order[inside[sp.order]]  # the mask's distinct states, by decreasing c_ub
+        if floor is not None and floor <= 0.0:
+            n_above = int(np.count_nonzero(ub[cand] > floor))
+            if n_above:
+                self._walk(s, cand[:n_above], positive=True, above=floor)
+            exact = sp.state[rp] == 1
+            if not np.any(exact & (sp.cval[rp] > floor)):
+                return -math.inf  # every c ≤ floor: c_V ≤ floor
         # possible violations: c exactly wherever it may be > 0
         n_pos = int(np.count_nonzero(ub[cand] > 0.0))
         if n_pos:

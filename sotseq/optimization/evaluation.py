@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING
 
@@ -139,9 +139,16 @@ class SampledCollisions:
         keep[-1] = True
         return np.flatnonzero(keep)
 
-    def task_reductions(self, result: SimulationResult) -> dict[str, list[float]]:
-        """Reductions of the culling model over the sampled points."""
-        return dict(self.model.task_reductions(result.select(self.points(result))))
+    def task_reductions(
+        self,
+        result: SimulationResult,
+        floors: Mapping[str, Sequence[float | None]] | None = None,
+    ) -> dict[str, list[float]]:
+        """Reductions of the culling model over the sampled points.
+
+        ``floors``: see :meth:`~sotseq.constraints.collisions.FastCollisionModel.reduced`.
+        """
+        return dict(self.model.task_reductions(result.select(self.points(result)), floors))
 
 
 def implied_by_bounds(c: Constraint) -> bool:
@@ -391,6 +398,81 @@ def _simulate_and_scale(ws: Workspace, x: np.ndarray, *, verdict: bool) -> Evalu
     values = np.array([c.value for c in cons])
     g = values / problem.scale + ws.margins
     return Evaluation(x, sched, runs[0], cons, g, list(zip(runs[1:], owns[1:], strict=True)))
+
+
+def verdict(ws: Workspace, x: np.ndarray) -> bool:
+    """Whether x holds under the workspace's margins: :func:`trial`, collisions decided.
+
+    The stages of :func:`trial`, then each collision constraint only as far as its
+    verdict needs: where every sampled c is proven below its row's floor
+    (:func:`collision_floors`), the search for its largest value stops (on the fridge,
+    the collisions are most of a trial that holds). Nothing is cached: for the trials
+    of the parallel search, whose workers return verdicts alone. A trial that raises
+    is infeasible (logged).
+    """
+    problem = ws.problem
+    sched = problem.schedule(x)
+    t0 = time.perf_counter()
+    try:
+        runs = checked_runs(problem, sched, ws.margins)
+        if runs is None or _fails_before_collisions(ws, runs):
+            return False
+        decided = [
+            _DecidedCollisions(c, collision_floors(problem, w.mission, c, prefix, ws.margins))
+            for w, c, prefix in zip(
+                (problem, *problem.scenes),
+                ws.collisions,
+                ["", *(scene_prefix(k) for k in range(len(problem.scenes)))],
+                strict=True,
+            )
+        ]
+        cons, _ = stacked_constraints(problem, runs, decided)
+    except TRIAL_ERRORS as exc:
+        log_failed_trial("a trial schedule", exc)
+        return False
+    finally:
+        ws.simulation_time += time.perf_counter() - t0
+    rows = problem.rows(cons)
+    g = np.array([c.value for c in cons]) / problem.scale[rows] + ws.margins[rows]
+    return not g.size or float(np.max(g)) <= FEASIBILITY
+
+
+class _DecidedCollisions:
+    """A sampler's reductions for a verdict: −inf where c_V is proven below its floor."""
+
+    def __init__(self, sampler: SampledCollisions, floors: dict[str, list[float | None]]):
+        self.sampler = sampler
+        self.floors = floors
+
+    def task_reductions(self, result: SimulationResult) -> dict[str, list[float]]:
+        """The sampler's reductions with the floors."""
+        return self.sampler.task_reductions(result, self.floors)
+
+
+def collision_floors(
+    problem: Problem, mission: Mission, sampler: SampledCollisions, prefix: str, margins: np.ndarray
+) -> dict[str, list[float | None]]:
+    """Per collision label, the floor of c over the whole run, then per task's stack time.
+
+    The floor F ≤ 0 of a row is the largest value found with F/scale + margin ≤
+    :data:`FEASIBILITY` in floating point: c ≤ F at every point makes c_V = max c ≤ F,
+    so the row holds. None where ``problem`` has no such row (the value is then exact).
+    """
+    out: dict[str, list[float | None]] = {}
+    for label in sampler.model.labels:
+        floors: list[float | None] = []
+        for name in [label, *(f"{label}@{t}" for t in mission.task_names)]:
+            row = problem.row(prefix + name)
+            if row < 0:
+                floors.append(None)
+                continue
+            scale, margin = float(problem.scale[row]), float(margins[row])
+            f = min(0.0, (FEASIBILITY - margin) * scale)
+            while f / scale + margin > FEASIBILITY:
+                f = float(np.nextafter(f, -np.inf))
+            floors.append(f)
+        out[label] = floors
+    return out
 
 
 def _fails_before_collisions(ws: Workspace, runs: list[SimulationResult]) -> bool:

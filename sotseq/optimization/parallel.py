@@ -19,7 +19,7 @@ import numpy as np
 
 from sotseq.errors import SotseqError
 from sotseq.interrupts import die_with_parent
-from sotseq.optimization.evaluation import holds, simulate_and_scale, trial
+from sotseq.optimization.evaluation import simulate_and_scale, verdict
 from sotseq.optimization.problem import Problem
 from sotseq.optimization.workspace import Workspace
 
@@ -44,7 +44,7 @@ def _worker_eval(xs: list[np.ndarray]) -> list[np.ndarray]:
 
 def _worker_verdicts(xs: list[np.ndarray]) -> list[bool]:
     assert _WORKER_WORKSPACE is not None
-    return [holds(trial(_WORKER_WORKSPACE, x)) for x in xs]
+    return [verdict(_WORKER_WORKSPACE, x) for x in xs]
 
 
 def ignore_sigint() -> None:
@@ -104,10 +104,10 @@ class ParallelEvaluator:
         return self._map(ws, _worker_eval, xs)
 
     def holds(self, ws: Workspace, xs: list[np.ndarray]) -> list[bool]:
-        """Whether each x satisfies every constraint (:func:`trial`: the collisions last)."""
+        """Whether each x satisfies every constraint (:func:`verdict`: nothing cached)."""
         self.simulations += len(xs)
         if self.workers <= 1 or len(xs) < 2:
-            return [holds(trial(ws, x)) for x in xs]
+            return [verdict(ws, x) for x in xs]
         return self._map(ws, _worker_verdicts, xs)
 
     def _map(
