@@ -172,6 +172,11 @@ def scene_prefix(k: int) -> str:
     return f"scene{k + 1}/"
 
 
+def world_prefixes(problem: Problem) -> list[str]:
+    """The constraint name prefix of each world: none for the nominal one, then the scenes'."""
+    return ["", *(scene_prefix(k) for k in range(len(problem.scenes)))]
+
+
 def world_dependent(c: Constraint) -> bool:
     """Whether a constraint's value depends on the world (it is stacked per scene)."""
     return c.unit not in SCHEDULE_UNITS
@@ -225,8 +230,8 @@ def checked_runs(
     from sotseq.simulation.compiled import fast_model
 
     runs = []
-    for k, world in enumerate((problem, *problem.scenes)):
-        checks = run_checks(problem, world.mission, scene_prefix(k - 1) if k else "", margins)
+    for world, prefix in zip((problem, *problem.scenes), world_prefixes(problem), strict=True):
+        checks = run_checks(problem, world.mission, prefix, margins)
         run = fast_model(world.mission).simulate_checked(sched, problem.dt, checks)
         if run is None:
             return None
@@ -294,7 +299,8 @@ def _limit_rows(
         row = problem.row(name)
         if row >= 0:
             rows[k] = problem.scale[row], margins[row]
-    return np.asarray(limits, dtype=float).reshape(-1), rows
+    bounds = np.broadcast_to(np.asarray(limits, dtype=float), (mission.robot.nv,))
+    return np.ascontiguousarray(bounds), rows
 
 
 def stacked_constraints(
@@ -420,10 +426,7 @@ def verdict(ws: Workspace, x: np.ndarray) -> bool:
         decided = [
             _DecidedCollisions(c, collision_floors(problem, w.mission, c, prefix, ws.margins))
             for w, c, prefix in zip(
-                (problem, *problem.scenes),
-                ws.collisions,
-                ["", *(scene_prefix(k) for k in range(len(problem.scenes)))],
-                strict=True,
+                (problem, *problem.scenes), ws.collisions, world_prefixes(problem), strict=True
             )
         ]
         cons, _ = stacked_constraints(problem, runs, decided)

@@ -93,7 +93,7 @@ _MAXITER = 100
 
 _STATUS_BRENT_SIGN = 2
 _STATUS_BRENT_MAXITER = 3
-#: The run stopped at a failed :class:`ErrorChecks` check (not an error).
+#: The run stopped at a check of :class:`RunChecks` that failed (not an error).
 _STATUS_CHECK_FAILED = 4
 
 
@@ -305,7 +305,7 @@ class _KernelInputs(NamedTuple):
             the mean of the command signal over [t_n − T, t_{n+1} − T] (:func:`_delay`).
         commands: The controller's command at every point, (N, nv) ((1, nv) if T = 0).
         cursor: The point whose hold interval holds t_n − T, (1,) (advances with n).
-        check_points: The point of each check of :class:`ErrorChecks` (−1: never reached).
+        check_points: The point of each error check of :class:`RunChecks`.
         check_tasks: The task whose error each check bounds.
         check_terms: eps, scale and margin of each check, (m, 3).
         check_velocity: vmax per joint of the velocity check (empty: none).
@@ -978,8 +978,9 @@ class FastModel:
         """:meth:`simulate`, or None as soon as one of ``checks`` fails.
 
         For a verdict: a run that breaks a termination (8b) or a regulated relation
-        (9)–(10) at an event, or a velocity limit, stops there (on the fridge, most of
-        the search's trials near its result fail, and a run is stopped about half-way).
+        (9)–(10) at an event, or a velocity or acceleration limit, stops there (near the
+        fridge's result most of the search's trials fail, half of those at an event
+        about half-way through the run).
         """
         return self._run(schedule, dt, None, None, 0.0, checks)
 
