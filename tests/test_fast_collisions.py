@@ -178,7 +178,7 @@ def test_floors_decide_without_the_exact_value(case, request) -> None:
             for v, d, f in zip(vals, decided[label], floors[label], strict=True):
                 assert (d == -np.inf) == (v <= f), (label, shift)
                 assert d == -np.inf or d == v, (label, shift)
-    if case == "two_hands":  # safe: every c_V ≤ 0, so each floor lies 5 cm above it
+    if case == "two_hands":  # safe: every c_V ≤ 0, each floor up to 5 cm above it
         assert calls[0.05] < calls[None], calls
 
 

@@ -101,21 +101,41 @@ def test_a_trials_verdict_is_that_of_its_full_evaluation(rng):
 
 
 @pytest.mark.slow  # Talos
-@pytest.mark.parametrize("acceleration", [None, 150.0])
-def test_a_checked_run_stops_where_a_checked_constraint_fails(rng, acceleration):
+def test_the_workers_verdict_is_no_where_only_a_collision_fails(rng):
+    """The table raised into the hands' way: slow trials break their collision
+    constraints alone, and evaluation.verdict (the collisions decided against floors)
+    says no, as the full evaluation."""
+    import yaml
+    from support import TWO_HANDS
+
+    data = yaml.safe_load(TWO_HANDS.read_text())
+    data["objects"][0]["pose"]["position"] = [0.6, 0.0, 0.78]
+    problem = build_problem(mission_from_dict(data, base_dir=TWO_HANDS.parent), margin=0.02)
+    collision = np.array([n.startswith("collision") for n in problem.constraint_names])
+    ws = Workspace(problem)
+    for _ in range(4):
+        x = problem.time_scaled(problem.x0, rng.uniform(1.0, 1.3))
+        ev = ws.evaluate(x)
+        assert np.max(ev.g[~collision]) <= FEASIBILITY < np.max(ev.g[collision])
+        assert not evaluation.verdict(ws, x)
+
+
+@pytest.mark.slow  # Talos
+@pytest.mark.parametrize(("acceleration", "margin"), [(None, 0.0), (150.0, 0.02)])
+def test_a_checked_run_stops_where_a_checked_constraint_fails(rng, acceleration, margin):
     """A run with the search's checks (evaluation.checked_runs) stops only where its full
     evaluation breaks a termination, a regulated relation or a limit (velocity,
     acceleration), and always where it breaks one of the first two; otherwise it is the
     plain run, to the bit; the trial's verdict is the full one. With acceleration limits
     (150 rad/s²: the slow trials' first switch reaches 182), a run also stops where they
-    alone fail."""
+    alone fail; with a margin, the checks take it."""
     import yaml
     from support import TWO_HANDS
 
     data = yaml.safe_load(TWO_HANDS.read_text())
     if acceleration is not None:
         data["constraints"]["acceleration_limits"] = acceleration
-    problem = build_problem(mission_from_dict(data, base_dir=TWO_HANDS.parent))
+    problem = build_problem(mission_from_dict(data, base_dir=TWO_HANDS.parent), margin=margin)
     names = problem.constraint_names
     ws = Workspace(problem)
     events = np.array([n.startswith("termination:") or "regulated-" in n for n in names])
@@ -142,10 +162,11 @@ def test_a_checked_run_stops_where_a_checked_constraint_fails(rng, acceleration)
             assert np.max(ev.g[events]) <= FEASIBILITY
             seen["run"] += 1
             plain = evaluation.stacked_runs(problem, sched, problem.dt)
-            np.testing.assert_array_equal(runs[0].q, plain[0].q)
-            np.testing.assert_array_equal(runs[0].errors, plain[0].errors)
+            for field in ("t", "q", "qd", "errors", "active", "regulation"):
+                np.testing.assert_array_equal(getattr(runs[0], field), getattr(plain[0], field))
         assert evaluation.holds(evaluation.trial(Workspace(problem), x)) == (
             ev.max_violation <= FEASIBILITY
         )
     assert seen["stopped"] and (seen["run"] or acceleration), seen
-    assert bool(seen["by acceleration alone"]) == (acceleration is not None), seen
+    if acceleration is not None:
+        assert seen["by acceleration alone"], seen

@@ -4,7 +4,8 @@ Every value the optimizer sees comes from :func:`stacked_run` (the nominal run, 
 same schedule in every stacked scene) and :func:`simulate_and_scale` (g = value/scale +
 margins; a trial whose simulation raises is infeasible by :data:`FAILED_TRIAL`), or, for
 a verdict alone, :func:`trial` (each run stopped at the first check it breaks, the
-collisions reduced last, only if the rest holds).
+collisions reduced last, only if the rest holds) and, in the workers, :func:`verdict`
+(the same, each collision constraint decided against its floor).
 Inside the optimization the collision distances are sampled every
 :data:`COLLISION_PERIOD` (:class:`SampledCollisions`).
 """
@@ -232,7 +233,7 @@ def checked_runs(
     runs = []
     for world, prefix in zip((problem, *problem.scenes), world_prefixes(problem), strict=True):
         checks = run_checks(problem, world.mission, prefix, margins)
-        run = fast_model(world.mission).simulate_checked(sched, problem.dt, checks)
+        run = fast_model(world.mission).simulate_checked(sched, checks)
         if run is None:
             return None
         runs.append(run)
@@ -300,7 +301,7 @@ def _limit_rows(
         if row >= 0:
             rows[k] = problem.scale[row], margins[row]
     bounds = np.broadcast_to(np.asarray(limits, dtype=float), (mission.robot.nv,))
-    return np.ascontiguousarray(bounds), rows
+    return np.array(bounds), rows
 
 
 def stacked_constraints(

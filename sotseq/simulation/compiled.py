@@ -14,10 +14,12 @@ Shortcuts that leave the results unchanged: inactive tasks get their error only 
 Jacobian), joint tasks are a row selection in the solve, no projector after the last task,
 no allocation of per-step matrices.
 
-Early stop: the reference takes any Python callback ``stop(n, regulation)``; here the only
-in-kernel criterion is ``stop_on_regulation=k`` (stop after the point at which task ``k`` is
-found regulated, what :func:`sotseq.simulation.baseline.sequential_baseline` asks for). A Python
-``stop`` callback is run by the reference simulator instead.
+Early stop: the reference takes any Python callback ``stop(n, regulation)``; here the
+in-kernel criteria are ``stop_on_regulation=k`` (stop after the point at which task ``k``
+is found regulated, what :func:`sotseq.simulation.baseline.sequential_baseline` asks for)
+and, for the optimizer's verdicts, :class:`RunChecks` (:meth:`FastModel.simulate_checked`:
+stop at the first constraint known to fail). A Python ``stop`` callback is run by the
+reference simulator instead.
 """
 
 from __future__ import annotations
@@ -837,8 +839,9 @@ def _simulate_kernel(state, solve, inputs, log):  # type: ignore[no-untyped-def]
     ``inputs.latency`` T > 0 then applies on each step the command of T earlier
     (:func:`_delay`), which is what is recorded and integrated.
 
-    The run stops at the first point where a check of ``inputs.check_points`` fails
-    (status ``_STATUS_CHECK_FAILED``).
+    The run stops at the first point where a check of :class:`RunChecks` fails (an
+    error check of ``inputs.check_points``, or a velocity or acceleration limit; status
+    ``_STATUS_CHECK_FAILED``).
 
     Returns:
         (number of points run, status, task of the error).
@@ -972,17 +975,15 @@ class FastModel:
         assert result is not None
         return result
 
-    def simulate_checked(
-        self, schedule: Schedule, dt: float | None, checks: RunChecks
-    ) -> SimulationResult | None:
-        """:meth:`simulate`, or None as soon as one of ``checks`` fails.
+    def simulate_checked(self, schedule: Schedule, checks: RunChecks) -> SimulationResult | None:
+        """:meth:`simulate` at ``checks.dt``, or None as soon as one of ``checks`` fails.
 
         For a verdict: a run that breaks a termination (8b) or a regulated relation
         (9)–(10) at an event, or a velocity or acceleration limit, stops there (near the
         fridge's result most of the search's trials fail, half of those at an event
         about half-way through the run).
         """
-        return self._run(schedule, dt, None, None, 0.0, checks)
+        return self._run(schedule, checks.dt, None, None, 0.0, checks)
 
     def _run(
         self,
@@ -1094,14 +1095,15 @@ def _check_arrays(
         return none, none, np.zeros((0, 3)), np.zeros(0), rows, np.zeros(0), rows, 0.0, 0.0
     events = np.asarray(checks.events, dtype=np.int64).reshape(-1, 2)
     points = np.where(events[:, 0] == 0, entry_index[events[:, 1]], removal_index[events[:, 1]])
+    # fresh writable C arrays: the kernel's input types are those of a run without checks
     return (
-        np.ascontiguousarray(points, dtype=np.int64),
-        np.ascontiguousarray(checks.tasks, dtype=np.int64),
-        np.ascontiguousarray(checks.terms, dtype=np.float64).reshape(-1, 3),
-        np.ascontiguousarray(checks.velocity, dtype=np.float64),
-        np.ascontiguousarray(checks.velocity_terms, dtype=np.float64).reshape(-1, 2),
-        np.ascontiguousarray(checks.acceleration, dtype=np.float64),
-        np.ascontiguousarray(checks.acceleration_terms, dtype=np.float64).reshape(-1, 2),
+        np.array(points, dtype=np.int64),
+        np.array(checks.tasks, dtype=np.int64),
+        np.array(checks.terms, dtype=np.float64).reshape(-1, 3),
+        np.array(checks.velocity, dtype=np.float64),
+        np.array(checks.velocity_terms, dtype=np.float64).reshape(-1, 2),
+        np.array(checks.acceleration, dtype=np.float64),
+        np.array(checks.acceleration_terms, dtype=np.float64).reshape(-1, 2),
         float(checks.dt),
         float(checks.feasibility),
     )
