@@ -284,6 +284,14 @@ def run_checks(problem: Problem, mission: Mission, prefix: str, margins: np.ndar
     )
 
 
+def _row_names(mission: Mission, label: str) -> list[str]:
+    """A robot constraint's names: over the whole run, then ``label@task`` per task.
+
+    As :func:`~sotseq.constraints.evaluate.named_robot_constraints` names them.
+    """
+    return [label, *(f"{label}@{t}" for t in mission.task_names)]
+
+
 def _limit_rows(
     problem: Problem, mission: Mission, label: str, limits: object, margins: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -295,8 +303,7 @@ def _limit_rows(
     rows = np.full((1 + len(mission.tasks), 2), np.nan)
     if limits is None:
         return np.zeros(0), rows
-    names = [label, *(f"{label}@{t}" for t in mission.task_names)]
-    for k, name in enumerate(names):
+    for k, name in enumerate(_row_names(mission, label)):
         row = problem.row(name)
         if row >= 0:
             rows[k] = problem.scale[row], margins[row]
@@ -383,7 +390,13 @@ def trial(ws: Workspace, x: np.ndarray) -> Evaluation | None:
     return _simulate_and_scale(ws, x, verdict=True)
 
 
-def _simulate_and_scale(ws: Workspace, x: np.ndarray, *, verdict: bool) -> Evaluation | None:
+def _simulate_and_scale(
+    ws: Workspace,
+    x: np.ndarray,
+    *,
+    verdict: bool,
+    collisions: Sequence[CollisionReductions] | None = None,
+) -> Evaluation | None:
     problem = ws.problem
     sched = problem.schedule(x)
     t0 = time.perf_counter()
@@ -395,7 +408,7 @@ def _simulate_and_scale(ws: Workspace, x: np.ndarray, *, verdict: bool) -> Evalu
         if runs is None or (verdict and _fails_before_collisions(ws, runs)):
             ws.simulation_time += time.perf_counter() - t0
             return None
-        cons, owns = stacked_constraints(problem, runs, ws.collisions)
+        cons, owns = stacked_constraints(problem, runs, collisions or ws.collisions)
     except TRIAL_ERRORS as exc:
         ws.simulation_time += time.perf_counter() - t0
         log_failed_trial("a trial schedule", exc)
@@ -413,32 +426,19 @@ def verdict(ws: Workspace, x: np.ndarray) -> bool:
     The stages of :func:`trial`, then each collision constraint only as far as its
     verdict needs: where every sampled c is proven below its row's floor
     (:func:`collision_floors`), the search for its largest value stops (on the fridge,
-    the collisions are most of a trial that holds). Nothing is cached: for the trials
+    the collisions are most of a trial that holds; such a value is −inf in the
+    evaluation, which is therefore only a verdict). Nothing is cached: for the trials
     of the parallel search, whose workers return verdicts alone. A trial that raises
     is infeasible (logged).
     """
     problem = ws.problem
-    sched = problem.schedule(x)
-    t0 = time.perf_counter()
-    try:
-        runs = checked_runs(problem, sched, ws.margins)
-        if runs is None or _fails_before_collisions(ws, runs):
-            return False
-        decided = [
-            _DecidedCollisions(c, collision_floors(problem, w.mission, c, prefix, ws.margins))
-            for w, c, prefix in zip(
-                (problem, *problem.scenes), ws.collisions, world_prefixes(problem), strict=True
-            )
-        ]
-        cons, _ = stacked_constraints(problem, runs, decided)
-    except TRIAL_ERRORS as exc:
-        log_failed_trial("a trial schedule", exc)
-        return False
-    finally:
-        ws.simulation_time += time.perf_counter() - t0
-    rows = problem.rows(cons)
-    g = np.array([c.value for c in cons]) / problem.scale[rows] + ws.margins[rows]
-    return not g.size or float(np.max(g)) <= FEASIBILITY
+    decided = [
+        _DecidedCollisions(c, collision_floors(problem, w.mission, c, prefix, ws.margins))
+        for w, c, prefix in zip(
+            (problem, *problem.scenes), ws.collisions, world_prefixes(problem), strict=True
+        )
+    ]
+    return holds(_simulate_and_scale(ws, x, verdict=True, collisions=decided))
 
 
 class _DecidedCollisions:
@@ -465,8 +465,8 @@ def collision_floors(
     out: dict[str, list[float | None]] = {}
     for label in sampler.model.labels:
         floors: list[float | None] = []
-        for name in [label, *(f"{label}@{t}" for t in mission.task_names)]:
-            row = problem.row(prefix + name)
+        for name in _row_names(mission, prefix + label):
+            row = problem.row(name)
             if row < 0:
                 floors.append(None)
                 continue
