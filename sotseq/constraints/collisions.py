@@ -53,6 +53,7 @@ from sotseq.errors import SotseqError
 from sotseq.mission.model import Mission
 from sotseq.robot.kinematics import KinematicTree, forward_kinematics
 from sotseq.simulation.result import SimulationResult
+from sotseq.simulation.resume import Kept, shared_rows
 
 __all__ = [
     "COAL_ABSOLUTE_ERROR",
@@ -421,8 +422,12 @@ def _lower_bounds_kernel(
     enough: float,
     out: np.ndarray,
     sweep: np.ndarray,
+    start: int,
 ) -> None:
-    """Lower bounds and swept lengths of every pair at every point.
+    """Lower bounds and swept lengths of every pair at every point from ``start`` on.
+
+    The points before ``start`` are in ``out`` and ``sweep`` already (from a run that
+    they are the same in); the one just before it is placed again, for the next sweep.
 
     ``out[n, i]`` ≤ signed distance of pair i at point n: the best of the link sphere's
     exact signed distance to the body's primitive and the separating-axis gaps of
@@ -447,7 +452,7 @@ def _lower_bounds_kernel(
     n_pairs = pairs.joint.shape[0]
     prev_cw = np.zeros((n_pairs, 3))
     prev_uw = np.zeros((n_pairs, 3, 3))
-    for n in range(q.shape[0]):
+    for n in range(max(start - 1, 0), q.shape[0]):
         forward_kinematics(
             parents, placement_rotation, placement_translation, axis, is_prismatic, idx_q,
             q[n], oR, op,
@@ -456,7 +461,9 @@ def _lower_bounds_kernel(
             k = pairs.body[i]
             kind = bodies.kind[k]
             _place_volumes(oR, op, pairs, i, cw, bw, uw)
-            if n == 0:
+            if n < start:  # the point before the start: kept, its volumes for the sweep
+                pass
+            elif n == 0:
                 sweep[n, i] = 0.0
             else:
                 sweep[n, i] = sweep[n - 1, i] + _motion(
@@ -467,6 +474,8 @@ def _lower_bounds_kernel(
                 prev_cw[i, a] = cw[a]
                 for b in range(3):
                     prev_uw[i, a, b] = uw[a, b]
+            if n < start:
+                continue
             if kind < 0 or not math.isfinite(pairs.sphere_radius[i]):
                 out[n, i] = -math.inf
                 continue
@@ -998,6 +1007,8 @@ class FastCollisionModel:
         self.data = mission.robot.create_data()
         self.tree: KinematicTree = mission.robot.kinematic_tree
         self.slack = float(slack)
+        #: The last runs bounded (q, bodies' poses, lb, sweep), to resume from.
+        self._bounded: Kept[tuple[np.ndarray, ...], tuple[np.ndarray, ...]] = Kept(shared_rows)
         self.labels = [label for label, _, _ in self.reference.specs]
         self.n_objects = len(mission.objects)
         self._pairs()
@@ -1200,11 +1211,22 @@ class FastCollisionModel:
     def _bounds(
         self, qa: np.ndarray, poses: np.ndarray, enough: float = math.inf
     ) -> tuple[np.ndarray, np.ndarray]:
-        """:meth:`bounds` with the bodies' poses of :meth:`body_poses`."""
+        """:meth:`bounds` with the bodies' poses of :meth:`body_poses`.
+
+        With ``enough`` = inf, the points that a run shares with one of the last runs
+        bounded (the same q and bodies' poses from the first point on: a trial resumed
+        from the iterate, :mod:`sotseq.simulation.resume`) are taken from it, to the bit.
+        """
         lb = np.empty((qa.shape[0], self.n_pairs))
         sweep = np.empty((qa.shape[0], self.n_pairs))
         if self.n_pairs == 0 or qa.shape[0] == 0:
             return lb, sweep
+        start = 0
+        if enough == math.inf:
+            kept, start = self._bounded.best((qa, poses))
+            if kept is not None:
+                lb[:start] = kept[1][0][:start]
+                sweep[:start] = kept[1][1][:start]
         pairs = PairVolumes(
             self._sub_joint,
             self._object,
@@ -1215,7 +1237,11 @@ class FastCollisionModel:
             self._obb_half,
         )
         bodies = BodyPrimitives(self._object_kind, self._object_param, self._object_radius)
-        _lower_bounds_kernel(self._tree, qa, poses, pairs, bodies, self.slack, enough, lb, sweep)
+        _lower_bounds_kernel(
+            self._tree, qa, poses, pairs, bodies, self.slack, enough, lb, sweep, start
+        )
+        if enough == math.inf:
+            self._bounded.add((qa.copy(), poses.copy()), (lb.copy(), sweep.copy()))
         return lb, sweep
 
     def lower_bounds(

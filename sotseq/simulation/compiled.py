@@ -59,6 +59,7 @@ from sotseq.simulation.result import (
     integration_points,
     transitions,
 )
+from sotseq.simulation.resume import Kept, RunInputs, first_difference
 from sotseq.tasks.compiled import task_error
 from sotseq.tasks.joint import joint_error
 from sotseq.tasks.kernels import (
@@ -307,6 +308,8 @@ class _KernelInputs(NamedTuple):
             the mean of the command signal over [t_n − T, t_{n+1} − T] (:func:`_delay`).
         commands: The controller's command at every point, (N, nv) ((1, nv) if T = 0).
         cursor: The point whose hold interval holds t_n − T, (1,) (advances with n).
+        start: The first point simulated: the log holds the points before it, from an
+            earlier run that they are the same in (:mod:`sotseq.simulation.resume`).
         check_points: The point of each error check of :class:`RunChecks`.
         check_tasks: The task whose error each check bounds.
         check_terms: eps, scale and margin of each check, (m, 3).
@@ -332,6 +335,7 @@ class _KernelInputs(NamedTuple):
     latency: float
     commands: np.ndarray
     cursor: np.ndarray
+    start: int
     check_points: np.ndarray
     check_tasks: np.ndarray
     check_terms: np.ndarray
@@ -344,7 +348,13 @@ class _KernelInputs(NamedTuple):
 
 
 class _KernelLog(NamedTuple):
-    """What :func:`_simulate_kernel` records at each point (see ``SimulationResult``)."""
+    """What :func:`_simulate_kernel` records at each point (see ``SimulationResult``).
+
+    Besides the result's fields: ``found``, the point at which each regulation instant
+    was found (−1: none); ``history``, the objects after each point at which a grasp or
+    release changed them, at ``history_points``, ``history_count[0]`` of them. With
+    them a later run can start from any point of this one (:mod:`sotseq.simulation.resume`).
+    """
 
     q: np.ndarray
     qd: np.ndarray
@@ -354,6 +364,10 @@ class _KernelLog(NamedTuple):
     hinge_angles: np.ndarray
     grasp_gap: np.ndarray
     regulation: np.ndarray
+    found: np.ndarray
+    history: np.ndarray
+    history_points: np.ndarray
+    history_count: np.ndarray
 
 
 # ---------------------------------------------------------------------------------------
@@ -704,6 +718,7 @@ def _regulations_in_step(state, inputs, log, n):  # type: ignore[no-untyped-def]
                 if st != STATUS_OK:
                     return changed, st, k
                 regulation[k] = t[n - 1] + s
+            log.found[k] = n
             work.newly[k] = True
     for k in range(nt):  # grasps fire once every instant of this step is found,
         if work.newly[k]:  # at q(tR) on the step's line
@@ -722,7 +737,7 @@ def _regulations_in_step(state, inputs, log, n):  # type: ignore[no-untyped-def]
 
 
 @internal
-def _fire_point_events(state, inputs, regulation, n):  # type: ignore[no-untyped-def]
+def _fire_point_events(state, inputs, log, n):  # type: ignore[no-untyped-def]
     """The entries (with a regulation at entry) and removals of point n, in that order.
 
     Returns:
@@ -735,6 +750,7 @@ def _fire_point_events(state, inputs, regulation, n):  # type: ignore[no-untyped
     on_entry = np.int64(EVENT_ENTRY)
     on_regulated = np.int64(EVENT_REGULATED)
     on_removal = np.int64(EVENT_REMOVAL)
+    regulation = log.regulation
     changed = False
     for k in range(tables.tasks.shape[0]):
         if inputs.entry_index[k] == n:
@@ -743,6 +759,7 @@ def _fire_point_events(state, inputs, regulation, n):  # type: ignore[no-untyped
                 regulation[k]
             ):
                 regulation[k] = inputs.t[n]
+                log.found[k] = n
                 changed |= fire(tables.events, objs, place, k, on_regulated)
     for k in range(tables.tasks.shape[0]):
         if inputs.removal_index[k] == n:
@@ -768,6 +785,16 @@ def _record_point(state, qd, inputs, log, n, q):  # type: ignore[no-untyped-def]
         log.hinge_angles,
         log.grasp_gap,
     )
+
+
+@internal
+def _keep_objects(objs, log, n):  # type: ignore[no-untyped-def]
+    """The objects after point n, into the log's history (a grasp or release changed them)."""
+    j = log.history_count[0]
+    for o in range(objs.shape[0]):
+        log.history[j, o] = objs[o]
+    log.history_points[j] = n
+    log.history_count[0] = j + 1
 
 
 @internal
@@ -843,6 +870,10 @@ def _simulate_kernel(state, solve, inputs, log):  # type: ignore[no-untyped-def]
     error check of ``inputs.check_points``, or a velocity or acceleration limit; status
     ``_STATUS_CHECK_FAILED``).
 
+    A run resumed at ``inputs.start`` > 0 finds the points before it in ``log`` and the
+    objects as they were there in ``state``; it checks those points, then goes on with
+    the step from the last of them, as the whole run would.
+
     Returns:
         (number of points run, status, task of the error).
     """
@@ -854,8 +885,16 @@ def _simulate_kernel(state, solve, inputs, log):  # type: ignore[no-untyped-def]
     nt = tables.tasks.shape[0]
     nv = inputs.q0.shape[0]
     q = inputs.q0.copy()
+    start = inputs.start
+    for n in range(start):
+        if _check_fails(inputs, log, n):
+            return n + 1, _STATUS_CHECK_FAILED, -1
+    if start > 0:
+        h = t[start] - t[start - 1]
+        for i in range(nv):
+            q[i] = log.q[start - 1, i] + h * log.qd[start - 1, i]
     last = N
-    for n in range(N):
+    for n in range(start, N):
         update_frame_cache(
             state.tree,
             state.used_fids,
@@ -876,11 +915,12 @@ def _simulate_kernel(state, solve, inputs, log):  # type: ignore[no-untyped-def]
             changed, st, bad = _regulations_in_step(state, inputs, log, n)
             if st != STATUS_OK:
                 return n, st, bad
-        changed |= _fire_point_events(state, inputs, log.regulation, n)
+        changed |= _fire_point_events(state, inputs, log, n)
         if changed:  # a grasp changes what the tasks see
             st, bad = compute_tasks(tables, state.objects, cache, work, q)
             if st != STATUS_OK:
                 return n, st, bad
+            _keep_objects(state.objects, log, n)
         blend_solve(
             tables.tasks,
             tables.jidx,
@@ -938,6 +978,8 @@ class FastModel:
         self.nv = mission.robot.nv
         self.n_objects = int(self.encoded.objects.shape[0])
         self.n_hinged = int(self.encoded.tables.hinged.shape[0])
+        #: Whole runs kept to resume later runs from (:mod:`sotseq.simulation.resume`).
+        self.bases: Kept[RunInputs, _KernelLog] = Kept(first_difference)
 
     def simulate(
         self,
@@ -985,6 +1027,34 @@ class FastModel:
         """
         return self._run(schedule, checks.dt, None, None, 0.0, checks)
 
+    def run_inputs(self, schedule: Schedule, dt: float | None = None) -> RunInputs:
+        """What a run of ``schedule`` at ``dt`` (default: the mission's) depends on.
+
+        Raises:
+            SotseqError: A non-positive ``dt`` or gain, or a schedule of the wrong size.
+        """
+        dt = float(dt if dt is not None else self.mission.dt)
+        if dt <= 0:
+            raise SotseqError(f"dt must be > 0, got {dt}")
+        n = self.n_tasks
+        for name in ("entry", "removal", "lambda_i", "lambda_f", "beta"):
+            if np.shape(getattr(schedule, name)) != (n,):
+                raise SotseqError(f"schedule.{name} must have one value per task ({n})")
+        gains = np.array([schedule.lambda_i, schedule.lambda_f, schedule.beta], dtype=np.float64)
+        if np.any(gains <= 0):  # as the reference
+            raise SotseqError("gains must be > 0 (eq. 5)")
+        t, entry, removal = integration_points(schedule, dt)
+        h, _, _ = activation(
+            t, entry, removal, schedule.entry, schedule.removal, transitions(self.mission)
+        )
+        return RunInputs(
+            np.ascontiguousarray(t, dtype=np.float64),
+            np.ascontiguousarray(entry, dtype=np.int64),
+            np.ascontiguousarray(removal, dtype=np.int64),
+            np.ascontiguousarray(h, dtype=np.float64),
+            gains,
+        )
+
     def _run(
         self,
         schedule: Schedule,
@@ -995,18 +1065,9 @@ class FastModel:
         checks: RunChecks | None,
     ) -> SimulationResult | None:
         mission = self.mission
+        run = self.run_inputs(schedule, dt)
         dt = float(dt if dt is not None else mission.dt)
-        if dt <= 0:
-            raise SotseqError(f"dt must be > 0, got {dt}")
         n = self.n_tasks
-        for name in ("entry", "removal", "lambda_i", "lambda_f", "beta"):
-            if np.shape(getattr(schedule, name)) != (n,):
-                raise SotseqError(f"schedule.{name} must have one value per task ({n})")
-        li = np.array(schedule.lambda_i, dtype=np.float64)
-        lf = np.array(schedule.lambda_f, dtype=np.float64)
-        beta = np.array(schedule.beta, dtype=np.float64)
-        if np.any(li <= 0) or np.any(lf <= 0) or np.any(beta <= 0):  # as the reference
-            raise SotseqError("gains must be > 0 (eq. 5)")
         stop_task = -1
         if stop_on_regulation is not None:
             stop_task = int(stop_on_regulation)
@@ -1018,26 +1079,23 @@ class FastModel:
             if vmax.shape != (self.nv,) or not np.all(vmax > 0):
                 raise SotseqError(f"velocity_limits must be {self.nv} positive values")
         delay = check_latency(latency)
-        t, entry_idx, removal_idx = integration_points(schedule, dt)
+        t, entry_idx, removal_idx, h_log = run.t, run.entry_index, run.removal_index, run.activation
+        li, lf, beta = run.gains
         N = t.size
-        h_log, _, _ = activation(
-            t, entry_idx, removal_idx, schedule.entry, schedule.removal, transitions(mission)
-        )
-        q_log = np.zeros((N, mission.robot.nq))
-        qd_log = np.zeros((N, self.nv))
-        err_log = np.zeros((N, n))
-        act_log = np.zeros((N, n), dtype=bool)
-        pose_log = np.zeros((N, self.n_objects, 4, 4))
-        hinge_log = np.zeros((N, self.n_hinged))
-        gap_log = np.zeros((N, self.n_hinged))
-        regulation = np.full(n, np.nan)
+        resumable = stop_task < 0 and vmax.size == 0 and delay == 0.0
+        base, start = self.bases.best(run) if resumable else (None, 0)
+        log = self._new_log(N, base, start)
         enc = self.encoded
         work, solve = new_workspaces(enc, self.nv)
+        state = kernel_state(enc, work)
+        kept = log.history_count[0]
+        if kept > 0:  # the objects as they were before the start
+            state.objects[:] = log.history[kept - 1]
         inputs = _KernelInputs(
-            np.ascontiguousarray(t, dtype=np.float64),
-            np.ascontiguousarray(entry_idx, dtype=np.int64),
-            np.ascontiguousarray(removal_idx, dtype=np.int64),
-            np.ascontiguousarray(h_log, dtype=np.float64),
+            t,
+            entry_idx,
+            removal_idx,
+            h_log,
             np.array(mission.q0, dtype=np.float64),
             li,
             lf,
@@ -1048,29 +1106,69 @@ class FastModel:
             delay,
             np.zeros((N if delay > 0.0 else 1, self.nv)),
             np.zeros(1, dtype=np.int64),
+            start,
             *_check_arrays(checks, entry_idx, removal_idx),
         )
-        log = _KernelLog(q_log, qd_log, err_log, act_log, pose_log, hinge_log, gap_log, regulation)
-        last, status, bad = _simulate_kernel(kernel_state(enc, work), solve, inputs, log)
+        last, status, bad = _simulate_kernel(state, solve, inputs, log)
         if status == _STATUS_CHECK_FAILED:
             return None
         if status != STATUS_OK:
             self._raise(status, int(bad), float(t[min(int(last), N - 1)]))
+        if resumable:  # a copy: the result's arrays are the caller's
+            self.bases.add(run, _KernelLog(*(np.copy(a) for a in log)))
         return SimulationResult(
             t=t,
-            q=q_log,
-            qd=qd_log,
-            errors=err_log,
-            active=act_log,
-            regulation=regulation,
+            q=log.q,
+            qd=log.qd,
+            errors=log.errors,
+            active=log.active,
+            regulation=log.regulation,
             entry_index=entry_idx,
             removal_index=removal_idx,
-            object_poses=pose_log,
-            hinge_angles=hinge_log,
-            grasp_gap=gap_log,
+            object_poses=log.object_poses,
+            hinge_angles=log.hinge_angles,
+            grasp_gap=log.grasp_gap,
             schedule=schedule,
             dt=dt,
         ).select(slice(0, int(last)))
+
+    def _new_log(self, N: int, base: tuple[RunInputs, _KernelLog] | None, start: int) -> _KernelLog:
+        """The log of a run of N points; with a base, its first ``start`` points from it.
+
+        The regulation instants found before the start and the objects' history up to
+        it come with them.
+        """
+        n = self.n_tasks
+        log = _KernelLog(
+            q=np.zeros((N, self.mission.robot.nq)),
+            qd=np.zeros((N, self.nv)),
+            errors=np.zeros((N, n)),
+            active=np.zeros((N, n), dtype=bool),
+            object_poses=np.zeros((N, self.n_objects, 4, 4)),
+            hinge_angles=np.zeros((N, self.n_hinged)),
+            grasp_gap=np.zeros((N, self.n_hinged)),
+            regulation=np.full(n, np.nan),
+            found=np.full(n, -1, dtype=np.int64),
+            history=np.zeros(
+                (max(1, self.encoded.tables.events.shape[0]), self.n_objects),
+                dtype=self.encoded.objects.dtype,
+            ),
+            history_points=np.zeros(max(1, self.encoded.tables.events.shape[0]), dtype=np.int64),
+            history_count=np.zeros(1, dtype=np.int64),
+        )
+        if base is None:
+            return log
+        old = base[1]
+        for name in ("q", "qd", "errors", "active", "object_poses", "hinge_angles", "grasp_gap"):
+            getattr(log, name)[:start] = getattr(old, name)[:start]
+        before = (old.found >= 0) & (old.found < start)
+        log.regulation[before] = old.regulation[before]
+        log.found[before] = old.found[before]
+        kept = int(np.searchsorted(old.history_points[: old.history_count[0]], start))
+        log.history[:kept] = old.history[:kept]
+        log.history_points[:kept] = old.history_points[:kept]
+        log.history_count[0] = kept
+        return log
 
     def _raise(self, status: int, task: int, when: float) -> None:
         name = self.mission.tasks[task].name if 0 <= task < self.n_tasks else "?"

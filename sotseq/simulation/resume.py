@@ -1,0 +1,129 @@
+"""Runs resumed from an earlier run: the points before a schedule's first change are kept.
+
+Most of the optimizer's trials change one variable of the iterate: a time, or one task's
+gains. Algorithm 1 is causal, so the trial's run is the iterate's, point for point and
+to the bit, up to the first point whose inputs differ. What a point n computes depends
+on the integration points t[0..n], the activations h(t_0..t_n), which entries and
+removals have fired at or before n, the gains of the tasks in the stack at or before n
+(eq. (5) is evaluated for the active tasks only), and the state carried from the
+points before it: q and q̇ at n − 1 (the Euler step, and the step's line on which a
+regulation instant is found), the regulation instants found so far, and the objects'
+grasp state. The compiled kernel logs all of these (its ``found`` and ``history``
+fields); a run that starts at the first differing point from that state is the whole
+run, and the checks of :class:`~sotseq.simulation.compiled.RunChecks` are run on the
+points it keeps as on those it simulates.
+
+:class:`Kept` keeps the last few whole runs of a
+:class:`~sotseq.simulation.compiled.FastModel` (keyed by their :class:`RunInputs`, compared
+by :func:`first_difference`) and gives, for a new schedule, the one that it shares the
+longest prefix with. What is computed point by point from a run can be resumed the same
+way: the collision bounds (:mod:`sotseq.constraints.collisions`) keep the last runs'
+bounds, keyed by their configurations and bodies' poses (:func:`shared_rows`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Generic, TypeVar
+
+import numpy as np
+
+#: Whole runs kept per compiled model to resume from (0: every run from the start).
+RESUME_BASES = 4
+
+
+@dataclass(frozen=True, eq=False)
+class RunInputs:
+    """What a run's points depend on besides the mission: its schedule, as arrays.
+
+    Attributes:
+        t: Integration points, (N,).
+        entry_index: Index in ``t`` of each task's entry, (nt,).
+        removal_index: Index in ``t`` of each task's removal, (nt,).
+        activation: Activation h of every task at every point, (N, nt).
+        gains: λI, λF and β of every task (eq. 5), (3, nt).
+    """
+
+    t: np.ndarray
+    entry_index: np.ndarray
+    removal_index: np.ndarray
+    activation: np.ndarray
+    gains: np.ndarray
+
+
+def first_difference(base: RunInputs, run: RunInputs) -> int:
+    """The first point whose computation differs between two runs of one mission.
+
+    At most the last point of either run minus one: the base's last point has its q̇
+    set to zero, and a resumed run takes the step from the point before its start.
+    """
+    n = min(base.t.shape[0], run.t.shape[0]) - 1
+    if n <= 0:
+        return 0
+    moved = np.flatnonzero(base.t[:n] != run.t[:n])
+    if moved.size:
+        n = int(moved[0])
+    rows = np.flatnonzero(np.any(base.activation[:n] != run.activation[:n], axis=1))
+    if rows.size:
+        n = int(rows[0])
+    for a, b in ((base.entry_index, run.entry_index), (base.removal_index, run.removal_index)):
+        differ = a != b
+        if np.any(differ):
+            n = min(n, int(np.min(a[differ])), int(np.min(b[differ])))
+    for k in np.flatnonzero(np.any(base.gains != run.gains, axis=0)):
+        on = np.flatnonzero(run.activation[:n, k] > 0.0)
+        if on.size:
+            n = int(on[0])
+    return max(n, 0)
+
+
+def shared_rows(kept: tuple[np.ndarray, ...], arrays: tuple[np.ndarray, ...]) -> int:
+    """How many leading rows (first index) are equal in every pair of arrays, to the bit."""
+    n = min(min(a.shape[0] for a in kept), min(a.shape[0] for a in arrays))
+    for a, b in zip(kept, arrays, strict=True):
+        if n == 0:
+            return 0
+        rows = a[:n].reshape(n, -1) != b[:n].reshape(n, -1)
+        differ = np.flatnonzero(np.any(rows, axis=1))
+        if differ.size:
+            n = int(differ[0])
+    return n
+
+
+K = TypeVar("K")
+V = TypeVar("V")
+
+
+class Kept(Generic[K, V]):
+    """The last :data:`RESUME_BASES` (key, value) pairs, most recently used first.
+
+    Args:
+        shared: How many leading points a kept key and a new one have in common.
+        size: Pairs kept (0: none).
+    """
+
+    def __init__(self, shared: Callable[[K, K], int], size: int = RESUME_BASES) -> None:
+        self.shared = shared
+        self.size = size
+        self._kept: list[tuple[K, V]] = []
+
+    def best(self, key: K) -> tuple[tuple[K, V] | None, int]:
+        """The kept pair whose key shares the most points with ``key``, and how many."""
+        found, start = -1, 0
+        for i, pair in enumerate(self._kept):
+            n = self.shared(pair[0], key)
+            if n > start:
+                found, start = i, n
+        if found < 0:
+            return None, 0
+        pair = self._kept.pop(found)
+        self._kept.insert(0, pair)
+        return pair, start
+
+    def add(self, key: K, value: V) -> None:
+        """Keep a pair (the least recently used one is dropped)."""
+        if self.size <= 0:
+            return
+        self._kept.insert(0, (key, value))
+        del self._kept[self.size :]
