@@ -257,3 +257,35 @@ def test_close_gaps_shifts_what_follows_an_idle_stretch_together():
     assert t.duration <= late.duration - 3.0 + SEARCH_GAP_MIN
     assert t.removal[1] - t.entry[1] == pytest.approx(late.removal[1] - late.entry[1])
     assert t.entry[0] == late.entry[0] and t.removal[0] == late.removal[0]
+
+
+def test_trials_run_ahead_leave_the_search_where_it_would_be(monkeypatch):
+    """A round of one gain trial gives the idle worker the next move's first trial
+    (moves.speed_up); the sweep ends at the same point with the same memory as without
+    them, and every verdict kept for later is that of the workspace."""
+    from support import TWO_HANDS
+
+    import sotseq.optimization.moves as moves
+    from sotseq.mission.model import load_mission
+
+    problem = build_problem(load_mission(TWO_HANDS), margin=0.02)
+    x = problem.time_scaled(problem.x0, 1.05)
+    memory = {(t, m): 1.1 for t in problem.mission.task_names for m in moves.GAIN_MOVES}
+    ev, other = ParallelEvaluator(workers=2), ParallelEvaluator(workers=2)
+    try:
+        ws = Workspace(problem)
+        ahead_memory = dict(memory)
+        ahead = moves.speed_up(ws, ev, x, ahead_memory)  # one factor each: rounds of one
+        kept = dict(ev._ahead(ws))
+        with monkeypatch.context() as m:
+            m.setattr(moves, "_next_gain_trials", lambda *a, **k: [])
+            plain_memory = dict(memory)
+            plain = moves.speed_up(Workspace(problem), other, x, plain_memory)
+    finally:
+        ev.close()
+        other.close()
+    np.testing.assert_array_equal(ahead, plain)
+    assert ahead_memory == plain_memory
+    assert kept  # trials were run ahead
+    for key, ok in kept.items():
+        assert Workspace(problem).feasible(np.frombuffer(key)) == ok

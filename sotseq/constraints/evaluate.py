@@ -23,6 +23,7 @@ import coal
 import numpy as np
 import pinocchio as pin
 
+from sotseq.errors import SotseqError
 from sotseq.mission.model import CollisionSpec, Mission
 from sotseq.simulation.result import SimulationResult
 
@@ -325,6 +326,7 @@ def evaluate_constraints(
     mission: Mission,
     result: SimulationResult,
     collisions: CollisionModel | CollisionReductions | None = None,
+    signals: dict[str, tuple[list[float], str]] | None = None,
 ) -> list[Constraint]:
     """Every constraint of problem (7) for a simulated schedule, as named values g ≤ 0.
 
@@ -336,9 +338,12 @@ def evaluate_constraints(
             :class:`sotseq.constraints.collisions.FastCollisionModel`, which gives the
             same values from a few exact distance queries. Default: a fresh
             CollisionModel.
+        signals: This run's :func:`reduced_signals` with a :class:`CollisionReductions`
+            model, when already known (the optimizer's trials check them before they
+            reduce the collisions): they are not computed again.
     """
     return _sequencing_constraints(mission, result) + _robot_constraints(
-        mission, result, collisions
+        mission, result, collisions, signals
     )
 
 
@@ -432,13 +437,16 @@ def _sequencing_constraints(mission: Mission, result: SimulationResult) -> list[
     return out
 
 
-def _robot_constraints(
+def reduced_signals(
     mission: Mission,
     result: SimulationResult,
     collisions: CollisionModel | CollisionReductions | None,
-) -> list[Constraint]:
-    """Robot constraints (11), reduced over the whole run, then per task's stack time."""
-    # -- robot, whole run and per task ----------------------------------------------------
+) -> dict[str, tuple[list[float], str]]:
+    """The robot signals (11) reduced over the whole run, then over each task's stack time.
+
+    label -> ([whole run, task 0, task 1, ...], unit); the collision signals are left to
+    ``collisions`` where it is a :class:`CollisionReductions` model (it reduces itself).
+    """
     weights = step_weights(result)
     reducer = collisions if isinstance(collisions, CollisionReductions) else None
     signals = robot_signals(
@@ -448,7 +456,7 @@ def _robot_constraints(
         with_collisions=reducer is None,  # a culling model reduces itself
     )
     masks = [result.active[:, k] for k in range(len(mission.tasks))]
-    values: dict[str, tuple[list[float], str]] = {
+    return {
         label: (
             [reduce_semi_infinite(c, weights)]
             + [reduce_semi_infinite(c[m], weights[m]) for m in masks],
@@ -456,6 +464,19 @@ def _robot_constraints(
         )
         for label, (c, unit) in signals.items()
     }
+
+
+def _robot_constraints(
+    mission: Mission,
+    result: SimulationResult,
+    collisions: CollisionModel | CollisionReductions | None,
+    signals: dict[str, tuple[list[float], str]] | None = None,
+) -> list[Constraint]:
+    """Robot constraints (11), reduced over the whole run, then per task's stack time."""
+    reducer = collisions if isinstance(collisions, CollisionReductions) else None
+    if signals is not None and reducer is None:
+        raise SotseqError("reduced signals are reused only with a collision reducer")
+    values = dict(signals) if signals is not None else reduced_signals(mission, result, collisions)
     if reducer is not None:
         values.update(
             {label: (list(v), "m") for label, v in reducer.task_reductions(result).items()}

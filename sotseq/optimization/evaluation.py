@@ -26,6 +26,7 @@ from sotseq.constraints.evaluate import (
     Constraint,
     ConstraintFamily,
     evaluate_constraints,
+    reduced_signals,
 )
 from sotseq.errors import SotseqError
 from sotseq.mission.model import Mission
@@ -160,10 +161,16 @@ def implied_by_bounds(c: Constraint) -> bool:
 
 
 def raw_values(
-    problem: Problem, result: SimulationResult, collisions: CollisionReductions
+    problem: Problem,
+    result: SimulationResult,
+    collisions: CollisionReductions,
+    signals: dict[str, tuple[list[float], str]] | None = None,
 ) -> list[Constraint]:
-    """The problem's constraints of a run (collisions sampled by ``collisions``)."""
-    cons = evaluate_constraints(problem.mission, result, collisions)
+    """The problem's constraints of a run (collisions sampled by ``collisions``).
+
+    ``signals``: its reduced robot signals, when known (:func:`evaluate_constraints`).
+    """
+    cons = evaluate_constraints(problem.mission, result, collisions, signals)
     relative = problem.timing == "relative"
     return [c for c in cons if not (relative and implied_by_bounds(c))]
 
@@ -315,10 +322,18 @@ def stacked_constraints(
     problem: Problem,
     runs: list[SimulationResult],
     collisions: Sequence[CollisionReductions],
+    signals: Sequence[dict[str, tuple[list[float], str]] | None] | None = None,
 ) -> tuple[list[Constraint], list[list[Constraint]]]:
-    """The stacked constraints of the runs of :func:`stacked_runs`, and each world's own."""
+    """The stacked constraints of the runs of :func:`stacked_runs`, and each world's own.
+
+    ``signals``: each run's reduced robot signals, when known (:func:`raw_values`).
+    """
     worlds = (problem, *problem.scenes)
-    owns = [raw_values(w, run, c) for w, run, c in zip(worlds, runs, collisions, strict=True)]
+    known = signals if signals is not None else [None] * len(runs)
+    owns = [
+        raw_values(w, run, c, sig)
+        for w, run, c, sig in zip(worlds, runs, collisions, known, strict=True)
+    ]
     cons = list(owns[0])
     for k, own in enumerate(owns[1:]):
         prefix = scene_prefix(k)
@@ -405,10 +420,11 @@ def _simulate_and_scale(
             runs = checked_runs(problem, sched, ws.margins)
         else:
             runs = stacked_runs(problem, sched, problem.dt)
-        if runs is None or (verdict and _fails_before_collisions(ws, runs)):
+        signals = _signals_that_hold(ws, runs) if verdict and runs is not None else None
+        if runs is None or (verdict and signals is None):
             ws.simulation_time += time.perf_counter() - t0
             return None
-        cons, owns = stacked_constraints(problem, runs, collisions or ws.collisions)
+        cons, owns = stacked_constraints(problem, runs, collisions or ws.collisions, signals)
     except TRIAL_ERRORS as exc:
         ws.simulation_time += time.perf_counter() - t0
         log_failed_trial("a trial schedule", exc)
@@ -479,10 +495,17 @@ def collision_floors(
     return out
 
 
-def _fails_before_collisions(ws: Workspace, runs: list[SimulationResult]) -> bool:
-    """Whether a constraint other than the collisions fails in these runs."""
+def _signals_that_hold(
+    ws: Workspace, runs: list[SimulationResult]
+) -> list[dict[str, tuple[list[float], str]]] | None:
+    """Each run's reduced robot signals, or None if a constraint other than the collisions fails."""
     problem = ws.problem
-    cons, _ = stacked_constraints(problem, runs, [_NoCollisions()] * len(runs))
+    worlds = (problem, *problem.scenes)
+    none = _NoCollisions()
+    signals = [reduced_signals(w.mission, run, none) for w, run in zip(worlds, runs, strict=True)]
+    cons, _ = stacked_constraints(problem, runs, [none] * len(runs), signals)
     rows = problem.rows(cons)
     g = np.array([c.value for c in cons]) / problem.scale[rows] + ws.margins[rows]
-    return bool(g.size) and float(np.max(g)) > FEASIBILITY
+    if g.size and float(np.max(g)) > FEASIBILITY:
+        return None
+    return signals

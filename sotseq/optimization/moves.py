@@ -49,22 +49,45 @@ def with_value(x: np.ndarray, i: int, value: float) -> np.ndarray:
     return out
 
 
-def feasible(ws: Workspace, evaluator: ParallelEvaluator, xs: list[np.ndarray]) -> list[bool]:
-    """Whether each x satisfies every constraint (simulated together when there are workers)."""
+def feasible(
+    ws: Workspace,
+    evaluator: ParallelEvaluator,
+    xs: list[np.ndarray],
+    spare: list[np.ndarray] | None = None,
+) -> list[bool]:
+    """Whether each x satisfies every constraint (simulated together when there are workers).
+
+    ``spare``: trials the search will ask about next unless one of xs holds. A round
+    with a worker left idle gives it the first of them; their verdicts are kept by the
+    evaluator (:meth:`ParallelEvaluator.known`), so that the search's path, and what it
+    finds, are those of a search without them.
+    """
     if ws.stop_requested:
         raise Interrupted
-    if evaluator.workers > 1 and len(xs) > 1:
-        return evaluator.holds(ws, xs)
-    return [ws.feasible(x) for x in xs]
+    known = [evaluator.known(ws, x) for x in xs]
+    todo = [x for x, k in zip(xs, known, strict=True) if k is None]
+    fill = (spare or [])[: max(0, evaluator.workers - len(todo))] if todo else []
+    if evaluator.workers > 1 and len(todo) + len(fill) > 1:
+        verdicts = iter(evaluator.holds(ws, todo + fill, keep=len(todo)))
+    else:
+        verdicts = iter([ws.feasible(x) for x in todo])
+    return [next(verdicts) if k is None else k for k in known]
 
 
 def first_feasible(
-    ws: Workspace, evaluator: ParallelEvaluator, trials: list[np.ndarray]
+    ws: Workspace,
+    evaluator: ParallelEvaluator,
+    trials: list[np.ndarray],
+    spare: list[np.ndarray] | None = None,
 ) -> int | None:
-    """Index of the first of ``trials`` that holds, tried in rounds of one per worker."""
+    """Index of the first of ``trials`` that holds, tried in rounds of one per worker.
+
+    ``spare``: as in :func:`feasible`, for the last round.
+    """
     k = max(1, evaluator.workers)
     for start in range(0, len(trials), k):
-        ok = feasible(ws, evaluator, trials[start : start + k])
+        last = start + k >= len(trials)
+        ok = feasible(ws, evaluator, trials[start : start + k], spare if last else None)
         if any(ok):
             return start + ok.index(True)
     return None
@@ -277,22 +300,48 @@ def speed_up(
     """
     problem = ws.problem
     memory = memory if memory is not None else {}
-    for task in problem.mission.task_names:
-        if all(problem.index(kind, task) < 0 for kind in GAIN_KINDS):
+    plan = [
+        (task, move)
+        for task in problem.mission.task_names
+        if any(problem.index(kind, task) >= 0 for kind in GAIN_KINDS)
+        for move in GAIN_MOVES
+    ]
+    for j, (task, move) in enumerate(plan):
+        last = memory.get((task, move))
+        if last == 0.0:  # failed last iteration: skipped in this one
+            memory[(task, move)] = -1.0
             continue
-        for move in GAIN_MOVES:
-            last = memory.get((task, move))
-            if last == 0.0:  # failed last iteration: skipped in this one
-                memory[(task, move)] = -1.0
-                continue
-            factors = [f for f in SEARCH_SPEEDUPS if last is None or f <= last]
-            trials = _gain_trials(ws, x, task, move, factors or [SEARCH_SPEEDUPS[-1]])
-            memory[(task, move)] = 0.0  # failed, unless a trial holds
-            good = first_feasible(ws, evaluator, [t for _, t in trials])
-            if good is not None:
-                factor, x = trials[good]
-                memory[(task, move)] = factor
+        trials = _gain_trials(ws, x, task, move, _factors(last))
+        memory[(task, move)] = 0.0  # failed, unless a trial holds
+        spare = _next_gain_trials(ws, x, plan[j + 1 :], memory)
+        good = first_feasible(ws, evaluator, [t for _, t in trials], spare)
+        if good is not None:
+            factor, x = trials[good]
+            memory[(task, move)] = factor
     return x
+
+
+def _factors(last: float | None) -> list[float]:
+    """The factors a gain move tries, given its memory (:func:`speed_up`)."""
+    factors = [f for f in SEARCH_SPEEDUPS if last is None or f <= last]
+    return factors or [SEARCH_SPEEDUPS[-1]]
+
+
+def _next_gain_trials(
+    ws: Workspace,
+    x: np.ndarray,
+    plan: list[tuple[str, str]],
+    memory: dict[tuple[str, str], float],
+) -> list[np.ndarray]:
+    """The trials of the next gain move of ``plan`` that :func:`speed_up` will try on x."""
+    for task, move in plan:
+        last = memory.get((task, move))
+        if last == 0.0:
+            continue
+        trials = _gain_trials(ws, x, task, move, _factors(last))
+        if trials:
+            return [t for _, t in trials]
+    return []
 
 
 def finish(ws: Workspace, evaluator: ParallelEvaluator, x: np.ndarray) -> np.ndarray:

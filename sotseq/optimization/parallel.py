@@ -25,6 +25,9 @@ from sotseq.optimization.workspace import Workspace
 
 T = TypeVar("T")
 
+#: Verdicts of trials run ahead kept by a :class:`ParallelEvaluator` (then forgotten).
+AHEAD_SIZE = 4096
+
 
 class GradientMethod(Protocol):
     """Returns the Jacobian of the scaled constraints g(x), shape (m, n)."""
@@ -94,6 +97,8 @@ class ParallelEvaluator:
         self.workers = workers or os.cpu_count() or 1
         self._pool: ProcessPoolExecutor | None = None
         self._pool_key: tuple[int, bytes] | None = None
+        self._known: dict[bytes, bool] = {}
+        self._known_key: tuple[int, bytes] | None = None
         self.simulations = 0
 
     def g(self, ws: Workspace, xs: list[np.ndarray]) -> list[np.ndarray]:
@@ -103,19 +108,42 @@ class ParallelEvaluator:
             return [simulate_and_scale(ws, x).g for x in xs]
         return self._map(ws, _worker_eval, xs)
 
-    def holds(self, ws: Workspace, xs: list[np.ndarray]) -> list[bool]:
-        """Whether each x satisfies every constraint (:func:`verdict`: nothing cached)."""
+    def holds(self, ws: Workspace, xs: list[np.ndarray], keep: int | None = None) -> list[bool]:
+        """Whether each of the first ``keep`` x (default: all) satisfies every constraint.
+
+        The verdicts of :func:`verdict`, nothing cached in ``ws``. Those of the x after the
+        first ``keep`` (trials run ahead, on workers that would otherwise wait) are kept
+        for :meth:`known` instead of returned.
+        """
         self.simulations += len(xs)
         if self.workers <= 1 or len(xs) < 2:
-            return [verdict(ws, x) for x in xs]
-        return self._map(ws, _worker_verdicts, xs)
+            out = [verdict(ws, x) for x in xs]
+        else:
+            out = self._map(ws, _worker_verdicts, xs)
+        keep = len(xs) if keep is None else keep
+        ahead = self._ahead(ws)
+        for x, ok in zip(xs[keep:], out[keep:], strict=True):
+            ahead[np.asarray(x, dtype=float).tobytes()] = ok
+        return out[:keep]
+
+    def known(self, ws: Workspace, x: np.ndarray) -> bool | None:
+        """The verdict on x of a trial run ahead (:meth:`holds`), if there was one."""
+        return self._ahead(ws).get(np.asarray(x, dtype=float).tobytes())
+
+    def _ahead(self, ws: Workspace) -> dict[bytes, bool]:
+        """The verdicts of trials run ahead, forgotten when the workspace or margins change."""
+        key = self._key(ws)
+        if self._known_key != key or len(self._known) > AHEAD_SIZE:
+            self._known.clear()
+            self._known_key = key
+        return self._known
 
     def _map(
         self, ws: Workspace, work: Callable[[list[np.ndarray]], list[T]], xs: list[np.ndarray]
     ) -> list[T]:
         """``work`` on xs, spread over the workers, in the order of xs."""
         global _WORKER_WORKSPACE
-        key = (id(ws), ws.margins.tobytes())
+        key = self._key(ws)
         if self._pool is None or self._pool_key != key:
             self.close()
             _WORKER_WORKSPACE = ws  # inherited by the forked workers
@@ -132,6 +160,10 @@ class ParallelEvaluator:
             for j, value in enumerate(part):
                 out[i + j * self.workers] = value
         return out
+
+    @staticmethod
+    def _key(ws: Workspace) -> tuple[int, bytes]:
+        return id(ws), ws.margins.tobytes()
 
     def close(self) -> None:
         """Shut the worker processes down."""
