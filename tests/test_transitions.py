@@ -15,7 +15,7 @@ from support import (
 )
 
 from sotseq.control.stack import continuous_solve, hierarchical_solve
-from sotseq.control.transition import activation, smoothstep
+from sotseq.control.transition import activation, activations, smoothstep
 from sotseq.errors import MissionError
 from sotseq.mission.model import Mission, load_mission, mission_from_dict
 from sotseq.optimization import Workspace, build_problem
@@ -250,3 +250,17 @@ def test_cli_rejects_a_bad_transition_with_one_line_and_exit_2(tmp_path, capsys,
     assert main(["validate", str(path)]) == EXIT_BAD_INPUT
     lines = capsys.readouterr().err.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("sotseq: error: mission.transition: must be")
+
+
+def test_the_activations_alone_are_those_with_their_partials(rng):
+    """transition.activations (what the simulators use) gives activation's h, to the bit:
+    hard switches and ramps, off the grid, ramps cut short by their removal."""
+    for _ in range(200):
+        N, n = int(rng.integers(1, 300)), int(rng.integers(1, 6))
+        t = np.sort(rng.uniform(0.0, 5.0, N))
+        entry = rng.uniform(0.0, 3.0, n)
+        removal = entry + rng.uniform(0.0, 3.0, n)
+        tau = np.where(rng.uniform(size=n) < 0.3, 0.0, rng.uniform(0.01, 0.5, n))
+        ei, ri = np.searchsorted(t, entry), np.searchsorted(t, removal)
+        h, _, _ = activation(t, ei, ri, entry, removal, tau)
+        np.testing.assert_array_equal(activations(t, ei, ri, entry, removal, tau), h)

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["activation", "smoothstep"]
+__all__ = ["activation", "activations", "smoothstep"]
 
 
 def smoothstep(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -30,6 +30,49 @@ def smoothstep(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     v = np.clip(u, 0.0, 1.0)
     inside = (u > 0.0) & (u < 1.0)
     return v * v * (3.0 - 2.0 * v), np.where(inside, 6.0 * v * (1.0 - v), 0.0)
+
+
+def activations(
+    t: np.ndarray,
+    entry_index: np.ndarray,
+    removal_index: np.ndarray,
+    entry: np.ndarray,
+    removal: np.ndarray,
+    tau: np.ndarray,
+) -> np.ndarray:
+    """The activations h of :func:`activation` alone (the same values, to the bit), (N, n)."""
+    entered, removed, smooth, u_in, u_out = _ramps(
+        t, entry_index, removal_index, entry, removal, tau
+    )
+    v_in, v_out = np.clip(u_in, 0.0, 1.0), np.clip(u_out, 0.0, 1.0)
+    s_in, s_out = v_in * v_in * (3.0 - 2.0 * v_in), v_out * v_out * (3.0 - 2.0 * v_out)
+    rise = np.where(entered, np.where(smooth, s_in, 1.0), 0.0)
+    fall = np.where(removed, np.where(smooth, 1.0 - s_out, 0.0), 1.0)
+    return rise * fall
+
+
+def _ramps(
+    t: np.ndarray,
+    entry_index: np.ndarray,
+    removal_index: np.ndarray,
+    entry: np.ndarray,
+    removal: np.ndarray,
+    tau: np.ndarray,
+) -> tuple[np.ndarray, ...]:
+    """Where each task has entered and been removed, whether its ramps are smooth, and theirs.
+
+    The ramps' arguments (t − tI)/τ and (t − tF)/τ, with τ = 1 where it is 0.
+    """
+    N = t.size
+    idx = np.arange(N)[:, None]
+    entered = idx >= np.asarray(entry_index)[None, :]
+    removed = idx >= np.asarray(removal_index)[None, :]
+    tau = np.asarray(tau, dtype=float)
+    smooth = tau > 0.0
+    safe = np.where(smooth, tau, 1.0)
+    u_in = (t[:, None] - entry[None, :]) / safe[None, :]
+    u_out = (t[:, None] - removal[None, :]) / safe[None, :]
+    return entered, removed, smooth, u_in, u_out
 
 
 def activation(
@@ -56,14 +99,12 @@ def activation(
         ∂h/∂tI and ∂h/∂tF (N × n). ∂h/∂t_n = −(∂h/∂tI + ∂h/∂tF).
     """
     N, n = t.size, entry.size
-    idx = np.arange(N)[:, None]
-    entered = idx >= np.asarray(entry_index)[None, :]
-    removed = idx >= np.asarray(removal_index)[None, :]
-    tau = np.asarray(tau, dtype=float)
-    smooth = tau > 0.0
-    safe = np.where(smooth, tau, 1.0)
-    s_in, ds_in = smoothstep((t[:, None] - entry[None, :]) / safe[None, :])
-    s_out, ds_out = smoothstep((t[:, None] - removal[None, :]) / safe[None, :])
+    entered, removed, smooth, u_in, u_out = _ramps(
+        t, entry_index, removal_index, entry, removal, tau
+    )
+    safe = np.where(smooth, np.asarray(tau, dtype=float), 1.0)
+    s_in, ds_in = smoothstep(u_in)
+    s_out, ds_out = smoothstep(u_out)
     rise = np.where(entered, np.where(smooth, s_in, 1.0), 0.0)
     fall = np.where(removed, np.where(smooth, 1.0 - s_out, 0.0), 1.0)
     h = rise * fall

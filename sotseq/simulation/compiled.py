@@ -36,7 +36,7 @@ from sotseq._jit import internal
 from sotseq.control.gain import compiled_gain
 from sotseq.control.linalg import level_update, project_rows
 from sotseq.control.stack import RANK_THRESHOLD
-from sotseq.control.transition import activation
+from sotseq.control.transition import activations
 from sotseq.errors import InvalidTarget, RegulationError, SotseqError
 from sotseq.mission.model import Mission
 from sotseq.schedule.model import Schedule
@@ -1044,7 +1044,7 @@ class FastModel:
         if np.any(gains <= 0):  # as the reference
             raise SotseqError("gains must be > 0 (eq. 5)")
         t, entry, removal = integration_points(schedule, dt)
-        h, _, _ = activation(
+        h = activations(
             t, entry, removal, schedule.entry, schedule.removal, transitions(self.mission)
         )
         return RunInputs(

@@ -31,7 +31,7 @@ from scipy.optimize import brentq
 
 from sotseq.control.gain import gain_value
 from sotseq.control.stack import continuous_solve
-from sotseq.control.transition import activation
+from sotseq.control.transition import activations
 from sotseq.errors import RegulationError, SotseqError
 from sotseq.mission.model import Mission
 from sotseq.robot.configuration import Configuration
@@ -314,7 +314,7 @@ def simulate(
         raise SotseqError("gains must be > 0 (eq. 5)")
     t, entry_idx, removal_idx = integration_points(schedule, dt)
     N = t.size
-    h_log, _, _ = activation(
+    h_log = activations(
         t, entry_idx, removal_idx, schedule.entry, schedule.removal, transitions(mission)
     )
     sim = SimulationWorkspace(mission)
