@@ -110,20 +110,18 @@ class Kept(Generic[K, V]):
 
     def best(self, key: K) -> tuple[tuple[K, V] | None, int]:
         """The kept pair whose key shares the most points with ``key``, and how many."""
-        found, start = -1, 0
-        for i, pair in enumerate(self._kept):
+        found: tuple[K, V] | None = None
+        start = 0
+        for pair in list(self._kept):  # a copy: another thread may add meanwhile
             n = self.shared(pair[0], key)
             if n > start:
-                found, start = i, n
-        if found < 0:
-            return None, 0
-        pair = self._kept.pop(found)
-        self._kept.insert(0, pair)
-        return pair, start
+                found, start = pair, n
+        if found is not None:  # to the front (by identity: keys hold arrays)
+            self._kept[:] = [found, *(p for p in self._kept if p is not found)]
+        return found, start
 
     def add(self, key: K, value: V) -> None:
         """Keep a pair (the least recently used one is dropped)."""
         if self.size <= 0:
             return
-        self._kept.insert(0, (key, value))
-        del self._kept[self.size :]
+        self._kept[:] = [(key, value), *self._kept][: self.size]
