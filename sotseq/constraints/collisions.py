@@ -235,6 +235,9 @@ class PairVolumes(NamedTuple):
         obb_centre: Oriented box centre, in the joint frame, ``(P, 3)``.
         obb_axes: Its axes (columns), in the joint frame, ``(P, 3, 3)``.
         obb_half: Its half sides, ``(P, 3)``.
+        link: The pair's link volumes (its first body on its joint), ``(P,)``: pairs of
+            one link share them (on the fridge, 465 pairs on 30 links).
+        link_pair: A pair of each link, ``(L,)``.
     """
 
     joint: np.ndarray
@@ -244,6 +247,8 @@ class PairVolumes(NamedTuple):
     obb_centre: np.ndarray
     obb_axes: np.ndarray
     obb_half: np.ndarray
+    link: np.ndarray
+    link_pair: np.ndarray
 
 
 class BodyPrimitives(NamedTuple):
@@ -286,32 +291,24 @@ def _place_volumes(
 
 
 @njit(cache=True, inline="always")
-def _motion(
-    cw: np.ndarray,
-    uw: np.ndarray,
-    prev_cw: np.ndarray,
-    prev_uw: np.ndarray,
-    i: int,
-    radius: float,
-    poses: np.ndarray,
-    n: int,
-    k: int,
-    body_radius: float,
+def _link_motion(
+    cw: np.ndarray, uw: np.ndarray, prev_cw: np.ndarray, prev_uw: np.ndarray, radius: float
 ) -> float:
-    """How far any point of pair i's link and of its body k moved from point n − 1 to n.
-
-    ``|Δ centre| + r ‖ΔR‖_F`` for the link (its sphere, last at ``prev_cw[i]``,
-    ``prev_uw[i]``) and for the body (its ball); NaN gives inf.
-    """
+    """How far any point of a link moved: ``|Δ centre| + r ‖ΔR‖_F`` of its sphere."""
     dc = 0.0
     dr = 0.0
     for a in range(3):
-        dc += (cw[a] - prev_cw[i, a]) ** 2
+        dc += (cw[a] - prev_cw[a]) ** 2
         for b in range(3):
-            dr += (uw[a, b] - prev_uw[i, a, b]) ** 2
-    move = 0.0
+            dr += (uw[a, b] - prev_uw[a, b]) ** 2
     if dc > 0.0 or dr > 0.0:
-        move = math.sqrt(dc) + radius * math.sqrt(dr)
+        return math.sqrt(dc) + radius * math.sqrt(dr)
+    return 0.0
+
+
+@njit(cache=True, inline="always")
+def _body_motion(poses: np.ndarray, n: int, k: int, body_radius: float) -> tuple[bool, float]:
+    """Whether body k moved from point n − 1 to n, and how far any of its points did."""
     dc = 0.0
     dr = 0.0
     for a in range(3):
@@ -319,10 +316,8 @@ def _motion(
         for b in range(3):
             dr += (poses[n, k, a, b] - poses[n - 1, k, a, b]) ** 2
     if dc > 0.0 or dr > 0.0:
-        move += math.sqrt(dc) + body_radius * math.sqrt(dr)
-    if not move >= 0.0:  # NaN
-        move = math.inf
-    return move
+        return True, math.sqrt(dc) + body_radius * math.sqrt(dr)
+    return False, 0.0
 
 
 @njit(cache=True, inline="always")
@@ -443,53 +438,69 @@ def _lower_bounds_kernel(
     nj = parents.shape[0]
     oR = np.empty((nj, 3, 3))
     op = np.empty((nj, 3))
-    cw = np.empty(3)  # sphere centre, world
-    bw = np.empty(3)  # OBB centre, world
-    uw = np.empty((3, 3))  # OBB axes (columns), world
+    n_links = pairs.link_pair.shape[0]
+    n_bodies = bodies.kind.shape[0]
+    cw = np.empty((n_links, 3))  # sphere centres, world
+    bw = np.empty((n_links, 3))  # OBB centres, world
+    uw = np.empty((n_links, 3, 3))  # OBB axes (columns), world
+    prev_cw = np.zeros((n_links, 3))
+    prev_uw = np.zeros((n_links, 3, 3))
+    link_move = np.zeros(n_links)
+    body_moved = np.zeros(n_bodies, dtype=np.bool_)
+    body_move = np.zeros(n_bodies)
     d = np.empty(3)
     closest = np.empty(3)
     cand = np.empty((7, 3))  # separating axes
     n_pairs = pairs.joint.shape[0]
-    prev_cw = np.zeros((n_pairs, 3))
-    prev_uw = np.zeros((n_pairs, 3, 3))
     for n in range(max(start - 1, 0), q.shape[0]):
         forward_kinematics(
             parents, placement_rotation, placement_translation, axis, is_prismatic, idx_q,
             q[n], oR, op,
         )  # fmt: skip
+        for ln in range(n_links):
+            i = pairs.link_pair[ln]
+            _place_volumes(oR, op, pairs, i, cw[ln], bw[ln], uw[ln])
+            if n >= start and n > 0:
+                link_move[ln] = _link_motion(
+                    cw[ln], uw[ln], prev_cw[ln], prev_uw[ln], pairs.sphere_radius[i]
+                )
+            for a in range(3):
+                prev_cw[ln, a] = cw[ln, a]
+                for b in range(3):
+                    prev_uw[ln, a, b] = uw[ln, a, b]
+        if n < start:  # the point before the start: kept, its volumes for the sweep
+            continue
+        if n > 0:
+            for k in range(n_bodies):
+                body_moved[k], body_move[k] = _body_motion(poses, n, k, bodies.radius[k])
         for i in range(n_pairs):
             k = pairs.body[i]
+            ln = pairs.link[i]
             kind = bodies.kind[k]
-            _place_volumes(oR, op, pairs, i, cw, bw, uw)
-            if n < start:  # the point before the start: kept, its volumes for the sweep
-                pass
-            elif n == 0:
+            if n == 0:
                 sweep[n, i] = 0.0
             else:
-                sweep[n, i] = sweep[n - 1, i] + _motion(
-                    cw, uw, prev_cw, prev_uw, i, pairs.sphere_radius[i],
-                    poses, n, k, bodies.radius[k],
-                )  # fmt: skip
-            for a in range(3):
-                prev_cw[i, a] = cw[a]
-                for b in range(3):
-                    prev_uw[i, a, b] = uw[a, b]
-            if n < start:
-                continue
+                move = link_move[ln]
+                if body_moved[k]:
+                    move += body_move[k]
+                if not move >= 0.0:  # NaN
+                    move = math.inf
+                sweep[n, i] = sweep[n - 1, i] + move
             if kind < 0 or not math.isfinite(pairs.sphere_radius[i]):
                 out[n, i] = -math.inf
                 continue
             R = poses[n, k, :3, :3]
             t = poses[n, k, :3, 3]
             p = bodies.param[k]
+            c = cw[ln]
             # the sphere centre in the body's frame
             for a in range(3):
-                d[a] = (
-                    R[0, a] * (cw[0] - t[0]) + R[1, a] * (cw[1] - t[1]) + R[2, a] * (cw[2] - t[2])
-                )
+                d[a] = R[0, a] * (c[0] - t[0]) + R[1, a] * (c[1] - t[1]) + R[2, a] * (c[2] - t[2])
             best = _sphere_distance(kind, p, d, closest) - pairs.sphere_radius[i]
             if best - slack <= enough:
-                best = _axis_gaps(kind, p, R, t, cw, bw, uw, pairs.obb_half, i, closest, cand, best)
+                best = _axis_gaps(
+                    kind, p, R, t, c, bw[ln], uw[ln], pairs.obb_half, i, closest, cand, best
+                )
             out[n, i] = best - slack
 
 
@@ -1018,6 +1029,7 @@ class FastCollisionModel:
         body_joints = [int(j) for j, _ in self.reference.link_bodies]
         remap = self._subtree([*self._joint.tolist(), *body_joints])
         self._sub_joint = np.array([remap[int(j)] for j in self._joint], dtype=np.int64)
+        self._link, self._link_pair = self._links()
         self._body_joint = np.array([remap[j] for j in body_joints], dtype=np.int64)
         self._geo = (
             self._sub_joint,
@@ -1032,6 +1044,26 @@ class FastCollisionModel:
         self.stats = CollisionStats()
         self.exact_calls = 0
         self._fk_q: np.ndarray | None = None
+
+    def _links(self) -> tuple[np.ndarray, np.ndarray]:
+        """Each pair's link, and a pair of each link (:class:`PairVolumes`).
+
+        Pairs share a link where their first bodies have the same volumes on one joint.
+        """
+        rows = np.column_stack(
+            [
+                self._sub_joint.astype(float),
+                self._sphere_centre,
+                self._sphere_radius,
+                self._obb_centre,
+                self._obb_axes.reshape(-1, 9),
+                self._obb_half,
+            ]
+        )
+        if rows.shape[0] == 0:
+            return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+        _, first, link = np.unique(rows, axis=0, return_index=True, return_inverse=True)
+        return link.reshape(-1).astype(np.int64), first.astype(np.int64)
 
     def _pairs(self) -> None:
         """Flatten the reference's pairs; enclosing volumes of their first (link) body."""
@@ -1235,6 +1267,8 @@ class FastCollisionModel:
             self._obb_centre,
             self._obb_axes,
             self._obb_half,
+            self._link,
+            self._link_pair,
         )
         bodies = BodyPrimitives(self._object_kind, self._object_param, self._object_radius)
         _lower_bounds_kernel(
