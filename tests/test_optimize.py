@@ -289,3 +289,21 @@ def test_trials_run_ahead_leave_the_search_where_it_would_be(monkeypatch):
     assert kept  # trials were run ahead
     for key, ok in kept.items():
         assert Workspace(problem).feasible(np.frombuffer(key)) == ok
+    # a verdict kept answers the search without a simulation, a "no" as a "yes"
+    gains = [i for i, v in enumerate(problem.variables) if v.kind.is_gain]
+    bad = x.copy()
+    bad[gains] = problem.upper[gains]
+    assert not Workspace(problem).feasible(bad) and Workspace(problem).feasible(x)
+    ev = ParallelEvaluator(workers=2)
+    try:
+        ws = Workspace(problem)
+        assert moves.feasible(ws, ev, [problem.x0], spare=[bad, x]) == [True]
+        runs = ev.simulations
+        assert ev.known(ws, bad) is False and ev.known(ws, x) is None  # one idle worker
+        assert moves.feasible(ws, ev, [bad]) == [False] and ev.simulations == runs
+        assert moves.feasible(ws, ev, [problem.x0], spare=[bad, x]) == [True]
+        assert ev.known(ws, x) is True  # the known spare is not run again: the next one is
+        ws.set_margins(ws.margins + 0.5)
+        assert ev.known(ws, bad) is None  # forgotten under new margins
+    finally:
+        ev.close()

@@ -7,6 +7,14 @@ import pytest
 
 from sotseq.simulation.resume import Kept, RunInputs, first_difference, shared_rows
 
+
+def assert_same_bits(a: np.ndarray, b: np.ndarray, what: str = "") -> None:
+    """The same shape, type and bytes (NaN, −0.0 and all)."""
+    a, b = np.asarray(a), np.asarray(b)
+    assert a.shape == b.shape and a.dtype == b.dtype, what
+    assert np.ascontiguousarray(a).tobytes() == np.ascontiguousarray(b).tobytes(), what
+
+
 FIELDS = (
     "t",
     "q",
@@ -65,6 +73,12 @@ def test_the_kept_runs_give_the_longest_shared_prefix_and_keep_the_last_few():
     off: Kept[RunInputs, str] = Kept(first_difference, size=0)
     off.add(a, "a")
     assert off.best(a) == (None, 0)
+    small: Kept[RunInputs, str] = Kept(first_difference, nbytes=100)
+    small.add(a, "a", 60)
+    small.add(b, "b", 60)  # a goes: both would exceed the limit
+    assert small.best(a)[0] == (b, "b")
+    small.add(c, "c", 101)  # larger than the limit: not kept
+    assert small.best(c)[0] == (b, "b")
 
 
 def test_shared_rows_counts_the_leading_rows_equal_in_every_array():
@@ -91,37 +105,54 @@ def fridge_problem():
 
 
 def _trials(problem, rng, count):
-    """One variable of the baseline moved: a time earlier, or a gain larger."""
+    """A walk from the baseline: one or two variables of the last point moved (a time
+    earlier or later, a gain larger or smaller), so that resumed runs resume in turn."""
+    x = problem.x0.copy()
     for _ in range(count):
-        x = problem.x0.copy()
-        i = int(rng.integers(x.size))
-        kind = problem.variables[i].kind
-        x[i] *= rng.uniform(1.05, 2.0) if kind.is_gain else rng.uniform(0.5, 1.0)
-        yield np.clip(x, problem.lower, problem.upper)
+        x = x.copy()
+        for i in rng.choice(x.size, size=int(rng.integers(1, 3)), replace=False):
+            kind = problem.variables[i].kind
+            x[i] *= rng.uniform(0.8, 1.6) if kind.is_gain else rng.uniform(0.7, 1.05)
+        x = np.clip(x, problem.lower, problem.upper)
+        yield x
+
+
+def _resumes_after_a_grasp(model, sched) -> tuple[int, bool]:
+    """Where the next run of ``sched`` starts, and whether objects changed before it."""
+    pair, start = model.bases.best(model.run_inputs(sched))
+    if pair is None:
+        return 0, False
+    log = pair[1]
+    return start, bool(np.searchsorted(log.history_points[: log.history_count[0]], start) > 0)
 
 
 @pytest.mark.slow  # the fridge: a hinged door, a carried can
 def test_a_resumed_run_is_the_whole_run_to_the_bit(fridge_problem, rng):
-    """Trials of one variable from the fridge's baseline, resumed from the runs before
-    them, are their whole runs (every logged field, the objects' poses, the door's angle
-    and the grasp gaps included); most are resumed after the first point."""
+    """A walk of trials from the fridge's baseline, each resumed from the runs before it,
+    gives the whole runs to the bit (every logged field, the objects' poses, the door's
+    angle and the grasp gaps included); most resume after the first point, some after
+    the door or the can was grasped or released. Writing into a result does not change
+    the runs kept."""
     from sotseq.simulation.compiled import FastModel
 
     problem = fridge_problem
     mission = problem.mission
     resumed, whole = FastModel(mission), FastModel(mission)
     whole.bases.size = 0
-    resumed.simulate(problem.schedule(problem.x0))
-    starts = []
+    first = resumed.simulate(problem.schedule(problem.x0))
+    for field in ("t", "entry_index", "removal_index", "q", "regulation"):
+        getattr(first, field)[...] = 0  # the caller's arrays: the kept run is a copy
+    starts, after_grasp = [], 0
     for x in _trials(problem, rng, 16):
         sched = problem.schedule(x)
-        starts.append(resumed.bases.best(resumed.run_inputs(sched))[1])
+        start, grasped = _resumes_after_a_grasp(resumed, sched)
+        starts.append(start)
+        after_grasp += grasped
         a, b = resumed.simulate(sched), whole.simulate(sched)
         for field in FIELDS:
-            np.testing.assert_array_equal(getattr(a, field), getattr(b, field), err_msg=field)
+            assert_same_bits(getattr(a, field), getattr(b, field), field)
     assert sum(s > 0 for s in starts) >= 12, starts
-    # the door is opened and the can carried: the objects' history is exercised
-    assert np.ptp(resumed.bases.best(resumed.run_inputs(sched))[0][1].hinge_angles) > 1.0
+    assert after_grasp >= 3, starts
 
 
 @pytest.mark.slow  # the fridge
@@ -136,16 +167,17 @@ def test_a_resumed_checked_run_stops_where_the_whole_one_does(fridge_problem, rn
     resumed, whole = FastModel(problem.mission), FastModel(problem.mission)
     whole.bases.size = 0
     resumed.simulate(problem.schedule(problem.x0), checks.dt)
-    seen = {"stopped": 0, "run": 0}
-    for x in _trials(problem, rng, 16):
+    seen = {"stopped": 0, "run": 0, "resumed": 0}
+    for x in _trials(problem, rng, 24):
         sched = problem.schedule(x)
+        seen["resumed"] += resumed.bases.best(resumed.run_inputs(sched, checks.dt))[1] > 0
         a, b = resumed.simulate_checked(sched, checks), whole.simulate_checked(sched, checks)
         assert (a is None) == (b is None)
         seen["stopped" if a is None else "run"] += 1
         if a is not None:
             for field in FIELDS:
-                np.testing.assert_array_equal(getattr(a, field), getattr(b, field))
-    assert seen["stopped"] and seen["run"], seen
+                assert_same_bits(getattr(a, field), getattr(b, field), field)
+    assert seen["stopped"] and seen["run"] and seen["resumed"] >= 18, seen
 
 
 @pytest.mark.slow  # the fridge
@@ -161,16 +193,17 @@ def test_collision_bounds_resumed_from_a_kept_run_are_the_whole_bounds(fridge_pr
     resumed, whole = FastCollisionModel(mission), FastCollisionModel(mission)
     whole._bounded.size = 0
     assert resumed.n_pairs > 0
-    base = sim.simulate(problem.schedule(problem.x0))
-    resumed.bounds(base.q, base.object_poses)
+    prev = sim.simulate(problem.schedule(problem.x0))
+    resumed.bounds(prev.q, prev.object_poses)
     starts = []
     for x in _trials(problem, rng, 6):
         run = sim.simulate(problem.schedule(x))
-        starts.append(shared_rows((base.q, base.object_poses), (run.q, run.object_poses)))
+        starts.append(shared_rows((prev.q, prev.object_poses), (run.q, run.object_poses)))
+        prev = run
         for a, b in zip(
             resumed.bounds(run.q, run.object_poses),
             whole.bounds(run.q, run.object_poses),
             strict=True,
         ):
-            np.testing.assert_array_equal(a, b)
+            assert_same_bits(a, b)
     assert sum(s > 0 for s in starts) >= 4, starts

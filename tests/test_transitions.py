@@ -252,15 +252,41 @@ def test_cli_rejects_a_bad_transition_with_one_line_and_exit_2(tmp_path, capsys,
     assert len(lines) == 1 and lines[0].startswith("sotseq: error: mission.transition: must be")
 
 
+def _activation_by_point(t, entry_index, removal_index, entry, removal, tau):
+    """The module docstring's h, one point and task at a time in plain floats."""
+    h = np.zeros((t.size, entry.size))
+    for n in range(t.size):
+        for k in range(entry.size):
+            if n < entry_index[k]:
+                rise = 0.0
+            elif tau[k] > 0.0:
+                u = min(max((t[n] - entry[k]) / tau[k], 0.0), 1.0)
+                rise = u * u * (3.0 - 2.0 * u)
+            else:
+                rise = 1.0
+            if n < removal_index[k]:
+                fall = 1.0
+            elif tau[k] > 0.0:
+                u = min(max((t[n] - removal[k]) / tau[k], 0.0), 1.0)
+                fall = 1.0 - u * u * (3.0 - 2.0 * u)
+            else:
+                fall = 0.0
+            h[n, k] = rise * fall
+    return h
+
+
 def test_the_activations_alone_are_those_with_their_partials(rng):
-    """transition.activations (what the simulators use) gives activation's h, to the bit:
-    hard switches and ramps, off the grid, ramps cut short by their removal."""
-    for _ in range(200):
-        N, n = int(rng.integers(1, 300)), int(rng.integers(1, 6))
+    """transition.activations (what the simulators use) gives activation's h, to the bit,
+    and both are the docstring's formula evaluated point by point: hard switches and
+    ramps, off the grid, ramps cut short by their removal."""
+    for _ in range(100):
+        N, n = int(rng.integers(1, 200)), int(rng.integers(1, 6))
         t = np.sort(rng.uniform(0.0, 5.0, N))
         entry = rng.uniform(0.0, 3.0, n)
         removal = entry + rng.uniform(0.0, 3.0, n)
         tau = np.where(rng.uniform(size=n) < 0.3, 0.0, rng.uniform(0.01, 0.5, n))
         ei, ri = np.searchsorted(t, entry), np.searchsorted(t, removal)
         h, _, _ = activation(t, ei, ri, entry, removal, tau)
-        np.testing.assert_array_equal(activations(t, ei, ri, entry, removal, tau), h)
+        alone = activations(t, ei, ri, entry, removal, tau)
+        assert alone.tobytes() == h.tobytes()
+        assert alone.tobytes() == _activation_by_point(t, ei, ri, entry, removal, tau).tobytes()

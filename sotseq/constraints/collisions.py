@@ -1275,7 +1275,8 @@ class FastCollisionModel:
             self._tree, qa, poses, pairs, bodies, self.slack, enough, lb, sweep, start
         )
         if enough == math.inf:
-            self._bounded.add((qa.copy(), poses.copy()), (lb.copy(), sweep.copy()))
+            copies = (qa.copy(), poses.copy(), lb.copy(), sweep.copy())
+            self._bounded.add(copies[:2], copies[2:], sum(a.nbytes for a in copies))
         return lb, sweep
 
     def lower_bounds(

@@ -66,7 +66,8 @@ def feasible(
         raise Interrupted
     known = [evaluator.known(ws, x) for x in xs]
     todo = [x for x, k in zip(xs, known, strict=True) if k is None]
-    fill = (spare or [])[: max(0, evaluator.workers - len(todo))] if todo else []
+    ahead = [x for x in spare or [] if evaluator.known(ws, x) is None]
+    fill = ahead[: max(0, evaluator.workers - len(todo))] if todo else []
     if evaluator.workers > 1 and len(todo) + len(fill) > 1:
         verdicts = iter(evaluator.holds(ws, todo + fill, keep=len(todo)))
     else:

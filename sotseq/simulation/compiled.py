@@ -1114,8 +1114,10 @@ class FastModel:
             return None
         if status != STATUS_OK:
             self._raise(status, int(bad), float(t[min(int(last), N - 1)]))
-        if resumable:  # a copy: the result's arrays are the caller's
-            self.bases.add(run, _KernelLog(*(np.copy(a) for a in log)))
+        if resumable:  # copies: the result's arrays are the caller's
+            kept = _KernelLog(*(np.copy(a) for a in log))
+            key = RunInputs(t.copy(), entry_idx.copy(), removal_idx.copy(), h_log, run.gains)
+            self.bases.add(key, kept, sum(a.nbytes for a in (*kept, h_log)))
         return SimulationResult(
             t=t,
             q=log.q,

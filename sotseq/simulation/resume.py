@@ -31,6 +31,9 @@ import numpy as np
 
 #: Whole runs kept per compiled model to resume from (0: every run from the start).
 RESUME_BASES = 4
+#: At most this many bytes kept per model (the oldest runs go first; a fridge run at its
+#: step is 17 MB, at a fifth of it 83 MB).
+RESUME_BYTES = 192 * 2**20
 
 
 @dataclass(frozen=True, eq=False)
@@ -103,10 +106,14 @@ class Kept(Generic[K, V]):
         size: Pairs kept (0: none).
     """
 
-    def __init__(self, shared: Callable[[K, K], int], size: int = RESUME_BASES) -> None:
+    def __init__(
+        self, shared: Callable[[K, K], int], size: int = RESUME_BASES, nbytes: int = RESUME_BYTES
+    ) -> None:
         self.shared = shared
         self.size = size
+        self.nbytes = nbytes
         self._kept: list[tuple[K, V]] = []
+        self._bytes: dict[int, int] = {}  # id of a kept pair -> its size
 
     def best(self, key: K) -> tuple[tuple[K, V] | None, int]:
         """The kept pair whose key shares the most points with ``key``, and how many."""
@@ -120,8 +127,19 @@ class Kept(Generic[K, V]):
             self._kept[:] = [found, *(p for p in self._kept if p is not found)]
         return found, start
 
-    def add(self, key: K, value: V) -> None:
-        """Keep a pair (the least recently used one is dropped)."""
-        if self.size <= 0:
+    def add(self, key: K, value: V, nbytes: int = 0) -> None:
+        """Keep a pair of ``nbytes`` (the least recently used ones go past the limits).
+
+        The pair is kept as it is: the caller gives arrays that nobody else holds.
+        """
+        if self.size <= 0 or nbytes > self.nbytes:
             return
-        self._kept[:] = [(key, value), *self._kept][: self.size]
+        pair = (key, value)
+        kept, total = [pair], nbytes
+        for old in self._kept:
+            size = self._bytes.get(id(old), 0)
+            if len(kept) < self.size and total + size <= self.nbytes:
+                kept.append(old)
+                total += size
+        self._bytes = {id(p): self._bytes.get(id(p), nbytes) for p in kept}
+        self._kept[:] = kept
