@@ -164,16 +164,21 @@ def test_masks(two_hands) -> None:
 @pytest.mark.parametrize("case", ["two_hands", "raised_table"])
 def test_floors_decide_without_the_exact_value(case, request) -> None:
     """With floors, a c_V is −inf exactly where the exact one is at most its floor, and
-    exact (to the bit) elsewhere; with room below the floors, fewer coal queries."""
+    exact (to the bit) elsewhere; with room below the floors, fewer coal queries. The
+    bounds are tightened only up to what the floors need (``_enough``), with the same
+    results as the tightest bounds."""
     mission, result = request.getfixturevalue(case)
     masks = _masks(result)
-    fast = FastCollisionModel(mission)
+    fast, tight = FastCollisionModel(mission), FastCollisionModel(mission)
+    tight._enough = lambda floors: np.inf  # type: ignore[method-assign]
     exact = fast.reduced(result, masks)
     calls = {None: fast.stats.exact_calls}
     for shift in (-0.05, -1e-4, 0.0, 1e-4, 0.05):
         floors = {label: [min(0.0, v + shift) for v in vals] for label, vals in exact.items()}
         decided = fast.reduced(result, masks, floors)
         calls[shift] = fast.stats.exact_calls
+        assert np.isfinite(fast._enough(floors))
+        assert tight.reduced(result, masks, floors) == decided
         for label, vals in exact.items():
             for v, d, f in zip(vals, decided[label], floors[label], strict=True):
                 assert (d == -np.inf) == (v <= f), (label, shift)

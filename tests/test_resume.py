@@ -191,7 +191,7 @@ def test_collision_bounds_resumed_from_a_kept_run_are_the_whole_bounds(fridge_pr
     mission = problem.mission
     sim = FastModel(mission)
     resumed, whole = FastCollisionModel(mission), FastCollisionModel(mission)
-    whole._bounded.size = 0
+    whole.kept_runs = 0
     assert resumed.n_pairs > 0
     prev = sim.simulate(problem.schedule(problem.x0))
     resumed.bounds(prev.q, prev.object_poses)

@@ -53,7 +53,7 @@ from sotseq.errors import SotseqError
 from sotseq.mission.model import Mission
 from sotseq.robot.kinematics import KinematicTree, forward_kinematics
 from sotseq.simulation.result import SimulationResult
-from sotseq.simulation.resume import Kept, shared_rows
+from sotseq.simulation.resume import RESUME_BASES, Kept, shared_rows
 
 __all__ = [
     "COAL_ABSOLUTE_ERROR",
@@ -1018,8 +1018,9 @@ class FastCollisionModel:
         self.data = mission.robot.create_data()
         self.tree: KinematicTree = mission.robot.kinematic_tree
         self.slack = float(slack)
-        #: The last runs bounded (q, bodies' poses, lb, sweep), to resume from.
-        self._bounded: Kept[tuple[np.ndarray, ...], tuple[np.ndarray, ...]] = Kept(shared_rows)
+        #: Runs bounded kept to resume from, per ``enough`` (:meth:`_bounds`; 0: none).
+        self.kept_runs = RESUME_BASES
+        self._bounded: dict[float, Kept[tuple[np.ndarray, ...], tuple[np.ndarray, ...]]] = {}
         self.labels = [label for label, _, _ in self.reference.specs]
         self.n_objects = len(mission.objects)
         self._pairs()
@@ -1245,20 +1246,19 @@ class FastCollisionModel:
     ) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`bounds` with the bodies' poses of :meth:`body_poses`.
 
-        With ``enough`` = inf, the points that a run shares with one of the last runs
-        bounded (the same q and bodies' poses from the first point on: a trial resumed
+        The points that a run shares with one of the last runs bounded with the same
+        ``enough`` (the same q and bodies' poses from the first point on: a trial resumed
         from the iterate, :mod:`sotseq.simulation.resume`) are taken from it, to the bit.
         """
         lb = np.empty((qa.shape[0], self.n_pairs))
         sweep = np.empty((qa.shape[0], self.n_pairs))
         if self.n_pairs == 0 or qa.shape[0] == 0:
             return lb, sweep
-        start = 0
-        if enough == math.inf:
-            kept, start = self._bounded.best((qa, poses))
-            if kept is not None:
-                lb[:start] = kept[1][0][:start]
-                sweep[:start] = kept[1][1][:start]
+        kept_runs = self._bounded.setdefault(enough, Kept(shared_rows, self.kept_runs))
+        kept, start = kept_runs.best((qa, poses))
+        if kept is not None:
+            lb[:start] = kept[1][0][:start]
+            sweep[:start] = kept[1][1][:start]
         pairs = PairVolumes(
             self._sub_joint,
             self._object,
@@ -1274,9 +1274,8 @@ class FastCollisionModel:
         _lower_bounds_kernel(
             self._tree, qa, poses, pairs, bodies, self.slack, enough, lb, sweep, start
         )
-        if enough == math.inf:
-            copies = (qa.copy(), poses.copy(), lb.copy(), sweep.copy())
-            self._bounded.add(copies[:2], copies[2:], sum(a.nbytes for a in copies))
+        copies = (qa.copy(), poses.copy(), lb.copy(), sweep.copy())
+        kept_runs.add(copies[:2], copies[2:], sum(a.nbytes for a in copies))
         return lb, sweep
 
     def lower_bounds(
@@ -1395,7 +1394,7 @@ class FastCollisionModel:
                 raise SotseqError(f"a mask must be a boolean array of shape ({n_pts},)")
             idx.append(np.flatnonzero(mask))
         weights = step_weights(result)
-        work = _RunSearch(self, result)
+        work = _RunSearch(self, result, self._enough(floors))
         none = [None] * len(idx)
         out = {
             label: [
@@ -1415,6 +1414,25 @@ class FastCollisionModel:
             exact_points=int(np.count_nonzero(queried)),
         )
         return out
+
+    def _enough(self, floors: Mapping[str, Sequence[float | None]] | None) -> float:
+        """How tight the bounds of a verdict with these floors need to be (:meth:`bounds`).
+
+        Pair i's c = margin_i − d is proven ≤ a floor F where d ≥ margin_i − F: a bound
+        above the largest such threshold decides every row as the tightest bound would,
+        so it need not be tightened. Infinite where a row has no floor (exact values).
+        """
+        if not floors:
+            return math.inf
+        thresholds = []
+        for label, ids in zip(self.labels, self.spec_pairs, strict=True):
+            rows = floors.get(label)
+            if ids.size == 0:
+                continue
+            if rows is None or any(f is None for f in rows):
+                return math.inf
+            thresholds.append(float(np.max(self._margin[ids])) - min(float(f) for f in rows))  # type: ignore[arg-type]
+        return max(thresholds, default=math.inf)
 
     # -- derivatives ----------------------------------------------------------------------
     def reduction_terms(
@@ -1565,12 +1583,14 @@ class _ConstraintSearch:
 class _RunSearch:
     """The search of one run: its bounds, exact distances and every constraint's state."""
 
-    def __init__(self, model: FastCollisionModel, result: SimulationResult) -> None:
+    def __init__(
+        self, model: FastCollisionModel, result: SimulationResult, enough: float = math.inf
+    ) -> None:
         self.model = model
         self.result = result
         q = np.ascontiguousarray(result.q, dtype=np.float64)
         bodies = model.body_poses(q, np.ascontiguousarray(result.object_poses, dtype=np.float64))
-        lb, sweep = model._bounds(q, bodies)
+        lb, sweep = model._bounds(q, bodies, enough)
         same = model._repeats(q, bodies)
         self.specs = [
             _ConstraintSearch(ids, model._margin[ids], lb[:, ids], sweep[:, ids], same[:, ids])
