@@ -27,9 +27,19 @@ __all__ = ["activation", "activations", "smoothstep"]
 
 def smoothstep(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """s(u) = 3u² − 2u³ clamped to [0, 1] and its derivative s'(u) (0 outside (0, 1))."""
+    return _step(u), _slope(u)
+
+
+def _step(u: np.ndarray) -> np.ndarray:
+    """s(u) = 3u² − 2u³, u clamped to [0, 1]."""
     v = np.clip(u, 0.0, 1.0)
-    inside = (u > 0.0) & (u < 1.0)
-    return v * v * (3.0 - 2.0 * v), np.where(inside, 6.0 * v * (1.0 - v), 0.0)
+    return v * v * (3.0 - 2.0 * v)
+
+
+def _slope(u: np.ndarray) -> np.ndarray:
+    """s'(u) = 6u(1 − u) inside (0, 1), 0 outside."""
+    v = np.clip(u, 0.0, 1.0)
+    return np.where((u > 0.0) & (u < 1.0), 6.0 * v * (1.0 - v), 0.0)
 
 
 def activations(
@@ -40,39 +50,8 @@ def activations(
     removal: np.ndarray,
     tau: np.ndarray,
 ) -> np.ndarray:
-    """The activations h of :func:`activation` alone (the same values, to the bit), (N, n)."""
-    entered, removed, smooth, u_in, u_out = _ramps(
-        t, entry_index, removal_index, entry, removal, tau
-    )
-    v_in, v_out = np.clip(u_in, 0.0, 1.0), np.clip(u_out, 0.0, 1.0)
-    s_in, s_out = v_in * v_in * (3.0 - 2.0 * v_in), v_out * v_out * (3.0 - 2.0 * v_out)
-    rise = np.where(entered, np.where(smooth, s_in, 1.0), 0.0)
-    fall = np.where(removed, np.where(smooth, 1.0 - s_out, 0.0), 1.0)
-    return rise * fall
-
-
-def _ramps(
-    t: np.ndarray,
-    entry_index: np.ndarray,
-    removal_index: np.ndarray,
-    entry: np.ndarray,
-    removal: np.ndarray,
-    tau: np.ndarray,
-) -> tuple[np.ndarray, ...]:
-    """Where each task has entered and been removed, whether its ramps are smooth, and theirs.
-
-    The ramps' arguments (t − tI)/τ and (t − tF)/τ, with τ = 1 where it is 0.
-    """
-    N = t.size
-    idx = np.arange(N)[:, None]
-    entered = idx >= np.asarray(entry_index)[None, :]
-    removed = idx >= np.asarray(removal_index)[None, :]
-    tau = np.asarray(tau, dtype=float)
-    smooth = tau > 0.0
-    safe = np.where(smooth, tau, 1.0)
-    u_in = (t[:, None] - entry[None, :]) / safe[None, :]
-    u_out = (t[:, None] - removal[None, :]) / safe[None, :]
-    return entered, removed, smooth, u_in, u_out
+    """The activations h of :func:`activation` alone (the same values), (N, n)."""
+    return _activation(t, entry_index, removal_index, entry, removal, tau, partials=False)[0]
 
 
 def activation(
@@ -98,17 +77,41 @@ def activation(
         from the removal point (for τ = 0, exactly 1 on [tI, tF) and 0 elsewhere);
         ∂h/∂tI and ∂h/∂tF (N × n). ∂h/∂t_n = −(∂h/∂tI + ∂h/∂tF).
     """
-    N, n = t.size, entry.size
-    entered, removed, smooth, u_in, u_out = _ramps(
-        t, entry_index, removal_index, entry, removal, tau
+    h, d_entry, d_removal = _activation(
+        t, entry_index, removal_index, entry, removal, tau, partials=True
     )
-    safe = np.where(smooth, np.asarray(tau, dtype=float), 1.0)
-    s_in, ds_in = smoothstep(u_in)
-    s_out, ds_out = smoothstep(u_out)
+    assert d_entry is not None and d_removal is not None
+    return h, d_entry, d_removal
+
+
+def _activation(
+    t: np.ndarray,
+    entry_index: np.ndarray,
+    removal_index: np.ndarray,
+    entry: np.ndarray,
+    removal: np.ndarray,
+    tau: np.ndarray,
+    *,
+    partials: bool,
+) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+    """h, and with ``partials`` ∂h/∂tI and ∂h/∂tF (see :func:`activation`)."""
+    N, n = t.size, entry.size
+    idx = np.arange(N)[:, None]
+    entered = idx >= np.asarray(entry_index)[None, :]
+    removed = idx >= np.asarray(removal_index)[None, :]
+    tau = np.asarray(tau, dtype=float)
+    smooth = tau > 0.0
+    safe = np.where(smooth, tau, 1.0)
+    u_in = (t[:, None] - entry[None, :]) / safe[None, :]
+    u_out = (t[:, None] - removal[None, :]) / safe[None, :]
+    s_in, s_out = _step(u_in), _step(u_out)
     rise = np.where(entered, np.where(smooth, s_in, 1.0), 0.0)
     fall = np.where(removed, np.where(smooth, 1.0 - s_out, 0.0), 1.0)
     h = rise * fall
+    assert h.shape == (N, n)
+    if not partials:
+        return h, None, None
+    ds_in, ds_out = _slope(u_in), _slope(u_out)
     d_rise = np.where(entered & smooth, -ds_in / safe, 0.0)  # ∂(rise)/∂tI
     d_fall = np.where(removed & smooth, ds_out / safe, 0.0)  # ∂(fall)/∂tF
-    assert h.shape == (N, n)
     return h, d_rise * fall, rise * d_fall
