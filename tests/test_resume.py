@@ -93,6 +93,9 @@ def test_shared_rows_counts_the_leading_rows_equal_in_every_array():
     assert shared_rows((q, poses), (q, moved)) == 2
     assert shared_rows((q, poses), (q[:3], poses[:3])) == 3
     assert shared_rows((q, poses), (q[:0], poses[:0])) == 0
+    signed = q.copy()
+    signed[0, 0] = -0.0  # the same number, not the same bits
+    assert shared_rows((q,), (signed,)) == 0
 
 
 @pytest.fixture(scope="module")
@@ -191,7 +194,7 @@ def test_collision_bounds_resumed_from_a_kept_run_are_the_whole_bounds(fridge_pr
     mission = problem.mission
     sim = FastModel(mission)
     resumed, whole = FastCollisionModel(mission), FastCollisionModel(mission)
-    whole.kept_runs = 0
+    whole._bounded.size = 0
     assert resumed.n_pairs > 0
     prev = sim.simulate(problem.schedule(problem.x0))
     resumed.bounds(prev.q, prev.object_poses)

@@ -53,7 +53,7 @@ from sotseq.errors import SotseqError
 from sotseq.mission.model import Mission
 from sotseq.robot.kinematics import KinematicTree, forward_kinematics
 from sotseq.simulation.result import SimulationResult
-from sotseq.simulation.resume import RESUME_BASES, Kept, shared_rows
+from sotseq.simulation.resume import Kept, shared_rows
 
 __all__ = [
     "COAL_ABSOLUTE_ERROR",
@@ -502,6 +502,13 @@ def _lower_bounds_kernel(
                     kind, p, R, t, c, bw[ln], uw[ln], pairs.obb_half, i, closest, cand, best
                 )
             out[n, i] = best - slack
+
+
+def _same_enough_rows(
+    kept: tuple[float, np.ndarray, np.ndarray], run: tuple[float, np.ndarray, np.ndarray]
+) -> int:
+    """The points two runs bounded with the same ``enough`` share (:func:`shared_rows`)."""
+    return shared_rows(kept[1:], run[1:]) if kept[0] == run[0] else 0
 
 
 @njit(cache=True)
@@ -1018,9 +1025,10 @@ class FastCollisionModel:
         self.data = mission.robot.create_data()
         self.tree: KinematicTree = mission.robot.kinematic_tree
         self.slack = float(slack)
-        #: Runs bounded kept to resume from, per ``enough`` (:meth:`_bounds`; 0: none).
-        self.kept_runs = RESUME_BASES
-        self._bounded: dict[float, Kept[tuple[np.ndarray, ...], tuple[np.ndarray, ...]]] = {}
+        #: The last runs bounded, to resume from: (enough, q, bodies' poses) -> (lb, sweep).
+        self._bounded: Kept[tuple[float, np.ndarray, np.ndarray], tuple[np.ndarray, ...]] = Kept(
+            _same_enough_rows
+        )
         self.labels = [label for label, _, _ in self.reference.specs]
         self.n_objects = len(mission.objects)
         self._pairs()
@@ -1254,8 +1262,7 @@ class FastCollisionModel:
         sweep = np.empty((qa.shape[0], self.n_pairs))
         if self.n_pairs == 0 or qa.shape[0] == 0:
             return lb, sweep
-        kept_runs = self._bounded.setdefault(enough, Kept(shared_rows, self.kept_runs))
-        kept, start = kept_runs.best((qa, poses))
+        kept, start = self._bounded.best((enough, qa, poses))
         if kept is not None:
             lb[:start] = kept[1][0][:start]
             sweep[:start] = kept[1][1][:start]
@@ -1275,7 +1282,7 @@ class FastCollisionModel:
             self._tree, qa, poses, pairs, bodies, self.slack, enough, lb, sweep, start
         )
         copies = (qa.copy(), poses.copy(), lb.copy(), sweep.copy())
-        kept_runs.add(copies[:2], copies[2:], sum(a.nbytes for a in copies))
+        self._bounded.add((enough, *copies[:2]), copies[2:], sum(a.nbytes for a in copies))
         return lb, sweep
 
     def lower_bounds(

@@ -64,12 +64,7 @@ def first_difference(base: RunInputs, run: RunInputs) -> int:
     n = min(base.t.shape[0], run.t.shape[0]) - 1
     if n <= 0:
         return 0
-    moved = np.flatnonzero(base.t[:n] != run.t[:n])
-    if moved.size:
-        n = int(moved[0])
-    rows = np.flatnonzero(np.any(base.activation[:n] != run.activation[:n], axis=1))
-    if rows.size:
-        n = int(rows[0])
+    n = min(n, shared_rows((base.t, base.activation), (run.t, run.activation)))
     for a, b in ((base.entry_index, run.entry_index), (base.removal_index, run.removal_index)):
         differ = a != b
         if np.any(differ):
@@ -82,16 +77,25 @@ def first_difference(base: RunInputs, run: RunInputs) -> int:
 
 
 def shared_rows(kept: tuple[np.ndarray, ...], arrays: tuple[np.ndarray, ...]) -> int:
-    """How many leading rows (first index) are equal in every pair of arrays, to the bit."""
+    """How many leading rows (first index) are the same in every pair of arrays, to the bit.
+
+    Bytes are compared: 0.0 and −0.0 differ, a NaN is the same as itself.
+    """
     n = min(min(a.shape[0] for a in kept), min(a.shape[0] for a in arrays))
     for a, b in zip(kept, arrays, strict=True):
         if n == 0:
             return 0
-        rows = a[:n].reshape(n, -1) != b[:n].reshape(n, -1)
+        rows = _row_bytes(a[:n]) != _row_bytes(b[:n])
         differ = np.flatnonzero(np.any(rows, axis=1))
         if differ.size:
             n = int(differ[0])
     return n
+
+
+def _row_bytes(a: np.ndarray) -> np.ndarray:
+    """The bits of each row of a, as unsigned integers of its items' size, (rows, items)."""
+    rows = np.ascontiguousarray(a).reshape(a.shape[0], -1)
+    return rows.view(np.dtype(f"u{a.dtype.itemsize}"))
 
 
 K = TypeVar("K")
