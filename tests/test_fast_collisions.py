@@ -335,3 +335,35 @@ def test_moving_object_robot_still(shapes, two_hands) -> None:
     values = fast.reduced(result, masks)
     _assert_equal(values, _brute(shapes, result, masks))
     assert values[fast.labels[0]][0] > 0.0  # the ball hits the hand
+
+
+def test_repeats_compare_each_pairs_chain_and_pose(shapes, two_hands) -> None:
+    """A pair repeats where every joint up its chain and its body's pose are bitwise equal.
+
+    The kernel compares each distinct chain and each pose once per point; here each pair is
+    compared on its own. Some joints hold still while others move, so that pairs on
+    different chains differ.
+    """
+    _, base = two_hands
+    rng = np.random.default_rng(3)
+    result = _wander(shapes, base, rng)
+    q = result.q.copy()
+    hold = rng.random(q.shape) < 0.8  # each joint holds still at random points
+    for n in range(1, q.shape[0]):
+        q[n, hold[n]] = q[n - 1, hold[n]]
+    fast = FastCollisionModel(shapes)
+    poses = fast.body_poses(q, np.ascontiguousarray(result.object_poses))
+    chains = fast._chain[0][fast._chain[1]]
+    expected = np.zeros((q.shape[0], fast.n_pairs), dtype=bool)
+    for i in range(fast.n_pairs):
+        joints = chains[i][chains[i] >= 0]
+        k = int(fast._object[i])
+        still = np.all(q[1:, joints] == q[:-1, joints], axis=1)
+        posed = np.all(poses[1:, k] == poses[:-1, k], axis=(1, 2))
+        expected[1:, i] = still & posed
+    got = fast.repeats(q, result.object_poses)
+    assert np.array_equal(got, expected)
+    assert 0 < np.count_nonzero(got) < got.size
+    assert len(set(fast._chain[1].tolist())) > 1  # several chains
+    partly = np.any(got, axis=1) & ~np.all(got, axis=1)
+    assert np.count_nonzero(partly) > 100  # points where some pairs repeat and others not

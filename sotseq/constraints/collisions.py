@@ -553,37 +553,44 @@ def _body_poses_kernel(
 def _repeats_kernel(
     q: np.ndarray,
     poses: np.ndarray,
-    chain: np.ndarray,
+    chains: np.ndarray,
+    pair_chain: np.ndarray,
     pair_object: np.ndarray,
     out: np.ndarray,
 ) -> None:
     """out[n, i]: pair i is in the very same state at points n and n − 1.
 
     The same state: bit-for-bit equal coordinates of every joint from the pair's link to
-    the root (``chain[i]``, padded with −1) and the same object pose, so that the reference
-    makes the very same coal query and gets the very same distance.
+    the root (``chains[pair_chain[i]]``, padded with −1) and the same object pose, so that
+    the reference makes the very same coal query and gets the very same distance. Each
+    distinct chain and each pose is compared once per point (pairs share them).
     """
     n_pts = q.shape[0]
-    n_pairs = chain.shape[0]
+    n_pairs = pair_chain.shape[0]
+    chain_same = np.empty(chains.shape[0], dtype=np.bool_)
+    pose_same = np.empty(poses.shape[1], dtype=np.bool_)
     for i in range(n_pairs):
         out[0, i] = False
     for n in range(1, n_pts):
-        for i in range(n_pairs):
+        for c in range(chains.shape[0]):
             same = True
-            for c in range(chain.shape[1]):
-                v = chain[i, c]
+            for j in range(chains.shape[1]):
+                v = chains[c, j]
                 if v < 0:
                     break
                 if q[n, v] != q[n - 1, v]:
                     same = False
                     break
-            if same:
-                k = pair_object[i]
-                for a in range(4):
-                    for b in range(4):
-                        if poses[n, k, a, b] != poses[n - 1, k, a, b]:
-                            same = False
-            out[n, i] = same
+            chain_same[c] = same
+        for k in range(poses.shape[1]):
+            same = True
+            for a in range(4):
+                for b in range(4):
+                    if poses[n, k, a, b] != poses[n - 1, k, a, b]:
+                        same = False
+            pose_same[k] = same
+        for i in range(n_pairs):
+            out[n, i] = chain_same[pair_chain[i]] and pose_same[pair_object[i]]
 
 
 @njit(cache=True)
@@ -1049,7 +1056,9 @@ class FastCollisionModel:
             self._object_kind,
             self._object_param,
         )
-        self._chain = self._chains(body_joints)
+        # the distinct chains that place the pairs' bodies, and each pair's
+        distinct, which = np.unique(self._chains(body_joints), axis=0, return_inverse=True)
+        self._chain = (np.ascontiguousarray(distinct), which.reshape(-1).astype(np.int64))
         self.stats = CollisionStats()
         self.exact_calls = 0
         self._fk_q: np.ndarray | None = None
@@ -1307,7 +1316,7 @@ class FastCollisionModel:
     def _repeats(self, qa: np.ndarray, poses: np.ndarray) -> np.ndarray:
         out = np.zeros((qa.shape[0], self.n_pairs), dtype=np.bool_)
         if self.n_pairs and qa.shape[0]:
-            _repeats_kernel(qa, poses, self._chain, self._object, out)
+            _repeats_kernel(qa, poses, *self._chain, self._object, out)
         return out
 
     def upper_bounds(self, result: SimulationResult) -> dict[str, np.ndarray]:
