@@ -210,3 +210,31 @@ def test_collision_bounds_resumed_from_a_kept_run_are_the_whole_bounds(fridge_pr
         ):
             assert_same_bits(a, b)
     assert sum(s > 0 for s in starts) >= 4, starts
+
+
+@pytest.mark.slow  # the fridge
+def test_torques_resumed_from_a_kept_run_are_the_whole_torques(fridge_problem, rng):
+    """RNEA on the points a run shares with one before it: the torques of the whole run,
+    to the bit, the can's load included (some runs share points where it is held)."""
+    from sotseq.constraints.dynamics import RobotDynamics, accelerations, held_masks
+    from sotseq.simulation.compiled import FastModel
+
+    problem = fridge_problem
+    mission = problem.mission
+    sim = FastModel(mission)
+    resumed, whole = RobotDynamics(mission), RobotDynamics(mission)
+    whole._kept.size = 0
+    assert resumed.loads  # the can
+    resumed.torques(sim.simulate(problem.schedule(problem.x0)))
+    starts, loaded = [], 0
+    for x in _trials(problem, rng, 16):
+        run = sim.simulate(problem.schedule(x))
+        qdd = accelerations(run)
+        key, _ = resumed._states(run)
+        start = resumed._kept.best((run.q, run.qd, qdd, run.object_poses, key))[1]
+        starts.append(start)
+        held = held_masks(mission, run)
+        loaded += any(np.any(mask[:start]) for mask in held.values())
+        assert_same_bits(resumed.torques(run, qdd), whole.torques(run, qdd))
+    assert sum(s > 0 for s in starts) >= 12, starts
+    assert loaded >= 2, starts

@@ -36,15 +36,18 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
+from sotseq._cache import PerMission
 from sotseq.mission.model import Mission, ObjectSpec
 from sotseq.robot.rnea import body_inertias, rnea_points
 from sotseq.simulation.result import MERGE_TOLERANCE, SimulationResult
+from sotseq.simulation.resume import Kept, shared_rows
 
 __all__ = [
     "RobotDynamics",
     "acceleration_window",
     "accelerations",
     "held_masks",
+    "robot_dynamics",
     "shape_inertia",
 ]
 
@@ -167,6 +170,10 @@ class _Load:
 class RobotDynamics:
     """Torques of a mission's runs by RNEA, with the held objects' loads.
 
+    τ_n depends on point n alone (q, q̇, q̈ and the loads held there), so
+    :meth:`torques` takes the points a run shares with one of the last runs from it, to
+    the bit (a trial resumed from the iterate, :mod:`sotseq.simulation.resume`).
+
     Args:
         mission: The mission (its reduced robot model, objects and their masses).
     """
@@ -193,6 +200,7 @@ class RobotDynamics:
             joint = int(self.model.frames[fid].parentJoint)
             if bodies and joint > 0:
                 self.loads.append(_Load(o, fid, joint, bodies))
+        self._kept: Kept[tuple[np.ndarray, ...], np.ndarray] = Kept(shared_rows)
 
     # -- loads ------------------------------------------------------------------------
     def _hand_inertia(self, load: _Load, result: SimulationResult, n: int) -> pin.Inertia:
@@ -206,10 +214,14 @@ class RobotDynamics:
             total += self.inertias[b].se3Action(hMb)
         return total
 
-    def _states(self, result: SimulationResult) -> list[tuple[np.ndarray, dict[int, pin.Inertia]]]:
-        """Point sets with the same held objects, and the loads' inertias in joint frames.
+    def _states(
+        self, result: SimulationResult
+    ) -> tuple[np.ndarray, list[tuple[np.ndarray, dict[int, pin.Inertia]]]]:
+        """The loads held at each point, and the point sets with the same loads.
 
-        Each is taken at the first point of its hold (rigid while held).
+        The first is an integer per point (bit i: the i-th load held); each set comes with
+        its loads' inertias in joint frames, taken at the first point of each hold (rigid
+        while held).
         """
         masks = held_masks(self.mission, result)
         loads = [ld for ld in self.loads if ld.root in masks]
@@ -228,7 +240,7 @@ class RobotDynamics:
                     inertia = self._hand_inertia(ld, result, first).se3Action(jMh)
                     per_joint[ld.joint] = per_joint.get(ld.joint, pin.Inertia.Zero()) + inertia
             out.append((pts, per_joint))
-        return out
+        return key, out
 
     def _apply(self, per_joint: dict[int, pin.Inertia]) -> None:
         for j in range(self.model.njoints):
@@ -239,18 +251,31 @@ class RobotDynamics:
         """τ at every point [N m or N], (N, nv): RNEA(q_n, q̇_n, q̈_n) with the loads.
 
         One compiled call per set of points with the same held objects
-        (:func:`sotseq.robot.rnea.rnea_points`, held to ``pin.rnea``).
+        (:func:`sotseq.robot.rnea.rnea_points`, held to ``pin.rnea``). The points before
+        the first that differs from one of the last runs (in q, q̇, q̈, the objects' poses
+        or the loads held) are that run's: the loads' inertias are taken at the first
+        point of their hold, which is then among them.
         """
         qdd = accelerations(result) if qdd is None else qdd
+        held, states = self._states(result)
+        inputs = (result.q, result.qd, qdd, result.object_poses, held)
+        kept, start = self._kept.best(inputs)
         tau = np.zeros_like(result.qd)
+        if kept is not None:
+            tau[:start] = kept[1][:start]
         gravity = np.asarray(self.model.gravity.linear, dtype=float)
-        for pts, per_joint in self._states(result):
+        for pts, per_joint in states:
+            pts = pts[pts >= start]
+            if pts.size == 0:
+                continue
             self._apply(per_joint)
             inertias = body_inertias(list(self.model.inertias))
             tau[pts] = rnea_points(
                 self.tree, inertias, gravity, result.q[pts], result.qd[pts], qdd[pts]
             )
         self._apply({})
+        copies = tuple(np.array(a, copy=True) for a in (*inputs, tau))
+        self._kept.add(copies[:-1], copies[-1], sum(a.nbytes for a in copies))
         return tau
 
     def derivatives(
@@ -265,7 +290,7 @@ class RobotDynamics:
         masks = held_masks(self.mission, result)
         wanted = set(points)
         out: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray, dict[int, np.ndarray]]] = {}
-        for pts, per_joint in self._states(result):
+        for pts, per_joint in self._states(result)[1]:
             self._apply(per_joint)
             for n in (int(p) for p in pts if int(p) in wanted):
                 q, v, a = result.q[n], result.qd[n], qdd[n]
@@ -342,3 +367,8 @@ def dynamics_record(
         "torque_limit_ratio": limit_ratio(np.abs(tau), cons.torque_limits),
         "payload": {o.name: o.mass for o in mission.objects if o.mass > 0},
     }
+
+
+#: The :class:`RobotDynamics` of a mission, built on first use and kept (its kept runs
+#: with it: the optimizer's trials resume from them).
+robot_dynamics: PerMission[RobotDynamics] = PerMission(RobotDynamics)

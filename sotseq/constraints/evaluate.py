@@ -279,7 +279,7 @@ def dynamics_signals(
     out: dict[str, tuple[np.ndarray, str]] = {}
     if cons.acceleration_limits is None and cons.torque_limits is None:
         return out
-    from sotseq.constraints.dynamics import RobotDynamics, accelerations
+    from sotseq.constraints.dynamics import accelerations, robot_dynamics
 
     qdd = accelerations(result)
     if cons.acceleration_limits is not None:
@@ -287,7 +287,7 @@ def dynamics_signals(
         out["acceleration_limits"] = (np.max(np.abs(qdd) / amax, axis=1) - 1.0, "ratio")
     if cons.torque_limits is not None:
         tmax = np.asarray(cons.torque_limits)
-        tau = np.abs(RobotDynamics(mission).torques(result, qdd))
+        tau = np.abs(robot_dynamics(mission).torques(result, qdd))
         out["torque_limits"] = (np.max(tau / tmax, axis=1) - 1.0, "ratio")
         if effort:
             urdf = mission.robot.effort_limits

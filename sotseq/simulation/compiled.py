@@ -25,13 +25,13 @@ reference simulator instead.
 from __future__ import annotations
 
 import math
-import weakref
 from collections.abc import Callable
 from typing import Any, NamedTuple
 
 import numpy as np
 from numba import njit
 
+from sotseq._cache import PerMission
 from sotseq._jit import internal
 from sotseq.control.gain import compiled_gain
 from sotseq.control.linalg import level_update, project_rows
@@ -1209,23 +1209,8 @@ def _check_arrays(
     )
 
 
-_CACHE: dict[int, tuple[weakref.ref[Mission], FastModel]] = {}
-_CACHE_SIZE = 32
-
-
-def fast_model(mission: Mission) -> FastModel:
-    """The :class:`FastModel` of ``mission``, encoded on first use and cached."""
-    key = id(mission)
-    hit = _CACHE.get(key)
-    if hit is not None and hit[0]() is mission:
-        return hit[1]
-    model = FastModel(mission)
-    for k in [k for k, (ref, _) in _CACHE.items() if ref() is None]:
-        del _CACHE[k]
-    if len(_CACHE) >= _CACHE_SIZE:
-        del _CACHE[next(iter(_CACHE))]
-    _CACHE[key] = (weakref.ref(mission), model)
-    return model
+#: The :class:`FastModel` of a mission, encoded on first use and cached.
+fast_model: PerMission[FastModel] = PerMission(FastModel)
 
 
 def simulate_fast(
