@@ -6,14 +6,13 @@ import weakref
 from collections.abc import Callable
 from typing import Generic, TypeVar
 
-from sotseq.mission.model import Mission
-
 __all__ = ["PerMission"]
 
+M = TypeVar("M")  # a mission (any object a weak reference can point to)
 T = TypeVar("T")
 
 
-class PerMission(Generic[T]):
+class PerMission(Generic[M, T]):
     """``build(mission)`` for each mission object (by identity), kept while it lives.
 
     Missions hold arrays, so they are not hashed: an entry is keyed by ``id`` and checked
@@ -25,12 +24,12 @@ class PerMission(Generic[T]):
         size: Missions kept (the oldest goes first).
     """
 
-    def __init__(self, build: Callable[[Mission], T], size: int = 32) -> None:
+    def __init__(self, build: Callable[[M], T], size: int = 32) -> None:
         self.build = build
         self.size = size
-        self._kept: dict[int, tuple[weakref.ref[Mission], T]] = {}
+        self._kept: dict[int, tuple[weakref.ref[M], T]] = {}
 
-    def __call__(self, mission: Mission) -> T:
+    def __call__(self, mission: M) -> T:
         """The object of ``mission`` (built now if it has none)."""
         key = id(mission)
         hit = self._kept.get(key)

@@ -24,6 +24,7 @@ STAGES = [
     "_io",
     "_yaml",
     "_jit",
+    "_cache",
     "interrupts",
     "progress",
     "cluster",

@@ -490,6 +490,7 @@ def _dispatch(args: argparse.Namespace) -> int:
             perturb=args.perturb,
             seed=args.seed,
             scheduler=args.scheduler,
+            warm_up=True,
         )
         print_summary(outcome)
         print(

@@ -371,4 +371,4 @@ def dynamics_record(
 
 #: The :class:`RobotDynamics` of a mission, built on first use and kept (its kept runs
 #: with it: the optimizer's trials resume from them).
-robot_dynamics: PerMission[RobotDynamics] = PerMission(RobotDynamics)
+robot_dynamics: PerMission[Mission, RobotDynamics] = PerMission(RobotDynamics)

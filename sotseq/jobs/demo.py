@@ -79,6 +79,8 @@ def run_demo(
 
     Validates the packaged mission, builds and simulates the sequential baseline (into
     ``out/baseline``), optimizes, verifies at dt/5, writes the figures and ``replay.html``.
+    On a cold Numba cache, the kernels compile meanwhile on the idle core
+    (:mod:`sotseq.jobs.warm`).
     """
     from sotseq.mission.model import load_mission
     from sotseq.scenes.fridge import fridge_mission_path
@@ -99,6 +101,7 @@ def run_demo(
         baseline_out=out / "baseline",
         camera=FRIDGE_CAMERA,
         replay=True,
+        warm_up=True,
     )
     outcome.summary["demo_wall_time"] = time.perf_counter() - t0
     return outcome

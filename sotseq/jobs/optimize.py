@@ -27,6 +27,7 @@ from sotseq.constraints.evaluate import Constraint, evaluate_constraints
 from sotseq.errors import SotseqError, library_errors
 from sotseq.interrupts import SignalGuard, Stopped, current
 from sotseq.jobs.starts import StartSetup, StartsOutcome, refined_of, run_starts, start_records
+from sotseq.jobs.warm import start_warm_up
 from sotseq.mission.model import Mission
 from sotseq.optimization.binding import binding_constraints
 from sotseq.optimization.bound import LowerBound, lower_bound
@@ -133,6 +134,9 @@ class OptimizeOptions:
         seed: Root seed of the scenes and of the starts' perturbations.
         scheduler: With ``starts`` > 1: ``tcp://HOST:PORT`` of the Dask scheduler that
             runs the starts (default: a local cluster; see :mod:`sotseq.jobs.starts`).
+        warm_up: On a cold Numba cache, compile the kernels in a process of their own
+            while the baseline runs on one core (:mod:`sotseq.jobs.warm`); not with
+            ``workers`` 1.
     """
 
     gradient: str = "exact"
@@ -156,6 +160,7 @@ class OptimizeOptions:
     perturb: str | None = None
     seed: int = 0
     scheduler: str | None = None
+    warm_up: bool = False
 
 
 @dataclass
@@ -228,6 +233,8 @@ def optimize_mission(
         check_address(opts.scheduler)  # before the baseline, not after it
     if opts.scheduler is not None and opts.starts == 1:
         opts.log("note: --scheduler serves --starts N > 1; the one start runs in this process")
+    if opts.warm_up and opts.workers != 1:
+        start_warm_up(mission)
     job = _Job(mission, Path(out), opts)
     job.start_baseline()
     ws = job.build()

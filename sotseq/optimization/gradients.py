@@ -780,9 +780,9 @@ def _run(
         np.ascontiguousarray(sw.activation[0], dtype=float),
         np.ascontiguousarray(sw.activation[1], dtype=float),
         np.ascontiguousarray(sw.activation[2], dtype=float),
-        np.asarray(sched.lambda_i, dtype=float),
-        np.asarray(sched.lambda_f, dtype=float),
-        np.asarray(sched.beta, dtype=float),
+        np.ascontiguousarray(sched.lambda_i, dtype=float),
+        np.ascontiguousarray(sched.lambda_f, dtype=float),
+        np.ascontiguousarray(sched.beta, dtype=float),
         float(RANK_THRESHOLD),
     )
     slopes = Slopes(
@@ -1009,9 +1009,9 @@ class _VelocityWork:
             self.V,
             np.ascontiguousarray(self.result.q[n]),
             np.ascontiguousarray(weights, dtype=float),
-            np.asarray(self.sched.lambda_i, dtype=float),
-            np.asarray(self.sched.lambda_f, dtype=float),
-            np.asarray(self.sched.beta, dtype=float),
+            np.ascontiguousarray(self.sched.lambda_i, dtype=float),
+            np.ascontiguousarray(self.sched.lambda_f, dtype=float),
+            np.ascontiguousarray(self.sched.beta, dtype=float),
             float(RANK_THRESHOLD),
         )
         if st != 0:

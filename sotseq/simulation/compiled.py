@@ -1210,7 +1210,7 @@ def _check_arrays(
 
 
 #: The :class:`FastModel` of a mission, encoded on first use and cached.
-fast_model: PerMission[FastModel] = PerMission(FastModel)
+fast_model: PerMission[Mission, FastModel] = PerMission(FastModel)
 
 
 def simulate_fast(
