@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 
@@ -68,9 +69,7 @@ def test_one_warm_up_at_a_time_none_on_a_warm_cache(monkeypatch) -> None:
         fcntl.flock(lock, fcntl.LOCK_EX)
         held = warm.start_warm_up(mission)
         assert held is not None
-        held.join(60)
-        assert held.exitcode == 1
+        assert os.waitstatus_to_exitcode(os.waitpid(held, 0)[1]) == 1
     alone = warm.start_warm_up(mission)
     assert alone is not None
-    alone.join(600)
-    assert alone.exitcode == 0
+    assert os.waitstatus_to_exitcode(os.waitpid(alone, 0)[1]) == 0

@@ -16,13 +16,13 @@ started (:func:`cache_is_warm`).
 from __future__ import annotations
 
 import fcntl
-import multiprocessing
 import os
+import signal
 import tempfile
-from multiprocessing.process import BaseProcess
 
 import numpy as np
 
+from sotseq.interrupts import die_with_parent
 from sotseq.mission.model import Mission
 
 __all__ = ["cache_is_warm", "start_warm_up", "warm_up"]
@@ -63,18 +63,22 @@ def warm_up(mission: Mission) -> None:
     gradient.close()
 
 
-def _child(mission: Mission) -> None:
-    """The warm-up process: one at a time per cache (a lock beside it), else it exits."""
-    from sotseq.optimization.parallel import ignore_sigint
+def _child(mission: Mission) -> int:
+    """The warm-up process's work and its exit status.
 
-    ignore_sigint()
+    0 done; 1 another holds the lock, or the warm-up failed (the job compiles what it
+    needs).
+    """
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the job's to handle
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)  # not the job's handler, inherited
+    die_with_parent()
     try:
         with open(_lock_path(), "a") as lock:
             fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)  # OSError: another warms up
             warm_up(mission)
     except Exception:
-        os._exit(1)
-    os._exit(0)
+        return 1
+    return 0
 
 
 def _tangent_index() -> str:
@@ -104,17 +108,21 @@ def cache_is_warm() -> bool:
         return False
 
 
-def start_warm_up(mission: Mission) -> BaseProcess | None:
-    """Fork a process that runs :func:`warm_up`, if it can help (else None).
+def start_warm_up(mission: Mission) -> int | None:
+    """Fork a process that runs :func:`warm_up`, if it can help; its pid, else None.
 
     None on one core (none is idle) and on a warm cache (:func:`cache_is_warm`). The
-    process ignores SIGINT/SIGTERM and dies with this one; nothing waits for it. While
-    one warms a cache up, another exits at once (a lock file beside the cache).
+    process ignores SIGINT and is killed when this one exits (``PR_SET_PDEATHSIG``): a
+    job never waits for it. While one warms a cache up, another exits at once (a lock
+    file beside the cache).
     """
     if (os.cpu_count() or 1) < 2 or cache_is_warm():
         return None
-    process = multiprocessing.get_context("fork").Process(
-        target=_child, args=(mission,), daemon=True, name="sotseq-warm-up"
-    )
-    process.start()
-    return process
+    pid = os.fork()
+    if pid == 0:  # the child: never back into the job's code
+        status = 1
+        try:
+            status = _child(mission)
+        finally:
+            os._exit(status)
+    return pid
