@@ -353,7 +353,7 @@ def test_repeats_compare_each_pairs_chain_and_pose(shapes, two_hands) -> None:
         q[n, hold[n]] = q[n - 1, hold[n]]
     fast = FastCollisionModel(shapes)
     poses = fast.body_poses(q, np.ascontiguousarray(result.object_poses))
-    chains = fast._chain[0][fast._chain[1]]
+    chains = fast._chains([int(j) for j, _ in fast.reference.link_bodies])  # per pair
     expected = np.zeros((q.shape[0], fast.n_pairs), dtype=bool)
     for i in range(fast.n_pairs):
         joints = chains[i][chains[i] >= 0]
@@ -364,6 +364,6 @@ def test_repeats_compare_each_pairs_chain_and_pose(shapes, two_hands) -> None:
     got = fast.repeats(q, result.object_poses)
     assert np.array_equal(got, expected)
     assert 0 < np.count_nonzero(got) < got.size
-    assert len(set(fast._chain[1].tolist())) > 1  # several chains
+    assert len(np.unique(chains, axis=0)) > 1  # several chains
     partly = np.any(got, axis=1) & ~np.all(got, axis=1)
     assert np.count_nonzero(partly) > 100  # points where some pairs repeat and others not

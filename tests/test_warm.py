@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import json
 import os
+import subprocess
 import sys
 from pathlib import Path
 
@@ -24,52 +26,74 @@ def _signatures() -> dict[str, set[str]]:
     return out
 
 
-@pytest.mark.slow  # an optimization with its polish and verification
+_JOB = """
+import json, sys
+sys.path.insert(0, {tests!r})
+from test_warm import _signatures
+from sotseq.jobs.optimize import optimize_mission
+from sotseq.jobs.warm import warm_up
+from sotseq.mission.model import load_mission
+from sotseq.simulation.baseline import sequential_baseline
+
+mission = load_mission({mission!r})
+warm_up(mission)
+left = not _signatures()["sotseq.simulation.compiled._simulate_kernel"]
+tangent = bool(_signatures()["sotseq.optimization.tangent.tangent_kernel"])
+baseline = sequential_baseline(mission, mission.dt, simulator="fast")
+warmed = _signatures()
+optimize_mission(mission, {out!r}, max_iter=2, workers=1, baseline=baseline, progress=None,
+                 log=lambda _: None)
+new = {{name: len(sigs - warmed.get(name, set()))
+       for name, sigs in _signatures().items() if sigs - warmed.get(name, set())}}
+print(json.dumps({{"left": left, "tangent": tangent, "new": new}}))
+"""
+
+
+@pytest.mark.slow  # an optimization with its polish and verification, in a new process
 def test_a_job_after_the_warm_up_compiles_nothing_new(tmp_path) -> None:
     """After :func:`warm_up` on a mission, and the first simulation of the job's baseline
-    (the simulator's kernel, which the job compiles itself meanwhile), ``optimize_mission``
-    on it (the baseline, the search, the SLSQP polish with exact gradients, the dt/5
-    verification) needs no signature that was not compiled (or loaded) already."""
-    from sotseq.jobs.optimize import optimize_mission
-    from sotseq.jobs.warm import warm_up
-    from sotseq.mission.model import load_mission
-    from sotseq.simulation.baseline import sequential_baseline
-
-    mission = load_mission(EXAMPLES / "talos_two_hands.yaml")
-    warm_up(mission)
-    assert not _signatures()["sotseq.simulation.compiled._simulate_kernel"]  # left to the job
-    assert _signatures()["sotseq.optimization.tangent.tangent_kernel"]
-    baseline = sequential_baseline(mission, mission.dt, simulator="fast")
-    warmed = _signatures()
-    optimize_mission(
-        mission, tmp_path, max_iter=2, workers=1, baseline=baseline, progress=None, log=print
+    (the simulator's kernel, which the job compiles itself), ``optimize_mission`` on it
+    (the baseline, the search, the SLSQP polish with exact gradients, the dt/5
+    verification) needs no signature that was not compiled (or loaded) already. In a
+    process of its own: this one has run every kernel already."""
+    code = _JOB.format(
+        tests=str(Path(__file__).parent),
+        mission=str(EXAMPLES / "talos_two_hands.yaml"),
+        out=str(tmp_path / "run"),
     )
-    after = _signatures()
-    new = {
-        name: sorted(sigs - warmed.get(name, set()))
-        for name, sigs in after.items()
-        if sigs - warmed.get(name, set())
-    }
-    assert not new, {name: len(sigs) for name, sigs in new.items()}
+    done = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=1200, check=False
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+    found = json.loads(done.stdout.strip().splitlines()[-1])
+    assert found["left"]  # the simulator's kernel is left to the job
+    assert found["tangent"]
+    assert not found["new"], found["new"]
 
 
 def test_one_warm_up_at_a_time_none_on_a_warm_cache(monkeypatch) -> None:
-    """A warm cache starts none; while one holds the cache's lock, another exits at once
-    (status 1) instead of compiling the same kernels beside it; alone, it warms up (0)."""
+    """While one warm-up holds the cache's lock, another exits at once (status 1) instead
+    of compiling the same kernels beside it; alone, it warms up (0), and then the cache
+    is warm: none starts."""
     import fcntl
 
     from sotseq.jobs import warm
     from sotseq.mission.model import load_mission
+    from sotseq.simulation.baseline import sequential_baseline
 
+    if len(os.sched_getaffinity(0)) < 2:
+        pytest.skip("one core: no warm-up")
     mission = load_mission(EXAMPLES / "talos_two_hands.yaml")
-    if warm.cache_is_warm():  # the tests' cache, once the gradients have run
-        assert warm.start_warm_up(mission) is None
-    monkeypatch.setattr(warm, "cache_is_warm", lambda: False)
-    with open(warm._lock_path(), "a") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)
-        held = warm.start_warm_up(mission)
-        assert held is not None
-        assert os.waitstatus_to_exitcode(os.waitpid(held, 0)[1]) == 1
-    alone = warm.start_warm_up(mission)
-    assert alone is not None
-    assert os.waitstatus_to_exitcode(os.waitpid(alone, 0)[1]) == 0
+    sequential_baseline(mission, mission.dt, simulator="fast")  # what the warm-up waits for
+    with monkeypatch.context() as cold:
+        cold.setattr(warm, "cache_is_warm", lambda: False)
+        with open(warm._lock_path(), "a") as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)
+            held = warm.start_warm_up(mission)
+            assert held is not None
+            assert os.waitstatus_to_exitcode(os.waitpid(held, 0)[1]) == 1
+        alone = warm.start_warm_up(mission)
+        assert alone is not None
+        assert os.waitstatus_to_exitcode(os.waitpid(alone, 0)[1]) == 0
+    assert warm.cache_is_warm()
+    assert warm.start_warm_up(mission) is None
