@@ -51,11 +51,11 @@ print(json.dumps({{"left": left, "tangent": tangent, "new": new}}))
 
 @pytest.mark.slow  # an optimization with its polish and verification, in a new process
 def test_a_job_after_the_warm_up_compiles_nothing_new(tmp_path) -> None:
-    """After :func:`warm_up` on a mission, and the first simulation of the job's baseline
-    (the simulator's kernel, which the job compiles itself), ``optimize_mission`` on it
-    (the baseline, the search, the SLSQP polish with exact gradients, the dt/5
-    verification) needs no signature that was not compiled (or loaded) already. In a
-    process of its own: this one has run every kernel already."""
+    """After :func:`warm_up` on a mission and the job's sequential baseline (the part of
+    the job before the warm-up starts, its constraints compiled by both),
+    ``optimize_mission`` on it (the search, the SLSQP polish with exact gradients, the
+    dt/5 verification) needs no signature that was not compiled (or loaded) already. In
+    a process of its own: this one has run every kernel already."""
     code = _JOB.format(
         tests=str(Path(__file__).parent),
         mission=str(EXAMPLES / "talos_two_hands.yaml"),
@@ -79,12 +79,10 @@ def test_one_warm_up_at_a_time_none_on_a_warm_cache(monkeypatch) -> None:
 
     from sotseq.jobs import warm
     from sotseq.mission.model import load_mission
-    from sotseq.simulation.baseline import sequential_baseline
 
     if len(os.sched_getaffinity(0)) < 2:
         pytest.skip("one core: no warm-up")
     mission = load_mission(EXAMPLES / "talos_two_hands.yaml")
-    sequential_baseline(mission, mission.dt, simulator="fast")  # what the warm-up waits for
     with monkeypatch.context() as cold:
         cold.setattr(warm, "cache_is_warm", lambda: False)
         with open(warm._lock_path(), "a") as lock:

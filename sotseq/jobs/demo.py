@@ -79,7 +79,7 @@ def run_demo(
 
     Validates the packaged mission, builds and simulates the sequential baseline (into
     ``out/baseline``), optimizes, verifies at dt/5, writes the figures and ``replay.html``.
-    On a cold Numba cache, the kernels compile meanwhile on the idle core
+    On a cold Numba cache, the exact gradients' kernel compiles while the search runs
     (:mod:`sotseq.jobs.warm`).
     """
     from sotseq.mission.model import load_mission

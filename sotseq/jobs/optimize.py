@@ -134,8 +134,8 @@ class OptimizeOptions:
         seed: Root seed of the scenes and of the starts' perturbations.
         scheduler: With ``starts`` > 1: ``tcp://HOST:PORT`` of the Dask scheduler that
             runs the starts (default: a local cluster; see :mod:`sotseq.jobs.starts`).
-        warm_up: On a cold Numba cache, compile the kernels in a process of their own
-            while the baseline runs on one core (:mod:`sotseq.jobs.warm`); not with
+        warm_up: On a cold Numba cache, compile the exact gradients' kernel in a process
+            of its own while the search runs (:mod:`sotseq.jobs.warm`); not with
             ``workers`` 1.
     """
 
@@ -233,10 +233,10 @@ def optimize_mission(
         check_address(opts.scheduler)  # before the baseline, not after it
     if opts.scheduler is not None and opts.starts == 1:
         opts.log("note: --scheduler serves --starts N > 1; the one start runs in this process")
-    if opts.warm_up and opts.workers != 1:
-        start_warm_up(mission)
     job = _Job(mission, Path(out), opts)
     job.start_baseline()
+    if opts.warm_up and opts.workers != 1:  # the polish's kernels, while the search runs
+        start_warm_up(mission)
     ws = job.build()
     grad = job.setup().gradient_method(opts.workers)
     refined = job.solve(ws, grad) if opts.starts == 1 else job.solve_starts(ws)

@@ -1,15 +1,18 @@
-"""Numba's first compilations on the core a job leaves idle (:func:`start_warm_up`).
+"""The exact gradients' first compilation, done while the search runs (:func:`start_warm_up`).
 
-On a cold cache (a fresh clone), the compiled kernels take minutes to compile, each the
-first time a job reaches it: the simulator's (the baseline's first run), then the
-collision bounds' and RNEA's (the baseline's constraints), and the exact gradients'
-(its tangent kernel alone about a minute, at the polish). The job runs on one core until
-the search starts its workers. A process forked at the start waits for the job to
-compile the simulator's kernel, then compiles the others meanwhile, on a short schedule
-of the same mission simulated by the reference simulator (the kernels are compiled per
-argument types, which a mission fixes), and Numba's cache hands them to the job and its
-workers when they get there. It changes no result. On a warm cache it is not started
-(:func:`cache_is_warm`).
+On a cold Numba cache (a fresh clone), each kernel compiles the first time a job reaches
+it: the simulator's at the baseline's first run, the collision bounds' and RNEA's at its
+constraints, and the exact gradients' tangent kernel (about a minute) at the polish,
+after the search. Once the baseline's constraints are done, the job forks a process that
+compiles the tangent kernel (and eq. (5)'s 1-D study) on a short schedule of the same
+mission simulated by the reference simulator (kernels are compiled per argument types,
+which a mission fixes): Numba's cache then hands it to the polish. Not earlier: Numba
+reads, changes and writes a function's cache index without a lock, so two processes
+compiling different signatures of one function at once could write the same data file
+or lose an entry; the tangent kernel shares internal functions with the simulator and the
+collision kernels, with other signatures, and the job compiles nothing new between its
+constraints and the polish (tests/test_warm.py). It changes no result. On a warm cache
+it is not started (:func:`cache_is_warm`).
 """
 
 from __future__ import annotations
@@ -21,7 +24,6 @@ import pickle
 import signal
 import tempfile
 import threading
-import time
 from typing import Any
 
 import numpy as np
@@ -36,19 +38,17 @@ __all__ = ["cache_is_warm", "start_warm_up", "warm_up"]
 WARM_STEPS = 20
 #: λI, λF, β of the warm-up's schedule: each task's own (eq. 5).
 GAINS = ("lambda_i", "lambda_f", "beta")
-#: How long the warm-up waits for the job to compile the simulator's kernel [s].
-SIMULATOR_WAIT = 600.0
 #: The warm-ups this process started, until reaped.
 _STARTED: list[int] = []
 
 
 def warm_up(mission: Mission) -> None:
-    """Compile (or load) the kernels a job on ``mission`` uses, but the simulator's.
+    """Compile (or load) the kernels a job on ``mission`` uses after its baseline.
 
-    The collision bounds and distance walk, RNEA (the report's torques, without torque
-    limits too), eq. (5)'s 1-D study and the exact gradients' tangent kernel, on a short
-    schedule run by the reference simulator (tests/test_warm.py: after it and the job's
-    first fast run, a job compiles nothing new).
+    On a short schedule run by the reference simulator: the problem's constraints (the
+    collision bounds and distance walk), a verdict, the torques (RNEA, as the report
+    computes them), eq. (5)'s 1-D study and one exact Jacobian (the tangent kernel).
+    tests/test_warm.py: after it and the job's baseline, a job compiles nothing new.
     """
     from sotseq.constraints.dynamics import robot_dynamics
     from sotseq.optimization.build import build_problem
@@ -85,8 +85,6 @@ def _child(mission: Mission, parent: int) -> int:
     try:
         with open(_lock_path(), "a") as lock:
             fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)  # OSError: another warms up
-            if not _simulator_compiled():
-                return 1
             warm_up(mission)
     except Exception:
         return 1
@@ -103,26 +101,6 @@ def _cached(kernel: Any) -> bool:
         return bool(kernel._cache._cache_file._load_index())
     except (AttributeError, OSError, EOFError, pickle.UnpicklingError):
         return False
-
-
-def _simulator_compiled() -> bool:
-    """Wait until the job has compiled the simulator's kernel (False: not within the time).
-
-    Numba's index of a function is read, changed and written back unlocked: two
-    processes compiling different signatures of one function at once could each write
-    the same data file, or lose the other's entry. The warm-up compiles nothing while
-    the job compiles the simulator (whose internal functions the gradients share); after
-    it, what both compile has the same signatures (tests/test_warm.py), written alike.
-    """
-    from sotseq.simulation.compiled import _simulate_kernel
-
-    waited = 0.0
-    while not _cached(_simulate_kernel):
-        if waited >= SIMULATOR_WAIT:
-            return False
-        time.sleep(0.5)
-        waited += 0.5
-    return True
 
 
 def _lock_path() -> str:
@@ -150,12 +128,12 @@ def cache_is_warm() -> bool:
 def start_warm_up(mission: Mission) -> int | None:
     """Fork a process that runs :func:`warm_up`, if it can help; its pid, else None.
 
+    To be called once the job's baseline and its constraints are done (see the module).
     None on one core (none is idle), on a warm cache (:func:`cache_is_warm`) and in a
     process with other threads (a fork copies their locks, held or not). The process
     ignores SIGINT and is killed when this one exits (``PR_SET_PDEATHSIG``, tied to this
-    thread): a job never waits for it. It first waits for the job to compile the
-    simulator's kernel. While one warms a cache up, another exits at once (a lock file
-    beside the cache). The warm-ups that ended are reaped here.
+    thread): a job never waits for it. While one warms a cache up, another exits at once
+    (a lock file beside the cache). The warm-ups that ended are reaped here.
     """
     for pid in list(_STARTED):
         with contextlib.suppress(ChildProcessError):
