@@ -71,27 +71,37 @@ def test_a_job_after_the_warm_up_compiles_nothing_new(tmp_path) -> None:
     assert not found["new"], found["new"]
 
 
-def test_one_warm_up_at_a_time_none_on_a_warm_cache(monkeypatch) -> None:
+_LOCK = """
+import fcntl, json, os
+from sotseq.jobs import warm
+from sotseq.mission.model import load_mission
+
+mission = load_mission({mission!r})
+real = warm.cache_is_warm
+warm.cache_is_warm = lambda: False
+with open(warm._lock_path(), "a") as lock:
+    fcntl.flock(lock, fcntl.LOCK_EX)
+    held = warm.start_warm_up(mission)
+    held = os.waitstatus_to_exitcode(os.waitpid(held, 0)[1]) if held else None
+alone = warm.start_warm_up(mission)
+alone = os.waitstatus_to_exitcode(os.waitpid(alone, 0)[1]) if alone else None
+warm.cache_is_warm = real
+print(json.dumps({{"held": held, "alone": alone, "warm": real(),
+                  "again": warm.start_warm_up(mission)}}))
+"""
+
+
+def test_one_warm_up_at_a_time_none_on_a_warm_cache() -> None:
     """While one warm-up holds the cache's lock, another exits at once (status 1) instead
     of compiling the same kernels beside it; alone, it warms up (0), and then the cache
-    is warm: none starts."""
-    import fcntl
-
-    from sotseq.jobs import warm
-    from sotseq.mission.model import load_mission
-
+    is warm: none starts. In a process of its own: the warm-up forks only where no other
+    thread runs, and the test session has some."""
     if len(os.sched_getaffinity(0)) < 2:
         pytest.skip("one core: no warm-up")
-    mission = load_mission(EXAMPLES / "talos_two_hands.yaml")
-    with monkeypatch.context() as cold:
-        cold.setattr(warm, "cache_is_warm", lambda: False)
-        with open(warm._lock_path(), "a") as lock:
-            fcntl.flock(lock, fcntl.LOCK_EX)
-            held = warm.start_warm_up(mission)
-            assert held is not None
-            assert os.waitstatus_to_exitcode(os.waitpid(held, 0)[1]) == 1
-        alone = warm.start_warm_up(mission)
-        assert alone is not None
-        assert os.waitstatus_to_exitcode(os.waitpid(alone, 0)[1]) == 0
-    assert warm.cache_is_warm()
-    assert warm.start_warm_up(mission) is None
+    code = _LOCK.format(mission=str(EXAMPLES / "talos_two_hands.yaml"))
+    done = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=1200, check=False
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+    found = json.loads(done.stdout.strip().splitlines()[-1])
+    assert found == {"held": 1, "alone": 0, "warm": True, "again": None}, found
