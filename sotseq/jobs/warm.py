@@ -36,8 +36,6 @@ __all__ = ["cache_is_warm", "start_warm_up", "warm_up"]
 #: Time each task of the warm-up's schedule is in the stack [steps] (at 4, on the
 #: fridge, the gradient itself took 17 s: every task far from its goal; at 20, 0.7 s).
 WARM_STEPS = 20
-#: λI, λF, β of the warm-up's schedule: each task's own (eq. 5).
-GAINS = ("lambda_i", "lambda_f", "beta")
 #: The warm-ups this process started, until reaped.
 _STARTED: list[int] = []
 
@@ -55,12 +53,11 @@ def warm_up(mission: Mission) -> None:
     from sotseq.optimization.gradients import ExactGradient
     from sotseq.optimization.shape import regulation_time
     from sotseq.optimization.workspace import Workspace
-    from sotseq.schedule.model import Schedule
+    from sotseq.schedule.model import Schedule, mission_gains
 
     n, step = len(mission.tasks), WARM_STEPS * mission.dt
     entry = step * np.arange(n, dtype=float)
-    li, lf, beta = (np.array([getattr(t.gain, g) for t in mission.tasks]) for g in GAINS)
-    sched = Schedule(entry, entry + step, li, lf, beta, float(step * (n + 1)))
+    sched = Schedule(entry, entry + step, *mission_gains(mission), float(step * (n + 1)))
     problem = build_problem(mission, start=sched, timing="absolute", simulator="reference")
     ws = Workspace(problem)
     ws.feasible(problem.x0)
@@ -129,11 +126,12 @@ def start_warm_up(mission: Mission) -> int | None:
     """Fork a process that runs :func:`warm_up`, if it can help; its pid, else None.
 
     To be called once the job's baseline and its constraints are done (see the module).
-    None on one core (none is idle), on a warm cache (:func:`cache_is_warm`) and in a
-    process with other threads (a fork copies their locks, held or not). The process
-    ignores SIGINT and is killed when this one exits (``PR_SET_PDEATHSIG``, tied to this
-    thread): a job never waits for it. While one warms a cache up, another exits at once
-    (a lock file beside the cache). The warm-ups that ended are reaped here.
+    None on one core (it would only slow the search down), on a warm cache
+    (:func:`cache_is_warm`) and in a process with other threads (a fork copies their
+    locks, held or not). The process ignores SIGINT and is killed when this one exits
+    (``PR_SET_PDEATHSIG``, tied to this thread): a job never waits for it. While one
+    warms a cache up, another exits at once (a lock file beside the cache). The warm-ups
+    that ended are reaped here.
     """
     for pid in list(_STARTED):
         with contextlib.suppress(ChildProcessError):

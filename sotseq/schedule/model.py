@@ -65,7 +65,8 @@ class Schedule:
         )
 
 
-def _gains(mission: Mission) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def mission_gains(mission: Mission) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """λI, λF and β of every task, as the mission file gives them (eq. 5)."""
     return (
         np.array([t.gain.lambda_i for t in mission.tasks]),
         np.array([t.gain.lambda_f for t in mission.tasks]),
@@ -87,7 +88,7 @@ def mission_schedule(mission: Mission) -> Schedule:
         )
     entry = np.array([t.entry for t in mission.tasks], dtype=float)
     removal = np.array([t.removal for t in mission.tasks], dtype=float)
-    li, lf, beta = _gains(mission)
+    li, lf, beta = mission_gains(mission)
     end = mission.end if mission.end is not None else float(np.max(removal))
     return Schedule(entry, removal, li, lf, beta, float(end))
 
