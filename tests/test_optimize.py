@@ -65,6 +65,27 @@ def test_independent_tasks_on_disjoint_joints_run_concurrently(method):
     assert s.duration < 0.6 * p.x0[p.end_index]
 
 
+def test_slsqp_with_patience_stops_where_its_best_point_stalls():
+    m = mission()
+    problem = build_problem(m, simulator="reference")
+
+    def run(patience):
+        grad = FiniteDifferences(workers=1)
+        return solve(problem, gradient=grad, max_iter=25, method="slsqp", patience=patience)
+
+    full, stopped = run(None), run(2)
+    path = [(h.objective, h.best_feasible) for h in full.history]
+    cut = [(h.objective, h.best_feasible) for h in stopped.history]
+    assert len(cut) < len(path) and cut == path[: len(cut)]  # the same iterates, fewer
+    assert stopped.status == "converged" and "the last 2 iterations" in stopped.message
+    bests = [h.best_feasible for h in stopped.history]
+    step = 0.5 * m.dt
+    assert bests[-1] > bests[-3] - step  # the last two shortened it by less than half a step
+    # and no earlier window of two did
+    assert all(bests[k] <= bests[k - 2] - step for k in range(2, len(bests) - 1))
+    assert stopped.x[problem.end_index] <= full.x[problem.end_index] + 2 * step
+
+
 def test_end_begin_chain_never_overlaps_and_keeps_tolerances(tmp_path):
     rel = [{"before": "a", "after": "b", "type": "end-begin"}]
     m = mission(relations=rel)

@@ -29,6 +29,12 @@ from sotseq.optimization.workspace import Workspace
 REFINEMENTS = 2
 #: Polish: SLSQP iterations from the search's result.
 POLISH_ITERATIONS = 20
+#: Polish: SLSQP stops once this many iterations together have not shortened its best
+#: feasible point by half a step (:func:`~sotseq.optimization.solvers.solve`'s
+#: ``patience``). On the fridge its one shorter point came at the first iteration, and the
+#: 19 after it (about 14 s) wandered to violations of 1e2–1e6; on the two-hands example
+#: the polish shortened it again after 5 iterations without.
+POLISH_PATIENCE = 8
 #: After a kept polish: rounds of search, then polish, from the last verified point.
 POLISH_ROUNDS = 2
 #: Time factors tried on the previous result before a re-solve, per solver.
@@ -266,6 +272,7 @@ class _Refiner:
             max_iter=POLISH_ITERATIONS,
             progress=self.hooks.progress,
             x_start=result.x,
+            patience=POLISH_PATIENCE,
         )
         record.update(
             iterations=polished.nit,

@@ -125,6 +125,7 @@ def solve(
     x_start: np.ndarray | None = None,
     method: str = "search",
     workspace: Workspace | None = None,
+    patience: int | None = None,
 ) -> Result:
     """Solve problem (7), from x0 and ``starts − 1`` perturbed points.
 
@@ -145,6 +146,9 @@ def solve(
             trust-region SQP; its iterates may cross the bounds and are projected back).
         workspace: The state to solve in (default: a fresh one); a workspace of
             ``problem`` carries its margins, cache and best point into this solve.
+        patience: SQP methods: stop once the last ``patience`` iterations together have
+            not shortened the best feasible point (``workspace.best``, which the polish
+            sets to the search's result) by half a step. Default: run to ``max_iter``.
     """
     if method not in METHODS:
         raise SotseqError(f"unknown method '{method}'; valid: {', '.join(METHODS)}")
@@ -152,7 +156,7 @@ def solve(
     if ws.problem is not problem:
         raise SotseqError("the workspace belongs to another problem")
     grad: GradientMethod = gradient if gradient is not None else FiniteDifferences()
-    run = _Run(ws, grad, method, max_iter, ftol, progress)
+    run = _Run(ws, grad, method, max_iter, ftol, progress, patience)
     rng = np.random.default_rng(seed)
     try:
         with stop_on_signals(ws):
@@ -178,6 +182,7 @@ class _Run:
     max_iter: int
     ftol: float
     progress: Callable[[IterationRecord], None] | None
+    patience: int | None = None
     t_start: float = field(default_factory=time.perf_counter)
     history: list[IterationRecord] = field(default_factory=list)
     grad_time: float = 0.0
@@ -186,6 +191,9 @@ class _Run:
     nit: int = 0
     ends: list[np.ndarray] = field(default_factory=list)  # the search's result per start
     records: list[dict[str, Any]] = field(default_factory=list)
+    # the shortest feasible tEnd known at the start of an SQP run and after each iteration
+    bests: list[float | None] = field(default_factory=list)
+    stalled: bool = False  # the last SQP run was stopped by ``patience``
 
     def __post_init__(self) -> None:
         p = self.ws.problem
@@ -256,6 +264,18 @@ class _Run:
         if self.progress is not None:
             self.progress(rec)
 
+    def sqp_callback(self, intermediate_result: Any) -> None:
+        """:meth:`callback`, then the ``patience`` rule (StopIteration ends SciPy's run)."""
+        self.callback(intermediate_result)
+        self.bests.append(self.ws.best.objective if self.ws.best is not None else None)
+        if self.patience is None or len(self.bests) <= self.patience:
+            return
+        before, now = self.bests[-1 - self.patience], self.bests[-1]
+        step = 0.5 * self.ws.problem.dt  # what the polish counts as shorter
+        if before is not None and now is not None and now > before - step:
+            self.stalled = True
+            raise StopIteration
+
     def start(self, s: int, x0: np.ndarray) -> None:
         """One start from x0: SQP, or the search (after SLSQP from an infeasible x0)."""
         ws = self.ws
@@ -286,6 +306,12 @@ class _Run:
         self.message = str(res.message)
         done = max(res.nit, res.get("njev", 0)) >= self.max_iter
         self.status = "converged" if res.success else ("max_iter" if done else "failed")
+        if self.stalled and self.method != "search":
+            self.status = "converged"
+            self.message = (
+                f"the last {self.patience} iterations shortened the best feasible point by "
+                "less than half a step"
+            )
         ev = self.ws.evaluate(res.x)
         self.records.append(
             {
@@ -300,6 +326,8 @@ class _Run:
 
     def _minimize(self, method: str, x0: np.ndarray) -> Any:
         """One SciPy run: SLSQP, or trust-constr with BFGS Hessians of the constraints."""
+        self.stalled = False
+        self.bests = [self.ws.best.objective if self.ws.best is not None else None]
         if method == "slsqp":
             return minimize(
                 self.fun,
@@ -309,7 +337,7 @@ class _Run:
                 bounds=self.bounds,
                 constraints=[{"type": "ineq", "fun": self.cons, "jac": self.cons_jac}],
                 options={"maxiter": self.max_iter, "ftol": self.ftol},
-                callback=self.callback,
+                callback=self.sqp_callback,
             )
         p = self.ws.problem
         n = p.n_variables
@@ -325,7 +353,7 @@ class _Run:
             constraints=[nlc],
             bounds=Bounds(p.lower, p.upper),
             options={"maxiter": self.max_iter, "xtol": 1e-6, "gtol": 1e-6},
-            callback=self.callback,
+            callback=self.sqp_callback,
         )
 
     def result(self) -> Result:
