@@ -104,6 +104,7 @@ def test_end_begin_chain_never_overlaps_and_keeps_tolerances(tmp_path):
     check = outcome.verification
     assert check["passed"] and check["main_tasks_regulated_before_removal"]
     assert outcome.summary["ratio"] < 0.8
+    assert outcome.summary["workers"] == 1  # the search's path depends on it
 
 
 def test_a_binding_velocity_limit_is_just_met_and_verified(tmp_path):

@@ -27,7 +27,10 @@ def print_summary(outcome: Outcome, stream: Any = None) -> None:
         ("parameters / constraints", f"{s['parameters']} / {s['constraints']}"),
         ("optimization wall time", f"{s['optimization_wall_time']:.1f} s"),
         ("verification wall time", f"{s['verification_wall_time']:.1f} s"),
-        ("iterations / simulations", f"{s['iterations']} / {s['simulations']}"),
+        (
+            "iterations / simulations",
+            f"{s['iterations']} / {s['simulations']} ({s['workers']} worker processes)",
+        ),
         ("solver status", f"{s['status']} ({s['method']})"),
         ("polish", _polish_line(s.get("polish", {}))),
         ("verification at dt/5", "passed" if s["verified"] else "FAILED"),

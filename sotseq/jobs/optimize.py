@@ -239,6 +239,7 @@ def optimize_mission(
         start_warm_up(mission)
     ws = job.build()
     grad = job.setup().gradient_method(opts.workers)
+    job.workers = grad.evaluator.workers
     refined = job.solve(ws, grad) if opts.starts == 1 else job.solve_starts(ws)
     return job.finish(ws, grad, refined)
 
@@ -262,6 +263,7 @@ class _Job:
     starts: StartsOutcome | None = None
     discarded: dict[int, list[str]] = field(default_factory=dict)  # drawn scene k: rows
     x_start: np.ndarray | None = None
+    workers: int = 1  # the search's trial processes (its path depends on how many)
 
     def __post_init__(self) -> None:
         o = self.opts
@@ -570,6 +572,7 @@ class _Job:
             "scenarios": len(self.kept_worlds),
             "discarded_scenes": len(self.discarded),
             "starts": o.starts,
+            "workers": self.workers,
         }
         if self.starts is not None:
             summary["best_start"] = self.starts.best
