@@ -267,7 +267,9 @@ def _optimization_options(p: argparse.ArgumentParser, demo: bool = False) -> Non
         "--no-polish",
         action="store_true",
         help="skip the SLSQP polish after the search (by default it runs with --gradient "
-        "from the search's result and is kept only if it verifies at dt/5, else the "
+        "from the search's result, at most 20 iterations, until 8 together shorten its "
+        "best feasible point by less than half a step, and is kept only if it verifies "
+        "at dt/5, else the "
         "search's result is verified and stands; a kept polish is searched on from and "
         "polished again, at most 2 rounds)",
     )
