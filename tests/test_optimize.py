@@ -80,6 +80,7 @@ def test_slsqp_with_patience_stops_where_its_best_point_stalls():
     assert stopped.status == "converged" and "the last 2 iterations" in stopped.message
     bests = [h.best_feasible for h in stopped.history]
     step = 0.5 * m.dt
+    assert len(bests) >= 4  # it found shorter points before it stalled
     assert bests[-1] > bests[-3] - step  # the last two shortened it by less than half a step
     # and no earlier window of two did
     assert all(bests[k] <= bests[k - 2] - step for k in range(2, len(bests) - 1))
@@ -167,6 +168,9 @@ def test_bad_problem_options_raise_library_errors():
         build_problem(m, simulator="warp")
     with pytest.raises(SotseqError, match="margin"):
         build_problem(m, simulator="reference", margin=-1)
+    problem = build_problem(m, simulator="reference")
+    with pytest.raises(SotseqError, match="patience must be at least 1"):
+        solve(problem, method="slsqp", patience=0)
 
 
 def test_every_search_iterate_is_feasible_and_the_result_holds_at_a_finer_step():

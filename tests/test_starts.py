@@ -91,6 +91,8 @@ def test_starts_on_a_cluster_equal_the_in_process_run(ur5_file, ur5, cluster, tm
     sb = json.loads((tmp_path / "remote" / "schedule.json").read_text())
     assert sa["tasks"] == sb["tasks"]
     assert local.exit_code == remote.exit_code == 0
+    # each start ran its trials in its own process, whatever the cores here
+    assert local.summary["workers"] == remote.summary["workers"] == 1
     # the written result is the winner's, re-evaluated in this process
     win = b["starts"][b["best_start"]]
     assert win["best"] and b["optimized_duration"] == win["duration"]

@@ -239,7 +239,8 @@ def optimize_mission(
         start_warm_up(mission)
     ws = job.build()
     grad = job.setup().gradient_method(opts.workers)
-    job.workers = grad.evaluator.workers
+    # the search's trial processes: --starts N runs each start in one (jobs.starts)
+    job.workers = grad.evaluator.workers if opts.starts == 1 else 1
     refined = job.solve(ws, grad) if opts.starts == 1 else job.solve_starts(ws)
     return job.finish(ws, grad, refined)
 
@@ -263,7 +264,7 @@ class _Job:
     starts: StartsOutcome | None = None
     discarded: dict[int, list[str]] = field(default_factory=dict)  # drawn scene k: rows
     x_start: np.ndarray | None = None
-    workers: int = 1  # the search's trial processes (its path depends on how many)
+    workers: int = 0  # the search's trial processes (its path depends on how many)
 
     def __post_init__(self) -> None:
         o = self.opts

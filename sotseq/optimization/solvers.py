@@ -147,16 +147,23 @@ def solve(
         workspace: The state to solve in (default: a fresh one); a workspace of
             ``problem`` carries its margins, cache and best point into this solve.
         patience: SQP methods: stop once the last ``patience`` iterations together have
-            not shortened the best feasible point (``workspace.best``, which the polish
-            sets to the search's result) by half a step. Default: run to ``max_iter``.
+            not shortened the best feasible point by half a step (status ``converged``).
+            The best is the workspace's (``workspace.best``: the polish sets it to the
+            search's result; with ``starts`` > 1, the earlier starts' best counts).
+            trust-constr calls back after every trust-region step, accepted or not, and
+            at each new barrier subproblem: there ``patience`` counts those. Default:
+            run to ``max_iter``.
     """
     if method not in METHODS:
         raise SotseqError(f"unknown method '{method}'; valid: {', '.join(METHODS)}")
+    if patience is not None and patience < 1:
+        raise SotseqError(f"patience must be at least 1 iteration, not {patience}")
     ws = workspace if workspace is not None else Workspace(problem)
     if ws.problem is not problem:
         raise SotseqError("the workspace belongs to another problem")
     grad: GradientMethod = gradient if gradient is not None else FiniteDifferences()
-    run = _Run(ws, grad, method, max_iter, ftol, progress, patience)
+    # not the SLSQP run before a search from an infeasible start: it seeks feasibility
+    run = _Run(ws, grad, method, max_iter, ftol, progress, patience if method != "search" else None)
     rng = np.random.default_rng(seed)
     try:
         with stop_on_signals(ws):
