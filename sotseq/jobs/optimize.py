@@ -239,8 +239,6 @@ def optimize_mission(
         start_warm_up(mission)
     ws = job.build()
     grad = job.setup().gradient_method(opts.workers)
-    # the search's trial processes: --starts N runs each start in one (jobs.starts)
-    job.workers = grad.evaluator.workers if opts.starts == 1 else 1
     refined = job.solve(ws, grad) if opts.starts == 1 else job.solve_starts(ws)
     return job.finish(ws, grad, refined)
 
@@ -264,7 +262,6 @@ class _Job:
     starts: StartsOutcome | None = None
     discarded: dict[int, list[str]] = field(default_factory=dict)  # drawn scene k: rows
     x_start: np.ndarray | None = None
-    workers: int = 0  # the search's trial processes (its path depends on how many)
 
     def __post_init__(self) -> None:
         o = self.opts
@@ -527,7 +524,10 @@ class _Job:
         self.bound_record = self.bound.record(self.mission, result.schedule)
         run = result.evaluation.result
         self.all_cons = evaluate_constraints(self.mission, run, self.collisions)
-        summary, dyn = self._summary(ws.problem, refined, binding)
+        # the search's trial processes (its path depends on how many): --starts N runs
+        # each start's in one (jobs.starts)
+        workers = grad.evaluator.workers if self.opts.starts == 1 else 1
+        summary, dyn = self._summary(ws.problem, refined, binding, workers)
         self.guard.defer()  # the result is final: write it whole
         t_write = time.perf_counter()
         self._write(ws.problem, refined, summary, binding, dyn)
@@ -537,7 +537,11 @@ class _Job:
         return Outcome(exit_code, result, self.baseline.duration, check, summary)
 
     def _summary(
-        self, problem: Problem, refined: Refined, binding: dict[str, dict[str, str]]
+        self,
+        problem: Problem,
+        refined: Refined,
+        binding: dict[str, dict[str, str]],
+        workers: int,
     ) -> tuple[dict[str, Any], Any]:
         """The figures printed at the end (report.json's ``optimization``), and the dynamics."""
         o, result, check, polish = self.opts, refined.result, refined.check, refined.polish
@@ -573,7 +577,7 @@ class _Job:
             "scenarios": len(self.kept_worlds),
             "discarded_scenes": len(self.discarded),
             "starts": o.starts,
-            "workers": self.workers,
+            "workers": workers,
         }
         if self.starts is not None:
             summary["best_start"] = self.starts.best

@@ -313,7 +313,7 @@ class _Run:
         self.message = str(res.message)
         done = max(res.nit, res.get("njev", 0)) >= self.max_iter
         self.status = "converged" if res.success else ("max_iter" if done else "failed")
-        if self.stalled and self.method != "search":
+        if self.stalled:  # patience is None for the search (see solve)
             self.status = "converged"
             self.message = (
                 f"the last {self.patience} iterations shortened the best feasible point by "
