@@ -11,6 +11,8 @@ dt/5. "search" is the search part of the "search + polish" run. For the joint ta
 eq. (5) time (:func:`sotseq.optimization.shape.shape_ratios`). ``--skip-slsqp`` leaves
 SLSQP out; ``--fd`` adds SLSQP with finite differences (the paper's method);
 ``--only NAME`` runs one mission (``two-hands``, ``11-task``, ``fridge``).
+``--time-limits 30,45`` adds the search + polish under each time limit (``sotseq optimize
+--time-limit``): what a budget buys.
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ def run(
     method: str = "search",
     gradient: str = "exact",
     polish: bool = True,
+    time_limit: float | None = None,
 ) -> dict:
     from sotseq.jobs.optimize import optimize_mission
     from sotseq.mission.model import load_mission
@@ -49,6 +52,7 @@ def run(
             method=method,
             gradient=gradient,
             polish=polish,
+            time_limit=time_limit,
             progress=None,
             log=lambda _m: None,
         )
@@ -75,6 +79,12 @@ def line(
 MISSIONS = ("two-hands", "11-task", "fridge")
 
 
+def _polish(record: dict) -> str:
+    if not record.get("tried"):
+        return "not run"
+    return "kept" if record.get("kept") else "not kept"
+
+
 def main() -> None:
     from sotseq.scenes.fridge import fridge_mission_path
 
@@ -82,6 +92,12 @@ def main() -> None:
     ap.add_argument("--only", choices=MISSIONS, help="run one mission")
     ap.add_argument("--skip-slsqp", action="store_true", help="leave SLSQP from the baseline out")
     ap.add_argument("--fd", action="store_true", help="add SLSQP with finite differences")
+    ap.add_argument(
+        "--time-limits",
+        type=lambda text: [float(v) for v in text.split(",")],
+        default=[],
+        help="comma-separated time limits [s] for extra search + polish runs",
+    )
     args = ap.parse_args()
     print(
         f"machine: {platform.machine()} {platform.processor() or ''}, {os.cpu_count()} cores,"
@@ -120,7 +136,7 @@ def main() -> None:
                 both["optimization_wall_time"],
                 both["verified"],
             )
-            + f"  (polish {'kept' if polish.get('kept') else 'not kept'})"
+            + f"  (polish {_polish(polish)})"
         )
         if both.get("shapes"):
             ratios = ", ".join(
@@ -128,6 +144,19 @@ def main() -> None:
                 for name, (taken, best) in both["shapes"].items()
             )
             print(f"  joint tasks, entry to regulation (x their best eq. (5) time): {ratios}")
+        for limit in args.time_limits:
+            s = run(path, "fast", 40, time_limit=limit)
+            print(
+                line(
+                    f"  time limit {limit:g} s",
+                    s["optimized_duration"],
+                    s,
+                    s["simulations"],
+                    s["optimization_wall_time"],
+                    s["verified"],
+                )
+                + f"  ({s['status']}, polish {_polish(s['polish'])})"
+            )
         if not args.skip_slsqp:
             for gradient in ("exact", "fd") if args.fd else ("exact",):
                 s = run(path, "fast", 40, method="slsqp", gradient=gradient)

@@ -357,6 +357,12 @@ def test_a_removal_that_would_need_too_many_points_is_refused_before_allocating(
             "choose from 'search', 'slsqp', 'trust-constr'",
         ),
         (["optimize", "M", "--out", "o", "--max-iter", "0"], "argument --max-iter"),
+        (
+            ["optimize", "M", "--out", "o", "--time-limit", "0"],
+            "argument --time-limit: must be a finite number > 0",
+        ),
+        (["optimize", "M", "--out", "o", "--time-limit", "soon"], "argument --time-limit"),
+        (["demo", "--time-limit", "-5"], "argument --time-limit"),
     ],
 )
 def test_bad_options_exit_2_with_one_line_naming_the_option(tmp_path, capsys, args, expected):

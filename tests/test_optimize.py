@@ -171,6 +171,9 @@ def test_bad_problem_options_raise_library_errors():
     problem = build_problem(m, simulator="reference")
     with pytest.raises(SotseqError, match="patience must be at least 1"):
         solve(problem, method="slsqp", patience=0)
+    for limit in (-1.0, float("nan")):
+        with pytest.raises(SotseqError, match="time limit must be >= 0 s"):
+            solve(problem, time_limit=limit)
 
 
 def test_every_search_iterate_is_feasible_and_the_result_holds_at_a_finer_step():

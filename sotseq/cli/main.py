@@ -144,6 +144,7 @@ def _add_optimize_parsers(sub: Any) -> None:
         "into --out together: it holds the old set or the whole new one.",
     )
     _optimization_options(p)
+    _time_limit_option(p)
     add_quiet_option(p)
 
     p = sub.add_parser(
@@ -163,7 +164,20 @@ def _add_optimize_parsers(sub: Any) -> None:
     p.add_argument(
         "--workers", type=_positive_int, help="processes for simulations in parallel (>= 1)"
     )
+    _time_limit_option(p)
     add_quiet_option(p)
+
+
+def _time_limit_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--time-limit",
+        type=_step,
+        metavar="SECONDS",
+        help="wall time of the optimization, search and polish (default: none; with "
+        "--starts N, each start's): at the limit the search stops with its best iterate "
+        "that held the dt/5 preview, no polish starts after it, and the result is "
+        "verified at dt/5 as usual",
+    )
 
 
 def _add_export_parser(sub: Any) -> None:
@@ -434,7 +448,9 @@ def _dispatch(args: argparse.Namespace) -> int:
     if args.command == "demo":
         from sotseq.jobs.demo import print_summary, run_demo
 
-        outcome = run_demo(args.out, max_iter=args.max_iter, workers=args.workers)
+        outcome = run_demo(
+            args.out, max_iter=args.max_iter, workers=args.workers, time_limit=args.time_limit
+        )
         print_summary(outcome)
         print(f"  {'whole demo':<24}  {outcome.summary['demo_wall_time']:.1f} s")
         print(
@@ -493,6 +509,7 @@ def _dispatch(args: argparse.Namespace) -> int:
             seed=args.seed,
             scheduler=args.scheduler,
             warm_up=True,
+            time_limit=args.time_limit,
         )
         print_summary(outcome)
         print(

@@ -25,7 +25,7 @@ def print_summary(outcome: Outcome, stream: Any = None) -> None:
         ("ratio", f"{s['ratio']:.3f}"),
         ("lower bound, gap", f"{s['lower_bound']:.2f} s, {_gap(s['gap'])}"),
         ("parameters / constraints", f"{s['parameters']} / {s['constraints']}"),
-        ("optimization wall time", f"{s['optimization_wall_time']:.1f} s"),
+        ("optimization wall time", f"{s['optimization_wall_time']:.1f} s" + _limit(s)),
         ("verification wall time", f"{s['verification_wall_time']:.1f} s"),
         (
             "iterations / simulations",
@@ -52,9 +52,14 @@ def print_summary(outcome: Outcome, stream: Any = None) -> None:
             print(f"    {task:<{tw}}  {b['entry']} / {b['removal']} / {b['gains']}", file=stream)
 
 
+def _limit(s: dict[str, Any]) -> str:
+    limit = s.get("time_limit")
+    return f" (time limit {limit:g} s)" if limit is not None else ""
+
+
 def _polish_line(record: dict[str, Any]) -> str:
     if not record.get("tried"):
-        return "not run"
+        return f"not run ({record['skipped']})" if record.get("skipped") else "not run"
     end = record.get("end")
     found = f"{end:.2f} s" if end is not None else "no feasible point"
     rounds = record.get("rounds") or []
@@ -77,13 +82,15 @@ def run_demo(
     max_iter: int = 40,
     workers: int | None = None,
     mission_path: Path | None = None,
+    time_limit: float | None = None,
 ) -> Outcome:
     """The paper's experiment end to end: the fridge mission on Talos.
 
     Validates the packaged mission, builds and simulates the sequential baseline (into
     ``out/baseline``), optimizes, verifies at dt/5, writes the figures and ``replay.html``.
     On a cold Numba cache, the exact gradients' kernel compiles while the search runs
-    (:mod:`sotseq.jobs.warm`).
+    (:mod:`sotseq.jobs.warm`). ``time_limit``: that of
+    :class:`~sotseq.jobs.optimize.OptimizeOptions`.
     """
     from sotseq.mission.model import load_mission
     from sotseq.scenes.fridge import fridge_mission_path
@@ -105,6 +112,7 @@ def run_demo(
         camera=FRIDGE_CAMERA,
         replay=True,
         warm_up=True,
+        time_limit=time_limit,
     )
     outcome.summary["demo_wall_time"] = time.perf_counter() - t0
     return outcome

@@ -137,6 +137,11 @@ class OptimizeOptions:
         warm_up: On a cold Numba cache, compile the exact gradients' kernel in a process
             of its own while the search runs (:mod:`sotseq.jobs.warm`); not with
             ``workers`` 1.
+        time_limit: Wall time [s] of the optimization (search, polish, their rounds;
+            with ``starts`` > 1, of each start): at the limit the search stops with its
+            best iterate that held the dt/5 preview, the polish and rounds are not
+            started, and the result is verified at dt/5 as usual
+            (:class:`~sotseq.optimization.refine.RefineOptions`). Default: none.
     """
 
     gradient: str = "exact"
@@ -161,6 +166,7 @@ class OptimizeOptions:
     seed: int = 0
     scheduler: str | None = None
     warm_up: bool = False
+    time_limit: float | None = None
 
 
 @dataclass
@@ -226,6 +232,8 @@ def optimize_mission(
         raise SotseqError(f"unknown gradient '{opts.gradient}'; valid: {', '.join(GRADIENTS)}")
     if opts.max_iter < 1 or opts.starts < 1:
         raise SotseqError("--max-iter and --starts must be >= 1")
+    if opts.time_limit is not None and not opts.time_limit > 0:
+        raise SotseqError(f"--time-limit must be > 0 s, got {opts.time_limit}")
     check_options(opts.scenarios, opts.perturb)
     if opts.scheduler is not None and mission.source is None:
         raise SotseqError("--scheduler needs a mission loaded from a file (workers read it)")
@@ -337,6 +345,7 @@ class _Job:
             o.perturb,
             o.seed,
             tuple(self.discarded),
+            o.time_limit,
         )
 
     def build(self) -> Workspace:
@@ -457,7 +466,7 @@ class _Job:
 
         self.guard.finish_soon(_FINISHING)  # after the search: finish verifying, then write
         hooks = Hooks(verify, o.log, report, o.progress, lambda: self.guard.stop_requested)
-        options = RefineOptions(o.method, o.max_iter, o.starts, o.polish)
+        options = RefineOptions(o.method, o.max_iter, o.starts, o.polish, o.time_limit)
         try:
             return refine(ws, grad, options, hooks, x_start=self.x_start)
         finally:
@@ -578,6 +587,7 @@ class _Job:
             "discarded_scenes": len(self.discarded),
             "starts": o.starts,
             "workers": workers,
+            "time_limit": o.time_limit,
         }
         if self.starts is not None:
             summary["best_start"] = self.starts.best

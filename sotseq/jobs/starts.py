@@ -46,7 +46,7 @@ from sotseq.optimization.parallel import FiniteDifferences
 from sotseq.optimization.problem import Problem
 from sotseq.optimization.refine import Hooks, Refined, RefineOptions, refine
 from sotseq.optimization.robust import draw_scenes, kept_scenes, scene_missions, verify_stacked
-from sotseq.optimization.solvers import IterationRecord, Result, perturb
+from sotseq.optimization.solvers import ENDED, IterationRecord, Result, perturb
 from sotseq.optimization.workspace import Workspace
 from sotseq.scene.perturb import World
 from sotseq.schedule.model import Schedule
@@ -76,8 +76,9 @@ class StartSetup:
     Attributes:
         start: The schedule x0 is built from (the sequential baseline, or ``--from``).
         timing, simulator, margin: Those of :func:`~sotseq.optimization.build.build_problem`.
-        method, max_iter, polish: Those of
-            :class:`~sotseq.optimization.refine.RefineOptions` (one start each).
+        method, max_iter, polish, time_limit: Those of
+            :class:`~sotseq.optimization.refine.RefineOptions` (one start each: the
+            time limit is each start's own).
         gradient, fd_scheme: The SQP methods' and the polish's Jacobian.
         scenarios, perturb, seed: The scenes of a robust schedule; ``seed`` also seeds
             the starts' perturbations.
@@ -98,6 +99,7 @@ class StartSetup:
     perturb: str | None = None
     seed: int = 0
     discarded: tuple[int, ...] = ()
+    time_limit: float | None = None
 
     def worlds(self, mission: Mission) -> list[World]:
         """The scenes of a robust schedule (none without ``scenarios``), less the discarded."""
@@ -127,7 +129,7 @@ class StartSetup:
 
     def refine_options(self) -> RefineOptions:
         """One start's :func:`~sotseq.optimization.refine.refine` options."""
-        return RefineOptions(self.method, self.max_iter, 1, self.polish)
+        return RefineOptions(self.method, self.max_iter, 1, self.polish, self.time_limit)
 
 
 def start_point(problem: Problem, index: int, seed: int, method: str = "search") -> np.ndarray:
@@ -333,7 +335,7 @@ def refined_of(outcome: StartsOutcome, ws: Workspace) -> Refined:
     ws.set_margins(np.asarray(win["margins"]))
     ev = ws.evaluate(np.asarray(win["x"]))
     x0_end = float(ws.problem.x0[ws.problem.end_index])
-    converged = win["status"] in ("converged", "max_iter")
+    converged = win["status"] in ENDED
     result = Result(
         x=ev.x,
         success=bool(win["feasible"] and converged and ev.objective <= x0_end + 1e-9),

@@ -74,6 +74,10 @@ class Interrupted(Exception):
     """Raised inside an evaluation when SIGINT or SIGTERM asked the solver to stop."""
 
 
+class TimeLimit(Exception):
+    """Raised before a search's trial once the solve's time limit has passed."""
+
+
 @dataclass
 class Evaluation:
     """One simulation of a candidate x.

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from sotseq.errors import SotseqError
-from sotseq.optimization.evaluation import Interrupted
+from sotseq.optimization.evaluation import Interrupted, TimeLimit
 from sotseq.optimization.parallel import ParallelEvaluator
 from sotseq.optimization.problem import GAIN_KINDS, TIME_KINDS, VariableKind
 from sotseq.optimization.shape import joint_law
@@ -64,6 +64,8 @@ def feasible(
     """
     if ws.stop_requested:
         raise Interrupted
+    if ws.past_deadline():
+        raise TimeLimit
     known = [evaluator.known(ws, x) for x in xs]
     todo = [x for x, k in zip(xs, known, strict=True) if k is None]
     ahead = [x for x in spare or [] if evaluator.known(ws, x) is None]

@@ -44,12 +44,20 @@ _SEARCH_RESTARTS = (1.05, 1.1, 1.2, 1.4, 1.8)
 
 @dataclass(frozen=True)
 class RefineOptions:
-    """How to solve: ``method`` and its iterations, starts, and the SLSQP polish."""
+    """How to solve: ``method`` and its iterations, starts, the SLSQP polish, and a budget.
+
+    ``time_limit`` [s]: the wall time of the solves (search, polish, their rounds) from
+    the start of :func:`refine`. Each solve gets what is left and stops there with its
+    best point (:func:`~sotseq.optimization.solvers.solve`); no polish or round starts
+    after it. The dt/5 verifications are not cut: a re-solve after a failed one still
+    runs (it stops at its first trial, on the result slowed down to the new margins).
+    """
 
     method: str = "search"
     max_iter: int = 60
     starts: int = 1
     polish: bool = True
+    time_limit: float | None = None
 
 
 @dataclass(frozen=True)
@@ -122,9 +130,12 @@ class _Refiner:
     hooks: Hooks
     x_start: np.ndarray | None = None
     out: Refined = field(default_factory=Refined)
+    deadline: float | None = None
 
     def run(self) -> Refined:
         out, opts = self.out, self.options
+        if opts.time_limit is not None:
+            self.deadline = time.perf_counter() + opts.time_limit
         try:
             result = self.solve(
                 opts.method,
@@ -150,6 +161,9 @@ class _Refiner:
                 self.polish()
                 if out.polish.get("kept"):
                     self.more_rounds()
+            if opts.polish and opts.method == "search" and not out.polish["tried"]:
+                if self._out_of_time():
+                    out.polish["skipped"] = "the time limit was reached"
         except Stopped:  # a second signal between two verifications: keep what was found
             if out.result is None:
                 raise
@@ -165,7 +179,11 @@ class _Refiner:
             and self.options.method == "search"
             and r.status != "interrupted"
             and not self.hooks.stopping()
+            and not self._out_of_time()
         )
+
+    def _out_of_time(self) -> bool:
+        return self.deadline is not None and time.perf_counter() >= self.deadline
 
     def _polish_first(self, result: Result) -> bool:
         """Whether to polish before the reference verification of the search's result.
@@ -183,7 +201,9 @@ class _Refiner:
         return r.feasible and r.status != "interrupted" and not self.hooks.stopping()
 
     def solve(self, method: str, **kw: Any) -> Result:
-        """One solve in the workspace, its times counted."""
+        """One solve in the workspace, within the time left, its times counted."""
+        if self.deadline is not None:
+            kw["time_limit"] = max(0.0, self.deadline - time.perf_counter())
         r = solve(self.ws.problem, gradient=self.grad, method=method, workspace=self.ws, **kw)
         self.out.timed["solve"] += r.wall_time
         self.out.timed["gradient"] += r.gradient_time
@@ -304,13 +324,13 @@ class _Refiner:
         eq. (5) of the gripper task regulates it 0.6 s sooner). At most
         :data:`POLISH_ROUNDS` rounds; each keeps only a point verified at dt/5 (a polish
         kept, or the search's result verified), else the last verified one stands. A
-        signal stops the rounds; the last verified point is written.
+        signal or the time limit stops the rounds; the last verified point is written.
         """
         out, log, dt = self.out, self.hooks.log, self.ws.problem.dt
         record = out.polish
         rounds: list[dict[str, Any]] = []
         for _ in range(POLISH_ROUNDS):
-            if self.hooks.stopping() or not out.polish.get("kept"):
+            if self.hooks.stopping() or not out.polish.get("kept") or self._out_of_time():
                 break
             previous, previous_check = out.result, out.check
             assert previous is not None
@@ -331,11 +351,12 @@ class _Refiner:
                 log("search: no shorter point; the polished result stands")
                 break
             out.result = searched
-            self.polish()
-            record = _merged(record, out.polish)
-            if out.polish.get("kept"):
-                step["polish"] = out.result.schedule.duration
-                continue
+            if not self._out_of_time():
+                self.polish()
+                record = _merged(record, out.polish)
+                if out.polish.get("kept"):
+                    step["polish"] = out.result.schedule.duration
+                    continue
             check = self.checked(searched)
             step["verified"] = bool(check["passed"])
             if check["passed"]:

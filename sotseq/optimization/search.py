@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import OptimizeResult
 
+from sotseq.optimization.evaluation import TimeLimit
 from sotseq.optimization.margins import after_preview
 from sotseq.optimization.moves import (
     SEARCH_RESOLUTION,
@@ -48,6 +49,7 @@ class _State:
     refreshed: bool = False  # the memory was cleared since the last progress
     finished: bool = False  # the finishing moves ran since the last progress
     final: bool = False  # they ran at the iteration limit
+    timed_out: bool = False  # the workspace's deadline passed
     message: str = "iteration limit reached"
     success: bool = False
 
@@ -98,7 +100,9 @@ def search(
     iteration with the gain moves' memory cleared (every move at every factor, as in
     the first iteration) does not either, and the finishing moves from the best iterate
     (:func:`~sotseq.optimization.moves.finish`) do not either; or after ``max_iter``
-    iterations (the finishing moves run once more there). (The memory
+    iterations (the finishing moves run once more there); or at the first trial after
+    the workspace's deadline (``ws.deadline``, a time limit: ``timed_out`` in the
+    result). (The memory
     saves trials but can hide a move that has become feasible: on the two-hands example
     the search stopped at 3.22 s where the gripper's ``wide`` × 2 held.) The result is
     the best iterate that held at dt/5 and holds the margins as they are at the end.
@@ -110,36 +114,40 @@ def search(
             x=x, nit=0, success=False, message="the start is infeasible: nothing to search"
         )
     st = _State(passed=[x])
-    x = compress(ws, evaluator, x)
-    while True:
-        stop = False
-        if fine_check:
-            x, verdict = _fine_gate(ws, st, x)
-            if verdict == "repaired":
-                continue  # checked again before it counts
-            stop = verdict == "stop"
-        if stop or _accept(ws, st, x, ftol, callback) or st.nit >= max_iter:
-            if st.finished or st.final:
-                break
-            # before stopping, the moves of many variables at once (once more only, at
-            # the iteration limit)
-            st.finished, st.final = True, st.nit >= max_iter
-            best = _best(ws, st, x)  # an iteration from the slack may end slower
-            done = finish(ws, evaluator, best)
-            if float(done[problem.end_index]) > float(best[problem.end_index]) - SEARCH_RESOLUTION:
-                break
-            x, st.stale, st.message, st.success = done, 0, _State.message, False
-            continue
-        # the gains move on a slightly slower schedule (every time and delay × (1 +
-        # SEARCH_SLACK)): at a compressed point, each removal sits on its termination
-        # (8b) and each entry on its relation (9), which any change of the trajectory
-        # breaks; compress takes the slack back
-        slack = problem.time_scaled(x, 1.0 + SEARCH_SLACK)
-        if not ws.feasible(slack):
-            slack = x
-        x = compress(ws, evaluator, speed_up(ws, evaluator, slack, st.memory))
-        st.nit += 1
-        st.repaired_last = False
+    try:
+        x = compress(ws, evaluator, x)
+        while True:
+            stop = False
+            if fine_check:
+                x, verdict = _fine_gate(ws, st, x)
+                if verdict == "repaired":
+                    continue  # checked again before it counts
+                stop = verdict == "stop"
+            if stop or _accept(ws, st, x, ftol, callback) or st.nit >= max_iter:
+                if st.finished or st.final:
+                    break
+                # before stopping, the moves of many variables at once (once more only, at
+                # the iteration limit)
+                st.finished, st.final = True, st.nit >= max_iter
+                best = _best(ws, st, x)  # an iteration from the slack may end slower
+                done = finish(ws, evaluator, best)
+                end = problem.end_index
+                if float(done[end]) > float(best[end]) - SEARCH_RESOLUTION:
+                    break
+                x, st.stale, st.message, st.success = done, 0, _State.message, False
+                continue
+            # the gains move on a slightly slower schedule (every time and delay × (1 +
+            # SEARCH_SLACK)): at a compressed point, each removal sits on its termination
+            # (8b) and each entry on its relation (9), which any change of the trajectory
+            # breaks; compress takes the slack back
+            slack = problem.time_scaled(x, 1.0 + SEARCH_SLACK)
+            if not ws.feasible(slack):
+                slack = x
+            x = compress(ws, evaluator, speed_up(ws, evaluator, slack, st.memory))
+            st.nit += 1
+            st.repaired_last = False
+    except TimeLimit:  # the best iterate that held at dt/5 stands
+        st.message, st.success, st.timed_out = "the time limit was reached", True, True
     return _result(ws, st, x)
 
 
@@ -203,7 +211,7 @@ def _result(ws: Workspace, st: _State, x: np.ndarray) -> OptimizeResult:
     message, success = st.message, st.success
     if not ws.feasible(x):  # the start, under grown margins
         message, success = f"{message}; the last iterate no longer holds the margins", False
-    return OptimizeResult(x=x, nit=st.nit, success=success, message=message)
+    return OptimizeResult(x=x, nit=st.nit, success=success, message=message, timed_out=st.timed_out)
 
 
 def check_step(

@@ -35,6 +35,8 @@ from sotseq.optimization.workspace import Workspace
 from sotseq.schedule.model import Schedule
 
 METHODS = ("search", "slsqp", "trust-constr")
+#: The statuses of a solve that ended as it should (its result a success when feasible).
+ENDED = ("converged", "max_iter", "time_limit")
 #: Iterates less violated than this are pulled back to feasibility by bisection.
 RESTORE_BELOW = 1.0
 #: Time factors tried on an SQP method's last point (time scaling).
@@ -63,7 +65,8 @@ class Result:
         x: Best feasible point found (else the least infeasible).
         success: A feasible point better than or equal to x0 was found and the solver
             converged.
-        status: ``converged``, ``max_iter``, ``interrupted``, ``infeasible`` or ``failed``.
+        status: ``converged``, ``max_iter``, ``time_limit``, ``interrupted``,
+            ``infeasible`` or ``failed``.
         message: The solver's message.
         nit: Iterations (over all starts).
         nfev: Simulations run (objective/constraint evaluations and differences).
@@ -126,6 +129,7 @@ def solve(
     method: str = "search",
     workspace: Workspace | None = None,
     patience: int | None = None,
+    time_limit: float | None = None,
 ) -> Result:
     """Solve problem (7), from x0 and ``starts − 1`` perturbed points.
 
@@ -153,11 +157,17 @@ def solve(
             trust-constr calls back after every trust-region step, accepted or not, and
             at each new barrier subproblem: there ``patience`` counts those. Default:
             run to ``max_iter``.
+        time_limit: Wall time [s] after which the solve stops (status ``time_limit``):
+            the search before its next trial, with its best iterate that held at dt/5
+            (the start if none did); an SQP method after its iteration. The starts left
+            are not run. Default: none.
     """
     if method not in METHODS:
         raise SotseqError(f"unknown method '{method}'; valid: {', '.join(METHODS)}")
     if patience is not None and patience < 1:
         raise SotseqError(f"patience must be at least 1 iteration, not {patience}")
+    if time_limit is not None and not time_limit >= 0:
+        raise SotseqError(f"the time limit must be >= 0 s, not {time_limit}")
     ws = workspace if workspace is not None else Workspace(problem)
     if ws.problem is not problem:
         raise SotseqError("the workspace belongs to another problem")
@@ -165,15 +175,21 @@ def solve(
     # not the SLSQP run before a search from an infeasible start: it seeks feasibility
     run = _Run(ws, grad, method, max_iter, ftol, progress, patience if method != "search" else None)
     rng = np.random.default_rng(seed)
+    deadline = ws.deadline
+    if time_limit is not None:
+        ws.deadline = run.t_start + time_limit
     try:
         with stop_on_signals(ws):
             for s in range(max(1, starts)):
+                if s > 0 and run.status == "time_limit":
+                    break
                 slower = method == "search"
                 x0 = run.first(x_start) if s == 0 else perturb(problem, rng, slower)
                 run.start(s, x0)
     except Interrupted:
         run.status, run.message = "interrupted", "stopped by a signal"
     finally:
+        ws.deadline = deadline
         if gradient is None and isinstance(grad, FiniteDifferences):
             grad.close()
     return run.result()
@@ -201,6 +217,7 @@ class _Run:
     # the shortest feasible tEnd known at the start of an SQP run and after each iteration
     bests: list[float | None] = field(default_factory=list)
     stalled: bool = False  # the last SQP run was stopped by ``patience``
+    timed_out: bool = False  # the last SQP run was stopped by the time limit
 
     def __post_init__(self) -> None:
         p = self.ws.problem
@@ -275,6 +292,9 @@ class _Run:
         """:meth:`callback`, then the ``patience`` rule (StopIteration ends SciPy's run)."""
         self.callback(intermediate_result)
         self.bests.append(self.ws.best.objective if self.ws.best is not None else None)
+        if self.ws.past_deadline():
+            self.timed_out = True
+            raise StopIteration
         if self.patience is None or len(self.bests) <= self.patience:
             return
         before, now = self.bests[-1 - self.patience], self.bests[-1]
@@ -319,6 +339,8 @@ class _Run:
                 f"the last {self.patience} iterations shortened the best feasible point by "
                 "less than half a step"
             )
+        if res.get("timed_out") or self.timed_out:
+            self.status, self.message = "time_limit", "the time limit was reached"
         ev = self.ws.evaluate(res.x)
         self.records.append(
             {
@@ -333,7 +355,7 @@ class _Run:
 
     def _minimize(self, method: str, x0: np.ndarray) -> Any:
         """One SciPy run: SLSQP, or trust-constr with BFGS Hessians of the constraints."""
-        self.stalled = False
+        self.stalled = self.timed_out = False
         self.bests = [self.ws.best.objective if self.ws.best is not None else None]
         if method == "slsqp":
             return minimize(
@@ -378,7 +400,7 @@ class _Run:
             if self.status != "interrupted":
                 self.status = "infeasible"
         x0_obj = float(ws.problem.x0[ws.problem.end_index])
-        converged = self.status in ("converged", "max_iter")
+        converged = self.status in ENDED
         return Result(
             x=best.x,
             success=feasible and converged and best.objective <= x0_obj + 1e-9,

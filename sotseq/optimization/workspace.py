@@ -49,6 +49,8 @@ class Workspace:
         best: The best feasible evaluation under the current margins.
         stop_requested: Set by SIGINT/SIGTERM; the next evaluation raises
             :class:`~sotseq.optimization.evaluation.Interrupted`.
+        deadline: The ``time.perf_counter()`` instant at which the solve's time limit
+            passes (None: none); set by :func:`~sotseq.optimization.solvers.solve`.
     """
 
     def __init__(self, problem: Problem) -> None:
@@ -58,6 +60,7 @@ class Workspace:
         self.simulation_time = 0.0
         self.best: Evaluation | None = None
         self.stop_requested = False
+        self.deadline: float | None = None
         self._collisions: list[SampledCollisions] | None = None
         self._cache: dict[bytes, Evaluation] = {}
         self._infeasible: set[bytes] = set()  # trials that failed before the collisions
@@ -69,6 +72,10 @@ class Workspace:
             worlds = (self.problem, *self.problem.scenes)
             self._collisions = [SampledCollisions.of(p.mission, p.dt) for p in worlds]
         return self._collisions
+
+    def past_deadline(self) -> bool:
+        """Whether the solve's time limit (:attr:`deadline`) has passed."""
+        return self.deadline is not None and time.perf_counter() >= self.deadline
 
     def evaluate(self, x: np.ndarray) -> Evaluation:
         """Simulate x and evaluate every constraint (cached on x)."""
