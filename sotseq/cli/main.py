@@ -144,7 +144,7 @@ def _add_optimize_parsers(sub: Any) -> None:
         "into --out together: it holds the old set or the whole new one.",
     )
     _optimization_options(p)
-    _time_limit_option(p)
+    _time_limit_option(p, starts=True)
     add_quiet_option(p)
 
     p = sub.add_parser(
@@ -168,15 +168,15 @@ def _add_optimize_parsers(sub: Any) -> None:
     add_quiet_option(p)
 
 
-def _time_limit_option(p: argparse.ArgumentParser) -> None:
+def _time_limit_option(p: argparse.ArgumentParser, starts: bool = False) -> None:
+    each = "; with --starts N, each start's" if starts else ""
     p.add_argument(
         "--time-limit",
         type=_step,
         metavar="SECONDS",
-        help="wall time of the optimization, search and polish (default: none; with "
-        "--starts N, each start's): at the limit the search stops with its best iterate "
-        "that held the dt/5 preview, no polish starts after it, and the result is "
-        "verified at dt/5 as usual",
+        help=f"wall time of the optimization, search and polish (default: none{each}): "
+        "at the limit the search stops with its best iterate that held the dt/5 preview, "
+        "no polish starts after it, and the result is verified at dt/5 as usual",
     )
 
 
