@@ -22,16 +22,27 @@ def _solve(problem, limit, method="search"):
     return solve(problem, gradient=grad, max_iter=25, method=method, time_limit=limit)
 
 
-def test_a_time_limited_search_ends_on_the_best_iterate_it_reached():
-    """The search's path does not depend on the clock: cut by a time limit, its iterates
+def test_a_time_limited_search_ends_on_the_best_iterate_it_reached(monkeypatch):
+    """The search's path does not depend on the clock: cut by its deadline, its iterates
     are the first ones of the whole search, and its result is one of them (each held the
-    dt/5 preview). With no time at all, it stops at its first trial, on its start."""
+    dt/5 preview). The clock is replaced by a count of the search's rounds (the deadline
+    passes at half of the whole search's), so that the cut falls mid-search on any
+    machine. With no time at all (the real clock), it stops at its first trial, on its
+    start."""
     problem = build_problem(mission(relations=BEGIN_BEGIN), simulator="reference")
     end = problem.end_index
+    rounds = {"n": 0, "cut": None}
+
+    def past_deadline(ws):
+        rounds["n"] += 1
+        return rounds["cut"] is not None and rounds["n"] > rounds["cut"]
+
+    monkeypatch.setattr(Workspace, "past_deadline", past_deadline)
     full = _solve(problem, None)
     path = [h.objective for h in full.history]
     assert full.status != "time_limit" and len(path) >= 4
-    cut = _solve(problem, full.history[len(path) // 2].elapsed)
+    rounds.update(n=0, cut=rounds["n"] // 2)
+    cut = _solve(problem, 1e9)
     part = [h.objective for h in cut.history]
     assert cut.status == "time_limit" and cut.message == "the time limit was reached"
     assert cut.success and cut.feasible
@@ -39,6 +50,7 @@ def test_a_time_limited_search_ends_on_the_best_iterate_it_reached():
     # one of them (the shortest that holds the margins as they grew), or the start
     assert cut.x[end] in [*part, problem.x0[end]] and cut.x[end] >= full.x[end]
     assert Workspace(problem).holds_finer(cut.x)
+    monkeypatch.undo()
     start = _solve(problem, 0.0)
     assert start.status == "time_limit" and not start.history
     np.testing.assert_array_equal(start.x, problem.x0)
