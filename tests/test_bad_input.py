@@ -362,7 +362,7 @@ def test_a_removal_that_would_need_too_many_points_is_refused_before_allocating(
             "argument --time-limit: must be a finite number > 0",
         ),
         (["optimize", "M", "--out", "o", "--time-limit", "soon"], "argument --time-limit"),
-        (["demo", "--time-limit", "-5"], "argument --time-limit"),
+        (["demo", "--time-limit", "-5"], "argument --time-limit: must be a finite number > 0"),
     ],
 )
 def test_bad_options_exit_2_with_one_line_naming_the_option(tmp_path, capsys, args, expected):

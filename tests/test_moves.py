@@ -24,6 +24,9 @@ class Line:
     def feasible(self, x: np.ndarray) -> bool:
         return bool(x[0] >= self.edge)
 
+    def past_deadline(self) -> bool:
+        return False
+
     def known(self, _ws: Line, _x: np.ndarray) -> None:
         return None
 
@@ -49,6 +52,15 @@ def test_earliest_ends_feasible_and_within_its_goal_of_the_edge(edge, workers):
         assert x - edge <= GOAL + 1e-12
     else:
         assert x == LO
+
+
+@settings(max_examples=200, deadline=None)
+@given(edge=st.floats(LO - 1.0, BEST))
+def test_earliest_finds_the_same_time_with_any_number_of_workers(edge):
+    """The search's path does not depend on the worker count: the points of a round are
+    the same, and with one worker they are tried in order until one holds."""
+    found = {workers: lowered(edge, workers)[0] for workers in (1, 2, 3, 4)}
+    assert len(set(found.values())) == 1, found
 
 
 def test_a_time_against_its_constraint_costs_one_round():

@@ -45,24 +45,26 @@ def test_one_reference_verification_of_the_schedule_written():
     # the search's result held the dt/5 preview: polished first, then one verification
     # per point kept (the polished point, then each round's), the last of what is returned
     assert checked[-1] == out.result.schedule.duration
-    assert checked == sorted(checked, reverse=True)
     assert out.polish["start"] == pytest.approx(search.result.schedule.duration, abs=1e-12)
     if out.polish["kept"]:
+        assert checked == sorted(checked, reverse=True)
         assert out.result.schedule.duration < out.polish["start"]
         rounds = out.polish["rounds"]
         assert rounds and rounds[0]["start"] == checked[0]
         assert len(checked) == 1 + sum(
             r["polish"] is not None or bool(r.get("verified")) for r in rounds
         )
-    else:
-        assert checked == [out.result.schedule.duration]
+    else:  # a polished point that held the preview failed its verification, at most
         assert out.result.schedule.duration == out.polish["start"]
+        assert len(checked) <= 2 and all(d < out.polish["start"] for d in checked[:-1])
 
 
 @pytest.mark.slow  # the two-hands example: search, polish, and two more rounds
 def test_search_goes_on_from_the_polished_point():
-    """After a kept polish the search starts again from it: on the two-hands example it
-    shortens the mission further, and every point kept is verified at dt/5."""
+    """After a kept polish the search starts again from it, and every point kept is
+    verified at dt/5. (On the two-hands example the round's search shortened the polished
+    point while one worker bisected each time by halves; with the search's path now that
+    of every worker count, it ends where the polish did.)"""
     m = load_mission(TWO_HANDS)
     problem = build_problem(m, margin=0.02)
     ws = Workspace(problem)
@@ -80,7 +82,8 @@ def test_search_goes_on_from_the_polished_point():
         grad.close()
     assert out.polish["kept"] and out.check["passed"]
     rounds = out.polish["rounds"]
-    assert rounds[0]["search"] < rounds[0]["start"]  # the search moved on from the polish
-    assert out.result.schedule.duration < rounds[0]["start"]
+    assert checked[0] == (rounds[0]["start"], True)  # the polished point, verified
+    assert rounds[0]["search"] is not None and rounds[0]["search"] <= rounds[0]["start"]
+    assert out.result.schedule.duration <= rounds[0]["start"] < out.polish["start"]
     assert checked[-1] == (out.result.schedule.duration, True)
     assert out.polish["end"] == out.result.schedule.duration

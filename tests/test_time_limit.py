@@ -57,9 +57,15 @@ def test_a_time_limited_search_ends_on_the_best_iterate_it_reached(monkeypatch):
 
 
 def test_a_time_limited_sqp_method_stops_after_its_iteration():
+    """And the starts after the limit are not run; the workspace's deadline is the
+    caller's again after the solve."""
     problem = build_problem(mission(), simulator="reference")
-    r = _solve(problem, 0.0, method="slsqp")
-    assert r.status == "time_limit" and len(r.history) == 1 and r.feasible
+    ws = Workspace(problem)
+    grad = FiniteDifferences(workers=1)
+    r = solve(problem, gradient=grad, method="slsqp", starts=3, workspace=ws, time_limit=0.0)
+    assert r.status == "time_limit" and r.message == "the time limit was reached"
+    assert len(r.history) == 1 and len(r.starts) == 1 and r.feasible
+    assert ws.deadline is None
 
 
 def test_a_time_limited_job_skips_the_polish_and_verifies_what_it_has(tmp_path, capsys):

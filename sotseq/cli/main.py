@@ -175,8 +175,9 @@ def _time_limit_option(p: argparse.ArgumentParser, starts: bool = False) -> None
         type=_step,
         metavar="SECONDS",
         help=f"wall time of the optimization, search and polish (default: none{each}): "
-        "at the limit the search stops with its best iterate that held the dt/5 preview, "
-        "no polish starts after it, and the result is verified at dt/5 as usual",
+        "at the limit the search stops with its best iterate that held the dt/5 preview "
+        "(an SQP --method after its iteration), a polish stops after its iteration, none "
+        "starts after it, and the result is verified at dt/5 as usual",
     )
 
 

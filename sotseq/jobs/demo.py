@@ -54,7 +54,8 @@ def print_summary(outcome: Outcome, stream: Any = None) -> None:
 
 def _limit(s: dict[str, Any]) -> str:
     limit = s.get("time_limit")
-    return f" (time limit {limit:g} s)" if limit is not None else ""
+    each = " per start" if s.get("starts", 1) > 1 else ""
+    return f" (time limit {limit:g} s{each})" if limit is not None else ""
 
 
 def _polish_line(record: dict[str, Any]) -> str:

@@ -78,6 +78,10 @@ class TimeLimit(Exception):
     """Raised before a search's trial once the solve's time limit has passed."""
 
 
+#: The message of a solve stopped by its time limit.
+TIME_LIMIT_REACHED = "the time limit was reached"
+
+
 @dataclass
 class Evaluation:
     """One simulation of a candidate x.

@@ -23,6 +23,9 @@ SEARCH_SPEEDUPS = (2.0, 1.5, 1.25, 1.1)
 SEARCH_RESOLUTION = 0.01
 #: Search: halvings of the interval between a time's bound and its value.
 SEARCH_HALVINGS = 5
+#: Search: points of each round of :func:`earliest`, whatever the number of workers, so
+#: that the search's path does not depend on it (each round divides the interval by 3).
+SEARCH_POINTS = 2
 #: Search: the gain moves of each task, in the order tried. Eq. (5) in the coordinates
 #: (λI, s = λF − λI, w = s/β): λ(e) = s·exp(−‖e‖/w) + λI, one-to-one with (λI, λF, β)
 #: for λF > λI, so every shape of eq. (5) within the bounds is reached by moving them.
@@ -170,28 +173,27 @@ def earliest(
     The first trials are ``lo`` and x[i] less 1/2**:data:`SEARCH_HALVINGS` of the
     interval: a time that cannot go down that far is left where it is (a time already
     against its constraint costs two simulations, one round). Otherwise a search of the
-    interval narrows it :data:`SEARCH_HALVINGS` times by half (k workers: k points a
-    round, each dividing it by k + 1). The next iteration searches again from there.
+    interval narrows it to that goal, :data:`SEARCH_POINTS` points a round, each round
+    dividing it by ``SEARCH_POINTS + 1`` and keeping the part below the lowest point
+    that holds. The points are tried as :func:`first_feasible` tries trials (together
+    with two workers or more; one after the other, the first that holds ending the
+    round, with one), so that the time found does not depend on the number of workers.
+    The next iteration searches again from there.
     """
     best = float(x[i])
     if best - lo < SEARCH_RESOLUTION:
         return x
-    k = max(1, evaluator.workers)
     goal = max(SEARCH_RESOLUTION, (best - lo) / 2**SEARCH_HALVINGS)
     near = best - goal
-    first = [lo, near] if k > 1 else [lo]  # one worker: near only if lo fails
-    ok = feasible(ws, evaluator, [with_value(x, i, v) for v in first])
-    if ok[0]:
+    first = first_feasible(ws, evaluator, [with_value(x, i, v) for v in (lo, near)])
+    if first == 0:
         return with_value(x, i, lo)
-    if len(ok) == 1:
-        ok += feasible(ws, evaluator, [with_value(x, i, near)])
-    if not ok[1]:
+    if first is None:
         return x
-    best = near
+    best, n = near, SEARCH_POINTS
     while True:
-        points = [lo + (best - lo) * j / (k + 1) for j in range(1, k + 1)]
-        ok = feasible(ws, evaluator, [with_value(x, i, v) for v in points])
-        good = next((j for j, o in enumerate(ok) if o), None)
+        points = [lo + (best - lo) * j / (n + 1) for j in range(1, n + 1)]
+        good = first_feasible(ws, evaluator, [with_value(x, i, v) for v in points])
         if good is None:
             lo = points[-1]
         else:

@@ -19,11 +19,12 @@ from typing import Any
 import numpy as np
 
 from sotseq.interrupts import Stopped
+from sotseq.optimization.evaluation import TIME_LIMIT_REACHED
 from sotseq.optimization.margins import after_verification, skipped_verification
-from sotseq.optimization.moves import fine_restore
+from sotseq.optimization.moves import fine_restore, restore
 from sotseq.optimization.parallel import GradientMethod
 from sotseq.optimization.solvers import IterationRecord, Result, solve
-from sotseq.optimization.workspace import Workspace
+from sotseq.optimization.workspace import Workspace, passed
 
 #: Re-optimizations with tightened margins when the dt/5 verification fails.
 REFINEMENTS = 2
@@ -46,11 +47,13 @@ _SEARCH_RESTARTS = (1.05, 1.1, 1.2, 1.4, 1.8)
 class RefineOptions:
     """How to solve: ``method`` and its iterations, starts, the SLSQP polish, and a budget.
 
-    ``time_limit`` [s]: the wall time of the solves (search, polish, their rounds) from
-    the start of :func:`refine`. Each solve gets what is left and stops there with its
-    best point (:func:`~sotseq.optimization.solvers.solve`); no polish or round starts
-    after it. The dt/5 verifications are not cut: a re-solve after a failed one still
-    runs (it stops at its first trial, on the result slowed down to the new margins).
+    ``time_limit`` [s]: the wall time from the start of :func:`refine`, the dt/5
+    verifications between its solves included. Each solve gets what is left and stops
+    there with its best point (:func:`~sotseq.optimization.solvers.solve`: the search
+    before its next round of trials, an SQP method after its iteration); no polish or
+    round starts after it. A verification is never cut, and a re-solve after a failed
+    one still runs, from the result slowed down to the new margins, or else from the
+    furthest point towards it from the start that holds them.
     """
 
     method: str = "search"
@@ -157,13 +160,13 @@ class _Refiner:
                     break
                 if not self.refine_round(round_):
                     break
-            if self._may_polish() and out.check["passed"] and not out.polish["tried"]:
-                self.polish()
-                if out.polish.get("kept"):
-                    self.more_rounds()
-            if opts.polish and opts.method == "search" and not out.polish["tried"]:
-                if self._out_of_time():
-                    out.polish["skipped"] = "the time limit was reached"
+            if out.check["passed"] and not out.polish["tried"]:
+                if self._may_polish():
+                    self.polish()
+                    if out.polish.get("kept"):
+                        self.more_rounds()
+                elif self._polish_allowed():  # the time limit alone stops it
+                    out.polish["skipped"] = TIME_LIMIT_REACHED
         except Stopped:  # a second signal between two verifications: keep what was found
             if out.result is None:
                 raise
@@ -172,6 +175,10 @@ class _Refiner:
         return out
 
     def _may_polish(self) -> bool:
+        return self._polish_allowed() and not self._out_of_time()
+
+    def _polish_allowed(self) -> bool:
+        """Whether a polish may run, the time limit aside."""
         r = self.out.result
         assert r is not None
         return (
@@ -179,11 +186,10 @@ class _Refiner:
             and self.options.method == "search"
             and r.status != "interrupted"
             and not self.hooks.stopping()
-            and not self._out_of_time()
         )
 
     def _out_of_time(self) -> bool:
-        return self.deadline is not None and time.perf_counter() >= self.deadline
+        return passed(self.deadline)
 
     def _polish_first(self, result: Result) -> bool:
         """Whether to polish before the reference verification of the search's result.
@@ -239,7 +245,11 @@ class _Refiner:
         tries.append(("search", _SEARCH_RESTARTS, ws.problem.x0))
         for solver, factors, fallback in tries:
             candidates = [ws.problem.time_scaled(previous.x, f) for f in factors]
-            x_start = next((x for x in candidates if ws.feasible(x)), fallback)
+            x_start = next((x for x in candidates if ws.feasible(x)), None)
+            if x_start is None and self._out_of_time() and ws.feasible(fallback):
+                # no time to search from the start: the furthest point towards the result
+                x_start = restore(ws, fallback, previous.x)
+            x_start = fallback if x_start is None else x_start
             if solver != method:
                 self.hooks.log(
                     f"{method} found no feasible point: the search goes on from its result"

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import OptimizeResult
 
-from sotseq.optimization.evaluation import TimeLimit
+from sotseq.optimization.evaluation import TIME_LIMIT_REACHED, TimeLimit
 from sotseq.optimization.margins import after_preview
 from sotseq.optimization.moves import (
     SEARCH_RESOLUTION,
@@ -147,7 +147,7 @@ def search(
             st.nit += 1
             st.repaired_last = False
     except TimeLimit:  # the best iterate that held at dt/5 stands
-        st.message, st.success, st.timed_out = "the time limit was reached", True, True
+        st.message, st.success, st.timed_out = TIME_LIMIT_REACHED, True, True
     return _result(ws, st, x)
 
 

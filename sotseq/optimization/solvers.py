@@ -21,7 +21,12 @@ import numpy as np
 from scipy.optimize import BFGS, Bounds, NonlinearConstraint, minimize
 
 from sotseq.errors import SotseqError
-from sotseq.optimization.evaluation import FEASIBILITY, Evaluation, Interrupted
+from sotseq.optimization.evaluation import (
+    FEASIBILITY,
+    TIME_LIMIT_REACHED,
+    Evaluation,
+    Interrupted,
+)
 from sotseq.optimization.moves import restore
 from sotseq.optimization.parallel import (
     FiniteDifferences,
@@ -64,7 +69,7 @@ class Result:
     Attributes:
         x: Best feasible point found (else the least infeasible).
         success: A feasible point better than or equal to x0 was found and the solver
-            converged.
+            ended as it should (converged, or at its iteration or time limit).
         status: ``converged``, ``max_iter``, ``time_limit``, ``interrupted``,
             ``infeasible`` or ``failed``.
         message: The solver's message.
@@ -339,8 +344,10 @@ class _Run:
                 f"the last {self.patience} iterations shortened the best feasible point by "
                 "less than half a step"
             )
-        if res.get("timed_out") or self.timed_out:
-            self.status, self.message = "time_limit", "the time limit was reached"
+        if self.timed_out:  # an SQP run (SciPy's own status says its callback stopped it)
+            self.status, self.message = "time_limit", TIME_LIMIT_REACHED
+        elif res.get("timed_out"):  # the search: its message says what its result is
+            self.status = "time_limit" if res.success else "failed"
         ev = self.ws.evaluate(res.x)
         self.records.append(
             {

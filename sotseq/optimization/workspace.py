@@ -34,6 +34,11 @@ from sotseq.optimization.problem import Problem
 CACHE_SIZE = 256
 
 
+def passed(deadline: float | None) -> bool:
+    """Whether a ``time.perf_counter()`` deadline has passed (None: there is none)."""
+    return deadline is not None and time.perf_counter() >= deadline
+
+
 class Workspace:
     """What one optimization of ``problem`` changes.
 
@@ -75,7 +80,7 @@ class Workspace:
 
     def past_deadline(self) -> bool:
         """Whether the solve's time limit (:attr:`deadline`) has passed."""
-        return self.deadline is not None and time.perf_counter() >= self.deadline
+        return passed(self.deadline)
 
     def evaluate(self, x: np.ndarray) -> Evaluation:
         """Simulate x and evaluate every constraint (cached on x)."""
