@@ -330,8 +330,10 @@ class _Refiner:
         """Search again from the polished point, then polish again, while that shortens it.
 
         SLSQP moves every variable at once and leaves the gains in a shape the coordinate
-        moves had not reached, from which they go on (on the two-hands example a wider
-        eq. (5) of the gripper task regulates it 0.6 s sooner). At most
+        moves had not reached, from which they may go on (on the two-hands example, when one
+        worker bisected each time by halves, a wider eq. (5) of the gripper task regulated
+        it 0.6 s sooner; on the path of every worker count now, the round finds nothing
+        shorter there or on the fridge). At most
         :data:`POLISH_ROUNDS` rounds; each keeps only a point verified at dt/5 (a polish
         kept, or the search's result verified), else the last verified one stands. A
         signal or the time limit stops the rounds; the last verified point is written.
