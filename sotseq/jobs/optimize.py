@@ -139,8 +139,8 @@ class OptimizeOptions:
             ``workers`` 1.
         time_limit: Wall time [s] of the optimization (search, polish, their rounds;
             with ``starts`` > 1, of each start): at the limit the search stops with its
-            best iterate that held the dt/5 preview, the polish and rounds are not
-            started, and the result is verified at dt/5 as usual
+            best iterate that held the dt/5 preview, a polish under way stops after its
+            iteration, none starts, and the result is verified at dt/5 as usual
             (:class:`~sotseq.optimization.refine.RefineOptions`). Default: none.
     """
 

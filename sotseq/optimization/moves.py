@@ -174,8 +174,9 @@ def earliest(
     interval: a time that cannot go down that far is left where it is (a time already
     against its constraint costs two simulations, one round). Otherwise a search of the
     interval narrows it to that goal, :data:`SEARCH_POINTS` points a round, each round
-    dividing it by ``SEARCH_POINTS + 1`` and keeping the part below the lowest point
-    that holds. The points are tried as :func:`first_feasible` tries trials (together
+    dividing it by ``SEARCH_POINTS + 1`` and keeping the part between the lowest point
+    that holds and the one below it (above the highest point if none holds). The
+    points are tried as :func:`first_feasible` tries trials (together
     with two workers or more; one after the other, the first that holds ending the
     round, with one), so that the time found does not depend on the number of workers.
     The next iteration searches again from there.
