@@ -245,11 +245,10 @@ class _Refiner:
         tries.append(("search", _SEARCH_RESTARTS, ws.problem.x0))
         for solver, factors, fallback in tries:
             candidates = [ws.problem.time_scaled(previous.x, f) for f in factors]
-            x_start = next((x for x in candidates if ws.feasible(x)), None)
-            if x_start is None and self._out_of_time() and ws.feasible(fallback):
+            x_start = next((x for x in candidates if ws.feasible(x)), fallback)
+            if x_start is fallback and self._out_of_time() and ws.feasible(fallback):
                 # no time to search from the start: the furthest point towards the result
                 x_start = restore(ws, fallback, previous.x)
-            x_start = fallback if x_start is None else x_start
             if solver != method:
                 self.hooks.log(
                     f"{method} found no feasible point: the search goes on from its result"

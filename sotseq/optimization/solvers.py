@@ -221,8 +221,8 @@ class _Run:
     records: list[dict[str, Any]] = field(default_factory=list)
     # the shortest feasible tEnd known at the start of an SQP run and after each iteration
     bests: list[float | None] = field(default_factory=list)
-    stalled: bool = False  # the last SQP run was stopped by ``patience``
-    timed_out: bool = False  # the last SQP run was stopped by the time limit
+    # what stopped the last SQP run from its callback: ``patience`` or ``time_limit``
+    stopped_by: str | None = None
 
     def __post_init__(self) -> None:
         p = self.ws.problem
@@ -298,14 +298,14 @@ class _Run:
         self.callback(intermediate_result)
         self.bests.append(self.ws.best.objective if self.ws.best is not None else None)
         if self.ws.past_deadline():
-            self.timed_out = True
+            self.stopped_by = "time_limit"
             raise StopIteration
         if self.patience is None or len(self.bests) <= self.patience:
             return
         before, now = self.bests[-1 - self.patience], self.bests[-1]
         step = 0.5 * self.ws.problem.dt  # what the polish counts as shorter
         if before is not None and now is not None and now > before - step:
-            self.stalled = True
+            self.stopped_by = "patience"
             raise StopIteration
 
     def start(self, s: int, x0: np.ndarray) -> None:
@@ -338,13 +338,14 @@ class _Run:
         self.message = str(res.message)
         done = max(res.nit, res.get("njev", 0)) >= self.max_iter
         self.status = "converged" if res.success else ("max_iter" if done else "failed")
-        if self.stalled:  # patience is None for the search (see solve)
+        # an SQP run stopped from its callback (SciPy's status says only that it was)
+        if self.stopped_by == "patience":  # patience is None for the search (see solve)
             self.status = "converged"
             self.message = (
                 f"the last {self.patience} iterations shortened the best feasible point by "
                 "less than half a step"
             )
-        if self.timed_out:  # an SQP run (SciPy's own status says its callback stopped it)
+        elif self.stopped_by == "time_limit":
             self.status, self.message = "time_limit", TIME_LIMIT_REACHED
         elif res.get("timed_out"):  # the search: its message says what its result is
             self.status = "time_limit" if res.success else "failed"
@@ -362,7 +363,7 @@ class _Run:
 
     def _minimize(self, method: str, x0: np.ndarray) -> Any:
         """One SciPy run: SLSQP, or trust-constr with BFGS Hessians of the constraints."""
-        self.stalled = self.timed_out = False
+        self.stopped_by = None
         self.bests = [self.ws.best.objective if self.ws.best is not None else None]
         if method == "slsqp":
             return minimize(
