@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 from support import joint_task, mission
@@ -16,6 +18,8 @@ from sotseq.optimization import (
     build_problem,
     solve,
 )
+from sotseq.optimization.moves import SEARCH_RESOLUTION
+from sotseq.optimization.search import SEARCH_PATIENCE
 from sotseq.simulation.reference import simulate
 
 pytestmark = pytest.mark.slow  # compiled kernels, Talos, optimizations
@@ -249,6 +253,49 @@ def test_the_search_retries_every_gain_move_before_it_stops(monkeypatch):
     assert memories[0] == {} and any(memories[1:])  # the memory was in use
     used = next(i for i, m in enumerate(memories) if m)
     assert {} in memories[used:]  # and was cleared to retry every move
+
+
+@pytest.mark.parametrize("each_best", [True, False])
+def test_the_finishing_moves_run_from_each_new_best_iterate(monkeypatch, each_best):
+    """Not only before stopping: after each iteration that shortens the best iterate, the
+    finishing moves (shapes, gaps, compress) run from it, once per best, and the search
+    goes on from their point when it is shorter, else from its own. With
+    ``finish_each_best=False`` (a search from a polished point), only when it would stop
+    (it needs :data:`SEARCH_PATIENCE` iterations without progress first)."""
+    import sotseq.optimization.search as search_module
+
+    calls: list[tuple[int, float]] = []  # (iterations before, start tEnd)
+    iterations = {"n": 0}
+    speed_up, finish = search_module.speed_up, search_module.finish
+
+    def counting(ws, evaluator, x, memory=None):
+        iterations["n"] += 1
+        return speed_up(ws, evaluator, x, memory)
+
+    def recording(ws, evaluator, x):
+        calls.append((iterations["n"], float(x[ws.problem.end_index])))
+        return finish(ws, evaluator, x)
+
+    monkeypatch.setattr(search_module, "speed_up", counting)
+    monkeypatch.setattr(search_module, "finish", recording)
+    problem = build_problem(
+        mission(relations=[{"before": "a", "after": "b", "type": "begin-begin"}]),
+        simulator="reference",
+    )
+    r = solve(
+        problem,
+        gradient=FiniteDifferences(workers=1),
+        max_iter=25,
+        finish_each_best=each_best,
+    )
+    assert r.success and calls
+    if each_best:  # after the first iteration, long before the search stops; it went on
+        assert calls[0][0] == 1 and iterations["n"] > 1 and len(calls) >= 2
+    else:
+        assert calls[0][0] > SEARCH_PATIENCE
+    starts = [start for _, start in calls]
+    assert all(b < a - SEARCH_RESOLUTION for a, b in itertools.pairwise(starts))
+    assert r.x[problem.end_index] <= min(starts) + 1e-12  # the best iterates stand
 
 
 def test_a_schedule_maps_back_to_its_point():

@@ -352,6 +352,7 @@ class _Refiner:
                 max_iter=max(10, self.options.max_iter // 3),
                 progress=self.hooks.report,
                 x_start=previous.x,
+                finish_each_best=False,
             )
             out.iterations += searched.nit
             record["simulations"] = max(record.get("simulations", 0), searched.nfev)

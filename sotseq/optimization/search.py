@@ -47,8 +47,7 @@ class _State:
     stale: int = 0  # iterations in a row that did not shorten the best iterate
     memory: dict[tuple[str, str], float] = field(default_factory=dict)  # gain moves
     refreshed: bool = False  # the memory was cleared since the last progress
-    finished: bool = False  # the finishing moves ran since the last progress
-    final: bool = False  # they ran at the iteration limit
+    finished_from: float = np.inf  # tEnd of the best iterate the finishing moves last ran from
     timed_out: bool = False  # the workspace's deadline passed
     message: str = "iteration limit reached"
     success: bool = False
@@ -62,6 +61,7 @@ def search(
     ftol: float,
     callback: Callable[..., None],
     fine_check: bool = True,
+    finish_each_best: bool = True,
 ) -> OptimizeResult:
     """Feasible-path coordinate search: move every time earlier, make every task faster.
 
@@ -95,14 +95,23 @@ def search(
     early by about λ·dt/2 of a task's duration; this keeps the search off schedules that
     only the coarse step allows.
 
+    The finishing moves (:func:`~sotseq.optimization.moves.finish`: eq. (5)'s best 1-D
+    shapes, the gaps closed, a compress) run from each new best iterate, once per best,
+    after the iteration that reached it; where they shorten it, the search goes on from
+    their point, else from its own. With ``finish_each_best`` False (a search from a
+    polished point), they run only before it stops. On the fridge, after each best, the
+    search reached 10.74 s in 34.5 s instead of 12.34 s in 42.7 s, and stopped at
+    9.40 s in 68.5 s instead of 9.62 s in 130 s; on the 11-task benchmark's rounds
+    from a polished point, they ended at 5.37 s instead of 3.64 s (docs/architecture.md,
+    "Finishing moves").
+
     Stops when :data:`SEARCH_PATIENCE` iterations in a row (not repairs) shorten the best
     iterate by less than ``ftol`` (at least :data:`SEARCH_RESOLUTION`), one more
     iteration with the gain moves' memory cleared (every move at every factor, as in
     the first iteration) does not either, and the finishing moves from the best iterate
-    (:func:`~sotseq.optimization.moves.finish`) do not either; or after ``max_iter``
-    iterations (the finishing moves run once more there); or at the first trial after
-    the workspace's deadline (``ws.deadline``, a time limit: ``timed_out`` in the
-    result). (The memory
+    do not either; or after ``max_iter`` iterations (the finishing moves from a new best
+    run there too); or at the first trial after the workspace's deadline
+    (``ws.deadline``, a time limit: ``timed_out`` in the result). (The memory
     saves trials but can hide a move that has become feasible: on the two-hands example
     the search stopped at 3.22 s where the gripper's ``wide`` × 2 held.) The result is
     the best iterate that held at dt/5 and holds the margins as they are at the end.
@@ -123,19 +132,15 @@ def search(
                 if verdict == "repaired":
                     continue  # checked again before it counts
                 stop = verdict == "stop"
-            if stop or _accept(ws, st, x, ftol, callback) or st.nit >= max_iter:
-                if st.finished or st.final:
-                    break
-                # before stopping, the moves of many variables at once (once more only, at
-                # the iteration limit)
-                st.finished, st.final = True, st.nit >= max_iter
-                best = _best(ws, st, x)  # an iteration from the slack may end slower
-                done = finish(ws, evaluator, best)
-                end = problem.end_index
-                if float(done[end]) > float(best[end]) - SEARCH_RESOLUTION:
-                    break
-                x, st.stale, st.message, st.success = done, 0, _State.message, False
-                continue
+            converged = stop or _accept(ws, st, x, ftol, callback) or st.nit >= max_iter
+            if converged or (st.nit > 0 and finish_each_best):
+                # the moves of many variables at once, from each new best iterate
+                done = _finish_from_best(ws, evaluator, st, x)
+                if done is not None:
+                    x, st.stale, st.message, st.success = done, 0, _State.message, False
+                    continue
+            if converged:
+                break
             # the gains move on a slightly slower schedule (every time and delay × (1 +
             # SEARCH_SLACK)): at a compressed point, each removal sits on its termination
             # (8b) and each entry on its relation (9), which any change of the trajectory
@@ -182,7 +187,7 @@ def _accept(
     progressed = progress >= max(ftol, SEARCH_RESOLUTION) or st.repaired_last
     st.stale = 0 if progressed else st.stale + 1
     if progressed:
-        st.refreshed = st.finished = False
+        st.refreshed = False
     if st.nit > 0 and st.stale >= SEARCH_PATIENCE:
         if st.memory and not st.refreshed:  # first, every gain move at every factor again
             st.memory.clear()
@@ -193,6 +198,20 @@ def _accept(
         st.success = True
         return True
     return False
+
+
+def _finish_from_best(
+    ws: Workspace, evaluator: ParallelEvaluator, st: _State, x: np.ndarray
+) -> np.ndarray | None:
+    """The finishing moves from the best iterate, once per best; their point if shorter."""
+    end = ws.problem.end_index
+    best = _best(ws, st, x)  # an iteration from the slack may end slower
+    start = float(best[end])
+    if start >= st.finished_from - SEARCH_RESOLUTION:
+        return None
+    st.finished_from = start
+    done = finish(ws, evaluator, best)
+    return done if float(done[end]) <= start - SEARCH_RESOLUTION else None
 
 
 def _best(ws: Workspace, st: _State, x: np.ndarray) -> np.ndarray:

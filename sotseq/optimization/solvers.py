@@ -135,6 +135,7 @@ def solve(
     workspace: Workspace | None = None,
     patience: int | None = None,
     time_limit: float | None = None,
+    finish_each_best: bool = True,
 ) -> Result:
     """Solve problem (7), from x0 and ``starts − 1`` perturbed points.
 
@@ -166,6 +167,9 @@ def solve(
             the search before its next trial, with its best iterate that held at dt/5
             (the start if none did); an SQP method after its iteration. The starts left
             are not run. Default: none.
+        finish_each_best: The search: its finishing moves run from each new best
+            iterate (default), or only before it stops (for a search from a polished
+            point, :mod:`~sotseq.optimization.refine`).
     """
     if method not in METHODS:
         raise SotseqError(f"unknown method '{method}'; valid: {', '.join(METHODS)}")
@@ -178,7 +182,10 @@ def solve(
         raise SotseqError("the workspace belongs to another problem")
     grad: GradientMethod = gradient if gradient is not None else FiniteDifferences()
     # not the SLSQP run before a search from an infeasible start: it seeks feasibility
-    run = _Run(ws, grad, method, max_iter, ftol, progress, patience if method != "search" else None)
+    sqp_patience = patience if method != "search" else None
+    run = _Run(
+        ws, grad, method, max_iter, ftol, progress, sqp_patience, finish_each_best=finish_each_best
+    )
     rng = np.random.default_rng(seed)
     deadline = ws.deadline
     if time_limit is not None:
@@ -223,6 +230,7 @@ class _Run:
     bests: list[float | None] = field(default_factory=list)
     # what stopped the last SQP run from its callback: ``patience`` or ``time_limit``
     stopped_by: str | None = None
+    finish_each_best: bool = True  # the search's, see :func:`solve`
 
     def __post_init__(self) -> None:
         p = self.ws.problem
@@ -324,7 +332,15 @@ class _Run:
                 pre = int(res.nit)
                 found = ws.best if ws.best is not known else None
                 x0 = found.x if found is not None else res.x
-            res = search(ws, self.evaluator, x0, self.max_iter, self.ftol, self.callback)
+            res = search(
+                ws,
+                self.evaluator,
+                x0,
+                self.max_iter,
+                self.ftol,
+                self.callback,
+                finish_each_best=self.finish_each_best,
+            )
             res.nit += pre
             self.ends.append(res.x)
         else:
