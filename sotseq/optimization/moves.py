@@ -351,12 +351,13 @@ def _next_gain_trials(
 
 
 def finish(ws: Workspace, evaluator: ParallelEvaluator, x: np.ndarray) -> np.ndarray:
-    """The moves the search makes before it stops: shapes, gaps, then :func:`compress`.
+    """The search's finishing moves from a best iterate: shapes, gaps, then :func:`compress`.
 
     :func:`shape_joint_tasks` and :func:`close_gaps` change many variables at once,
-    which the coordinate moves cannot; they come last so that they do not steer the
-    search's path (placed first, the shape move took the 11-task benchmark from 0.065 to
-    0.401 of its baseline).
+    which the coordinate moves cannot. The search runs them from each new best iterate,
+    after the iteration that reached it (from a polished point, only before it stops),
+    not among the gain moves: placed first there, the shape move took the 11-task
+    benchmark from 0.065 to 0.401 of its baseline.
     """
     return compress(ws, evaluator, close_gaps(ws, evaluator, shape_joint_tasks(ws, evaluator, x)))
 
