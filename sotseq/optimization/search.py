@@ -99,11 +99,11 @@ def search(
     shapes, the gaps closed, a compress) run from each new best iterate, once per best,
     after the iteration that reached it; where they shorten it, the search goes on from
     their point, else from its own. With ``finish_each_best`` False (a search from a
-    polished point), they run only before it stops. On the fridge, after each best, the
-    search reached 10.74 s in 34.5 s instead of 12.34 s in 42.7 s, and stopped at
-    9.40 s in 68.5 s instead of 9.62 s in 130 s; on the 11-task benchmark's rounds
-    from a polished point, they ended at 5.37 s instead of 3.64 s (docs/architecture.md,
-    "Finishing moves").
+    polished point), they run only before it stops. On the fridge, run after each best,
+    they took the search to 10.74 s in 34.5 s instead of 12.34 s in 42.7 s, and to its
+    stop at 9.40 s in 68.5 s instead of 9.62 s in 130 s; run so in the rounds from a
+    polished point too, they took the 11-task benchmark to 5.37 s instead of 3.64 s
+    (docs/architecture.md, "Finishing moves").
 
     Stops when :data:`SEARCH_PATIENCE` iterations in a row (not repairs) shorten the best
     iterate by less than ``ftol`` (at least :data:`SEARCH_RESOLUTION`), one more
