@@ -236,8 +236,7 @@ def test_a_solve_leaves_the_problem_unchanged_and_a_second_solve_repeats_it():
 
 def test_the_search_retries_every_gain_move_before_it_stops(monkeypatch):
     """The move memory skips moves that failed; before stopping for lack of progress the
-    search runs one more iteration with it cleared (every move at every factor), then
-    its finishing moves (which here shorten the mission, and the search goes on)."""
+    search runs one more iteration with it cleared (every move at every factor)."""
     import sotseq.optimization.search as search_module
 
     memories: list[dict] = []
@@ -296,6 +295,40 @@ def test_the_finishing_moves_run_from_each_new_best_iterate(monkeypatch, each_be
     starts = [start for _, start in calls]
     assert all(b < a - SEARCH_RESOLUTION for a, b in itertools.pairwise(starts))
     assert r.x[problem.end_index] <= min(starts) + 1e-12  # the best iterates stand
+
+
+def test_margins_grown_by_the_preview_let_the_finishing_moves_run_again(monkeypatch):
+    """Once the dt/5 preview grows the margins, the best that holds them may be one the
+    finishing moves already started from: they run from it again (under the new
+    margins). The preview is made to report a growth (none, in fact) on an iterate that
+    is not a new best, after the moves first ran."""
+    import sotseq.optimization.search as search_module
+
+    starts: list[float] = []
+    at_growth: list[int] = []
+    finish, check_step = search_module.finish, search_module.check_step
+
+    def recording(ws, evaluator, x):
+        starts.append(float(x[ws.problem.end_index]))
+        return finish(ws, evaluator, x)
+
+    def growing_once(ws, x, passed, *, may_tighten):
+        if starts and not at_growth and float(x[ws.problem.end_index]) > min(starts):
+            at_growth.append(len(starts))
+            return False, x  # "margins grown; x holds them"
+        return check_step(ws, x, passed, may_tighten=may_tighten)
+
+    monkeypatch.setattr(search_module, "finish", recording)
+    monkeypatch.setattr(search_module, "check_step", growing_once)
+    problem = build_problem(
+        mission(relations=[{"before": "a", "after": "b", "type": "begin-begin"}]),
+        simulator="reference",
+    )
+    r = solve(problem, gradient=FiniteDifferences(workers=1), max_iter=25)
+    assert r.success and at_growth
+    k = at_growth[0]
+    assert len(starts) > k  # they ran again after the growth
+    assert starts[k] >= min(starts[:k]) - SEARCH_RESOLUTION  # from no shorter a best
 
 
 def test_a_schedule_maps_back_to_its_point():

@@ -100,8 +100,8 @@ def search(
     after the iteration that reached it; where they shorten it, the search goes on from
     their point, else from its own. With ``finish_each_best`` False (a search from a
     polished point), they run only before it stops. On the fridge, run after each best,
-    they took the search to 10.74 s in 34.5 s instead of 12.34 s in 42.7 s, and to its
-    stop at 9.40 s in 68.5 s instead of 9.62 s in 130 s; run so in the rounds from a
+    they took the search to 10.74 s in 33.5 s instead of 12.34 s in 42.7 s, and to its
+    stop at 9.395 s in 70.8 s instead of 9.622 s in 130 s; run so in the rounds from a
     polished point too, they took the 11-task benchmark to 5.37 s instead of 3.64 s
     (docs/architecture.md, "Finishing moves").
 
@@ -169,8 +169,10 @@ def _fine_gate(ws: Workspace, st: _State, x: np.ndarray) -> tuple[np.ndarray, st
             return repaired, "stop"
     else:
         st.tightenings += 1
-        # the earlier iterates that still hold (the start is kept as it is)
+        # the earlier iterates that still hold (the start is kept as it is); the
+        # finishing moves may run again from the best of them
         st.passed = st.passed[:1] + [p for p in st.passed[1:] if ws.feasible(p)]
+        st.finished_from = np.inf
     st.repaired_last = True
     return repaired, "repaired"
 
